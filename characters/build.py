@@ -11,10 +11,60 @@ import json
 from pathlib import Path
 
 HERE = Path(__file__).parent
+GRAVITY = 9.81
 
 
 def _rng(lo, hi):
     return [float(lo), float(hi)]
+
+
+def _rest_frames(links: list[dict], joints: list[dict]) -> dict[str, list[float]]:
+    """World position of every link frame in the rest pose, root at the origin."""
+    frames = {links[0]["name"]: [0.0, 0.0, 0.0]}
+    for j in joints:
+        frames[j["child"]] = [a + b for a, b in zip(frames[j["parent"]], j["origin"])]
+    return frames
+
+
+def tune_pd(links: list[dict], joints: list[dict], support: dict[str, float] | None = None,
+            torque_margin: float = 3.0, position_gain: float = 0.4, velocity_gain: float = 1.0) -> None:
+    """Give each joint PD gains and a torque limit that suit the body it moves.
+
+    The gains are pybullet's position-motor gains (the share of the position error and
+    of the velocity error corrected per step). The torque limit holds the joint's
+    subtree against gravity `torque_margin` times over; joints named in `support` also
+    carry that share of the whole body's weight at their subtree's lowest point (a foot).
+    """
+    support = support or {}
+    total_mass = sum(l["mass"] for l in links)
+    frames = _rest_frames(links, joints)
+    by_name = {l["name"]: l for l in links}
+    children: dict[str, list[str]] = {}
+    for j in joints:
+        children.setdefault(j["parent"], []).append(j["child"])
+
+    def subtree(name):
+        out = [name]
+        for c in children.get(name, []):
+            out += subtree(c)
+        return out
+
+    def com(name):
+        return [f + o for f, o in zip(frames[name], by_name[name].get("offset", [0, 0, 0]))]
+
+    for j in joints:
+        pivot = frames[j["child"]]
+        moment = 0.0
+        for name in subtree(j["child"]):
+            r = [c - p for c, p in zip(com(name), pivot)]
+            moment += by_name[name]["mass"] * GRAVITY * (r[0] ** 2 + r[1] ** 2) ** 0.5
+        if j["name"] in support:
+            foot = min(subtree(j["child"]), key=lambda n: com(n)[2])
+            lever = sum((a - b) ** 2 for a, b in zip(com(foot), pivot)) ** 0.5
+            moment += support[j["name"]] * total_mass * GRAVITY * lever
+        j["kp"] = position_gain
+        j["kd"] = velocity_gain
+        j["max_torque"] = float(f"{torque_margin * moment:.4g}")
 
 
 def salamander() -> dict:
@@ -61,9 +111,6 @@ def salamander() -> dict:
                 "child": seg,
                 "origin": [parent_front_to_joint, 0.0, 0.0],
                 "limits": {"roll": _rng(-0.5, 0.5), "yaw": _rng(-1.2, 1.2), "pitch": _rng(-0.5, 0.5)},
-                "max_torque": 1.5 if k < 6 else 0.6,
-                "kp": 4.0 if k < 6 else 1.5,
-                "kd": 0.1 if k < 6 else 0.04,
                 "babble": {
                     "angle": {"roll": _rng(0, 0), "yaw": yaw, "pitch": _rng(0, 0)},
                     "velocity": {"roll": _rng(0, 0), "yaw": yaw_vel, "pitch": _rng(0, 0)},
@@ -79,9 +126,9 @@ def salamander() -> dict:
                 "name": f"{side}_limb",
                 "shape": "capsule",
                 "axis": "z",
-                "size": [0.006, 0.018],
-                "offset": [0.0, sign * 0.024, -0.014],
-                "mass": 0.03,
+                "size": [0.007, 0.026],
+                "offset": [0.0, sign * 0.024, -0.02],
+                "mass": 0.05,
                 "friction": 1.0,
             }
         )
@@ -93,9 +140,6 @@ def salamander() -> dict:
                 "child": f"{side}_limb",
                 "origin": [-spacing[k] / 2, sign * radius[k], 0.0],
                 "limits": {"roll": _rng(-0.6, 0.6), "yaw": _rng(-1.6, 1.6), "pitch": _rng(-0.6, 0.6)},
-                "max_torque": 1.0,
-                "kp": 3.0,
-                "kd": 0.08,
                 "babble": {
                     "angle": {"roll": _rng(0, 0), "yaw": _rng(-1.57, 1.57), "pitch": _rng(0, 0)},
                     "velocity": {"roll": _rng(0, 0), "yaw": _rng(0, 0), "pitch": _rng(0, 0)},
@@ -103,10 +147,14 @@ def salamander() -> dict:
                 "follow_parent": False,
             }
         )
+    # the legs carry the body; the trunk joints between the legs carry the span between them
+    support = {f"{side}_limb": 0.25 for side in ("fl", "fr", "hl", "hr")}
+    support.update({f"spine_{k}": 0.25 for k in range(1, 7)})
+    tune_pd(links, joints, support=support)
     return {
         "name": "salamander",
         "description": "Iguana-sized salamander (seed §3.1.1.2, Table 6.1): 17 segments, 48 DOF, about 40 cm.",
-        "root_height": 0.032,
+        "root_height": 0.042,
         "links": links,
         "joints": joints,
         "forbidden_ground_links": ["head"],

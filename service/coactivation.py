@@ -1,0 +1,59 @@
+"""Babble-informed coactivations (seed §3.1.2): an SVD of the pose corpus.
+
+With the corpus X (m poses by n DOFs) decomposed as X = U Σ Vᵀ, the rows of ΣVᵀ are
+joint-coordination vectors ranked by singular value; a few of them, C(k), span a
+low-dimensional control space in which target joint angles are u = a·C(k).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class Coactivations:
+    basis: np.ndarray  # (n, n): row i is the i-th coactivation, ΣVᵀ, ranked
+    singular_values: np.ndarray  # (n,) descending
+
+    def matrix(self, k: int) -> np.ndarray:
+        """C(k): the top-k coactivations, (k, n)."""
+        if not 1 <= k <= len(self.singular_values):
+            raise ValueError(f"k must be between 1 and {len(self.singular_values)}, got {k}")
+        return self.basis[:k]
+
+    def targets(self, excitation: np.ndarray) -> np.ndarray:
+        """Target joint angles u = a·C(k) for excitations a of the top-k coactivations."""
+        a = np.atleast_2d(excitation)
+        out = a @ self.matrix(a.shape[-1])
+        return out[0] if np.ndim(excitation) == 1 else out
+
+    def explained(self) -> np.ndarray:
+        """Cumulative share of the corpus' energy captured by the top-k coactivations."""
+        e = self.singular_values**2
+        return np.cumsum(e) / e.sum()
+
+    def save(self, path) -> None:
+        np.savez_compressed(path, basis=self.basis, singular_values=self.singular_values)
+
+    @classmethod
+    def load(cls, path) -> "Coactivations":
+        z = np.load(path)
+        return cls(z["basis"], z["singular_values"])
+
+
+def coactivations(poses: np.ndarray) -> Coactivations:
+    """Ranked coactivations of a (m, n) pose corpus."""
+    poses = np.asarray(poses, dtype=float)
+    if poses.ndim != 2 or len(poses) < 2:
+        raise ValueError(f"need a (poses, DOFs) corpus of at least two poses, got shape {poses.shape}")
+    _, s, vt = np.linalg.svd(poses, full_matrices=False)
+    n = poses.shape[1]
+    if len(s) < n:  # fewer poses than DOFs: pad with null directions
+        s = np.concatenate([s, np.zeros(n - len(s))])
+        _, _, vt = np.linalg.svd(np.vstack([poses, np.zeros((n - len(poses), n))]))
+    # a sign convention makes the basis reproducible across LAPACK builds
+    flip = np.sign(vt[np.arange(n), np.abs(vt).argmax(axis=1)])
+    flip[flip == 0] = 1
+    return Coactivations(basis=s[:, None] * vt * flip[:, None], singular_values=s)

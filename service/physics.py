@@ -1,0 +1,229 @@
+"""A pybullet world holding one character, each joint driven by pybullet's PD motor.
+
+The world runs in DIRECT mode at a fixed time step. Poses are DOF vectors in the
+character's order (see `service.character`): spherical joints take (roll, yaw, pitch)
+and are sent to pybullet as quaternions; torque limits are the joints' `max_torque`.
+
+The PD is pybullet's position motor (`POSITION_CONTROL`), which the constraint solver
+solves implicitly together with the contacts. Its `STABLE_PD_CONTROL` mode was tried
+first: on the salamander's light legs and tail at 240 Hz it rang and spun (29 of 30
+babble episodes blew past 40 rad/s), while the position motor kept 25 of 30 and tracks
+targets to about 0.2 rad.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet
+from pybullet_utils.bullet_client import BulletClient
+
+from service.character import Character, to_urdf
+
+DEFAULT_DT = 1.0 / 240.0
+
+
+def quat_from_euler(roll, pitch, yaw) -> np.ndarray:
+    """(…, 4) quaternions (x, y, z, w) of R = Rz(yaw) Ry(pitch) Rx(roll), pybullet's convention."""
+    cr, sr = np.cos(np.asarray(roll) / 2), np.sin(np.asarray(roll) / 2)
+    cp, sp = np.cos(np.asarray(pitch) / 2), np.sin(np.asarray(pitch) / 2)
+    cy, sy = np.cos(np.asarray(yaw) / 2), np.sin(np.asarray(yaw) / 2)
+    return np.stack(
+        [
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy,
+            cr * cp * cy + sr * sp * sy,
+        ],
+        axis=-1,
+    )
+
+
+def euler_from_quat(q) -> np.ndarray:
+    """(…, 3) roll, pitch, yaw of quaternions (x, y, z, w); inverse of `quat_from_euler`."""
+    q = np.asarray(q, dtype=float)
+    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
+    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return np.stack([roll, pitch, yaw], axis=-1)
+
+
+def rotate(q, v) -> np.ndarray:
+    """Rotate vectors v (…, 3) by quaternions q (…, 4) (x, y, z, w)."""
+    q = np.asarray(q, dtype=float)
+    u, w = q[..., :3], q[..., 3:4]
+    t = 2 * np.cross(u, v)
+    return v + w * t + np.cross(u, t)
+
+
+@dataclass
+class Contacts:
+    links: set[str]
+
+    def touches(self, names) -> bool:
+        return any(n in self.links for n in names)
+
+
+class World:
+    """One character on a ground plane, with state save/restore for cheap episode resets."""
+
+    def __init__(self, character: Character, dt: float = DEFAULT_DT, solver_iterations: int = 50):
+        self.character = character
+        self.dt = dt
+        self.client = BulletClient(connection_mode=pybullet.DIRECT)
+        c = self.client
+        c.setGravity(0, 0, -9.81)
+        c.setPhysicsEngineParameter(fixedTimeStep=dt, numSolverIterations=solver_iterations)
+        plane = c.createCollisionShape(pybullet.GEOM_PLANE)
+        self.plane = c.createMultiBody(0, plane)
+        c.changeDynamics(self.plane, -1, lateralFriction=1.0)
+        fd, path = tempfile.mkstemp(suffix=".urdf", prefix=f"coactive-{character.name}-")
+        try:
+            with os.fdopen(fd, "w") as f:
+                f.write(to_urdf(character))
+            self.body = c.loadURDF(
+                path, [0, 0, character.root_height], flags=pybullet.URDF_MAINTAIN_LINK_ORDER
+            )
+        finally:
+            os.unlink(path)
+        by_joint = {}
+        self.link_index = {character.root: -1}
+        for i in range(c.getNumJoints(self.body)):
+            info = c.getJointInfo(self.body, i)
+            by_joint[info[1].decode()] = i
+            self.link_index[info[12].decode()] = i
+        self.joint_ids = [by_joint[j.name] for j in character.joints]
+        self.link_ids = [self.link_index[l.name] for l in character.links]
+        self._link_name = {v: k for k, v in self.link_index.items()}
+        self._spherical = [j.type == "spherical" for j in character.joints]
+        self._slices = character.dof_slices
+        self.kp = [j.kp for j in character.joints]
+        self.kd = [j.kd for j in character.joints]
+        self.forces = [[j.max_torque] * j.dof_count for j in character.joints]
+        self.lower, self.upper = character.lower, character.upper
+        for jid, sph in zip(self.joint_ids, self._spherical):
+            # pybullet gives every joint a default velocity motor; free them so only our PD acts
+            if sph:
+                c.setJointMotorControlMultiDof(
+                    self.body, jid, pybullet.POSITION_CONTROL, targetPosition=[0, 0, 0, 1],
+                    positionGain=0, velocityGain=0, force=[0, 0, 0],
+                )
+            else:
+                c.setJointMotorControl2(self.body, jid, pybullet.VELOCITY_CONTROL, force=0)
+        self.forbidden = {self.link_index[n] for n in character.forbidden_ground_links}
+        self.time = 0.0
+
+    def close(self) -> None:
+        if self.client is not None:
+            self.client.disconnect()
+            self.client = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def _joint_targets(self, pose: np.ndarray) -> list:
+        pose = np.clip(pose, self.lower, self.upper)
+        out = []
+        for s, sph in zip(self._slices, self._spherical):
+            if sph:
+                roll, yaw, pitch = pose[s]
+                out.append(quat_from_euler(roll, pitch, yaw).tolist())
+            else:
+                out.append([float(pose[s][0])])
+        return out
+
+    def set_pose(self, pose: np.ndarray, velocity: np.ndarray | None = None, root_height: float | None = None) -> None:
+        """Teleport the character to a pose at rest above the origin, lifted clear of the ground."""
+        c = self.client
+        targets = self._joint_targets(np.asarray(pose, dtype=float))
+        vel = np.zeros(self.character.dof_count) if velocity is None else np.asarray(velocity, dtype=float)
+        height = self.character.root_height if root_height is None else root_height
+        c.resetBasePositionAndOrientation(self.body, [0, 0, height], [0, 0, 0, 1])
+        c.resetBaseVelocity(self.body, [0, 0, 0], [0, 0, 0])
+        for jid, t, s, sph in zip(self.joint_ids, targets, self._slices, self._spherical):
+            if sph:
+                roll_v, yaw_v, pitch_v = vel[s]
+                c.resetJointStateMultiDof(self.body, jid, t, targetVelocity=[roll_v, pitch_v, yaw_v])
+            else:
+                c.resetJointState(self.body, jid, t[0], float(vel[s][0]))
+        lowest = min(c.getAABB(self.body, i)[0][2] for i in [-1] + self.joint_ids)
+        if lowest < 0.001:
+            c.resetBasePositionAndOrientation(self.body, [0, 0, height + 0.001 - lowest], [0, 0, 0, 1])
+        self.time = 0.0
+
+    def drive(self, pose: np.ndarray) -> None:
+        """Set the PD targets (a DOF vector, clipped to the joint limits)."""
+        self.client.setJointMotorControlMultiDofArray(
+            self.body, self.joint_ids, pybullet.POSITION_CONTROL,
+            targetPositions=self._joint_targets(pose),
+            positionGains=self.kp, velocityGains=self.kd, forces=self.forces,
+        )
+
+    def step(self, n: int = 1) -> None:
+        for _ in range(n):
+            self.client.stepSimulation()
+        self.time += n * self.dt
+
+    def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """Joint angles and angular velocities as DOF vectors."""
+        states = self.client.getJointStatesMultiDof(self.body, self.joint_ids)
+        angles, vels = [], []
+        for (pos, vel, *_), sph in zip(states, self._spherical):
+            if sph:
+                roll, pitch, yaw = euler_from_quat(pos)
+                angles += [roll, yaw, pitch]
+                vels += [vel[0], vel[2], vel[1]]
+            else:
+                angles.append(pos[0])
+                vels.append(vel[0])
+        return np.array(angles), np.array(vels)
+
+    def link_frames(self) -> tuple[np.ndarray, np.ndarray]:
+        """World positions (L, 3) and quaternions (L, 4) of the link frames, in character link order."""
+        c = self.client
+        base_pos, base_orn = c.getBasePositionAndOrientation(self.body)
+        root = self.character.link(self.character.root)
+        # pybullet reports the base at its centre of mass; the link frame sits `offset` behind it
+        base_pos = np.array(base_pos) - rotate(np.array(base_orn), np.array(root.offset))
+        states = c.getLinkStates(self.body, self.joint_ids, computeForwardKinematics=1)
+        by_id = {jid: (s[4], s[5]) for jid, s in zip(self.joint_ids, states)}
+        by_id[-1] = (base_pos, base_orn)
+        pos = np.array([by_id[i][0] for i in self.link_ids], dtype=float)
+        orn = np.array([by_id[i][1] for i in self.link_ids], dtype=float)
+        return pos, orn
+
+    def link_speeds(self) -> np.ndarray:
+        """Linear speed (L,) of every link's centre of mass."""
+        c = self.client
+        base = np.linalg.norm(c.getBaseVelocity(self.body)[0])
+        states = c.getLinkStates(self.body, self.joint_ids, computeLinkVelocity=1)
+        return np.array([base] + [np.linalg.norm(s[6]) for s in states])
+
+    def root_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        pos, orn = self.client.getBasePositionAndOrientation(self.body)
+        return np.array(pos), np.array(orn)
+
+    def root_up(self) -> float:
+        """World z component of the root's up axis: 1 upright, below 0 upside down."""
+        return float(rotate(self.root_pose()[1], np.array([0.0, 0.0, 1.0]))[2])
+
+    def ground_contacts(self) -> Contacts:
+        pts = self.client.getContactPoints(self.body, self.plane)
+        return Contacts({self._link_name[p[3]] for p in pts})
+
+    def forbidden_contact(self) -> bool:
+        return any(p[3] in self.forbidden for p in self.client.getContactPoints(self.body, self.plane))
+
+    def save(self) -> int:
+        return self.client.saveState()
+
+    def restore(self, state: int) -> None:
+        self.client.restoreState(state)
+        self.time = 0.0
