@@ -230,28 +230,32 @@ def space_usage(features: list[MoveFeatures]) -> np.ndarray:
     return a
 
 
+def body_distance(features: list[MoveFeatures]) -> np.ndarray:
+    """(Q, Q) Jaccard distance between the moves' sets of active DOFs (0 between two still moves)."""
+    dims = {len(f.active_dofs) for f in features}
+    if len(dims) > 1:
+        raise ValueError(f"moves have different DOF counts: {sorted(dims)}")
+    act = np.stack([f.active_dofs for f in features]).astype(float)
+    both = act @ act.T
+    union = act.sum(1)[:, None] + act.sum(1)[None, :] - both
+    return np.where(union > 0, 1.0 - both / np.maximum(union, 1), 0.0)
+
+
 def feature_distances(features: list[MoveFeatures]) -> dict[str, np.ndarray]:
     """(Q, Q) distance between moves on each graph feature."""
-    lengths = {len(f.velocity_profile) for f in features}
-    n = max(lengths)
+    n = max(len(f.velocity_profile) for f in features)
     profiles = np.stack([resample(f.velocity_profile, n) for f in features])
     energy = np.array([f.energy for f in features])
     area = np.array([f.space_area for f in features])
     volume = np.array([f.space_volume for f in features])
     space = np.stack([area / (area.max() or 1.0), volume / (volume.max() or 1.0)], axis=1)
-    dims = {len(f.active_dofs) for f in features}
-    if len(dims) > 1:
-        raise ValueError(f"moves have different DOF counts: {sorted(dims)}")
-    act = np.stack([f.active_dofs for f in features]).astype(float)
-    union = act.sum(1)[:, None] + act.sum(1)[None, :] - act @ act.T
-    jaccard = np.where(union > 0, 1.0 - (act @ act.T) / np.maximum(union, 1), 0.0)
     loco = np.array([LOCOMOTION.index(f.locomotion) for f in features])
     return {
         "profile": scipy.spatial.distance.cdist(profiles, profiles),
         "energy": np.abs(energy[:, None] - energy[None, :]),
         "space": scipy.spatial.distance.cdist(space, space),
         "locomotion": (loco[:, None] != loco[None, :]).astype(float),
-        "body": jaccard,
+        "body": body_distance(features),
     }
 
 

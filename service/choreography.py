@@ -1,0 +1,351 @@
+"""Choreography: one move per eight-count by beam search over the move graph (seed §4.2.3).
+
+Every path through the move graph is a possible dance. Following Algorithm 3 and
+Table 4.1, each path is extended one eight-count at a time by the graph neighbours of
+its last move, and each candidate is scored R = Rv + Rrep + Re:
+
+- profile (Rv): correlation of the move's velocity profile, stretched over the count,
+  with the melody line at the count's eight half-beats;
+- repetition (Rrep): a bonus for the move danced at the same place of the last
+  occurrence of the same section (a repeated chorus repeats its moves);
+- energy (Re): the melody's rise or fall from the previous count, in mean level,
+  asks for a move with more (or less) energy and space than the previous move, or
+  for a move alike in energy and active body parts when it stays level; the first
+  count asks for energy near the melody's level.
+
+The B best partial dances survive each count. The animator may lock counts to moves;
+locked counts keep their move, and the search steers towards them through the graph.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from service.move_graph import MoveFeatures, MoveGraph, body_distance, space_usage
+
+TERMS = ("profile", "repetition", "energy")
+
+
+@dataclass
+class CountChoice:
+    """The move of one eight-count and why: score is the sum of the weighted terms."""
+
+    move: int
+    score: float
+    terms: dict[str, float]
+
+    def to_dict(self) -> dict:
+        return {"move": self.move, "score": self.score, "terms": dict(self.terms)}
+
+
+@dataclass
+class Choreography:
+    moves: list[int]  # one per eight-count
+    choices: list[CountChoice]
+    total_score: float
+
+    def to_dict(self) -> dict:
+        return {
+            "moves": list(self.moves),
+            "choices": [c.to_dict() for c in self.choices],
+            "total_score": self.total_score,
+        }
+
+
+@dataclass
+class _Tables:
+    """Everything the scores need, precomputed once per song and vocabulary."""
+
+    profile: np.ndarray  # (P, Q) correlation of each move's profile with each count's melody
+    level: np.ndarray  # (P,) mean melody of each count
+    trend: np.ndarray  # (P,) +1 rising, 0 level, -1 falling from the previous count
+    echo: np.ndarray  # (P,) the earlier count each count repeats, -1 for none
+    energy: np.ndarray  # (Q,) energy over the vocabulary's largest
+    space: np.ndarray  # (Q,) space usage in [0, 1]
+    body: np.ndarray  # (Q, Q) Jaccard distance of active DOFs
+    adjacency: np.ndarray  # (Q, Q) bool, symmetric, self loops
+    weights: np.ndarray  # (3,) profile, repetition, energy
+    energy_scale: float
+
+
+def echo_counts(count_segment: np.ndarray) -> np.ndarray:
+    """(P,) for each count, the count at the same place in the last occurrence of its section.
+
+    An occurrence is a run of counts with one label; place o of a run repeats place
+    o (modulo its length) of the previous run with that label. -1 where the section is new.
+    """
+    seg = np.asarray(count_segment)
+    echo = np.full(len(seg), -1, dtype=int)
+    last_run: dict[int, tuple[int, int]] = {}
+    start = 0
+    for end in range(1, len(seg) + 1):
+        if end == len(seg) or seg[end] != seg[start]:
+            label = int(seg[start])
+            if label in last_run:
+                s, n = last_run[label]
+                echo[start:end] = s + np.arange(end - start) % n
+            last_run[label] = (start, end - start)
+            start = end
+    return echo
+
+
+def count_profiles(features: list[MoveFeatures], half_beats: int) -> np.ndarray:
+    """(Q, K) each move's velocity profile stretched over a count and averaged into K half-beats."""
+    out = np.empty((len(features), half_beats))
+    by_length: dict[int, list[int]] = {}
+    for i, f in enumerate(features):
+        by_length.setdefault(len(f.velocity_profile), []).append(i)
+    for length, rows in by_length.items():
+        per_bin = max(1, -(-length // half_beats))
+        fine = np.linspace(0, 1, half_beats * per_bin)
+        interp = np.stack([np.interp(fine, np.linspace(0, 1, length), e) for e in np.eye(length)], axis=1)
+        profiles = np.stack([features[i].velocity_profile for i in rows])
+        out[rows] = (profiles @ interp.T).reshape(len(rows), half_beats, per_bin).mean(axis=2)
+    return out
+
+
+def _standardise(x: np.ndarray) -> np.ndarray:
+    centred = x - x.mean(axis=1, keepdims=True)
+    std = centred.std(axis=1, keepdims=True)
+    return np.divide(centred, std, out=np.zeros_like(centred), where=std > 1e-12)
+
+
+def _validate(count_melody, count_segment, features, graph: MoveGraph | None) -> tuple[np.ndarray, np.ndarray]:
+    melody = np.asarray(count_melody, dtype=float)
+    if melody.ndim != 2 or melody.shape[0] == 0 or melody.shape[1] < 2:
+        raise ValueError(f"count_melody must be (P, 8) with at least one count, got shape {melody.shape}")
+    if not np.isfinite(melody).all():
+        raise ValueError("count_melody holds non-finite values")
+    segment = np.asarray(count_segment)
+    if segment.shape != (melody.shape[0],):
+        raise ValueError(f"count_segment must be ({melody.shape[0]},), one label per count, got shape {segment.shape}")
+    if segment.dtype.kind not in "iu":
+        if segment.dtype.kind != "f" or not np.all(np.isfinite(segment)) or np.any(segment != np.round(segment)):
+            raise ValueError("count_segment must hold integer section labels")
+        segment = segment.astype(int)
+    if len(features) == 0:
+        raise ValueError("the move vocabulary is empty")
+    for i, f in enumerate(features):
+        if len(f.velocity_profile) == 0 or not np.isfinite([*f.velocity_profile, f.energy, f.space_area, f.space_volume]).all():
+            raise ValueError(f"move {i} has empty or non-finite features")
+    if graph is not None and (graph.n != len(features) or len(graph.neighbours) != len(features)):
+        raise ValueError(f"the graph has {graph.n} moves but the vocabulary has {len(features)}")
+    return melody, segment
+
+
+def _tables(melody, segment, features, graph, weights, similar_tol, energy_scale) -> _Tables:
+    q = len(features)
+    prof = _standardise(count_profiles(features, melody.shape[1]))
+    mel = _standardise(melody)
+    level = melody.mean(axis=1)
+    change = np.diff(level, prepend=level[0])
+    trend = np.where(change > similar_tol, 1, np.where(change < -similar_tol, -1, 0))
+    energy = np.array([f.energy for f in features])
+    energy = energy / energy.max() if energy.max() > 0 else np.zeros(q)
+    adj = np.eye(q, dtype=bool)
+    for i, nb in enumerate(graph.neighbours if graph is not None else []):
+        nb = np.asarray(nb, dtype=int)
+        if nb.size and (nb.min() < 0 or nb.max() >= q):
+            raise ValueError(f"the graph's move {i} has a neighbour outside the vocabulary")
+        adj[i, nb] = True
+    w = {"profile": 1.0, "repetition": 1.0, "energy": 1.0, **(weights or {})}
+    if set(w) != set(TERMS):
+        raise ValueError(f"weights are keyed by {TERMS}, got {sorted(w)}")
+    return _Tables(
+        profile=mel @ prof.T / melody.shape[1],
+        level=level,
+        trend=trend,
+        echo=echo_counts(segment),
+        energy=energy,
+        space=space_usage(features),
+        body=body_distance(features),
+        adjacency=adj | adj.T,
+        weights=np.array([w[t] for t in TERMS], dtype=float),
+        energy_scale=energy_scale,
+    )
+
+
+def _terms(t: _Tables, count, prev, echo_move, cand) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Weighted profile, repetition and energy terms of moving to `cand` at `count`.
+
+    The arguments are integers or integer arrays that broadcast together: prev is the
+    move danced at the count before (-1 at the first count), echo_move the move danced at
+    the count this one echoes (-1 for none).
+    """
+    count, prev, echo_move, cand = (np.asarray(x) for x in (count, prev, echo_move, cand))
+    before = np.maximum(prev, 0)
+    energy_to = t.energy[cand]
+    d_energy = energy_to - t.energy[before]
+    rise = 0.5 * (d_energy + t.space[cand] - t.space[before])
+    trend = t.trend[count]
+    energy = np.where(
+        prev < 0,
+        1.0 - 2.0 * np.abs(energy_to - t.level[count]),
+        np.where(trend == 0, 1.0 - np.abs(d_energy) - t.body[before, cand], np.tanh(trend * rise / t.energy_scale)),
+    )
+    repetition = (echo_move >= 0) & (cand == echo_move)
+    w = t.weights
+    return w[0] * t.profile[count, cand], w[1] * repetition, w[2] * energy
+
+
+def _stacked(terms) -> np.ndarray:
+    return np.stack(np.broadcast_arrays(*terms))
+
+
+def _lock_plan(t: _Tables, locks: dict[int, int], p: int) -> tuple[np.ndarray, np.ndarray]:
+    """Moves each count may take so every later lock stays reachable through the graph, and the
+    counts whose transition may leave the graph because two locks cannot be joined in time."""
+    q = len(t.energy)
+    reach = np.ones((p, q), dtype=bool)
+    jump = np.zeros(p, dtype=bool)
+    if not locks:
+        return reach, jump
+    first = min(locks)
+    for count in range(max(locks), -1, -1):
+        pre = reach[count] if count == p - 1 else t.adjacency @ reach[count + 1]
+        if count in locks:
+            reach[count] = False
+            reach[count, locks[count]] = True
+            if not pre[locks[count]]:
+                jump[count + 1] = True
+        else:
+            reach[count] = pre
+            if count < first and pre.all():
+                break
+    return reach, jump
+
+
+def _check_locks(locked, p: int, q: int) -> dict[int, int]:
+    out = {}
+    for count, move in (locked or {}).items():
+        if isinstance(count, bool) or not isinstance(count, (int, np.integer)):
+            raise ValueError(f"locked count {count!r} is not an integer")
+        if isinstance(move, bool) or not isinstance(move, (int, np.integer)):
+            raise ValueError(f"locked move {move!r} at count {count} is not an integer")
+        if not 0 <= count < p:
+            raise ValueError(f"locked count {count} is out of range: the song has {p} eight-counts")
+        if not 0 <= move < q:
+            raise ValueError(f"locked move {move} at count {count} is out of range: the vocabulary has {q} moves")
+        out[int(count)] = int(move)
+    return out
+
+
+def choreograph(count_melody, count_segment, features: list[MoveFeatures], graph: MoveGraph,
+                beam_width: int = 8, locked: dict[int, int] | None = None, seed: int = 0,
+                weights: dict[str, float] | None = None, similar_tol: float = 0.05,
+                energy_scale: float = 0.25) -> Choreography:
+    """Pick one move per eight-count by beam search (seed Algorithm 3), keeping locked counts.
+
+    count_melody (P, K) is the melody line at each count's K half-beats, count_segment (P,)
+    its section label. `locked` maps count -> move. The seed only orders moves whose scores
+    tie, so the result is deterministic for the same inputs and seed. A count's melody is
+    "level" when its mean moves less than `similar_tol` from the previous count's;
+    `energy_scale` is the rise in (energy + space) / 2, as fractions of the vocabulary's
+    largest, that earns most of the energy term.
+    """
+    melody, segment = _validate(count_melody, count_segment, features, graph)
+    if isinstance(beam_width, bool) or not isinstance(beam_width, (int, np.integer)) or beam_width < 1:
+        raise ValueError(f"beam_width must be a positive integer, got {beam_width!r}")
+    p, q = melody.shape[0], len(features)
+    locks = _check_locks(locked, p, q)
+    t = _tables(melody, segment, features, graph, weights, similar_tol, energy_scale)
+    reach, jump = _lock_plan(t, locks, p)
+    rank = np.empty(q, dtype=int)
+    rank[np.random.default_rng(seed).permutation(q)] = np.arange(q)
+    cand = np.arange(q)[None, :]
+
+    paths = np.zeros((1, p), dtype=int)
+    total = np.zeros(1)
+    for count in range(p):
+        none = np.full((len(total), 1), -1)
+        prev = paths[:, count - 1 : count] if count > 0 else none
+        echo = paths[:, t.echo[count], None] if t.echo[count] >= 0 else none
+        scores = total[:, None] + sum(_terms(t, count, prev, echo, cand))
+        allowed = reach[count] if count == 0 or jump[count] else t.adjacency[prev[:, 0]] & reach[count]
+        scores = np.where(allowed, scores, -np.inf).ravel()
+        n_keep = min(beam_width, int(np.isfinite(scores).sum()))
+        cut = np.partition(scores, scores.size - n_keep)[scores.size - n_keep]
+        pool = np.flatnonzero(scores >= cut)
+        keep = pool[np.lexsort((rank[pool % q], pool // q, -scores[pool]))][:n_keep]
+        paths = paths[keep // q]
+        paths[:, count] = keep % q
+        total = scores[keep]
+    return _score(t, paths[0])
+
+
+def score_choreography(moves, count_melody, count_segment, features: list[MoveFeatures],
+                       weights: dict[str, float] | None = None, similar_tol: float = 0.05,
+                       energy_scale: float = 0.25) -> Choreography:
+    """Score a given dance (one move per count), e.g. after the animator edited it by hand.
+
+    The graph plays no part in the score; it only limits which dances the search tries.
+    """
+    melody, segment = _validate(count_melody, count_segment, features, None)
+    return _score(_tables(melody, segment, features, None, weights, similar_tol, energy_scale), moves)
+
+
+def _score(t: _Tables, moves) -> Choreography:
+    moves = np.asarray(moves)
+    if moves.shape != t.level.shape:
+        raise ValueError(f"{moves.size} moves for {len(t.level)} eight-counts")
+    if moves.dtype.kind not in "iu" or moves.min() < 0 or moves.max() >= len(t.energy):
+        raise ValueError(f"a move is outside the vocabulary of {len(t.energy)} moves")
+    prev = np.concatenate([[-1], moves[:-1]])
+    echo = np.where(t.echo >= 0, moves[np.maximum(t.echo, 0)], -1)
+    terms = _stacked(_terms(t, np.arange(len(moves)), prev, echo, moves))
+    choices = [CountChoice(int(m), float(s), {k: float(v) for k, v in zip(TERMS, col)})
+               for m, s, col in zip(moves, terms.sum(axis=0), terms.T)]
+    return Choreography([c.move for c in choices], choices, float(terms.sum()))
+
+
+def alternatives(count_index: int, choreography: Choreography, count_melody, count_segment,
+                 features: list[MoveFeatures], graph: MoveGraph, top: int = 5,
+                 weights: dict[str, float] | None = None, similar_tol: float = 0.05,
+                 energy_scale: float = 0.25, include_current: bool = False) -> list[CountChoice]:
+    """Ranked moves that could replace the one at count_index, keeping the rest of the dance.
+
+    Candidates neighbour both the previous and the next move in the graph (falling back to
+    the previous move's neighbours, then to the whole vocabulary, where none do). An
+    alternative's score is the part of the dance's total that depends on this count: its
+    own terms, the next count's energy term (which compares with it) and the repetition
+    bonus of later counts that echo it. So swapping in an alternative changes the total
+    by the difference of their scores, and the terms sum to the score.
+    """
+    melody, segment = _validate(count_melody, count_segment, features, graph)
+    p, q = melody.shape[0], len(features)
+    moves = [int(m) for m in choreography.moves]
+    if len(moves) != p:
+        raise ValueError(f"the choreography has {len(moves)} counts but the melody has {p}")
+    if isinstance(count_index, bool) or not isinstance(count_index, (int, np.integer)) or not 0 <= count_index < p:
+        raise ValueError(f"count_index {count_index!r} is out of range: the song has {p} eight-counts")
+    if top < 1:
+        raise ValueError(f"top must be at least 1, got {top}")
+    t = _tables(melody, segment, features, graph, weights, similar_tol, energy_scale)
+    l = int(count_index)
+    near_prev = t.adjacency[moves[l - 1]] if l > 0 else np.ones(q, dtype=bool)
+    near_next = t.adjacency[moves[l + 1]] if l < p - 1 else np.ones(q, dtype=bool)
+    pool = np.ones(q, dtype=bool) if include_current else np.arange(q) != moves[l]
+    for mask in (near_prev & near_next, near_prev, np.ones(q, dtype=bool)):
+        cand = np.flatnonzero(mask & pool)
+        if cand.size:
+            break
+    if cand.size == 0:
+        return []
+    prev = moves[l - 1] if l > 0 else -1
+    echo = moves[t.echo[l]] if t.echo[l] >= 0 else -1
+    own = _stacked(_terms(t, l, prev, echo, cand))
+    if l + 1 < p:
+        own[2] += _terms(t, l + 1, cand, -1, moves[l + 1])[2]
+    echoes = np.array([moves[k] for k in np.flatnonzero(t.echo == l)], dtype=int)
+    own[1] += t.weights[1] * (cand[:, None] == echoes[None, :]).sum(axis=1)
+    score = own.sum(axis=0)
+    order = np.lexsort((cand, -score))[:top]
+    return [CountChoice(int(cand[i]), float(score[i]), {k: float(own[j, i]) for j, k in enumerate(TERMS)})
+            for i in order]
+
+
+def choreograph_song(music, features: list[MoveFeatures], graph: MoveGraph, **kwargs) -> Choreography:
+    """`choreograph` for an object with `count_melody()` and `count_segment()` (a MusicAnalysis)."""
+    return choreograph(music.count_melody(), music.count_segment(), features, graph, **kwargs)
