@@ -19,6 +19,7 @@ Usd-level `Attribute.Set` per sample is about five times slower.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -71,8 +72,10 @@ def write_clip(
 ) -> Path:
     """Write `clip` of `character` to a .usda/.usdc/.usd file; returns the absolute path written.
 
-    Everything is checked before the disk is touched; a failure while writing removes
-    the temporary file and leaves any existing file at `path` as it was.
+    Everything is checked before the disk is touched: a bad clip, character, audio or
+    layer_data raises ExportError, a bad destination an OSError. A failure while writing
+    removes the temporary file and leaves any existing file at `path` as it was.
+    `audio_path` must exist; `name` (default: the character's) names the root prim.
     """
     path = Path(path).absolute()
     _check_destination(path)
@@ -99,15 +102,18 @@ def write_clip(
 
 
 def _check_destination(path: Path) -> None:
+    """Refuse early what USD would do wrongly: Sdf's Export creates missing folders."""
     if path.suffix.lower() not in FORMATS:
         raise ExportError(f"{path}: USD file name must end in one of {FORMATS}")
-    if path.is_dir():
-        raise ExportError(f"{path} is a folder")
     folder = path.parent
+    if path.is_dir():
+        raise IsADirectoryError(f"cannot write {path}: it is a folder")
+    if not folder.exists():
+        raise FileNotFoundError(f"cannot write {path}: folder {folder} does not exist")
     if not folder.is_dir():
-        raise ExportError(f"cannot write {path}: folder {folder} does not exist")
+        raise NotADirectoryError(f"cannot write {path}: {folder} is not a folder")
     if not os.access(folder, os.W_OK | os.X_OK):
-        raise ExportError(f"cannot write {path}: folder {folder} is not writable")
+        raise PermissionError(f"cannot write {path}: folder {folder} is not writable")
 
 
 def _clip_arrays(character: Character, clip: Clip) -> tuple[np.ndarray, np.ndarray]:
@@ -138,8 +144,8 @@ def _clip_arrays(character: Character, clip: Clip) -> tuple[np.ndarray, np.ndarr
     if (norm < 1e-6).any():
         raise ExportError("clip orientations contain a zero quaternion")
     rot = rot / norm
-    # q and -q are the same rotation; keeping consecutive samples in one hemisphere makes
-    # interpolation between frames, in USD and in DCC curve editors, take the short way round.
+    # q and -q are the same rotation. USD's slerp copes with either, but tools that convert
+    # or filter quaternion curves component-wise need consecutive samples in one hemisphere.
     flip = np.where(np.sum(rot[1:] * rot[:-1], axis=2) < 0, -1.0, 1.0)
     rot[1:] *= np.cumprod(flip, axis=0)[..., None]
     order = [names.index(e) for e in expected]
@@ -249,7 +255,8 @@ def _export(layer: Sdf.Layer, target: Path) -> None:
         try:
             ok = layer.Export(str(target))
         except Tf.ErrorException as e:
-            raise OSError(f"USD could not write {target}: {str(e).strip()}") from None
+            reasons = "; ".join(getattr(a, "commentary", str(a)) for a in e.args)
+            raise OSError(f"USD could not write {target}: {reasons}") from None
         finally:
             trap.EraseMatching(lambda d: isinstance(d, Tf.Warning) and "Upgrading crate file" in d.commentary)
     if not ok:
@@ -268,7 +275,8 @@ def _publish(layer: Sdf.Layer, path: Path) -> None:
             os.close(fd)
         os.replace(tmp, path)
     except BaseException:
-        tmp.unlink(missing_ok=True)
+        with contextlib.suppress(OSError):  # keep the original error, not a failed clean-up
+            tmp.unlink()
         raise
 
 
