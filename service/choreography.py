@@ -56,18 +56,22 @@ class Choreography:
 
 @dataclass
 class _Tables:
-    """Everything the scores need, precomputed once per song and vocabulary."""
+    """Everything the scores need, precomputed once per song and vocabulary (weights applied)."""
 
     profile: np.ndarray  # (P, Q) correlation of each move's profile with each count's melody
-    level: np.ndarray  # (P,) mean melody of each count
-    trend: np.ndarray  # (P,) +1 rising, 0 level, -1 falling from the previous count
+    trend: np.ndarray  # (P,) -1 falling, 0 level, +1 rising from the previous count
     echo: np.ndarray  # (P,) the earlier count each count repeats, -1 for none
-    energy: np.ndarray  # (Q,) energy over the vocabulary's largest
-    space: np.ndarray  # (Q,) space usage in [0, 1]
-    body: np.ndarray  # (Q, Q) Jaccard distance of active DOFs
-    adjacency: np.ndarray  # (Q, Q) bool, symmetric, self loops
-    weights: np.ndarray  # (3,) profile, repetition, energy
-    energy_scale: float
+    opening: np.ndarray  # (Q,) energy term of each move at the first count
+    transition: np.ndarray  # (3, Q, Q) energy term of prev -> move, by trend + 1
+    repetition: float  # the repetition bonus
+
+    @property
+    def counts(self) -> int:
+        return self.profile.shape[0]
+
+    @property
+    def moves(self) -> int:
+        return self.profile.shape[1]
 
 
 def echo_counts(count_segment: np.ndarray) -> np.ndarray:
@@ -127,43 +131,46 @@ def _validate(count_melody, count_segment, features, graph: MoveGraph | None) ->
         segment = segment.astype(int)
     if len(features) == 0:
         raise ValueError("the move vocabulary is empty")
-    for i, f in enumerate(features):
-        if len(f.velocity_profile) == 0 or not np.isfinite([*f.velocity_profile, f.energy, f.space_area, f.space_volume]).all():
-            raise ValueError(f"move {i} has empty or non-finite features")
+    scalars = np.array([(f.energy, f.space_area, f.space_volume, f.velocity_profile.sum()) for f in features])
+    sizes = np.array([f.velocity_profile.size for f in features])
+    bad = ~np.isfinite(scalars).all(axis=1) | (sizes == 0)
+    if bad.any():
+        raise ValueError(f"move {np.flatnonzero(bad)[0]} has empty or non-finite features")
     if graph is not None and (graph.n != len(features) or len(graph.neighbours) != len(features)):
         raise ValueError(f"the graph has {graph.n} moves but the vocabulary has {len(features)}")
     return melody, segment
 
 
-def _tables(melody, segment, features, graph, weights, similar_tol, energy_scale) -> _Tables:
-    q = len(features)
-    prof = _standardise(count_profiles(features, melody.shape[1]))
-    mel = _standardise(melody)
-    level = melody.mean(axis=1)
-    change = np.diff(level, prepend=level[0])
-    trend = np.where(change > similar_tol, 1, np.where(change < -similar_tol, -1, 0))
-    energy = np.array([f.energy for f in features])
-    energy = energy / energy.max() if energy.max() > 0 else np.zeros(q)
+def _adjacency(graph: MoveGraph | None, q: int) -> np.ndarray:
     adj = np.eye(q, dtype=bool)
-    for i, nb in enumerate(graph.neighbours if graph is not None else []):
-        nb = np.asarray(nb, dtype=int)
-        if nb.size and (nb.min() < 0 or nb.max() >= q):
-            raise ValueError(f"the graph's move {i} has a neighbour outside the vocabulary")
-        adj[i, nb] = True
+    if graph is not None:
+        rows = np.repeat(np.arange(q), [len(nb) for nb in graph.neighbours])
+        cols = np.concatenate([np.asarray(nb, dtype=int).ravel() for nb in graph.neighbours])
+        if cols.size and (cols.min() < 0 or cols.max() >= q):
+            raise ValueError(f"the graph has a neighbour outside the vocabulary of {q} moves")
+        adj[rows, cols] = True
+    return adj | adj.T
+
+
+def _tables(melody, segment, features, weights, similar_tol, energy_scale) -> _Tables:
     w = {"profile": 1.0, "repetition": 1.0, "energy": 1.0, **(weights or {})}
     if set(w) != set(TERMS):
         raise ValueError(f"weights are keyed by {TERMS}, got {sorted(w)}")
+    level = melody.mean(axis=1)
+    change = np.diff(level, prepend=level[0])
+    energy = np.array([f.energy for f in features])
+    energy = energy / energy.max() if energy.max() > 0 else np.zeros(len(features))
+    space = space_usage(features)
+    d_energy = energy[None, :] - energy[:, None]
+    rise = np.tanh(0.5 * (d_energy + space[None, :] - space[:, None]) / energy_scale)
+    alike = 1.0 - np.abs(d_energy) - body_distance(features)
     return _Tables(
-        profile=mel @ prof.T / melody.shape[1],
-        level=level,
-        trend=trend,
+        profile=w["profile"] * _standardise(melody) @ _standardise(count_profiles(features, melody.shape[1])).T / melody.shape[1],
+        trend=np.where(change > similar_tol, 1, np.where(change < -similar_tol, -1, 0)),
         echo=echo_counts(segment),
-        energy=energy,
-        space=space_usage(features),
-        body=body_distance(features),
-        adjacency=adj | adj.T,
-        weights=np.array([w[t] for t in TERMS], dtype=float),
-        energy_scale=energy_scale,
+        opening=w["energy"] * (1.0 - 2.0 * np.abs(energy - level[0])),
+        transition=w["energy"] * np.stack([-rise, alike, rise]),
+        repetition=w["repetition"],
     )
 
 
@@ -175,36 +182,26 @@ def _terms(t: _Tables, count, prev, echo_move, cand) -> tuple[np.ndarray, np.nda
     the count this one echoes (-1 for none).
     """
     count, prev, echo_move, cand = (np.asarray(x) for x in (count, prev, echo_move, cand))
-    before = np.maximum(prev, 0)
-    energy_to = t.energy[cand]
-    d_energy = energy_to - t.energy[before]
-    rise = 0.5 * (d_energy + t.space[cand] - t.space[before])
-    trend = t.trend[count]
-    energy = np.where(
-        prev < 0,
-        1.0 - 2.0 * np.abs(energy_to - t.level[count]),
-        np.where(trend == 0, 1.0 - np.abs(d_energy) - t.body[before, cand], np.tanh(trend * rise / t.energy_scale)),
-    )
-    repetition = (echo_move >= 0) & (cand == echo_move)
-    w = t.weights
-    return w[0] * t.profile[count, cand], w[1] * repetition, w[2] * energy
+    energy = np.where(prev < 0, t.opening[cand], t.transition[t.trend[count] + 1, np.maximum(prev, 0), cand])
+    repetition = t.repetition * ((echo_move >= 0) & (cand == echo_move))
+    return t.profile[count, cand], repetition, energy
 
 
 def _stacked(terms) -> np.ndarray:
     return np.stack(np.broadcast_arrays(*terms))
 
 
-def _lock_plan(t: _Tables, locks: dict[int, int], p: int) -> tuple[np.ndarray, np.ndarray]:
+def _lock_plan(adjacency: np.ndarray, locks: dict[int, int], p: int) -> tuple[np.ndarray, np.ndarray]:
     """Moves each count may take so every later lock stays reachable through the graph, and the
     counts whose transition may leave the graph because two locks cannot be joined in time."""
-    q = len(t.energy)
+    q = len(adjacency)
     reach = np.ones((p, q), dtype=bool)
     jump = np.zeros(p, dtype=bool)
     if not locks:
         return reach, jump
     first = min(locks)
     for count in range(max(locks), -1, -1):
-        pre = reach[count] if count == p - 1 else t.adjacency @ reach[count + 1]
+        pre = reach[count] if count == p - 1 else adjacency @ reach[count + 1]
         if count in locks:
             reach[count] = False
             reach[count, locks[count]] = True
@@ -250,8 +247,9 @@ def choreograph(count_melody, count_segment, features: list[MoveFeatures], graph
         raise ValueError(f"beam_width must be a positive integer, got {beam_width!r}")
     p, q = melody.shape[0], len(features)
     locks = _check_locks(locked, p, q)
-    t = _tables(melody, segment, features, graph, weights, similar_tol, energy_scale)
-    reach, jump = _lock_plan(t, locks, p)
+    t = _tables(melody, segment, features, weights, similar_tol, energy_scale)
+    adjacency = _adjacency(graph, q)
+    reach, jump = _lock_plan(adjacency, locks, p)
     rank = np.empty(q, dtype=int)
     rank[np.random.default_rng(seed).permutation(q)] = np.arange(q)
     cand = np.arange(q)[None, :]
@@ -263,7 +261,7 @@ def choreograph(count_melody, count_segment, features: list[MoveFeatures], graph
         prev = paths[:, count - 1 : count] if count > 0 else none
         echo = paths[:, t.echo[count], None] if t.echo[count] >= 0 else none
         scores = total[:, None] + sum(_terms(t, count, prev, echo, cand))
-        allowed = reach[count] if count == 0 or jump[count] else t.adjacency[prev[:, 0]] & reach[count]
+        allowed = reach[count] if count == 0 or jump[count] else adjacency[prev[:, 0]] & reach[count]
         scores = np.where(allowed, scores, -np.inf).ravel()
         n_keep = min(beam_width, int(np.isfinite(scores).sum()))
         cut = np.partition(scores, scores.size - n_keep)[scores.size - n_keep]
@@ -283,15 +281,15 @@ def score_choreography(moves, count_melody, count_segment, features: list[MoveFe
     The graph plays no part in the score; it only limits which dances the search tries.
     """
     melody, segment = _validate(count_melody, count_segment, features, None)
-    return _score(_tables(melody, segment, features, None, weights, similar_tol, energy_scale), moves)
+    return _score(_tables(melody, segment, features, weights, similar_tol, energy_scale), moves)
 
 
 def _score(t: _Tables, moves) -> Choreography:
     moves = np.asarray(moves)
-    if moves.shape != t.level.shape:
-        raise ValueError(f"{moves.size} moves for {len(t.level)} eight-counts")
-    if moves.dtype.kind not in "iu" or moves.min() < 0 or moves.max() >= len(t.energy):
-        raise ValueError(f"a move is outside the vocabulary of {len(t.energy)} moves")
+    if moves.shape != (t.counts,):
+        raise ValueError(f"{moves.size} moves for {t.counts} eight-counts")
+    if moves.dtype.kind not in "iu" or moves.min() < 0 or moves.max() >= t.moves:
+        raise ValueError(f"a move is outside the vocabulary of {t.moves} moves")
     prev = np.concatenate([[-1], moves[:-1]])
     echo = np.where(t.echo >= 0, moves[np.maximum(t.echo, 0)], -1)
     terms = _stacked(_terms(t, np.arange(len(moves)), prev, echo, moves))
@@ -322,10 +320,11 @@ def alternatives(count_index: int, choreography: Choreography, count_melody, cou
         raise ValueError(f"count_index {count_index!r} is out of range: the song has {p} eight-counts")
     if top < 1:
         raise ValueError(f"top must be at least 1, got {top}")
-    t = _tables(melody, segment, features, graph, weights, similar_tol, energy_scale)
+    t = _tables(melody, segment, features, weights, similar_tol, energy_scale)
+    adjacency = _adjacency(graph, q)
     l = int(count_index)
-    near_prev = t.adjacency[moves[l - 1]] if l > 0 else np.ones(q, dtype=bool)
-    near_next = t.adjacency[moves[l + 1]] if l < p - 1 else np.ones(q, dtype=bool)
+    near_prev = adjacency[moves[l - 1]] if l > 0 else np.ones(q, dtype=bool)
+    near_next = adjacency[moves[l + 1]] if l < p - 1 else np.ones(q, dtype=bool)
     pool = np.ones(q, dtype=bool) if include_current else np.arange(q) != moves[l]
     for mask in (near_prev & near_next, near_prev, np.ones(q, dtype=bool)):
         cand = np.flatnonzero(mask & pool)
@@ -339,7 +338,7 @@ def alternatives(count_index: int, choreography: Choreography, count_melody, cou
     if l + 1 < p:
         own[2] += _terms(t, l + 1, cand, -1, moves[l + 1])[2]
     echoes = np.array([moves[k] for k in np.flatnonzero(t.echo == l)], dtype=int)
-    own[1] += t.weights[1] * (cand[:, None] == echoes[None, :]).sum(axis=1)
+    own[1] += t.repetition * (cand[:, None] == echoes[None, :]).sum(axis=1)
     score = own.sum(axis=0)
     order = np.lexsort((cand, -score))[:top]
     return [CountChoice(int(cand[i]), float(score[i]), {k: float(own[j, i]) for j, k in enumerate(TERMS)})
