@@ -58,14 +58,6 @@ class MoveFeatures:
                                         "locomotion", "active_dofs")})
 
 
-def active_dofs(move: np.ndarray) -> np.ndarray:
-    """(d,) bool: the DOFs a (d, 2) move of (amplitude, frequency) sinusoids actually moves."""
-    move = np.asarray(move, dtype=float)
-    if move.ndim != 2 or move.shape[1] != 2:
-        raise ValueError(f"a move is a (d, 2) array of (amplitude, frequency), got shape {move.shape}")
-    return (move[:, 0] != 0) & (move[:, 1] != 0)
-
-
 def velocity_profile(joint_velocities: np.ndarray, joints: list[slice] | None = None) -> np.ndarray:
     """(T,) mean over joints of each joint's angular speed (L2 norm over its DOFs).
 
@@ -147,7 +139,7 @@ def move_features(joint_velocities, link_positions, root_positions, forward, dt,
 
     joint_velocities (T, d) rad/s, link_positions (T, L, 3) m in the world, root_positions
     (T, 3), forward the character's heading at the start, dt the sample period (s),
-    active_dofs (d,) bool. Energy is the area under the velocity profile at the recorded
+    active_dofs (d,) bool (`service.moves.active_dofs` of the move). Energy is the area under the velocity profile at the recorded
     rate (each sample stands for dt); the stored profile is resampled to `samples` points
     so that moves of any duration compare. `still_threshold` is in body lengths (see
     `locomotion`); `joints` groups DOFs into joints (see `velocity_profile`).

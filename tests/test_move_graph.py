@@ -8,7 +8,6 @@ import pytest
 from service.move_graph import (
     MoveFeatures,
     MoveGraph,
-    active_dofs,
     build_move_graph,
     hull_area_volume,
     locomotion,
@@ -107,13 +106,6 @@ def test_move_features_locomotion_from_root_track():
     f = move_features(v, links + root[:, None], root, np.array([1.0, 0, 0]), 0.01, np.ones(6, bool))
     assert f.locomotion == "forward"
     assert f.space_volume > 0 and f.space_area > 0
-
-
-def test_active_dofs_of_a_move():
-    move = np.array([[0.5, 1.0], [0.5, 0.0], [0.0, 2.0], [-0.3, 1.0]])
-    np.testing.assert_array_equal(active_dofs(move), [True, False, False, True])
-    with pytest.raises(ValueError, match=r"\(d, 2\)"):
-        active_dofs(np.zeros(4))
 
 
 def test_bad_performances_are_rejected():
