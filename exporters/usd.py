@@ -22,6 +22,7 @@ from __future__ import annotations
 import contextlib
 import json
 import math
+import numbers
 import os
 import uuid
 from dataclasses import dataclass
@@ -39,7 +40,7 @@ AUDIO_NAME = "song"
 
 
 class ExportError(ValueError):
-    """A clip, character or destination that cannot be written; the message says which."""
+    """A clip, character, audio file or layer_data that cannot be written; the message says which."""
 
 
 @dataclass
@@ -51,14 +52,6 @@ class Clip:
     positions: np.ndarray  # (F, L, 3) metres, z up
     orientations: np.ndarray  # (F, L, 4) quaternions (x, y, z, w)
     start_time: float = 0.0  # seconds of song at frame 0
-
-    @property
-    def frame_count(self) -> int:
-        return int(np.shape(self.positions)[0])
-
-    @property
-    def duration(self) -> float:
-        return self.frame_count / self.fps
 
 
 def write_clip(
@@ -85,7 +78,7 @@ def write_clip(
         audio = Path(audio_path).absolute()
         if not audio.is_file():
             raise ExportError(f"audio file {audio} does not exist")
-    custom = encode_layer_data(layer_data or {})
+    custom = encode_layer_data({} if layer_data is None else layer_data)
     custom[RESERVED_KEY].update(
         character=character.name,
         characterHash=character.source_hash,
@@ -118,9 +111,10 @@ def _check_destination(path: Path) -> None:
 
 def _clip_arrays(character: Character, clip: Clip) -> tuple[np.ndarray, np.ndarray]:
     """Positions (F, L, 3) and unit, sign-continuous quaternions (F, L, 4) in character link order."""
-    if not (isinstance(clip.fps, (int, float)) and math.isfinite(clip.fps) and clip.fps > 0):
+    fps_ok = isinstance(clip.fps, numbers.Real) and not isinstance(clip.fps, bool)
+    if not (fps_ok and math.isfinite(clip.fps) and clip.fps > 0):
         raise ExportError(f"clip fps must be a positive number, got {clip.fps!r}")
-    if not math.isfinite(clip.start_time):
+    if not (isinstance(clip.start_time, numbers.Real) and math.isfinite(clip.start_time)):
         raise ExportError(f"clip start_time must be finite, got {clip.start_time!r}")
     names = list(clip.link_names)
     expected = [l.name for l in character.links]
@@ -158,8 +152,8 @@ def _build_stage(character: Character, clip: Clip, positions, orientations, root
     frames = len(positions)
     UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z)
     UsdGeom.SetStageMetersPerUnit(stage, UsdGeom.LinearUnits.meters)
-    stage.SetTimeCodesPerSecond(clip.fps)
-    stage.SetFramesPerSecond(clip.fps)
+    stage.SetTimeCodesPerSecond(float(clip.fps))
+    stage.SetFramesPerSecond(float(clip.fps))
     stage.SetStartTimeCode(0)
     stage.SetEndTimeCode(frames - 1)
     layer.documentation = f"Coactive dance of {character.name}: {frames} frames at {clip.fps:g} fps"
@@ -296,7 +290,7 @@ def encode_layer_data(data: dict) -> dict:
         native = _usd_value(value)
         if native is None:
             try:
-                native = json.dumps(value)
+                native = json.dumps(value, default=_json_default)
             except (TypeError, ValueError) as e:
                 raise ExportError(f"layer_data[{key!r}] is not JSON-like: {e}") from None
             json_keys.append(key)
@@ -310,8 +304,8 @@ _ARRAYS = ((bool, Vt.BoolArray), (int, Vt.Int64Array), (float, Vt.DoubleArray), 
 
 def _usd_value(value):
     """`value` as a USD-typed value that reads back equal and of the same Python type, else None."""
-    if isinstance(value, np.generic):
-        value = value.item()
+    if isinstance(value, np.generic | np.ndarray):
+        value = value.tolist()
     if isinstance(value, bool | float | str):
         return value
     if isinstance(value, int):
@@ -332,6 +326,12 @@ def _usd_value(value):
                     return None
                 return array(items)
     return None
+
+
+def _json_default(value):
+    if isinstance(value, np.generic | np.ndarray):
+        return value.tolist()
+    raise TypeError(f"{type(value).__name__} is not JSON serializable")
 
 
 def read_layer_data(path_or_layer: str | os.PathLike | Sdf.Layer) -> dict:

@@ -218,6 +218,18 @@ def test_layer_data_round_trips(written, character):
     assert raw["coactive"]["characterHash"] == character.source_hash
 
 
+def test_numpy_values_are_accepted(tmp_path):
+    clip = _tiny_clip()
+    clip.fps, clip.start_time = np.int64(24), np.float32(1.5)
+    data = {"bpm": np.float64(120.0), "seed": np.int64(3), "beats": np.array([0.5, 1.0]),
+            "choreography": [{"start": np.float32(0.5), "count": np.int64(8)}]}
+    out = write_clip(tmp_path / "np.usdc", _tiny_character(), clip, layer_data=data)
+    assert read_layer_data(out) == {"bpm": 120.0, "seed": 3, "beats": [0.5, 1.0],
+                                    "choreography": [{"start": 0.5, "count": 8}]}
+    stage = Usd.Stage.Open(str(out))
+    assert stage.GetTimeCodesPerSecond() == 24
+
+
 def _tiny_character():
     """Three links covering every shape, one name USD must sanitise."""
     joint = {"type": "spherical", "max_torque": 1, "kp": 1, "kd": 0.1,
