@@ -109,7 +109,7 @@ def main() -> None:
         "|---|---|---|---|---|---|",
     ]
     for suffix, median, fastest, size, checked, issues in rows:
-        lines.append(f"| {suffix} | {median:.3f} | {fastest:.3f} | {size / 1e6:.1f} | {checked:.2f} | {issues} |")
+        lines.append(f"| {suffix} | {median:.3f} | {fastest:.3f} | {size / 1e6:.1f} | {checked:.3f} | {issues} |")
     lines += [
         "",
         f"For comparison, authoring the same samples with `Usd.Attribute.Set` per sample (no file written) "
