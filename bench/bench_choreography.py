@@ -1,10 +1,11 @@
 """Choreography benchmark: how long the beam search takes for a 3-minute song.
 
-A synthetic song of 48 eight-counts (about 3 minutes at 128 BPM, eight beats a count)
-with verse/chorus/bridge sections and a melody line that swells and falls, against
-random vocabularies of 50, 100 and 200 moves joined by `build_move_graph`. Reported: the
-median wall time of `choreograph` (beam width 8, also 32), with and without animator
-locks, of `build_move_graph`, and of `alternatives` for one count.
+A synthetic song of 48 eight-counts (3 minutes at 128 BPM if a count spans eight beats;
+96 counts if it spans eight half-beats, timed too) with verse/chorus/bridge sections and
+a melody line that swells and falls, against random vocabularies of 50, 100 and 200
+moves joined by `build_move_graph`. Reported: the median and fastest wall time of
+`choreograph` (beam width 8, also 32), with and without animator locks, of
+`build_move_graph`, and of `alternatives` for one count.
 
     python -m bench.bench_choreography            # writes BENCHMARKS.md
     python -m bench.bench_choreography --quick    # fewer runs, prints only
@@ -43,14 +44,15 @@ def synthetic_vocabulary(moves: int, dofs: int = 48, seed: int = 0) -> list[Move
     return out
 
 
-def median_ms(fn, runs: int) -> float:
+def timed(fn, runs: int) -> str:
+    """Median and fastest of `runs` calls, in ms."""
     fn()
     times = []
     for _ in range(runs):
         start = time.perf_counter()
         fn()
         times.append(time.perf_counter() - start)
-    return 1e3 * float(np.median(times))
+    return f"{1e3 * np.median(times):.1f} ({1e3 * np.min(times):.1f})"
 
 
 def main() -> None:
@@ -62,23 +64,30 @@ def main() -> None:
     rows = []
     for moves in (50, 100, 200):
         feats = synthetic_vocabulary(moves)
-        graph_ms = median_ms(lambda: build_move_graph(feats), max(3, runs // 5))
+        graph_ms = timed(lambda: build_move_graph(feats), max(3, runs // 5))
         graph = build_move_graph(feats)
         degree = np.mean([len(nb) for nb in graph.neighbours])
         locks = {5: 1, 20: 2, 21: 3, 40: 4}
-        b8 = median_ms(lambda: choreograph(melody, segment, feats, graph, beam_width=8), runs)
-        b8_locked = median_ms(lambda: choreograph(melody, segment, feats, graph, beam_width=8, locked=locks), runs)
-        b32 = median_ms(lambda: choreograph(melody, segment, feats, graph, beam_width=32), runs)
+        b8 = timed(lambda: choreograph(melody, segment, feats, graph, beam_width=8), runs)
+        b8_locked = timed(lambda: choreograph(melody, segment, feats, graph, beam_width=8, locked=locks), runs)
+        b32 = timed(lambda: choreograph(melody, segment, feats, graph, beam_width=32), runs)
         dance = choreograph(melody, segment, feats, graph)
-        alt = median_ms(lambda: alternatives(20, dance, melody, segment, feats, graph), runs)
-        rows.append(f"| {moves} | {degree:.1f} | {b8:.1f} | {b8_locked:.1f} | {b32:.1f} | {alt:.2f} | {graph_ms:.1f} |")
+        alt = timed(lambda: alternatives(20, dance, melody, segment, feats, graph), runs)
+        rows.append(f"| {moves} | {degree:.1f} | {b8} | {b8_locked} | {b32} | {alt} | {graph_ms} |")
+    long_melody, long_segment = synthetic_song(2 * COUNTS)
+    feats = synthetic_vocabulary(200)
+    graph = build_move_graph(feats)
+    long_song = timed(lambda: choreograph(long_melody, long_segment, feats, graph, beam_width=8), runs)
     body = "\n".join([
         f"`choreograph` on a synthetic 3-minute song ({COUNTS} eight-counts, sections of four counts) "
-        f"with random move vocabularies; median of {runs} runs, milliseconds, one process.",
+        f"with random move vocabularies; milliseconds, median (fastest) of {runs} runs, one process. "
+        f"The machine is shared with other jobs, so medians carry their load; the fastest run comes closest to the cost on an idle core.",
         "",
         "| moves | mean neighbours | B=8 | B=8, 4 locks | B=32 | `alternatives` (one count) | `build_move_graph` |",
         "|---|---|---|---|---|---|---|",
         *rows,
+        "",
+        f"{2 * COUNTS} eight-counts, 200 moves, B=8: {long_song} ms.",
     ])
     print(body)
     if not args.quick:

@@ -238,14 +238,12 @@ def feature_distances(features: list[MoveFeatures]) -> dict[str, np.ndarray]:
     n = max(len(f.velocity_profile) for f in features)
     profiles = np.stack([resample(f.velocity_profile, n) for f in features])
     energy = np.array([f.energy for f in features])
-    area = np.array([f.space_area for f in features])
-    volume = np.array([f.space_volume for f in features])
-    space = np.stack([area / (area.max() or 1.0), volume / (volume.max() or 1.0)], axis=1)
+    space = space_usage(features)
     loco = np.array([LOCOMOTION.index(f.locomotion) for f in features])
     return {
         "profile": scipy.spatial.distance.cdist(profiles, profiles),
         "energy": np.abs(energy[:, None] - energy[None, :]),
-        "space": scipy.spatial.distance.cdist(space, space),
+        "space": np.abs(space[:, None] - space[None, :]),
         "locomotion": (loco[:, None] != loco[None, :]).astype(float),
         "body": body_distance(features),
     }
