@@ -104,7 +104,8 @@ def count_profiles(features: list[MoveFeatures], half_beats: int) -> np.ndarray:
     for length, rows in by_length.items():
         per_bin = max(1, -(-length // half_beats))
         fine = np.linspace(0, 1, half_beats * per_bin)
-        interp = np.stack([np.interp(fine, np.linspace(0, 1, length), e) for e in np.eye(length)], axis=1)
+        coarse = np.linspace(0, 1, length)
+        interp = np.stack([np.interp(fine, coarse, e) for e in np.eye(length)], axis=1)
         profiles = np.stack([features[i].velocity_profile for i in rows])
         out[rows] = (profiles @ interp.T).reshape(len(rows), half_beats, per_bin).mean(axis=2)
     return out

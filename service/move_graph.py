@@ -228,7 +228,7 @@ def body_distance(features: list[MoveFeatures]) -> np.ndarray:
     if len(dims) > 1:
         raise ValueError(f"moves have different DOF counts: {sorted(dims)}")
     act = np.stack([f.active_dofs for f in features]).astype(float)
-    both = act @ act.T
+    both = np.einsum("id,jd->ij", act, act)  # not BLAS: its threads stall on a busy machine for this small product
     union = act.sum(1)[:, None] + act.sum(1)[None, :] - both
     return np.where(union > 0, 1.0 - both / np.maximum(union, 1), 0.0)
 
