@@ -39,8 +39,10 @@ def median(xs) -> float:
 
 
 def write_section(name: str, title: str, body: str, command: str | None = None) -> None:
-    command = command or "python " + " ".join([Path(sys.argv[0]).relative_to(ROOT).as_posix()
-                                               if Path(sys.argv[0]).resolve().is_relative_to(ROOT) else sys.argv[0]] + sys.argv[1:])
+    if command is None:
+        script = Path(sys.argv[0]).resolve()
+        shown = script.relative_to(ROOT).as_posix() if script.is_relative_to(ROOT) else sys.argv[0]
+        command = " ".join(["python", shown, *sys.argv[1:]])
     stamp = _dt.date.today().isoformat()
     block = (
         f"<!-- bench:{name} -->\n## {title}\n\n"

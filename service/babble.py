@@ -21,7 +21,7 @@ from service.physics import World
 
 @dataclass(frozen=True)
 class BabbleConfig:
-    episodes: int = 300
+    episodes: int = 200
     duration: float = 0.5
     record_hz: float = 30.0
     follow_probability: float = 0.5

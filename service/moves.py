@@ -1,9 +1,11 @@
 """Dance moves (seed §4.1.1, §4.2.1): one sinusoid per DOF, and random exploration (Algorithm 1).
 
 A move is a (d, 2) array of (amplitude, frequency) per DOF; frequency 0 keeps the DOF
-still. Frequencies are whole numbers of cycles per move period (1 or 2), so every DOF
-shares the move's fundamental and returns to the start pose once a period. At global
-phase ψ the target pose is A·sin(f·ψ).
+still. At global phase ψ the target pose is A·sin(f·ψ). Exploration gives every active
+DOF of a move the same frequency (the seed: all signals of a move share one fundamental):
+with sines, DOFs at f and 2f never reach their extremes together, and moves that mixed
+them scored a Beat Alignment Score of about 0.46 against 0.78-0.89 for single-frequency
+moves on the same beats (salamander, 100-150 BPM, clock led by the measured lag).
 """
 
 from __future__ import annotations
@@ -16,7 +18,6 @@ import numpy as np
 from service.character import Character
 from service.physics import World, rotate
 
-FREQUENCIES = (1.0, 2.0)
 
 
 def move_pose(move: np.ndarray, phase) -> np.ndarray:
@@ -149,7 +150,6 @@ class ExplorationConfig:
     count: int = 24  # target number of moves m
     max_tries: int = 40  # consecutive failures before giving up
     active_probability: float = 0.3
-    double_time_probability: float = 0.25
     perturb: float = 0.15  # rad, std of amplitude perturbations
     seed: int = 0
 
@@ -162,7 +162,7 @@ def random_move(character: Character, rng: np.random.Generator, config: Explorat
         active[rng.choice(np.flatnonzero(limit > 1e-3))] = True
     move = np.zeros((d, 2))
     move[active, 0] = rng.uniform(-1, 1, active.sum()) * limit[active]
-    move[active, 1] = np.where(rng.random(active.sum()) < config.double_time_probability, 2.0, 1.0)
+    move[active, 1] = 1.0
     return move
 
 

@@ -24,6 +24,10 @@ from pybullet_utils.bullet_client import BulletClient
 from service.character import Character, to_urdf
 
 DEFAULT_DT = 1.0 / 240.0
+# pybullet's default. 15 iterations step the salamander 1.7x faster, but the motors then
+# converge less per step and the performed motion's Beat Alignment Score fell from 0.62
+# to 0.27 on the same moves, so fidelity wins here.
+SOLVER_ITERATIONS = 50
 
 
 def quat_from_euler(roll, pitch, yaw) -> np.ndarray:
@@ -71,13 +75,13 @@ class Contacts:
 class World:
     """One character on a ground plane, with state save/restore for cheap episode resets."""
 
-    def __init__(self, character: Character, dt: float = DEFAULT_DT, solver_iterations: int = 50):
+    def __init__(self, character: Character, dt: float = DEFAULT_DT, solver_iterations: int | None = None):
         self.character = character
         self.dt = dt
         self.client = BulletClient(connection_mode=pybullet.DIRECT)
         c = self.client
         c.setGravity(0, 0, -9.81)
-        c.setPhysicsEngineParameter(fixedTimeStep=dt, numSolverIterations=solver_iterations)
+        c.setPhysicsEngineParameter(fixedTimeStep=dt, numSolverIterations=solver_iterations or SOLVER_ITERATIONS)
         plane = c.createCollisionShape(pybullet.GEOM_PLANE)
         self.plane = c.createMultiBody(0, plane)
         c.changeDynamics(self.plane, -1, lateralFriction=1.0)
@@ -101,6 +105,8 @@ class World:
         self._link_name = {v: k for k, v in self.link_index.items()}
         self._spherical = [j.type == "spherical" for j in character.joints]
         self._slices = character.dof_slices
+        starts = np.array([s.start for s, sph in zip(self._slices, self._spherical) if sph], dtype=int)
+        self._roll, self._yaw, self._pitch = starts, starts + 1, starts + 2
         self.kp = [j.kp for j in character.joints]
         self.kd = [j.kd for j in character.joints]
         self.forces = [[j.max_torque] * j.dof_count for j in character.joints]
@@ -129,14 +135,12 @@ class World:
         self.close()
 
     def _joint_targets(self, pose: np.ndarray) -> list:
+        """Per-joint pybullet targets: a quaternion for a spherical joint, an angle for a revolute one."""
         pose = np.clip(pose, self.lower, self.upper)
-        out = []
+        quats = quat_from_euler(pose[self._roll], pose[self._pitch], pose[self._yaw]).tolist()
+        out, q = [], iter(quats)
         for s, sph in zip(self._slices, self._spherical):
-            if sph:
-                roll, yaw, pitch = pose[s]
-                out.append(quat_from_euler(roll, pitch, yaw).tolist())
-            else:
-                out.append([float(pose[s][0])])
+            out.append(next(q) if sph else [float(pose[s.start])])
         return out
 
     def set_pose(self, pose: np.ndarray, velocity: np.ndarray | None = None, root_height: float | None = None) -> None:

@@ -1,0 +1,183 @@
+"""The choreography played in physics, with the phase clock locked to the beats.
+
+Each eight-count plays one move. The global phase ψ advances π/f_max per beat (f_max
+the move's highest frequency), so the move's fastest DOFs are at an extreme, and the
+body near its slowest, on each beat. Moves switch only at eight-count boundaries, cross-faded
+over a quarter beat either side. PD-driven joints lag their targets, so the clock runs
+ahead by the character's measured lag: the body, not the target, hits the extreme on
+the beat. A fall is detected, timed and reported; the simulation carries on.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from service.character import Character
+from service.moves import active_dofs, move_pose, peak_frequency
+from service.physics import World
+
+
+def beat_position(beats: np.ndarray, t) -> np.ndarray:
+    """Continuous beat index at times t: n on beat n, linear between, extrapolated at the ends."""
+    beats = np.asarray(beats, dtype=float)
+    t = np.asarray(t, dtype=float)
+    idx = np.arange(len(beats), dtype=float)
+    pos = np.interp(t, beats, idx)
+    first, last = beats[1] - beats[0], beats[-1] - beats[-2]
+    pos = np.where(t < beats[0], (t - beats[0]) / first, pos)
+    return np.where(t > beats[-1], len(beats) - 1 + (t - beats[-1]) / last, pos)
+
+
+def move_phase(beat_pos, move: np.ndarray) -> np.ndarray:
+    """Global phase ψ that puts the move's highest-frequency DOFs at an extreme on each whole beat."""
+    return np.pi / peak_frequency(move) * (np.asarray(beat_pos) + 0.5)
+
+
+def _smoothstep(x):
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * (3 - 2 * x)
+
+
+@dataclass
+class Score:
+    """What the performance plays: a move per eight-count on a beat grid."""
+
+    beats: np.ndarray  # (B,) seconds
+    count_beats: np.ndarray  # (P, 2) beat index range of each eight-count
+    moves: list[np.ndarray]  # one (d, 2) move per eight-count
+    duration: float
+
+    def target(self, t: float, lead: float = 0.0) -> np.ndarray:
+        """Target pose at song time t, with the clock running `lead` seconds ahead."""
+        b = float(beat_position(self.beats, t + lead))
+        starts = self.count_beats[:, 0]
+        i = int(np.clip(np.searchsorted(starts, b, side="right") - 1, 0, len(self.moves) - 1))
+        pose = move_pose(self.moves[i], move_phase(b, self.moves[i]))
+        # cross-fade with the neighbouring count around each boundary
+        fade = 0.25
+        if i + 1 < len(self.moves) and b > self.count_beats[i, 1] - fade:
+            w = _smoothstep((b - (self.count_beats[i, 1] - fade)) / (2 * fade))
+            pose = (1 - w) * pose + w * move_pose(self.moves[i + 1], move_phase(b, self.moves[i + 1]))
+        elif i > 0 and b < starts[i] + fade:
+            w = _smoothstep((b - (starts[i] - fade)) / (2 * fade))
+            pose = w * pose + (1 - w) * move_pose(self.moves[i - 1], move_phase(b, self.moves[i - 1]))
+        # ease in over the beat before the first count and out over the song's last beat
+        first = starts[0]
+        end_b = float(beat_position(self.beats, self.duration))
+        envelope = _smoothstep(b - (first - 1)) * _smoothstep(end_b - b)
+        return envelope * pose
+
+
+@dataclass
+class Performance:
+    fps: float
+    frame_times: np.ndarray  # (F,) seconds
+    link_positions: np.ndarray  # (F, L, 3)
+    link_orientations: np.ndarray  # (F, L, 4) x, y, z, w
+    speed_times: np.ndarray  # (S,) seconds, at a higher rate than the frames
+    body_speed: np.ndarray  # (S,) mean linear speed of the links, m/s
+    fell: bool
+    fall_time: float | None
+    fall_reason: str
+    lead: float
+    sim_seconds: float = 0.0
+
+
+def perform(
+    character: Character,
+    score: Score,
+    lead: float = 0.0,
+    fps: float = 30.0,
+    speed_hz: float = 120.0,
+    min_up: float = 0.3,
+    progress: Callable[[float], None] | None = None,
+) -> Performance:
+    """Simulate the score from rest for the whole song and record the animation."""
+    with World(character) as world:
+        world.set_pose(np.zeros(character.dof_count))
+        steps = int(np.ceil(score.duration / world.dt))
+        frame_every = max(1, round(1 / (fps * world.dt)))
+        speed_every = max(1, round(1 / (speed_hz * world.dt)))
+        frames_t, pos, orn, speed_t, speed = [], [], [], [], []
+        fell, fall_time, fall_reason = False, None, ""
+        report_every = max(1, steps // 100)
+        for i in range(steps + 1):
+            t = i * world.dt
+            if i % frame_every == 0:
+                p, q = world.link_frames()
+                frames_t.append(t)
+                pos.append(p)
+                orn.append(q)
+                if not fell:
+                    if world.forbidden_contact():
+                        fell, fall_time, fall_reason = True, t, "a forbidden link touched the ground"
+                    elif world.root_up() < min_up:
+                        fell, fall_time, fall_reason = True, t, "the body flipped over"
+            if i % speed_every == 0:
+                speed_t.append(t)
+                speed.append(world.link_speeds().mean())
+            if i == steps:
+                break
+            world.drive(score.target(t + world.dt, lead))
+            world.step()
+            if progress and i % report_every == 0:
+                progress(min(report_every, steps - i) * world.dt)
+        return Performance(
+            fps=1 / (frame_every * world.dt), frame_times=np.array(frames_t), link_positions=np.array(pos),
+            link_orientations=np.array(orn), speed_times=np.array(speed_t), body_speed=np.array(speed),
+            fell=fell, fall_time=fall_time, fall_reason=fall_reason, lead=lead, sim_seconds=steps * world.dt,
+        )
+
+
+def measure_lag(character: Character, moves: list[np.ndarray], tempo: float = 120.0, seconds: float = 12.0) -> float:
+    """Seconds by which the body's slowest moments trail the beats when the clock is not led.
+
+    A few moves play in turn at `tempo` with no lead; the lag is the median delay from
+    each beat to the nearest local minimum of the body's speed, the quantity the Beat
+    Alignment Score judges, so leading the clock by it puts the body's extremes on the beat.
+    """
+    interval = 60.0 / tempo
+    beats = np.arange(interval, seconds, interval)
+    counts = max(1, (len(beats) - 1) // 4)
+    score = Score(beats=beats, count_beats=np.array([[4 * i, 4 * i + 4] for i in range(counts)]),
+                  moves=[moves[i % min(3, len(moves))] for i in range(counts)], duration=seconds)
+    perf = perform(character, score, lead=0.0)
+    motion = kinematic_beats(perf.speed_times, perf.body_speed)
+    judged = beats[(beats > beats[4]) & (beats < beats[min(len(beats), 4 * counts) - 1])]
+    if len(motion) == 0 or len(judged) == 0:
+        return 0.0
+    delays = []
+    for b in judged:
+        d = motion - b
+        near = d[np.abs(d) < interval / 2]
+        if len(near):
+            delays.append(near[np.argmin(np.abs(near))])
+    return float(max(0.0, np.median(delays))) if delays else 0.0
+
+
+def kinematic_beats(times: np.ndarray, speed: np.ndarray, smooth: float = 0.03) -> np.ndarray:
+    """Times of the local minima of the body's speed (lightly smoothed): the motion's own beats."""
+    from scipy.ndimage import gaussian_filter1d
+    from scipy.signal import argrelmin
+
+    dt = float(np.median(np.diff(times)))
+    s = gaussian_filter1d(np.asarray(speed, dtype=float), max(smooth / dt, 1e-6))
+    return np.asarray(times)[argrelmin(s, order=max(1, int(0.05 / dt)))[0]]
+
+
+def beat_alignment_score(music_beats: np.ndarray, motion_beats: np.ndarray, sigma: float = 0.05) -> float:
+    """Mean over music beats of exp(-d²/2σ²), d the distance to the nearest kinematic beat."""
+    music_beats = np.asarray(music_beats, dtype=float)
+    motion_beats = np.sort(np.asarray(motion_beats, dtype=float))
+    if len(music_beats) == 0:
+        return 0.0
+    if len(motion_beats) == 0:
+        return 0.0
+    i = np.clip(np.searchsorted(motion_beats, music_beats), 1, len(motion_beats) - 1) if len(motion_beats) > 1 else np.zeros(len(music_beats), int)
+    d = np.abs(music_beats - motion_beats[i])
+    if len(motion_beats) > 1:
+        d = np.minimum(d, np.abs(music_beats - motion_beats[i - 1]))
+    return float(np.mean(np.exp(-(d**2) / (2 * sigma**2))))

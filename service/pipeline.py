@@ -1,0 +1,180 @@
+"""The main job: a song and a character in, a USD dance clip with its report out.
+
+Each stage is a module of its own; this file only runs them in order, caches the
+character's artifacts and times every stage.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from exporters.usd import Clip, write_clip
+from service import character as characters
+from service import music as music_stage
+from service.babble import BabbleConfig, BabbleCorpus, babble
+from service.character import Character
+from service.choreography import choreograph_song
+from service.coactivation import Coactivations, coactivations
+from service.moves import ExplorationConfig
+from service.performance import Score, beat_alignment_score, kinematic_beats, perform
+from service.report import plot_profile
+from service.store import entry, key, write_json
+from service.vocabulary import Vocabulary, build_vocabulary
+
+Progress = Callable[[str, float, float], None]  # (stage, done, total)
+
+
+class DanceError(RuntimeError):
+    """A dance that cannot be made; the message names the problem and what to do."""
+
+
+@dataclass(frozen=True)
+class DanceOptions:
+    babble: BabbleConfig = BabbleConfig()
+    exploration: ExplorationConfig = ExplorationConfig()
+    beam_width: int = 8
+    fps: float = 30.0
+    seed: int = 0
+
+
+@dataclass
+class Artifacts:
+    corpus: BabbleCorpus
+    coactivations: Coactivations
+    vocabulary: Vocabulary
+    cached: bool
+    folder: Path
+
+
+@dataclass
+class Timings:
+    stages: dict[str, float] = field(default_factory=dict)
+
+    @contextmanager
+    def stage(self, name: str):
+        t = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.stages[name] = self.stages.get(name, 0.0) + time.perf_counter() - t
+
+
+def _noop(stage: str, done: float, total: float) -> None:
+    pass
+
+
+def prepare(character: Character, options: DanceOptions = DanceOptions(), progress: Progress = _noop,
+            timings: Timings | None = None) -> Artifacts:
+    """Babble corpus, coactivations and move vocabulary of a character, from the cache when they exist."""
+    timings = timings or Timings()
+    digest = key(character.source_hash, asdict(options.babble), asdict(options.exploration))
+    folder = entry("characters", character.name, digest)
+    done = folder / "complete"
+    if done.exists():
+        return Artifacts(BabbleCorpus.load(folder / "babble.npz"), Coactivations.load(folder / "coactivations.npz"),
+                         Vocabulary.load(folder), True, folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    with timings.stage("babble"):
+        count = [0]
+
+        def tick(n):
+            count[0] += n
+            progress("babble", count[0], options.babble.episodes)
+
+        corpus = babble(character, options.babble, tick)
+        coacts = coactivations(corpus.poses)
+    with timings.stage("vocabulary"):
+        found = [0]
+
+        def tick_moves(n):
+            found[0] += n
+            progress("moves", found[0], options.exploration.count)
+
+        vocab = build_vocabulary(character, options.exploration, progress=tick_moves)
+    for name, obj in (("babble.npz", corpus), ("coactivations.npz", coacts)):
+        tmp = folder / f".{name}.tmp.npz"
+        obj.save(tmp)
+        os.replace(tmp, folder / name)
+    vocab.save(folder)
+    write_json(done, {"character": character.name, "hash": character.source_hash,
+                      "babble": asdict(options.babble), "exploration": asdict(options.exploration)})
+    return Artifacts(corpus, coacts, vocab, False, folder)
+
+
+def _check_output(out: Path) -> None:
+    if out.suffix.lower() not in (".usda", ".usdc", ".usd"):
+        raise DanceError(f"output {out} must end in .usda, .usdc or .usd")
+    folder = out.parent if str(out.parent) else Path(".")
+    if not folder.is_dir():
+        raise DanceError(f"cannot write {out}: folder {folder} does not exist (create it or choose another -o)")
+    if not os.access(folder, os.W_OK):
+        raise DanceError(f"cannot write {out}: folder {folder} is not writable (choose another -o)")
+
+
+def dance(song: str | os.PathLike, character: str | os.PathLike = "salamander", out: str | os.PathLike = "out/dance.usda",
+          options: DanceOptions = DanceOptions(), progress: Progress = _noop) -> dict:
+    """Make the dance and write OUT.usda, OUT.json and OUT.png; returns the report."""
+    out = Path(out)
+    _check_output(out)
+    timings = Timings()
+    ch = characters.load(character)
+    with timings.stage("music"):
+        music = music_stage.analyze(song)
+    artifacts = prepare(ch, options, progress, timings)
+    vocab = artifacts.vocabulary
+    with timings.stage("choreography"):
+        chor = choreograph_song(music, vocab.features, vocab.graph, beam_width=options.beam_width, seed=options.seed)
+    score = Score(beats=music.beats, count_beats=music.count_beats,
+                  moves=[vocab.moves[m] for m in chor.moves], duration=music.duration)
+    with timings.stage("performance"):
+        perf = perform(ch, score, lead=vocab.lag, fps=options.fps,
+                       progress=lambda dt: progress("performance", dt, music.duration))
+    danced = music.beats[(music.beats >= music.eight_counts[0, 0]) & (music.beats <= music.eight_counts[-1, 1])]
+    motion_beats = kinematic_beats(perf.speed_times, perf.body_speed)
+    bas = beat_alignment_score(danced, motion_beats, sigma=0.05)
+    counts = [
+        {"index": i, "start": float(s), "end": float(e), "move": int(m)}
+        for i, ((s, e), m) in enumerate(zip(music.eight_counts, chor.moves))
+    ]
+    report = {
+        "song": str(Path(song)),
+        "character": ch.name,
+        "tempo": float(music.tempo),
+        "duration": float(music.duration),
+        "beats": [float(b) for b in music.beats],
+        "eight_counts": counts,
+        "choreography": chor.to_dict(),
+        "fell": perf.fell,
+        "fall_time": perf.fall_time,
+        "fall_reason": perf.fall_reason,
+        "beat_alignment_score": bas,
+        "beat_alignment_sigma": 0.05,
+        "lag_compensation": vocab.lag,
+        "vocabulary_size": len(vocab),
+        "artifacts_cached": artifacts.cached,
+        "frames": len(perf.frame_times),
+        "fps": perf.fps,
+    }
+    json_path, png_path = out.with_suffix(".json"), out.with_suffix(".png")
+    with timings.stage("export"):
+        clip = Clip(fps=perf.fps, link_names=[l.name for l in ch.links], positions=perf.link_positions,
+                    orientations=perf.link_orientations)
+        plot_profile(png_path, perf.speed_times, perf.body_speed, music.beats, music.melody_line,
+                     music.eight_counts, title=f"{ch.name} dancing to {Path(song).name}")
+        try:
+            write_clip(out, ch, clip, audio_path=song,
+                       layer_data={"choreography": counts, "tempo": float(music.tempo), "fell": perf.fell})
+        except Exception:
+            png_path.unlink(missing_ok=True)
+            raise
+    report["timings"] = {k: round(v, 3) for k, v in timings.stages.items()}
+    report["outputs"] = {"usd": str(out), "json": str(json_path), "png": str(png_path)}
+    write_json(json_path, report)
+    return report

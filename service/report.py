@@ -1,0 +1,38 @@
+"""The dance report: a JSON summary and a PNG of the performed velocity profile against the melody line."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from service.store import atomic_path
+
+
+def plot_profile(path: Path, speed_times, body_speed, beats, melody_line, eight_counts, title: str = "") -> None:
+    """The seed's Figure 4.4: body speed and melody line over time, beats as light lines."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    speed = np.asarray(body_speed, dtype=float)
+    melody = np.asarray(melody_line, dtype=float)
+    fig, ax = plt.subplots(figsize=(12, 3.6), dpi=100)
+    for b in beats:
+        ax.axvline(b, color="0.85", lw=0.6, zorder=0)
+    for start, _ in eight_counts:
+        ax.axvline(start, color="0.6", lw=0.9, ls="--", zorder=0)
+    scale = speed.max() if speed.size and speed.max() > 0 else 1.0
+    ax.plot(speed_times, speed / scale, color="tab:blue", lw=1.0, label="body speed (normalised)")
+    ax.plot(beats[: len(melody)], melody, color="tab:orange", lw=1.6, label="melody line")
+    ax.set_xlabel("time (s)")
+    ax.set_ylim(0, 1.05)
+    ax.set_xlim(0, max(float(speed_times[-1]) if len(speed_times) else 1.0, 1.0))
+    ax.legend(loc="upper right", fontsize=8)
+    if title:
+        ax.set_title(title, fontsize=10)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png")
+    plt.close(fig)

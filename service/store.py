@@ -1,0 +1,55 @@
+"""The embedded store: a folder of artifacts under COACTIVE_HOME, every write atomic.
+
+Artifacts that cost minutes to make (babble corpus, coactivations, move vocabulary)
+live under a key made of the character file's hash, the parameters and the code's
+artifact version, so changing any of them makes a fresh entry instead of reusing a
+stale one.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+from contextlib import contextmanager
+from pathlib import Path
+
+ARTIFACT_VERSION = 1
+
+
+def home() -> Path:
+    return Path(os.environ.get("COACTIVE_HOME") or Path.home() / ".coactive")
+
+
+def key(*parts) -> str:
+    blob = json.dumps([ARTIFACT_VERSION, *parts], sort_keys=True, default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def entry(kind: str, name: str, digest: str) -> Path:
+    return home() / kind / f"{name}-{digest}"
+
+
+@contextmanager
+def atomic_path(path: Path, suffix: str | None = None):
+    """Yield a temporary path beside `path`; it replaces `path` only if the block succeeds."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix or path.suffix, dir=path.parent)
+    os.close(fd)
+    try:
+        yield Path(tmp)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def write_json(path: Path, data) -> None:
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(data, indent=1))
+
+
+def read_json(path: Path):
+    return json.loads(Path(path).read_text())

@@ -1,0 +1,77 @@
+"""A character's move vocabulary: moves, their features, the move graph and the PD lag.
+
+Everything the choreographer and the performer need about a character's moves, built
+once (random exploration, features from each move's validation run) and cached.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from service.character import Character
+from service.move_graph import MoveFeatures, MoveGraph, build_move_graph, move_features
+from service.moves import ExplorationConfig, ValidityConfig, active_dofs, random_exploration
+from service.performance import measure_lag
+from service.store import atomic_path, write_json
+
+
+@dataclass
+class Vocabulary:
+    moves: np.ndarray  # (n, d, 2)
+    features: list[MoveFeatures]
+    graph: MoveGraph
+    lag: float  # seconds the body trails its PD targets
+    attempts: int  # physics validations spent finding the moves
+
+    def __len__(self) -> int:
+        return len(self.moves)
+
+    def save(self, folder: Path) -> None:
+        folder.mkdir(parents=True, exist_ok=True)
+        with atomic_path(folder / "moves.npy") as tmp:
+            np.save(tmp, self.moves)
+        write_json(folder / "vocabulary.json", {
+            "features": [f.to_dict() for f in self.features],
+            "graph": self.graph.to_dict(),
+            "lag": self.lag,
+            "attempts": self.attempts,
+        })
+
+    @classmethod
+    def load(cls, folder: Path) -> "Vocabulary":
+        meta = json.loads((folder / "vocabulary.json").read_text())
+        return cls(
+            moves=np.load(folder / "moves.npy"),
+            features=[MoveFeatures.from_dict(f) for f in meta["features"]],
+            graph=MoveGraph.from_dict(meta["graph"]),
+            lag=float(meta["lag"]),
+            attempts=int(meta["attempts"]),
+        )
+
+
+def build_vocabulary(character: Character, config: ExplorationConfig = ExplorationConfig(),
+                     validity: ValidityConfig = ValidityConfig(),
+                     progress: Callable[[int], None] | None = None) -> Vocabulary:
+    found = random_exploration(character, config, validity, progress)
+    if not found.moves:
+        raise RuntimeError(
+            f"no valid dance move found for {character.name!r} in {found.attempts} tries "
+            f"({found.failures}); check its joint limits and forbidden links"
+        )
+    features = [
+        move_features(t.joint_velocities, t.link_positions, t.root_positions, t.forward, t.dt,
+                      active_dofs(m), joints=character.dof_slices)
+        for m, t in zip(found.moves, found.trajectories)
+    ]
+    return Vocabulary(
+        moves=np.array(found.moves),
+        features=features,
+        graph=build_move_graph(features),
+        lag=measure_lag(character, found.moves),
+        attempts=found.attempts,
+    )

@@ -1,0 +1,111 @@
+import copy
+import json
+
+import numpy as np
+import pybullet
+import pytest
+
+from characters import build
+from service import character as C
+
+
+def test_salamander_matches_the_seed(salamander):
+    assert len(salamander.links) == 17
+    assert len(salamander.joints) == 16
+    assert all(j.type == "spherical" for j in salamander.joints)
+    assert salamander.dof_count == 48
+    pos = np.cumsum([j.origin for j in salamander.joints if j.name.startswith("spine")], axis=0)
+    length = -pos[-1][0] + salamander.link("head").size[0] / 2 + salamander.link("spine12").size[0]
+    assert 0.35 < length < 0.45  # about 40 cm
+
+
+def test_salamander_babble_ranges_are_table_6_1(salamander):
+    ranges = {j.name: (j.babble_angle, j.babble_velocity) for j in salamander.joints}
+    zero = (0.0, 0.0)
+    assert ranges["spine_1"] == ((zero, (-0.2, 0.2), zero), (zero, zero, zero))
+    assert ranges["spine_2"] == ((zero, (-0.2, 0.2), zero), (zero, (-3.0, 3.0), zero))
+    for k in range(3, 13):
+        assert ranges[f"spine_{k}"] == ((zero, (-1.0, 1.0), zero), (zero, (-3.0, 3.0), zero))
+    for limb in ("fl_limb", "fr_limb", "hl_limb", "hr_limb"):
+        assert ranges[limb] == ((zero, (-1.57, 1.57), zero), (zero, zero, zero))
+    assert all(j.follow_parent for j in salamander.joints if j.name.startswith("spine"))
+    assert not any(j.follow_parent for j in salamander.joints if j.name.endswith("limb"))
+
+
+def test_committed_files_match_their_builder():
+    for name in build.BUILTINS:
+        assert (build.HERE / f"{name}.json").read_text() == build.render(name), (
+            f"characters/{name}.json drifted from characters/build.py: run python -m characters.build"
+        )
+
+
+def test_mirror_map_swaps_limbs_and_flips_yaw(salamander):
+    index, sign = salamander.mirror_permutation()
+    names = salamander.dof_names
+    assert names[index[names.index("fl_limb.yaw")]] == "fr_limb.yaw"
+    assert sign[names.index("spine_3.yaw")] == -1 and sign[names.index("spine_3.pitch")] == 1
+    pose = np.random.default_rng(0).normal(size=48)
+    twice = (pose[index] * sign)[index] * sign
+    np.testing.assert_allclose(twice, pose)
+
+
+def test_urdf_loads_in_pybullet_with_every_joint(salamander, tmp_path):
+    path = tmp_path / "s.urdf"
+    path.write_text(C.to_urdf(salamander))
+    client = pybullet.connect(pybullet.DIRECT)
+    try:
+        body = pybullet.loadURDF(str(path), physicsClientId=client)
+        assert pybullet.getNumJoints(body, physicsClientId=client) == 16
+        masses = [pybullet.getDynamicsInfo(body, i, physicsClientId=client)[0] for i in range(-1, 16)]
+        assert sum(masses) == pytest.approx(salamander.total_mass)
+    finally:
+        pybullet.disconnect(client)
+
+
+def _data():
+    return json.loads(build.render("salamander"))
+
+
+@pytest.mark.parametrize(
+    "mutate, message",
+    [
+        (lambda d: d["links"][3].update(mass=-1), "link 'spine3'.*mass: must be positive"),
+        (lambda d: d["links"][3].update(mass=float("nan")), "spine3.*finite"),
+        (lambda d: d["links"][2].update(shape="torus"), "link 'spine2': shape must be one of"),
+        (lambda d: d["joints"][4].update(parent="nowhere"), "joint 'spine_5': unknown link 'nowhere'"),
+        (lambda d: d["joints"][4]["limits"].update(yaw=[1, -1]), "joint 'spine_5'.*lower bound 1.0 is above"),
+        (lambda d: d["joints"][4]["babble"]["angle"].update(yaw=[-3, 3]), "joint 'spine_5'.*outside its limits"),
+        (lambda d: d["joints"][0].update(type="prismatic"), "joint 'spine_1': type must be one of"),
+        (lambda d: d["joints"][5].update(child="spine3"), "already has a parent joint"),
+        (lambda d: d.update(forbidden_ground_links=["tail"]), "forbidden_ground_links: unknown link 'tail'"),
+        (lambda d: d.update(mirror={"fl_limb": "spine_3x"}), "mirror: unknown joint"),
+        (lambda d: d["links"].extend(copy.deepcopy(d["links"][:1]) * 200), "at most 128"),
+        (lambda d: d["links"][1].update(name="../../etc"), "name must be letters"),
+    ],
+)
+def test_bad_character_files_name_the_offending_element(tmp_path, mutate, message):
+    data = _data()
+    mutate(data)
+    path = tmp_path / "bad.json"
+    path.write_text(json.dumps(data))
+    with pytest.raises(C.CharacterError, match=message):
+        C.load(path)
+
+
+def test_not_json_and_unknown_names_are_refused(tmp_path):
+    path = tmp_path / "broken.json"
+    path.write_text('{"name": "x", "links": [')
+    with pytest.raises(C.CharacterError, match="not valid JSON"):
+        C.load(path)
+    with pytest.raises(C.CharacterError, match="unknown character 'dragon'.*salamander"):
+        C.load("dragon")
+
+
+def test_missing_babble_range_defaults_and_says_so(tmp_path):
+    data = _data()
+    del data["joints"][6]["babble"]
+    path = tmp_path / "user.json"
+    path.write_text(json.dumps(data))
+    ch = C.load(path)
+    assert any("spine_7" in w and "half of its joint limits" in w for w in ch.warnings)
+    assert ch.joints[6].babble_angle[1] == pytest.approx((-0.6, 0.6))

@@ -1,0 +1,76 @@
+import numpy as np
+import pytest
+
+from service.moves import (ExplorationConfig, ValidityConfig, active_dofs, amplitude_limits, is_unique,
+                           is_valid_move, mirror_move, move_pose, random_exploration, simulate_move)
+from service.physics import World
+
+
+def test_move_pose_is_a_sinusoid_per_dof():
+    move = np.array([[0.5, 1.0], [0.2, 2.0], [0.3, 0.0]])
+    np.testing.assert_allclose(move_pose(move, np.pi / 2), [0.5, 0.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(move_pose(move, np.pi / 4), [0.5 * np.sin(np.pi / 4), 0.2, 0.0])
+    assert move_pose(move, np.linspace(0, 1, 7)).shape == (7, 3)
+    assert active_dofs(move).tolist() == [True, True, False]
+
+
+def test_uniqueness_compares_active_sets_then_amplitudes():
+    a = np.zeros((6, 2))
+    a[1] = [0.5, 1]
+    b = a.copy()
+    b[1, 0] += 0.05
+    c = a.copy()
+    c[1, 0] += 0.5
+    d = a.copy()
+    d[2] = [0.5, 1]
+    assert not is_unique(b, [a])
+    assert is_unique(c, [a])
+    assert is_unique(d, [a])
+    assert is_unique(a, [])
+
+
+def test_a_gentle_move_is_valid_and_a_violent_roll_is_not(salamander):
+    gentle = np.zeros((48, 2))
+    yaw = [salamander.dof_names.index(f"spine_{k}.yaw") for k in range(3, 9)]
+    gentle[yaw] = [0.3, 1.0]
+    roll = np.zeros((48, 2))
+    rolls = [salamander.dof_names.index(f"spine_{k}.roll") for k in range(1, 13)]
+    roll[rolls] = [amplitude_limits(salamander)[rolls[0]], 1.0]
+    pitch = [salamander.dof_names.index(f"spine_{k}.pitch") for k in range(1, 4)]
+    roll[pitch] = [-0.4, 1.0]
+    with World(salamander) as w:
+        assert is_valid_move(w, gentle)
+        traj = simulate_move(w, roll)
+    assert not traj.valid
+    assert traj.reason in ("forbidden link on the ground", "root flipped")
+
+
+def test_mirrored_move_swaps_limbs(salamander):
+    move = np.zeros((48, 2))
+    fl = salamander.dof_names.index("fl_limb.yaw")
+    fr = salamander.dof_names.index("fr_limb.yaw")
+    move[fl] = [0.7, 1.0]
+    m = mirror_move(salamander, move)
+    assert m[fr].tolist() == [-0.7, 1.0] and m[fl].tolist() == [0.0, 0.0]
+
+
+def test_random_exploration_finds_valid_unique_moves_reproducibly(salamander, salamander_moves):
+    found = salamander_moves
+    assert len(found.moves) == 4 and found.attempts >= 4
+    limit = amplitude_limits(salamander)
+    for i, m in enumerate(found.moves):
+        assert m.shape == (48, 2)
+        assert np.all(np.abs(m[:, 0]) <= limit + 1e-12)
+        assert set(np.unique(m[:, 1])) <= {0.0, 1.0, 2.0}
+        assert is_unique(m, found.moves[:i])
+        assert found.trajectories[i].valid
+    again = random_exploration(salamander, ExplorationConfig(count=2, seed=3))
+    np.testing.assert_array_equal(again.moves[0], found.moves[0])
+
+
+def test_exploration_stops_after_max_tries(salamander):
+    # an impossible drift limit makes every move invalid
+    found = random_exploration(salamander, ExplorationConfig(count=3, max_tries=3, seed=0),
+                               ValidityConfig(max_drift=1e-9))
+    assert found.moves == [] and found.attempts == 3
+    assert found.failures == {"drifted far from the start": 3}

@@ -1,0 +1,82 @@
+import numpy as np
+import pytest
+
+from service.moves import move_pose
+from service.performance import (Score, beat_alignment_score, beat_position, kinematic_beats, measure_lag,
+                                 move_phase, perform)
+
+
+def test_beat_position_interpolates_and_extrapolates():
+    beats = np.array([1.0, 1.5, 2.0, 3.0])
+    np.testing.assert_allclose(beat_position(beats, [1.0, 1.25, 2.5, 3.0, 4.0, 0.5]), [0, 0.5, 2.5, 3, 4, -1])
+
+
+def test_the_fastest_dofs_are_at_an_extreme_on_each_beat():
+    single = np.array([[0.4, 1.0], [0.0, 0.0]])
+    double = np.array([[0.4, 1.0], [0.3, 2.0]])
+    for b in range(6):
+        np.testing.assert_allclose(np.abs(move_pose(single, move_phase(b, single))), [0.4, 0.0], atol=1e-12)
+        assert abs(move_pose(double, move_phase(b, double))[1]) == pytest.approx(0.3)
+
+
+def test_beat_alignment_score():
+    beats = np.arange(0, 10, 0.5)
+    assert beat_alignment_score(beats, beats) == pytest.approx(1.0)
+    assert beat_alignment_score(beats, beats + 0.05) == pytest.approx(np.exp(-0.5))
+    assert beat_alignment_score(beats, beats + 0.25) < 1e-5  # off-beat
+    assert beat_alignment_score(beats, []) == 0.0
+
+
+def test_kinematic_beats_are_speed_minima():
+    t = np.arange(0, 4, 1 / 120)
+    speed = np.abs(np.cos(np.pi * t / 0.5))  # slowest at 0.25, 0.75, ...
+    kb = kinematic_beats(t, speed)
+    np.testing.assert_allclose(kb, np.arange(0.25, 3.9, 0.5), atol=1 / 120 + 1e-9)
+
+
+def _score(moves, tempo=120.0, seconds=12.0):
+    interval = 60 / tempo
+    beats = np.arange(0.5, seconds, interval)
+    counts = (len(beats) - 1) // 4
+    return Score(beats=beats, count_beats=np.array([[4 * i, 4 * i + 4] for i in range(counts)]),
+                 moves=[moves[i % len(moves)] for i in range(counts)], duration=seconds)
+
+
+def test_targets_switch_only_at_eight_count_boundaries(salamander_moves):
+    score = _score(salamander_moves.moves[:2])
+    # mid-count targets are the count's own move; at a boundary they blend
+    t_mid = score.beats[2] + 0.01
+    b = beat_position(score.beats, t_mid)
+    m0 = salamander_moves.moves[0]
+    np.testing.assert_allclose(score.target(t_mid), move_pose(m0, move_phase(b, m0)))
+    m1 = salamander_moves.moves[1]
+    t_next = score.beats[6]
+    b = beat_position(score.beats, t_next)
+    np.testing.assert_allclose(score.target(t_next), move_pose(m1, move_phase(b, m1)))
+    assert np.allclose(score.target(0.0), 0.0, atol=1e-9)  # at rest before the first count's ease-in
+
+
+def test_performance_stays_up_and_leading_the_clock_moves_the_body_onto_the_beat(salamander, salamander_moves):
+    moves = salamander_moves.moves
+    lag = measure_lag(salamander, moves)
+    assert 0.0 < lag < 0.3
+    score = _score(moves, tempo=120, seconds=12.0)
+    scores = {}
+    for lead in (0.0, lag):
+        perf = perform(salamander, score, lead=lead)
+        assert not perf.fell, perf.fall_reason
+        assert perf.link_positions.shape == (len(perf.frame_times), 17, 3)
+        assert perf.frame_times[-1] == pytest.approx(12.0, abs=1 / 30)
+        inside = score.beats[(score.beats > score.beats[4]) & (score.beats < score.beats[score.count_beats[-1, 1] - 1])]
+        scores[lead] = beat_alignment_score(inside, kinematic_beats(perf.speed_times, perf.body_speed))
+    assert scores[lag] > scores[0.0]
+
+
+def test_a_fall_is_detected_and_timed(salamander):
+    roll = np.zeros((48, 2))
+    rolls = [salamander.dof_names.index(f"spine_{k}.roll") for k in range(1, 13)]
+    roll[rolls] = [0.45, 1.0]
+    roll[[salamander.dof_names.index(f"spine_{k}.pitch") for k in range(1, 4)]] = [-0.4, 1.0]
+    perf = perform(salamander, _score([roll], seconds=6.0))
+    assert perf.fell and 0.0 < perf.fall_time < 6.0
+    assert perf.fall_reason
