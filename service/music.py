@@ -1,0 +1,338 @@
+"""The music stage: from a song to beats, eight-counts, a melody line, octave power and sections.
+
+Following the thesis (§4.1.3): beats by dynamic programming (`service.beats`);
+constant-Q power per octave resampled to the beats; a melody line that is the onset
+strength, Gaussian-smoothed and sampled per beat; Laplacian segmentation (McFee &
+Ellis, librosa's recipe) into similar sections; and eight-counts, groups of 8
+half-beats (4 beats), started on the beat phase that best matches bar starts.
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import librosa
+import numpy as np
+import scipy.linalg
+import scipy.ndimage
+import scipy.sparse.csgraph
+import soundfile as sf
+import sklearn.cluster
+import sklearn.metrics
+
+from service import beats as beat_tracker
+
+SR = 22050
+HOP = beat_tracker.HOP
+FMIN = librosa.note_to_hz("C1")
+N_OCTAVES = 7
+BEATS_PER_COUNT = 4
+SILENCE_PEAK = 1e-4  # -80 dBFS
+MIN_SEGMENT_BEATS = 16
+MAX_SECTIONS = 8
+SILHOUETTE_SHARE = 0.9  # take the most section types whose silhouette is this close to the best
+FORMATS = "wav, flac, ogg or mp3"
+
+
+class AudioError(ValueError):
+    """A song that cannot be analysed; the message names the problem and what to do."""
+
+
+@dataclass
+class MusicAnalysis:
+    """Everything the dance stage needs to know about a song (times in seconds).
+
+    `octave_power[o, b]` is the constant-Q power of octave o (C1-B1 up to C7-B7) over
+    beat b, in dB relative to the loudest octave and beat, mapped from [-80, 0] dB to
+    [0, 1]. `segments[b]` is the section label of beat b; equal labels mean similar
+    sections (a repeated chorus shares its label).
+    """
+
+    duration: float
+    tempo: float
+    beats: np.ndarray
+    downbeat_index: int
+    eight_counts: np.ndarray
+    count_beats: np.ndarray
+    melody_line: np.ndarray
+    octave_power: np.ndarray
+    segments: np.ndarray
+    segment_bounds: list[tuple[float, float, int]]
+    half_beat_melody: np.ndarray = field(default=None, repr=False)  # (2B,) melody at beats and midpoints
+
+    def count_segment(self) -> np.ndarray:
+        """(P,) section label of each eight-count: the label most of its beats have."""
+        return np.array([np.bincount(self.segments[a:b]).argmax() for a, b in self.count_beats], dtype=int)
+
+    def count_melody(self) -> np.ndarray:
+        """(P, 8) melody line at each eight-count's 8 half-beats."""
+        half = self.half_beat_melody
+        if half is None:
+            idx = np.arange(len(self.beats))
+            half = np.interp(np.arange(2 * len(self.beats)) / 2.0, idx, self.melody_line)
+        out = np.zeros((len(self.count_beats), 2 * BEATS_PER_COUNT))
+        for p, (a, _) in enumerate(self.count_beats):
+            out[p] = half[2 * a: 2 * a + 2 * BEATS_PER_COUNT]
+        return out
+
+    def to_dict(self) -> dict:
+        """JSON-ready plain lists and numbers."""
+        return {
+            "duration": float(self.duration),
+            "tempo": float(self.tempo),
+            "beats": [float(t) for t in self.beats],
+            "downbeat_index": int(self.downbeat_index),
+            "eight_counts": [[float(a), float(b)] for a, b in self.eight_counts],
+            "count_beats": [[int(a), int(b)] for a, b in self.count_beats],
+            "melody_line": [float(m) for m in self.melody_line],
+            "count_melody": [[float(m) for m in row] for row in self.count_melody()],
+            "octave_power": [[float(v) for v in row] for row in self.octave_power],
+            "segments": [int(s) for s in self.segments],
+            "count_segments": [int(s) for s in self.count_segment()],
+            "segment_bounds": [[float(a), float(b), int(lab)] for a, b, lab in self.segment_bounds],
+        }
+
+
+# ---------------------------------------------------------------- loading
+
+
+def _wav_truncated(path: Path) -> bool:
+    """True when a RIFF/WAVE file's data chunk claims more bytes than the file holds."""
+    with open(path, "rb") as f:
+        head = f.read(12)
+        if len(head) < 12 or head[:4] != b"RIFF" or head[8:12] != b"WAVE":
+            return False
+        size = path.stat().st_size
+        while True:
+            chunk = f.read(8)
+            if len(chunk) < 8:
+                return True  # no data chunk before the end of the file
+            cid, n = chunk[:4], struct.unpack("<I", chunk[4:])[0]
+            if cid == b"data":
+                return n not in (0, 0xFFFFFFFF) and f.tell() + n > size
+            f.seek(n + (n & 1), 1)
+
+
+def load_audio(path: str | Path, sr: int = SR) -> tuple[np.ndarray, int]:
+    """Mono float32 samples at `sr` from a wav, flac, ogg or mp3 file.
+
+    Raises AudioError for a missing file, a file that is not audio, an empty, truncated
+    or corrupt file, and silence.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise AudioError(f"audio file not found: {path}; check the path")
+    if not path.is_file():
+        raise AudioError(f"{path} is not a file; give the path of a {FORMATS} file")
+    if path.stat().st_size == 0:
+        raise AudioError(f"{path} is empty (0 bytes); export or copy the song again")
+    try:
+        info = sf.info(str(path))
+        y, file_sr = sf.read(str(path), dtype="float32", always_2d=True)
+    except (sf.LibsndfileError, RuntimeError) as e:
+        raise AudioError(f"cannot decode {path} as audio ({e}); it must be a complete {FORMATS} file, "
+                         "re-export or convert it") from None
+    if _wav_truncated(path) or (info.frames > 0 and len(y) < 0.99 * info.frames):
+        raise AudioError(f"{path} is truncated: the file ends before the audio its header announces; "
+                         "copy or export it again")
+    if len(y) == 0:
+        raise AudioError(f"{path} holds no audio samples; export the song again")
+    return _prepare(y.T, file_sr, sr, str(path))
+
+
+def _prepare(y: np.ndarray, sr_in: int, sr: int, name: str) -> tuple[np.ndarray, int]:
+    """Mono, resampled, checked for non-finite samples and silence."""
+    y = np.asarray(y, dtype=np.float32)
+    if y.ndim == 2:
+        y = y.mean(axis=0)
+    if y.ndim != 1 or len(y) == 0:
+        raise AudioError(f"{name}: expected a 1-D (or channels x samples) signal, got shape {np.shape(y)}")
+    if not np.all(np.isfinite(y)):
+        raise AudioError(f"{name} contains NaN or infinite samples; the file is corrupt, export it again")
+    if np.max(np.abs(y)) < SILENCE_PEAK:
+        raise AudioError(f"{name} is silent (peak below -80 dBFS); check the export or the volume")
+    if sr_in != sr:
+        y = librosa.resample(y, orig_sr=sr_in, target_sr=sr)
+    return y.astype(np.float32), sr
+
+
+# ---------------------------------------------------------------- features
+
+
+def beat_sync(X: np.ndarray, beat_frames: np.ndarray, aggregate=np.mean) -> np.ndarray:
+    """(..., B) aggregate of X over each beat, from its frame to the next beat's (the last to the end)."""
+    T = X.shape[-1]
+    starts = np.clip(beat_frames, 0, T - 1)
+    stops = np.append(starts[1:], T)
+    slices = [slice(a, max(b, a + 1)) for a, b in zip(starts, stops)]
+    return librosa.util.sync(X, slices, aggregate=aggregate)
+
+
+def octave_power(C_power: np.ndarray, beat_frames: np.ndarray) -> np.ndarray:
+    """(N_OCTAVES, B) constant-Q power per octave averaged over each beat, dB mapped to [0, 1]."""
+    per_octave = C_power.reshape(N_OCTAVES, 12, -1).sum(axis=1)
+    synced = beat_sync(per_octave, beat_frames)
+    db = librosa.power_to_db(synced, ref=np.max(synced) + 1e-20, top_db=80.0)
+    return np.clip((db + 80.0) / 80.0, 0.0, 1.0)
+
+
+def melody_curve(onset: np.ndarray, beats: np.ndarray, sr: int, hop_length: int = HOP) -> np.ndarray:
+    """(2B,) onset strength, Gaussian-smoothed over about a quarter beat, at beats and midpoints, in [0, 1]."""
+    period = float(np.median(np.diff(beats))) if len(beats) > 1 else 0.5
+    smooth = scipy.ndimage.gaussian_filter1d(onset.astype(float), sigma=max(1.0, 0.25 * period * sr / hop_length))
+    times = np.empty(2 * len(beats))
+    times[0::2] = beats
+    times[1::2] = beats + 0.5 * np.diff(np.append(beats, beats[-1] + period))
+    frame_times = librosa.frames_to_time(np.arange(len(smooth)), sr=sr, hop_length=hop_length)
+    values = np.interp(times, frame_times, smooth)
+    top = np.percentile(smooth, 99.5)
+    return np.clip(values / top, 0.0, 1.0) if top > 0 else np.zeros_like(values)
+
+
+def downbeat_phase(low_onset: np.ndarray, chroma: np.ndarray, beat_frames: np.ndarray) -> int:
+    """Beat index (0-3) on which bars most likely start.
+
+    Bar starts carry the kick and the chord changes: per phase of the 4-beat grouping,
+    add the z-scored low-band onset at the beat and the chroma change into the beat.
+    """
+    n = len(beat_frames)
+    if n < 2 * BEATS_PER_COUNT:
+        return 0
+    low = low_onset[np.clip(beat_frames[:, None] + np.arange(-1, 2), 0, len(low_onset) - 1)].max(axis=1)
+    synced = librosa.util.normalize(beat_sync(chroma, beat_frames, np.median), axis=0)
+    change = np.concatenate([[0.0], 1.0 - np.sum(synced[:, 1:] * synced[:, :-1], axis=0)])
+
+    def z(x):
+        return (x - x.mean()) / (x.std() + 1e-9)
+
+    evidence = z(low) + z(change)
+    scores = [evidence[p::BEATS_PER_COUNT].mean() for p in range(BEATS_PER_COUNT)]
+    return int(np.argmax(scores))
+
+
+def laplacian_segments(C_db: np.ndarray, mfcc: np.ndarray, beat_frames: np.ndarray, seed: int = 0,
+                       max_sections: int = MAX_SECTIONS) -> np.ndarray:
+    """(B,) section label per beat by Laplacian segmentation (McFee & Ellis 2014, librosa's recipe).
+
+    The number of section types (2..max_sections) is the largest whose clustering of the
+    Laplacian eigenvectors has a silhouette within 10% of the best one (silhouette alone
+    favours 2, which often lumps verse and chorus together). Labels are numbered in order of
+    first appearance.
+    """
+    n = len(beat_frames)
+    if n < MIN_SEGMENT_BEATS:
+        return np.zeros(n, dtype=int)
+    Csync = beat_sync(C_db, beat_frames, np.median)
+    R = librosa.segment.recurrence_matrix(Csync, width=3, mode="affinity", sym=True)
+    Rf = librosa.segment.timelag_filter(scipy.ndimage.median_filter)(R, size=(1, 7))
+    Msync = beat_sync(mfcc, beat_frames)
+    path_distance = np.sum(np.diff(Msync, axis=1) ** 2, axis=0)
+    path_sim = np.exp(-path_distance / (np.median(path_distance) + 1e-12))
+    R_path = np.diag(path_sim, k=1) + np.diag(path_sim, k=-1)
+    deg_path, deg_rec = R_path.sum(axis=1), Rf.sum(axis=1)
+    mu = deg_path.dot(deg_path + deg_rec) / np.sum((deg_path + deg_rec) ** 2)
+    A = mu * Rf + (1 - mu) * R_path
+    L = scipy.sparse.csgraph.laplacian(A, normed=True)
+    evals, evecs = scipy.linalg.eigh(L)
+    evecs = scipy.ndimage.median_filter(evecs, size=(9, 1))
+    norm = np.cumsum(evecs ** 2, axis=1) ** 0.5
+    candidates = []
+    for k in range(2, min(max_sections, n // 8) + 1):
+        X = evecs[:, :k] / (norm[:, k - 1: k] + 1e-12)
+        labels = sklearn.cluster.KMeans(n_clusters=k, n_init=10, random_state=seed).fit_predict(X)
+        if len(np.unique(labels)) > 1:
+            candidates.append((sklearn.metrics.silhouette_score(X, labels), labels))
+    if not candidates:
+        return np.zeros(n, dtype=int)
+    top = max(score for score, _ in candidates)
+    labels = [lab for score, lab in candidates if score >= SILHOUETTE_SHARE * top][-1]
+    _, first = np.unique(labels, return_index=True)
+    order = {lab: i for i, lab in enumerate(labels[np.sort(first)])}
+    return np.array([order[lab] for lab in labels], dtype=int)
+
+
+def segment_bounds(segments: np.ndarray, beats: np.ndarray, end: float) -> list[tuple[float, float, int]]:
+    """Runs of equal labels as (start s, end s, label); the last run ends at `end`."""
+    starts = np.flatnonzero(np.diff(segments, prepend=-1))
+    stops = list(starts[1:]) + [None]
+    return [(float(beats[a]), float(beats[b]) if b is not None else float(end), int(segments[a]))
+            for a, b in zip(starts, stops)]
+
+
+def eight_counts(beats: np.ndarray, downbeat_index: int, duration: float) -> tuple[np.ndarray, np.ndarray]:
+    """Whole counts of 4 beats from the downbeat: (P, 2) start/end times and (P, 2) beat ranges.
+
+    A count ends where the next beat starts; the last one, with no next beat, ends one
+    beat period after its fourth beat, and is kept only if that is within the song.
+    """
+    spans, ranges = [], []
+    i = downbeat_index
+    while i + BEATS_PER_COUNT <= len(beats):
+        j = i + BEATS_PER_COUNT
+        stop = beats[j] if j < len(beats) else beats[j - 1] + (beats[j - 1] - beats[j - 2])
+        if stop > duration + 1e-6:
+            break
+        spans.append((beats[i], stop))
+        ranges.append((i, j))
+        i = j
+    return np.array(spans, dtype=float).reshape(-1, 2), np.array(ranges, dtype=int).reshape(-1, 2)
+
+
+# ---------------------------------------------------------------- analysis
+
+
+def analyze(path_or_audio, sr: int | None = None, seed: int = 0) -> MusicAnalysis:
+    """Analyse a song file (path) or samples (array with `sr`); deterministic for a given seed.
+
+    Raises AudioError for unreadable files, silence, and songs shorter than one eight-count.
+    """
+    if isinstance(path_or_audio, (str, Path)):
+        y, sr = load_audio(path_or_audio, SR)
+    else:
+        if sr is None:
+            raise AudioError("analyze() was given samples without a sample rate; pass sr=...")
+        y = np.asarray(path_or_audio, dtype=np.float32)
+        if y.ndim == 2 and y.shape[0] > y.shape[1]:
+            y = y.T  # (samples, channels) as soundfile returns it
+        y, sr = _prepare(y, int(sr), SR, "audio")
+    duration = len(y) / sr
+
+    track = beat_tracker.track(y, sr)
+    beats = track.beats
+    if len(beats) < BEATS_PER_COUNT + 1:
+        raise AudioError(f"the song is too short or has no steady beat: {duration:.1f} s gave {len(beats)} beats, "
+                         f"and one eight-count needs {BEATS_PER_COUNT}; use a longer, rhythmic song")
+    frames = librosa.time_to_frames(beats, sr=sr, hop_length=HOP)
+
+    C = np.abs(librosa.cqt(y, sr=sr, hop_length=HOP, fmin=FMIN, n_bins=12 * N_OCTAVES, bins_per_octave=12))
+    C_power = C ** 2
+    bands = beat_tracker.onset_bands(y, sr, HOP)
+    chroma = librosa.feature.chroma_cqt(C=C, sr=sr, hop_length=HOP, bins_per_octave=12)
+    downbeat = downbeat_phase(bands[0], chroma, frames)
+
+    spans, ranges = eight_counts(beats, downbeat, duration)
+    if len(spans) == 0 and downbeat > 0:
+        downbeat = 0
+        spans, ranges = eight_counts(beats, downbeat, duration)
+    if len(spans) == 0:
+        raise AudioError(f"the song is too short: {duration:.1f} s holds no whole eight-count "
+                         f"({BEATS_PER_COUNT} beats, about {4 * 60 / max(track.tempo, 1):.1f} s here); use a longer song")
+
+    half_melody = melody_curve(beat_tracker.accent(bands, (1.0, 1.0, 1.0)), beats, sr, HOP)
+    mfcc = librosa.feature.mfcc(y=y, sr=sr, hop_length=HOP, n_mfcc=13)
+    segments = laplacian_segments(librosa.amplitude_to_db(C, ref=np.max), mfcc, frames, seed=seed)
+    return MusicAnalysis(
+        duration=duration,
+        tempo=track.tempo,
+        beats=beats,
+        downbeat_index=downbeat,
+        eight_counts=spans,
+        count_beats=ranges,
+        melody_line=half_melody[0::2],
+        octave_power=octave_power(C_power, frames),
+        segments=segments,
+        segment_bounds=segment_bounds(segments, beats, duration),
+        half_beat_melody=half_melody,
+    )
