@@ -245,5 +245,6 @@ def track(y: np.ndarray, sr: int, hop_length: int = HOP, tightness: float = TIGH
     if len(mid) > 4 and _peak_near(low_mid, mid).mean() > _peak_near(low_mid, frames).mean():
         frames = mid
     times = np.maximum(librosa.frames_to_time(frames, sr=sr, hop_length=hop_length) + LAG_SECONDS, 0.0)
-    tempo = float(60.0 / np.median(np.diff(times))) if len(times) > 1 else float(np.median(curve))
+    span = min(4, len(times) - 1)
+    tempo = float(60.0 * span / np.median(times[span:] - times[:-span])) if span > 0 else float(np.median(curve))
     return BeatTrack(tempo=tempo, beats=times, local_tempo=curve, hop_length=hop_length, sr=sr)
