@@ -50,25 +50,33 @@ class Score:
     moves: list[np.ndarray]  # one (d, 2) move per eight-count
     duration: float
 
-    def target(self, t: float, lead: float = 0.0) -> np.ndarray:
-        """Target pose at song time t, with the clock running `lead` seconds ahead."""
-        b = float(beat_position(self.beats, t + lead))
-        starts = self.count_beats[:, 0]
-        i = int(np.clip(np.searchsorted(starts, b, side="right") - 1, 0, len(self.moves) - 1))
-        pose = move_pose(self.moves[i], move_phase(b, self.moves[i]))
-        # cross-fade with the neighbouring count around each boundary
+    def targets(self, times, lead: float = 0.0) -> np.ndarray:
+        """Target poses (T, d) at song times, with the clock running `lead` seconds ahead."""
+        b = beat_position(self.beats, np.atleast_1d(np.asarray(times, dtype=float)) + lead)
+        starts, ends = self.count_beats[:, 0], self.count_beats[:, 1]
         fade = 0.25
-        if i + 1 < len(self.moves) and b > self.count_beats[i, 1] - fade:
-            w = _smoothstep((b - (self.count_beats[i, 1] - fade)) / (2 * fade))
-            pose = (1 - w) * pose + w * move_pose(self.moves[i + 1], move_phase(b, self.moves[i + 1]))
-        elif i > 0 and b < starts[i] + fade:
-            w = _smoothstep((b - (starts[i] - fade)) / (2 * fade))
-            pose = w * pose + (1 - w) * move_pose(self.moves[i - 1], move_phase(b, self.moves[i - 1]))
+        out = np.zeros((len(b), self.moves[0].shape[0]))
+        for i, move in enumerate(self.moves):
+            # each move sounds in its own count, cross-fading over `fade` beats either side of a boundary
+            lo = starts[i] - fade if i > 0 else -np.inf
+            hi = ends[i] + fade if i + 1 < len(self.moves) else np.inf
+            near = (b > lo) & (b < hi)
+            if not near.any():
+                continue
+            w = np.ones(near.sum())
+            bi = b[near]
+            if i > 0:
+                w = np.minimum(w, _smoothstep((bi - lo) / (2 * fade)))
+            if i + 1 < len(self.moves):
+                w = np.minimum(w, 1 - _smoothstep((bi - (ends[i] - fade)) / (2 * fade)))
+            out[near] += w[:, None] * move_pose(move, move_phase(bi, move))
         # ease in over the beat before the first count and out over the song's last beat
-        first = starts[0]
         end_b = float(beat_position(self.beats, self.duration))
-        envelope = _smoothstep(b - (first - 1)) * _smoothstep(end_b - b)
-        return envelope * pose
+        envelope = _smoothstep(b - (starts[0] - 1)) * _smoothstep(end_b - b)
+        return envelope[:, None] * out
+
+    def target(self, t: float, lead: float = 0.0) -> np.ndarray:
+        return self.targets([t], lead)[0]
 
 
 @dataclass
@@ -104,6 +112,7 @@ def perform(
         frames_t, pos, orn, speed_t, speed = [], [], [], [], []
         fell, fall_time, fall_reason = False, None, ""
         report_every = max(1, steps // 100)
+        targets = score.targets((np.arange(steps) + 1) * world.dt, lead)
         for i in range(steps + 1):
             t = i * world.dt
             if i % frame_every == 0:
@@ -121,7 +130,7 @@ def perform(
                 speed.append(world.link_speeds().mean())
             if i == steps:
                 break
-            world.drive(score.target(t + world.dt, lead))
+            world.drive(targets[i])
             world.step()
             if progress and i % report_every == 0:
                 progress(min(report_every, steps - i) * world.dt)

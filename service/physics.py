@@ -15,19 +15,45 @@ from __future__ import annotations
 
 import os
 import tempfile
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
-import pybullet
-from pybullet_utils.bullet_client import BulletClient
+
+
+@contextmanager
+def _quiet_fds():
+    """Silence what pybullet's C code prints (its build time, argv) on the process' stdout and stderr."""
+    import sys
+
+    for stream in (sys.stdout, sys.stderr):
+        stream.flush()
+    saved = [os.dup(1), os.dup(2)]
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        os.dup2(devnull, 2)
+        yield
+    finally:
+        os.dup2(saved[0], 1)
+        os.dup2(saved[1], 2)
+        for fd in (*saved, devnull):
+            os.close(fd)
+
+
+with _quiet_fds():
+    import pybullet
+    from pybullet_utils.bullet_client import BulletClient
 
 from service.character import Character, to_urdf
 
 DEFAULT_DT = 1.0 / 240.0
-# pybullet's default. 15 iterations step the salamander 1.7x faster, but the motors then
-# converge less per step and the performed motion's Beat Alignment Score fell from 0.62
-# to 0.27 on the same moves, so fidelity wins here.
-SOLVER_ITERATIONS = 50
+# 20 solver iterations step the salamander 1.56x faster than pybullet's default 50
+# (1,420 against 908 steps/s), which the 5x-real-time performance needs. Measured on the
+# salamander with single-frequency moves: Beat Alignment Score 0.89-0.95 at 20 against
+# 0.87-0.94 at 30 (100-150 BPM), median joint speed at rest 0.003 rad/s. At 15 the motors
+# converge too little and the score fell by half.
+SOLVER_ITERATIONS = 20
 
 
 def quat_from_euler(roll, pitch, yaw) -> np.ndarray:
@@ -78,7 +104,8 @@ class World:
     def __init__(self, character: Character, dt: float = DEFAULT_DT, solver_iterations: int | None = None):
         self.character = character
         self.dt = dt
-        self.client = BulletClient(connection_mode=pybullet.DIRECT)
+        with _quiet_fds():
+            self.client = BulletClient(connection_mode=pybullet.DIRECT)
         c = self.client
         c.setGravity(0, 0, -9.81)
         c.setPhysicsEngineParameter(fixedTimeStep=dt, numSolverIterations=solver_iterations or SOLVER_ITERATIONS)
@@ -204,11 +231,11 @@ class World:
         return pos, orn
 
     def link_speeds(self) -> np.ndarray:
-        """Linear speed (L,) of every link's centre of mass."""
+        """Linear speed (L,) of every link's centre of mass, the root first."""
         c = self.client
-        base = np.linalg.norm(c.getBaseVelocity(self.body)[0])
         states = c.getLinkStates(self.body, self.joint_ids, computeLinkVelocity=1)
-        return np.array([base] + [np.linalg.norm(s[6]) for s in states])
+        v = np.array([c.getBaseVelocity(self.body)[0]] + [s[6] for s in states])
+        return np.sqrt((v * v).sum(axis=1))
 
     def root_pose(self) -> tuple[np.ndarray, np.ndarray]:
         pos, orn = self.client.getBasePositionAndOrientation(self.body)
