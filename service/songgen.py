@@ -97,7 +97,7 @@ def beat_grid(spec: SongSpec) -> np.ndarray:
     """Beat times (s) of whole bars from the lead-in, plus the time that closes the last bar.
 
     With an explicit arrangement the song has exactly its bars; otherwise as many bars
-    as fit `duration` (less the lead-in and a 1.5 s ring-out).
+    as fit `duration` (less the lead-in and a 1.5 s ring-out), and at least one.
     """
     n_bars = sum(n for _, n in spec.arrangement) if spec.arrangement is not None else None
     times = [spec.lead_in]
@@ -106,7 +106,7 @@ def beat_grid(spec: SongSpec) -> np.ndarray:
         nxt = t + 60.0 / tempo_at(spec, t)
         if len(times) % 4 == 1 and (len(times) - 1) // 4 == n_bars:
             break
-        if n_bars is None and nxt > spec.duration - 1.5 and len(times) % 4 == 1:
+        if n_bars is None and nxt > spec.duration - 1.5 and len(times) % 4 == 1 and len(times) > 1:
             break
         times.append(nxt)
     return np.asarray(times)

@@ -1,0 +1,106 @@
+"""The beat tracker on generated songs with known beats (short clips, through librosa)."""
+
+import librosa
+import mir_eval
+import numpy as np
+import pytest
+
+from service import beats as beat_tracker
+from service.songgen import SongSpec, synthesize
+
+
+def f_measure(song, est):
+    return mir_eval.beat.f_measure(song.beats, est, 0.07)
+
+
+def bias(song, est):
+    """Mean signed error (s) of the estimated beats within 70 ms of a true beat."""
+    err = np.array([t - song.beats[np.argmin(np.abs(song.beats - t))] for t in est])
+    return float(np.mean(err[np.abs(err) <= 0.07]))
+
+
+CASES = {
+    "rock-120": SongSpec(bpm=120, duration=14, style="rock", humanize=0.004),
+    "ballad-72-not-doubled": SongSpec(bpm=72, duration=18, style="ballad"),
+    "rock-172-not-halved": SongSpec(bpm=172, duration=12, style="rock"),
+    "funk-swing-syncopated": SongSpec(bpm=104, duration=16, style="funk", swing=0.5, syncopation=0.4),
+    "disco-noise-reverb": SongSpec(bpm=126, duration=14, style="disco", noise=0.6, reverb=0.3),
+    "ramp-92-124": SongSpec(bpm=92, bpm_end=124, duration=20, style="rock"),
+    "step-96-132": SongSpec(bpm=96, tempo_steps=((9.0, 132.0),), duration=20, style="disco"),
+}
+
+
+@pytest.fixture(scope="module")
+def tracked():
+    out = {}
+    for i, (name, spec) in enumerate(CASES.items()):
+        song = synthesize(spec, seed=10 + i)
+        out[name] = (song, beat_tracker.track(song.y, song.sr))
+    return out
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_beats_match_the_truth(tracked, name):
+    song, result = tracked[name]
+    assert f_measure(song, result.beats) >= 0.85
+    assert np.all(np.diff(result.beats) > 0)
+
+
+@pytest.mark.parametrize("name", ["rock-120", "ballad-72-not-doubled", "rock-172-not-halved", "funk-swing-syncopated"])
+def test_tempo_is_at_the_beat_level(tracked, name):
+    song, result = tracked[name]
+    assert result.tempo == pytest.approx(song.tempo, rel=0.04)
+
+
+def test_beats_are_not_late_like_stock_librosa(tracked):
+    song, result = tracked["rock-120"]
+    ours = bias(song, result.beats)
+    _, stock = librosa.beat.beat_track(y=song.y, sr=song.sr, units="time")
+    assert abs(ours) < 0.012
+    assert bias(song, stock) > 0.02  # the stock tracker's lag that the calibration removes
+    assert abs(ours) < abs(bias(song, stock))
+
+
+def test_beats_sit_on_the_beat_not_between(tracked):
+    for song, result in tracked.values():
+        phase = np.interp(result.beats, song.beats, np.arange(len(song.beats))) % 1.0
+        on_beat = np.minimum(phase, 1.0 - phase) < 0.15
+        assert np.mean(on_beat) > 0.9
+
+
+def test_local_tempo_follows_ramp_and_step(tracked):
+    song, result = tracked["ramp-92-124"]
+    t = librosa.frames_to_time(np.arange(len(result.local_tempo)), sr=result.sr, hop_length=result.hop_length)
+    early, late = result.local_tempo[(t > 3) & (t < 6)], result.local_tempo[(t > 15) & (t < 18)]
+    assert np.median(early) == pytest.approx(96, rel=0.06)
+    assert np.median(late) == pytest.approx(119, rel=0.06)
+
+    song, result = tracked["step-96-132"]
+    periods = np.diff(result.beats)
+    mid = 0.5 * (result.beats[1:] + result.beats[:-1])
+    assert 60 / np.median(periods[mid < 8]) == pytest.approx(96, rel=0.04)
+    assert 60 / np.median(periods[mid > 11]) == pytest.approx(132, rel=0.04)
+
+
+def test_tracking_is_deterministic(tracked):
+    song, result = tracked["funk-swing-syncopated"]
+    again = beat_tracker.track(song.y.copy(), song.sr)
+    np.testing.assert_array_equal(result.beats, again.beats)
+    assert result.tempo == again.tempo
+
+
+def test_silence_and_tiny_inputs_give_no_beats():
+    for y in (np.zeros(22050 * 3, dtype=np.float32), np.zeros(500, dtype=np.float32)):
+        result = beat_tracker.track(y, 22050)
+        assert len(result.beats) == 0 and result.tempo == 0.0
+
+
+def test_onset_bands_peak_at_a_click():
+    """Frame t of the band envelopes is at time t * hop: an isolated click peaks there."""
+    sr = 22050
+    y = np.zeros(sr * 2, dtype=np.float32)
+    at = int(1.0 * sr)
+    y[at: at + 64] = np.hanning(64) * np.sign(np.random.default_rng(0).standard_normal(64))
+    bands = beat_tracker.onset_bands(y, sr)
+    peak_time = librosa.frames_to_time(np.argmax(bands.sum(axis=0)), sr=sr, hop_length=beat_tracker.HOP)
+    assert abs(peak_time - 1.0) <= beat_tracker.HOP / sr
