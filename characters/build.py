@@ -27,7 +27,7 @@ def _rest_frames(links: list[dict], joints: list[dict]) -> dict[str, list[float]
 
 
 def tune_pd(links: list[dict], joints: list[dict], support: dict[str, float] | None = None,
-            torque_margin: float = 3.0, position_gain: float = 0.4, velocity_gain: float = 1.0) -> None:
+            torque_margin: float = 3.0, position_gain: float = 0.7, velocity_gain: float = 1.0) -> None:
     """Give each joint PD gains and a torque limit that suit the body it moves.
 
     The gains are pybullet's position-motor gains (the share of the position error and

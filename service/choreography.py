@@ -11,7 +11,11 @@ its last move, and each candidate is scored R = Rv + Rrep + Re:
 - energy (Re): the melody's rise or fall from the previous count, in mean level,
   asks for a move with more (or less) energy and space than the previous move, or
   for a move alike in energy and active body parts when it stays level; the first
-  count asks for energy near the melody's level.
+  count asks for energy near the melody's level;
+- variety: a cost for dancing the previous count's move again where no repeated
+  section asks for it. The seed's terms alone favour the self-loop whenever the melody
+  stays level (nothing is more alike than the same move), and the demo song's chorus
+  then held one move for eleven counts.
 
 The B best partial dances survive each count. The animator may lock counts to moves;
 locked counts keep their move, and the search steers towards them through the graph.
@@ -25,7 +29,7 @@ import numpy as np
 
 from service.move_graph import MoveFeatures, MoveGraph, body_distance, space_usage
 
-TERMS = ("profile", "repetition", "energy")
+TERMS = ("profile", "repetition", "energy", "variety")
 
 
 @dataclass
@@ -64,6 +68,7 @@ class _Tables:
     opening: np.ndarray  # (Q,) energy term of each move at the first count
     transition: np.ndarray  # (3, Q, Q) energy term of prev -> move, by trend + 1
     repetition: float  # the repetition bonus
+    variety: float  # the cost of dancing the previous move again unasked
 
     @property
     def counts(self) -> int:
@@ -154,7 +159,7 @@ def _adjacency(graph: MoveGraph | None, q: int) -> np.ndarray:
 
 
 def _tables(melody, segment, features, weights, similar_tol, energy_scale) -> _Tables:
-    w = {"profile": 1.0, "repetition": 1.0, "energy": 1.0, **(weights or {})}
+    w = {"profile": 1.0, "repetition": 1.0, "energy": 1.0, "variety": 0.75, **(weights or {})}
     if set(w) != set(TERMS):
         raise ValueError(f"weights are keyed by {TERMS}, got {sorted(w)}")
     level = melody.mean(axis=1)
@@ -172,11 +177,12 @@ def _tables(melody, segment, features, weights, similar_tol, energy_scale) -> _T
         opening=w["energy"] * (1.0 - 2.0 * np.abs(energy - level[0])),
         transition=w["energy"] * np.stack([-rise, alike, rise]),
         repetition=w["repetition"],
+        variety=w["variety"],
     )
 
 
-def _terms(t: _Tables, count, prev, echo_move, cand) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Weighted profile, repetition and energy terms of moving to `cand` at `count`.
+def _terms(t: _Tables, count, prev, echo_move, cand) -> tuple[np.ndarray, ...]:
+    """Weighted profile, repetition, energy and variety terms of moving to `cand` at `count`.
 
     The arguments are integers or integer arrays that broadcast together: prev is the
     move danced at the count before (-1 at the first count), echo_move the move danced at
@@ -184,8 +190,10 @@ def _terms(t: _Tables, count, prev, echo_move, cand) -> tuple[np.ndarray, np.nda
     """
     count, prev, echo_move, cand = (np.asarray(x) for x in (count, prev, echo_move, cand))
     energy = np.where(prev < 0, t.opening[cand], t.transition[t.trend[count] + 1, np.maximum(prev, 0), cand])
-    repetition = t.repetition * ((echo_move >= 0) & (cand == echo_move))
-    return t.profile[count, cand], repetition, energy
+    echoed = (echo_move >= 0) & (cand == echo_move)
+    repetition = t.repetition * echoed
+    variety = -t.variety * ((prev >= 0) & (cand == prev) & ~echoed)
+    return t.profile[count, cand], repetition, energy, variety
 
 
 def _stacked(terms) -> np.ndarray:
@@ -337,7 +345,11 @@ def alternatives(count_index: int, choreography: Choreography, count_melody, cou
     echo = moves[t.echo[l]] if t.echo[l] >= 0 else -1
     own = _stacked(_terms(t, l, prev, echo, cand))
     if l + 1 < p:
-        own[2] += _terms(t, l + 1, cand, -1, moves[l + 1])[2]
+        nxt = t.echo[l + 1]
+        echo_next = cand if nxt == l else (moves[nxt] if nxt >= 0 else -1)
+        following = _terms(t, l + 1, cand, echo_next, moves[l + 1])
+        own[2] += following[2]
+        own[3] += following[3]
     echoes = np.array([moves[k] for k in np.flatnonzero(t.echo == l)], dtype=int)
     own[1] += t.repetition * (cand[:, None] == echoes[None, :]).sum(axis=1)
     score = own.sum(axis=0)

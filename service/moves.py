@@ -49,6 +49,7 @@ class ValidityConfig:
     periods: int = 2
     settle: float = 0.25  # seconds at rest before the move starts
     min_up: float = 0.3  # the root's up axis must keep this much of world z
+    clearance: float = 0.006  # metres forbidden links must keep from the ground, a margin for transitions
     max_drift: float | None = None  # metres from the start; default 2.5 body lengths
 
 
@@ -99,6 +100,8 @@ def simulate_move(world: World, move: np.ndarray, config: ValidityConfig = Valid
             roots.append(world.root_pose()[0])
             if world.forbidden_contact():
                 valid, reason = False, "forbidden link on the ground"
+            elif config.clearance > 0 and world.forbidden_clearance(config.clearance) < config.clearance:
+                valid, reason = False, "forbidden link too close to the ground"
             elif world.root_up() < config.min_up:
                 valid, reason = False, "root flipped"
             elif np.linalg.norm((roots[-1] - start)[:2]) > max_drift:

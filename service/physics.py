@@ -252,6 +252,15 @@ class World:
     def forbidden_contact(self) -> bool:
         return any(p[3] in self.forbidden for p in self.client.getContactPoints(self.body, self.plane))
 
+    def forbidden_clearance(self, within: float) -> float:
+        """Smallest gap (m) between a forbidden link and the ground, or `within` when all are farther."""
+        gaps = [
+            p[8]
+            for link in self.forbidden
+            for p in self.client.getClosestPoints(self.body, self.plane, within, linkIndexA=link)
+        ]
+        return min(gaps, default=within)
+
     def save(self) -> int:
         return self.client.saveState()
 

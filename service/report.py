@@ -16,7 +16,12 @@ def plot_profile(path: Path, speed_times, body_speed, beats, melody_line, eight_
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from scipy.ndimage import gaussian_filter1d
+
+    times = np.asarray(speed_times, dtype=float)
     speed = np.asarray(body_speed, dtype=float)
+    if len(times) > 2:  # the raw 120 Hz speed jitters with every contact; 40 ms keeps the beats visible
+        speed = gaussian_filter1d(speed, 0.04 / float(np.median(np.diff(times))))
     melody = np.asarray(melody_line, dtype=float)
     fig, ax = plt.subplots(figsize=(12, 3.6), dpi=100)
     for b in beats:
@@ -24,7 +29,7 @@ def plot_profile(path: Path, speed_times, body_speed, beats, melody_line, eight_
     for start, _ in eight_counts:
         ax.axvline(start, color="0.6", lw=0.9, ls="--", zorder=0)
     scale = speed.max() if speed.size and speed.max() > 0 else 1.0
-    ax.plot(speed_times, speed / scale, color="tab:blue", lw=1.0, label="body speed (normalised)")
+    ax.plot(speed_times, speed / scale, color="tab:blue", lw=1.0, label="body speed (normalised, 40 ms smoothing)")
     ax.plot(beats[: len(melody)], melody, color="tab:orange", lw=1.6, label="melody line")
     ax.set_xlabel("time (s)")
     ax.set_ylim(0, 1.05)

@@ -57,9 +57,23 @@ def test_energy_follows_a_melody_that_rises_then_falls():
 
 def test_level_melody_keeps_a_similar_move():
     feats = ladder_vocabulary(20)
-    c = choreograph(np.full((6, 8), 0.5), np.arange(6), feats, build_move_graph(feats))
+    graph = build_move_graph(feats)
+    c = choreograph(np.full((6, 8), 0.5), np.arange(6), feats, graph, weights={"variety": 0.0})
     assert len(set(c.moves)) == 1
     assert abs(feats[c.moves[0]].energy / 20 - 0.5) <= 0.05  # the first count matches energy to the melody's level
+
+
+def test_variety_moves_on_from_a_move_no_repeated_section_asks_for():
+    feats = random_vocabulary(30)
+    graph = build_move_graph(feats)
+    melody = np.full((8, 8), 0.5)
+    held = choreograph(melody, np.arange(8), feats, graph, weights={"variety": 0.0})
+    varied = choreograph(melody, np.arange(8), feats, graph)
+    assert len(set(held.moves)) == 1
+    assert all(a != b for a, b in zip(varied.moves, varied.moves[1:]))
+    adjacency = graph.adjacency()
+    assert all(adjacency[a, b] for a, b in zip(varied.moves, varied.moves[1:]))
+    assert all(ch.terms["variety"] == 0.0 for ch in varied.choices)
 
 
 def test_profile_term_prefers_a_move_that_rises_with_the_melody():
@@ -90,7 +104,7 @@ def test_repeated_sections_repeat_their_moves():
     assert all(ch.terms["repetition"] == 1.0 for ch in c.choices[6:9])
     assert all(ch.terms["repetition"] == 0.0 for ch in c.choices[:6] + c.choices[9:])
     unrewarded = choreograph(melody, segment, feats, graph, weights={"repetition": 0.0})
-    assert unrewarded.moves[6:9] != unrewarded.moves[0:3]
+    assert all(ch.terms["repetition"] == 0.0 for ch in unrewarded.choices)
 
 
 def test_locks_are_honoured_and_transitions_stay_in_the_graph():
@@ -144,7 +158,7 @@ def test_scores_add_up():
     c = choreograph(melody, segment, feats, build_move_graph(feats))
     for ch in c.choices:
         assert ch.score == pytest.approx(sum(ch.terms.values()))
-        assert set(ch.terms) == {"profile", "repetition", "energy"}
+        assert set(ch.terms) == {"profile", "repetition", "energy", "variety"}
     assert c.total_score == pytest.approx(sum(ch.score for ch in c.choices))
     rescored = score_choreography(c.moves, melody, segment, feats)
     assert rescored.total_score == pytest.approx(c.total_score)
