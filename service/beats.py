@@ -14,7 +14,7 @@ Here, with librosa's building blocks:
    step changes, the level is raised from the slowest one while the points halfway
    between its beats are accented nearly as much as the beats (a backbeat or a
    four-on-the-floor kick between them means the pulse is twice as fast), with a
-   higher bar above 170 BPM.
+   higher bar above 140 BPM.
 4. librosa's DP (`beat_track` with a per-frame tempo) places the beats; a beat grid
    that is stronger halfway between its beats is moved there (off-beat lock), and a
    lag calibrated on generated songs with known beats is added.
@@ -159,8 +159,13 @@ def subdivision_ratio(bands: np.ndarray, frames: np.ndarray) -> float:
 
 
 def faster_threshold(bpm: float) -> float:
-    """Subdivision ratio needed to prefer a level of this tempo over half of it."""
-    return 0.8 * 2.0 ** max(0.0, np.log2(bpm / 170.0) * 1.5)
+    """Subdivision ratio needed to prefer a level of this tempo over half of it.
+
+    A tempo prior in disguise: up to 140 BPM the halfway points need 70% of the beats'
+    accent; above, the bar rises with the square of the tempo, since a fast pulse is
+    more often a subdivision than the beat one dances to.
+    """
+    return 0.7 * max(1.0, bpm / 140.0) ** 2
 
 
 def tempo_segments(curve: np.ndarray, sr: int, hop_length: int = HOP, jump_octaves: float = 0.15,

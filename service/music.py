@@ -31,6 +31,7 @@ N_OCTAVES = 7
 BEATS_PER_COUNT = 4
 SILENCE_PEAK = 1e-4  # -80 dBFS
 MIN_SEGMENT_BEATS = 16
+DOWNBEAT_LOW_WEIGHT = 0.25  # kicks also fall on beat 3 and off-beats; chord changes mark bars better
 MAX_SECTIONS = 8
 SILHOUETTE_SHARE = 0.9  # take the most section types whose silhouette is this close to the best
 FORMATS = "wav, flac, ogg or mp3"
@@ -194,8 +195,9 @@ def melody_curve(onset: np.ndarray, beats: np.ndarray, sr: int, hop_length: int 
 def downbeat_phase(low_onset: np.ndarray, chroma: np.ndarray, beat_frames: np.ndarray) -> int:
     """Beat index (0-3) on which bars most likely start.
 
-    Bar starts carry the kick and the chord changes: per phase of the 4-beat grouping,
-    add the z-scored low-band onset at the beat and the chroma change into the beat.
+    Bar starts carry the chord changes and the kick: per phase of the 4-beat grouping,
+    average the z-scored chroma change into each beat plus a quarter of its z-scored
+    low-band onset (kicks alone cannot tell beat 1 from beat 3).
     """
     n = len(beat_frames)
     if n < 2 * BEATS_PER_COUNT:
@@ -207,7 +209,7 @@ def downbeat_phase(low_onset: np.ndarray, chroma: np.ndarray, beat_frames: np.nd
     def z(x):
         return (x - x.mean()) / (x.std() + 1e-9)
 
-    evidence = z(low) + z(change)
+    evidence = DOWNBEAT_LOW_WEIGHT * z(low) + z(change)
     scores = [evidence[p::BEATS_PER_COUNT].mean() for p in range(BEATS_PER_COUNT)]
     return int(np.argmax(scores))
 
