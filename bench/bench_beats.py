@@ -187,13 +187,13 @@ def main() -> None:
     body += ["", "| `music.analyze` on a generated song (22050 Hz, median of 5 after a warm-up) | seconds |",
              "| --- | ---: |", f"| 60 s | {t60:.2f} |", f"| 3 min | {t180:.2f} |"]
     body += ["", "Per song (seed 0):", "",
-             "| song | stock F | ours F | ours tempo ratio | counts on bar lines |", "| --- | ---: | ---: | ---: | ---: |"]
+             "| song | stock F | ours F | ours median-tempo ratio | counts on bar lines |", "| --- | ---: | ---: | ---: | ---: |"]
     for (song_name, _), a, b, q in zip(specs, results["librosa"], results["ours"], quality):
         body.append(f"| {song_name} | {a['f']:.2f} | {b['f']:.2f} | {b['ratio']:.2f} | {q['on_bar']:.2f} |")
     print("\n".join(body[-(len(specs) + 12):]))
     from bench.report import write_section
 
-    write_section("beats", "Beat tracking and music analysis", "\n".join(body))
+    write_section("beats", "Beat tracking and music analysis", "\n".join(body), command="python -m bench.bench_beats")
 
 
 if __name__ == "__main__":

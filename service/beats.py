@@ -136,11 +136,13 @@ def dp_beats(envelope: np.ndarray, bpm: np.ndarray, sr: int, hop_length: int = H
 
 
 def _peak_near(envelope: np.ndarray, frames: np.ndarray, radius: int = 1) -> np.ndarray:
+    """The envelope's maximum within `radius` frames of each frame."""
     idx = np.clip(frames[:, None] + np.arange(-radius, radius + 1)[None, :], 0, len(envelope) - 1)
     return envelope[idx].max(axis=1)
 
 
 def midpoints(frames: np.ndarray) -> np.ndarray:
+    """Frames halfway between consecutive beats."""
     return np.round(0.5 * (frames[1:] + frames[:-1])).astype(int)
 
 
@@ -186,9 +188,8 @@ def tempo_segments(curve: np.ndarray, sr: int, hop_length: int = HOP, jump_octav
         else:
             t += 1
     min_frames = int(min_seconds * sr / hop_length)
-    edges = [0] + [c for c in cuts] + [len(curve)]
     kept = [0]
-    for e in edges[1:-1]:
+    for e in cuts:
         if e - kept[-1] >= min_frames and len(curve) - e >= min_frames:
             kept.append(e)
     kept.append(len(curve))

@@ -286,9 +286,11 @@ def eight_counts(beats: np.ndarray, downbeat_index: int, duration: float) -> tup
 
 
 def analyze(path_or_audio, sr: int | None = None, seed: int = 0) -> MusicAnalysis:
-    """Analyse a song file (path) or samples (array with `sr`); deterministic for a given seed.
+    """Analyse a song file (path) or samples (array, with their rate `sr`); deterministic per seed.
 
-    Raises AudioError for unreadable files, silence, and songs shorter than one eight-count.
+    Everything is computed at 22050 Hz (arrays at another rate are resampled); `seed`
+    drives the k-means of the segmentation. Raises AudioError for unreadable files,
+    silence, and songs shorter than one eight-count.
     """
     if isinstance(path_or_audio, (str, Path)):
         y, sr = load_audio(path_or_audio, SR)
