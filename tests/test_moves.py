@@ -40,9 +40,11 @@ def test_a_gentle_move_is_valid_and_a_violent_roll_is_not(salamander):
     roll[pitch] = [-0.4, 1.0]
     with World(salamander) as w:
         assert is_valid_move(w, gentle)
-        traj = simulate_move(w, roll)
-    assert not traj.valid
-    assert traj.reason in ("forbidden link on the ground", "root flipped")
+        near = simulate_move(w, roll)
+        fall = simulate_move(w, roll, ValidityConfig(clearance=0.0))
+    assert not near.valid and near.reason == "forbidden link too close to the ground"
+    assert not fall.valid and fall.reason in ("forbidden link on the ground", "root flipped")
+    assert len(near.root_positions) <= len(fall.root_positions)  # the margin trips first
 
 
 def test_mirrored_move_swaps_limbs(salamander):
