@@ -213,12 +213,16 @@ def _name(v, where: str) -> str:
     return v
 
 
-def _parse_link(d, i: int) -> Link:
-    where = f"links[{i}]"
+def _element(d, kind: str, i: int) -> tuple[str, str]:
+    """Name of the i-th link or joint, and how messages about it name it."""
     if not isinstance(d, dict):
-        raise CharacterError(f"{where}: expected an object")
-    name = _name(d.get("name"), f"{where}.name")
-    where = f"link {name!r}"
+        raise CharacterError(f"{kind}s[{i}]: expected an object")
+    name = _name(d.get("name"), f"{kind}s[{i}].name")
+    return name, f"{kind} {name!r}"
+
+
+def _parse_link(d, i: int) -> Link:
+    name, where = _element(d, "link", i)
     shape = d.get("shape")
     if shape not in SHAPES:
         raise CharacterError(f"{where}: shape must be one of {SHAPES}, got {shape!r}")
@@ -239,11 +243,7 @@ def _parse_link(d, i: int) -> Link:
 
 
 def _parse_joint(d, i: int, warnings: list[str]) -> Joint:
-    where = f"joints[{i}]"
-    if not isinstance(d, dict):
-        raise CharacterError(f"{where}: expected an object")
-    name = _name(d.get("name"), f"{where}.name")
-    where = f"joint {name!r}"
+    name, where = _element(d, "joint", i)
     jtype = d.get("type")
     if jtype not in JOINT_TYPES:
         raise CharacterError(f"{where}: type must be one of {JOINT_TYPES}, got {jtype!r}")

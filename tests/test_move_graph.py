@@ -14,6 +14,7 @@ from service.move_graph import (
     move_features,
     velocity_profile,
 )
+from tests.vocabularies import random_vocabulary
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components
 
@@ -135,14 +136,6 @@ def test_features_round_trip_through_json():
         MoveFeatures(f.velocity_profile, 1.0, 1.0, 0.0, "sideways", f.active_dofs)
 
 
-def random_vocabulary(q, d=12, seed=0):
-    rng = np.random.default_rng(seed)
-    out = []
-    for _ in range(q):
-        profile = rng.uniform(0.5, 3.0) * (1 + np.sin(np.linspace(0, 2 * np.pi, 32) * rng.integers(1, 4) + rng.uniform(0, 6)))
-        out.append(MoveFeatures(profile, profile.mean(), rng.uniform(0.05, 0.3), rng.uniform(0, 0.01),
-                                str(rng.choice(["forward", "backward", "still"])), rng.random(d) < 0.4))
-    return out
 
 
 def is_connected(graph):
