@@ -144,7 +144,21 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("characters", help="list the built-in characters")
     p.set_defaults(func=cmd_characters)
+
+    for module in _command_modules():
+        module.register(sub)
     return parser
+
+
+def _command_modules():
+    """Further subcommands: every module in service/commands/ with a `register(subparsers)`."""
+    import importlib
+    import pkgutil
+
+    import service.commands as package
+
+    for info in sorted(pkgutil.iter_modules(package.__path__), key=lambda m: m.name):
+        yield importlib.import_module(f"service.commands.{info.name}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -155,9 +169,11 @@ def main(argv: list[str] | None = None) -> int:
     from service.pipeline import DanceError
     from exporters.usd import ExportError
 
+    user_errors = (AudioError, CharacterError, DanceError, ExportError)
+    user_errors += tuple(e for m in _command_modules() for e in getattr(m, "ERRORS", ()))
     try:
         return args.func(args)
-    except (AudioError, CharacterError, DanceError, ExportError) as e:
+    except user_errors as e:
         print(f"coactive: error: {e}", file=sys.stderr)
         return EXIT_INPUT
     except OSError as e:

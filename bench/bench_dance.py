@@ -1,0 +1,79 @@
+"""Dance quality on songs the pipeline has not seen: does the salamander stay up and move on the beat?
+
+Each song is generated with a seed the tuning never used, 30 s to 4 min, 80-160 BPM,
+several styles; the Beat Alignment Score (σ = 50 ms) is judged on the music beats of the
+danced eight-counts. Baseline: the same dance with the clock not led by the measured lag.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+import soundfile as sf
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from bench.report import write_section  # noqa: E402
+from service import music  # noqa: E402
+from service.character import load  # noqa: E402
+from service.choreography import choreograph_song  # noqa: E402
+from service.performance import Score, beat_alignment_score, kinematic_beats, perform  # noqa: E402
+from service.pipeline import DanceOptions, prepare  # noqa: E402
+from service.songgen import SongSpec, synthesize  # noqa: E402
+
+SONGS = [
+    ("ballad-84", SongSpec(bpm=84.0, duration=30.0, style="ballad")),
+    ("funk-98-swing", SongSpec(bpm=98.0, duration=60.0, style="funk", swing=0.5)),
+    ("rock-128-sync", SongSpec(bpm=128.0, duration=90.0, style="rock", syncopation=0.3)),
+    ("disco-144", SongSpec(bpm=144.0, duration=120.0, style="disco")),
+    ("ramp-100-160", SongSpec(bpm=100.0, bpm_end=160.0, duration=240.0, style="rock")),
+]
+
+
+def main() -> None:
+    character = load("salamander")
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        os.environ.setdefault("COACTIVE_HOME", str(Path(tmp) / "home"))
+        vocab = prepare(character, DanceOptions()).vocabulary
+        for i, (name, spec) in enumerate(SONGS):
+            song = synthesize(spec, seed=5000 + i)
+            path = Path(tmp) / f"{name}.wav"
+            sf.write(path, song.y, song.sr)
+            m = music.analyze(path)
+            chor = choreograph_song(m, vocab.features, vocab.graph)
+            score = Score(m.beats, m.count_beats, [vocab.moves[k] for k in chor.moves], m.duration)
+            danced = m.beats[(m.beats >= m.eight_counts[0, 0]) & (m.beats <= m.eight_counts[-1, 1])]
+            result = {}
+            for lead in (0.0, vocab.lag):
+                perf = perform(character, score, lead=lead)
+                bas = beat_alignment_score(danced, kinematic_beats(perf.speed_times, perf.body_speed))
+                result[lead] = (bas, perf)
+            bas, perf = result[vocab.lag]
+            rows.append((name, spec.duration, m.tempo, len(chor.moves), len(set(chor.moves)), perf.fell,
+                         result[0.0][0], bas))
+    table = "\n".join(
+        f"| {n} | {d:.0f} | {t:.1f} | {c} | {u} | {'fell' if f else 'stayed up'} | {b0:.3f} | {b:.3f} | {b / b0:.2f}x |"
+        for n, d, t, c, u, f, b0, b in rows
+    )
+    mean0 = sum(r[6] for r in rows) / len(rows)
+    mean = sum(r[7] for r in rows) / len(rows)
+    body = f"""
+Salamander, default vocabulary ({len(vocab)} moves, lag compensation {vocab.lag * 1000:.0f} ms). One performance per
+song and setting (physics is deterministic).
+
+| song | seconds | tempo found | eight-counts | distinct moves | | BAS, clock not led | BAS, led by the lag | ratio |
+|---|---|---|---|---|---|---|---|---|
+{table}
+
+Mean Beat Alignment Score: {mean:.3f} led by the measured lag, against {mean0:.3f} unled (goal: 0.5 or more).
+"""
+    write_section("dance", "Dance quality on unseen songs", body, command="python -m bench.bench_dance")
+    print(body)
+
+
+if __name__ == "__main__":
+    main()
