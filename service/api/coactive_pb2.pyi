@@ -1,0 +1,327 @@
+from google.protobuf.internal import containers as _containers
+from google.protobuf.internal import enum_type_wrapper as _enum_type_wrapper
+from google.protobuf import descriptor as _descriptor
+from google.protobuf import message as _message
+from collections.abc import Iterable as _Iterable, Mapping as _Mapping
+from typing import ClassVar as _ClassVar, Optional as _Optional, Union as _Union
+
+DESCRIPTOR: _descriptor.FileDescriptor
+
+class JobKind(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
+    __slots__ = ()
+    JOB_KIND_UNSPECIFIED: _ClassVar[JobKind]
+    JOB_KIND_VOCABULARY: _ClassVar[JobKind]
+
+class JobState(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
+    __slots__ = ()
+    JOB_STATE_UNSPECIFIED: _ClassVar[JobState]
+    JOB_STATE_QUEUED: _ClassVar[JobState]
+    JOB_STATE_RUNNING: _ClassVar[JobState]
+    JOB_STATE_SUCCEEDED: _ClassVar[JobState]
+    JOB_STATE_FAILED: _ClassVar[JobState]
+    JOB_STATE_CANCELLED: _ClassVar[JobState]
+    JOB_STATE_INTERRUPTED: _ClassVar[JobState]
+JOB_KIND_UNSPECIFIED: JobKind
+JOB_KIND_VOCABULARY: JobKind
+JOB_STATE_UNSPECIFIED: JobState
+JOB_STATE_QUEUED: JobState
+JOB_STATE_RUNNING: JobState
+JOB_STATE_SUCCEEDED: JobState
+JOB_STATE_FAILED: JobState
+JOB_STATE_CANCELLED: JobState
+JOB_STATE_INTERRUPTED: JobState
+
+class ListCharactersRequest(_message.Message):
+    __slots__ = ()
+    def __init__(self) -> None: ...
+
+class ListCharactersResponse(_message.Message):
+    __slots__ = ("characters",)
+    CHARACTERS_FIELD_NUMBER: _ClassVar[int]
+    characters: _containers.RepeatedCompositeFieldContainer[CharacterInfo]
+    def __init__(self, characters: _Optional[_Iterable[_Union[CharacterInfo, _Mapping]]] = ...) -> None: ...
+
+class DescribeCharacterRequest(_message.Message):
+    __slots__ = ("name",)
+    NAME_FIELD_NUMBER: _ClassVar[int]
+    name: str
+    def __init__(self, name: _Optional[str] = ...) -> None: ...
+
+class Range(_message.Message):
+    __slots__ = ("low", "high")
+    LOW_FIELD_NUMBER: _ClassVar[int]
+    HIGH_FIELD_NUMBER: _ClassVar[int]
+    low: float
+    high: float
+    def __init__(self, low: _Optional[float] = ..., high: _Optional[float] = ...) -> None: ...
+
+class Dof(_message.Message):
+    __slots__ = ("name", "joint", "limit", "babble_angle", "babble_velocity")
+    NAME_FIELD_NUMBER: _ClassVar[int]
+    JOINT_FIELD_NUMBER: _ClassVar[int]
+    LIMIT_FIELD_NUMBER: _ClassVar[int]
+    BABBLE_ANGLE_FIELD_NUMBER: _ClassVar[int]
+    BABBLE_VELOCITY_FIELD_NUMBER: _ClassVar[int]
+    name: str
+    joint: str
+    limit: Range
+    babble_angle: Range
+    babble_velocity: Range
+    def __init__(self, name: _Optional[str] = ..., joint: _Optional[str] = ..., limit: _Optional[_Union[Range, _Mapping]] = ..., babble_angle: _Optional[_Union[Range, _Mapping]] = ..., babble_velocity: _Optional[_Union[Range, _Mapping]] = ...) -> None: ...
+
+class CharacterInfo(_message.Message):
+    __slots__ = ("name", "description", "links", "joints", "dofs", "total_mass", "vocabulary_ready")
+    NAME_FIELD_NUMBER: _ClassVar[int]
+    DESCRIPTION_FIELD_NUMBER: _ClassVar[int]
+    LINKS_FIELD_NUMBER: _ClassVar[int]
+    JOINTS_FIELD_NUMBER: _ClassVar[int]
+    DOFS_FIELD_NUMBER: _ClassVar[int]
+    TOTAL_MASS_FIELD_NUMBER: _ClassVar[int]
+    VOCABULARY_READY_FIELD_NUMBER: _ClassVar[int]
+    name: str
+    description: str
+    links: _containers.RepeatedScalarFieldContainer[str]
+    joints: _containers.RepeatedScalarFieldContainer[str]
+    dofs: _containers.RepeatedCompositeFieldContainer[Dof]
+    total_mass: float
+    vocabulary_ready: bool
+    def __init__(self, name: _Optional[str] = ..., description: _Optional[str] = ..., links: _Optional[_Iterable[str]] = ..., joints: _Optional[_Iterable[str]] = ..., dofs: _Optional[_Iterable[_Union[Dof, _Mapping]]] = ..., total_mass: _Optional[float] = ..., vocabulary_ready: _Optional[bool] = ...) -> None: ...
+
+class UploadHeader(_message.Message):
+    __slots__ = ("filename", "size")
+    FILENAME_FIELD_NUMBER: _ClassVar[int]
+    SIZE_FIELD_NUMBER: _ClassVar[int]
+    filename: str
+    size: int
+    def __init__(self, filename: _Optional[str] = ..., size: _Optional[int] = ...) -> None: ...
+
+class UploadSongRequest(_message.Message):
+    __slots__ = ("header", "chunk")
+    HEADER_FIELD_NUMBER: _ClassVar[int]
+    CHUNK_FIELD_NUMBER: _ClassVar[int]
+    header: UploadHeader
+    chunk: bytes
+    def __init__(self, header: _Optional[_Union[UploadHeader, _Mapping]] = ..., chunk: _Optional[bytes] = ...) -> None: ...
+
+class Song(_message.Message):
+    __slots__ = ("id", "filename", "size", "sha256")
+    ID_FIELD_NUMBER: _ClassVar[int]
+    FILENAME_FIELD_NUMBER: _ClassVar[int]
+    SIZE_FIELD_NUMBER: _ClassVar[int]
+    SHA256_FIELD_NUMBER: _ClassVar[int]
+    id: str
+    filename: str
+    size: int
+    sha256: str
+    def __init__(self, id: _Optional[str] = ..., filename: _Optional[str] = ..., size: _Optional[int] = ..., sha256: _Optional[str] = ...) -> None: ...
+
+class AnalyzeSongRequest(_message.Message):
+    __slots__ = ("song_id",)
+    SONG_ID_FIELD_NUMBER: _ClassVar[int]
+    song_id: str
+    def __init__(self, song_id: _Optional[str] = ...) -> None: ...
+
+class EightCount(_message.Message):
+    __slots__ = ("start", "end", "segment")
+    START_FIELD_NUMBER: _ClassVar[int]
+    END_FIELD_NUMBER: _ClassVar[int]
+    SEGMENT_FIELD_NUMBER: _ClassVar[int]
+    start: float
+    end: float
+    segment: int
+    def __init__(self, start: _Optional[float] = ..., end: _Optional[float] = ..., segment: _Optional[int] = ...) -> None: ...
+
+class Analysis(_message.Message):
+    __slots__ = ("song_id", "duration", "tempo", "beats", "eight_counts", "melody_line", "segments", "json")
+    SONG_ID_FIELD_NUMBER: _ClassVar[int]
+    DURATION_FIELD_NUMBER: _ClassVar[int]
+    TEMPO_FIELD_NUMBER: _ClassVar[int]
+    BEATS_FIELD_NUMBER: _ClassVar[int]
+    EIGHT_COUNTS_FIELD_NUMBER: _ClassVar[int]
+    MELODY_LINE_FIELD_NUMBER: _ClassVar[int]
+    SEGMENTS_FIELD_NUMBER: _ClassVar[int]
+    JSON_FIELD_NUMBER: _ClassVar[int]
+    song_id: str
+    duration: float
+    tempo: float
+    beats: _containers.RepeatedScalarFieldContainer[float]
+    eight_counts: _containers.RepeatedCompositeFieldContainer[EightCount]
+    melody_line: _containers.RepeatedScalarFieldContainer[float]
+    segments: _containers.RepeatedScalarFieldContainer[int]
+    json: str
+    def __init__(self, song_id: _Optional[str] = ..., duration: _Optional[float] = ..., tempo: _Optional[float] = ..., beats: _Optional[_Iterable[float]] = ..., eight_counts: _Optional[_Iterable[_Union[EightCount, _Mapping]]] = ..., melody_line: _Optional[_Iterable[float]] = ..., segments: _Optional[_Iterable[int]] = ..., json: _Optional[str] = ...) -> None: ...
+
+class RecommendRequest(_message.Message):
+    __slots__ = ("song_id", "character", "beam_width", "seed")
+    SONG_ID_FIELD_NUMBER: _ClassVar[int]
+    CHARACTER_FIELD_NUMBER: _ClassVar[int]
+    BEAM_WIDTH_FIELD_NUMBER: _ClassVar[int]
+    SEED_FIELD_NUMBER: _ClassVar[int]
+    song_id: str
+    character: str
+    beam_width: int
+    seed: int
+    def __init__(self, song_id: _Optional[str] = ..., character: _Optional[str] = ..., beam_width: _Optional[int] = ..., seed: _Optional[int] = ...) -> None: ...
+
+class GetChoreographyRequest(_message.Message):
+    __slots__ = ("choreography_id",)
+    CHOREOGRAPHY_ID_FIELD_NUMBER: _ClassVar[int]
+    choreography_id: str
+    def __init__(self, choreography_id: _Optional[str] = ...) -> None: ...
+
+class EditRequest(_message.Message):
+    __slots__ = ("choreography_id", "version")
+    CHOREOGRAPHY_ID_FIELD_NUMBER: _ClassVar[int]
+    VERSION_FIELD_NUMBER: _ClassVar[int]
+    choreography_id: str
+    version: int
+    def __init__(self, choreography_id: _Optional[str] = ..., version: _Optional[int] = ...) -> None: ...
+
+class SetMoveRequest(_message.Message):
+    __slots__ = ("choreography_id", "version", "count", "move")
+    CHOREOGRAPHY_ID_FIELD_NUMBER: _ClassVar[int]
+    VERSION_FIELD_NUMBER: _ClassVar[int]
+    COUNT_FIELD_NUMBER: _ClassVar[int]
+    MOVE_FIELD_NUMBER: _ClassVar[int]
+    choreography_id: str
+    version: int
+    count: int
+    move: int
+    def __init__(self, choreography_id: _Optional[str] = ..., version: _Optional[int] = ..., count: _Optional[int] = ..., move: _Optional[int] = ...) -> None: ...
+
+class LockRequest(_message.Message):
+    __slots__ = ("choreography_id", "version", "count")
+    CHOREOGRAPHY_ID_FIELD_NUMBER: _ClassVar[int]
+    VERSION_FIELD_NUMBER: _ClassVar[int]
+    COUNT_FIELD_NUMBER: _ClassVar[int]
+    choreography_id: str
+    version: int
+    count: int
+    def __init__(self, choreography_id: _Optional[str] = ..., version: _Optional[int] = ..., count: _Optional[int] = ...) -> None: ...
+
+class AlternativesRequest(_message.Message):
+    __slots__ = ("choreography_id", "count", "top")
+    CHOREOGRAPHY_ID_FIELD_NUMBER: _ClassVar[int]
+    COUNT_FIELD_NUMBER: _ClassVar[int]
+    TOP_FIELD_NUMBER: _ClassVar[int]
+    choreography_id: str
+    count: int
+    top: int
+    def __init__(self, choreography_id: _Optional[str] = ..., count: _Optional[int] = ..., top: _Optional[int] = ...) -> None: ...
+
+class Choice(_message.Message):
+    __slots__ = ("move", "score", "terms")
+    class TermsEntry(_message.Message):
+        __slots__ = ("key", "value")
+        KEY_FIELD_NUMBER: _ClassVar[int]
+        VALUE_FIELD_NUMBER: _ClassVar[int]
+        key: str
+        value: float
+        def __init__(self, key: _Optional[str] = ..., value: _Optional[float] = ...) -> None: ...
+    MOVE_FIELD_NUMBER: _ClassVar[int]
+    SCORE_FIELD_NUMBER: _ClassVar[int]
+    TERMS_FIELD_NUMBER: _ClassVar[int]
+    move: int
+    score: float
+    terms: _containers.ScalarMap[str, float]
+    def __init__(self, move: _Optional[int] = ..., score: _Optional[float] = ..., terms: _Optional[_Mapping[str, float]] = ...) -> None: ...
+
+class AlternativesResponse(_message.Message):
+    __slots__ = ("version", "alternatives")
+    VERSION_FIELD_NUMBER: _ClassVar[int]
+    ALTERNATIVES_FIELD_NUMBER: _ClassVar[int]
+    version: int
+    alternatives: _containers.RepeatedCompositeFieldContainer[Choice]
+    def __init__(self, version: _Optional[int] = ..., alternatives: _Optional[_Iterable[_Union[Choice, _Mapping]]] = ...) -> None: ...
+
+class Choreography(_message.Message):
+    __slots__ = ("id", "song_id", "character", "version", "moves", "locked", "choices", "total_score", "vocabulary_size", "can_undo", "can_redo")
+    ID_FIELD_NUMBER: _ClassVar[int]
+    SONG_ID_FIELD_NUMBER: _ClassVar[int]
+    CHARACTER_FIELD_NUMBER: _ClassVar[int]
+    VERSION_FIELD_NUMBER: _ClassVar[int]
+    MOVES_FIELD_NUMBER: _ClassVar[int]
+    LOCKED_FIELD_NUMBER: _ClassVar[int]
+    CHOICES_FIELD_NUMBER: _ClassVar[int]
+    TOTAL_SCORE_FIELD_NUMBER: _ClassVar[int]
+    VOCABULARY_SIZE_FIELD_NUMBER: _ClassVar[int]
+    CAN_UNDO_FIELD_NUMBER: _ClassVar[int]
+    CAN_REDO_FIELD_NUMBER: _ClassVar[int]
+    id: str
+    song_id: str
+    character: str
+    version: int
+    moves: _containers.RepeatedScalarFieldContainer[int]
+    locked: _containers.RepeatedScalarFieldContainer[int]
+    choices: _containers.RepeatedCompositeFieldContainer[Choice]
+    total_score: float
+    vocabulary_size: int
+    can_undo: bool
+    can_redo: bool
+    def __init__(self, id: _Optional[str] = ..., song_id: _Optional[str] = ..., character: _Optional[str] = ..., version: _Optional[int] = ..., moves: _Optional[_Iterable[int]] = ..., locked: _Optional[_Iterable[int]] = ..., choices: _Optional[_Iterable[_Union[Choice, _Mapping]]] = ..., total_score: _Optional[float] = ..., vocabulary_size: _Optional[int] = ..., can_undo: _Optional[bool] = ..., can_redo: _Optional[bool] = ...) -> None: ...
+
+class PerformRequest(_message.Message):
+    __slots__ = ("choreography_id", "version", "fps")
+    CHOREOGRAPHY_ID_FIELD_NUMBER: _ClassVar[int]
+    VERSION_FIELD_NUMBER: _ClassVar[int]
+    FPS_FIELD_NUMBER: _ClassVar[int]
+    choreography_id: str
+    version: int
+    fps: float
+    def __init__(self, choreography_id: _Optional[str] = ..., version: _Optional[int] = ..., fps: _Optional[float] = ...) -> None: ...
+
+class PerformResponse(_message.Message):
+    __slots__ = ("usda_chunk", "report_json")
+    USDA_CHUNK_FIELD_NUMBER: _ClassVar[int]
+    REPORT_JSON_FIELD_NUMBER: _ClassVar[int]
+    usda_chunk: bytes
+    report_json: str
+    def __init__(self, usda_chunk: _Optional[bytes] = ..., report_json: _Optional[str] = ...) -> None: ...
+
+class StartJobRequest(_message.Message):
+    __slots__ = ("kind", "character")
+    KIND_FIELD_NUMBER: _ClassVar[int]
+    CHARACTER_FIELD_NUMBER: _ClassVar[int]
+    kind: JobKind
+    character: str
+    def __init__(self, kind: _Optional[_Union[JobKind, str]] = ..., character: _Optional[str] = ...) -> None: ...
+
+class GetJobRequest(_message.Message):
+    __slots__ = ("job_id",)
+    JOB_ID_FIELD_NUMBER: _ClassVar[int]
+    job_id: str
+    def __init__(self, job_id: _Optional[str] = ...) -> None: ...
+
+class ListJobsRequest(_message.Message):
+    __slots__ = ()
+    def __init__(self) -> None: ...
+
+class ListJobsResponse(_message.Message):
+    __slots__ = ("jobs",)
+    JOBS_FIELD_NUMBER: _ClassVar[int]
+    jobs: _containers.RepeatedCompositeFieldContainer[Job]
+    def __init__(self, jobs: _Optional[_Iterable[_Union[Job, _Mapping]]] = ...) -> None: ...
+
+class Job(_message.Message):
+    __slots__ = ("id", "kind", "character", "state", "stage", "done", "total", "message", "created", "updated")
+    ID_FIELD_NUMBER: _ClassVar[int]
+    KIND_FIELD_NUMBER: _ClassVar[int]
+    CHARACTER_FIELD_NUMBER: _ClassVar[int]
+    STATE_FIELD_NUMBER: _ClassVar[int]
+    STAGE_FIELD_NUMBER: _ClassVar[int]
+    DONE_FIELD_NUMBER: _ClassVar[int]
+    TOTAL_FIELD_NUMBER: _ClassVar[int]
+    MESSAGE_FIELD_NUMBER: _ClassVar[int]
+    CREATED_FIELD_NUMBER: _ClassVar[int]
+    UPDATED_FIELD_NUMBER: _ClassVar[int]
+    id: str
+    kind: JobKind
+    character: str
+    state: JobState
+    stage: str
+    done: float
+    total: float
+    message: str
+    created: float
+    updated: float
+    def __init__(self, id: _Optional[str] = ..., kind: _Optional[_Union[JobKind, str]] = ..., character: _Optional[str] = ..., state: _Optional[_Union[JobState, str]] = ..., stage: _Optional[str] = ..., done: _Optional[float] = ..., total: _Optional[float] = ..., message: _Optional[str] = ..., created: _Optional[float] = ..., updated: _Optional[float] = ...) -> None: ...
