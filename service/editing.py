@@ -1,0 +1,169 @@
+"""The animator's editing session of one choreography, as plain data and functions.
+
+A session is the dance (one move per eight-count), the locked counts, a version and the
+undo and redo stacks. Every edit names the version it applies to: an edit of an older
+version raises StaleVersion and changes nothing, so two animators never silently
+overwrite each other. Each edit returns a new Session with the version raised by one;
+undo and redo are edits too, so versions only grow. Nothing here knows about gRPC or
+the store: the server persists `Session.to_dict()` after each accepted edit.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from service.choreography import Choreography, CountChoice, alternatives, choreograph, score_choreography
+from service.move_graph import MoveFeatures, MoveGraph
+
+HISTORY = 200  # undo steps kept
+
+
+class EditError(ValueError):
+    """An edit that cannot be applied as given (e.g. an index out of range); the message says what to fix."""
+
+
+class StaleVersion(EditError):
+    """The edit names a version other than the current one."""
+
+
+class LockConflict(EditError):
+    """The edit touches a locked count, or locks a locked one (or unlocks an unlocked one)."""
+
+
+class NothingToUndo(EditError):
+    """Undo with an empty undo stack, or redo with an empty redo stack."""
+
+
+@dataclass(frozen=True)
+class Context:
+    """What the edits need and never change: the song's counts and the character's vocabulary."""
+
+    count_melody: np.ndarray  # (P, 8)
+    count_segment: np.ndarray  # (P,)
+    features: list[MoveFeatures]
+    graph: MoveGraph
+    beam_width: int = 8
+    seed: int = 0
+
+    @property
+    def counts(self) -> int:
+        return len(self.count_segment)
+
+
+@dataclass(frozen=True)
+class State:
+    moves: tuple[int, ...]
+    locked: tuple[int, ...] = ()  # sorted count indices whose move stays put
+
+
+@dataclass(frozen=True)
+class Session:
+    version: int
+    state: State
+    undo: tuple[State, ...] = field(default=())
+    redo: tuple[State, ...] = field(default=())
+
+    def to_dict(self) -> dict:
+        def s(x: State):
+            return {"moves": list(x.moves), "locked": list(x.locked)}
+
+        return {"version": self.version, "state": s(self.state), "undo": [s(x) for x in self.undo],
+                "redo": [s(x) for x in self.redo]}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Session":
+        def s(x):
+            return State(tuple(int(m) for m in x["moves"]), tuple(int(c) for c in x["locked"]))
+
+        return cls(int(d["version"]), s(d["state"]), tuple(s(x) for x in d["undo"]), tuple(s(x) for x in d["redo"]))
+
+
+def start(ctx: Context) -> Session:
+    """Version 1: the recommended dance, nothing locked."""
+    chor = choreograph(ctx.count_melody, ctx.count_segment, ctx.features, ctx.graph,
+                       beam_width=ctx.beam_width, seed=ctx.seed)
+    return Session(1, State(tuple(chor.moves)))
+
+
+def check_version(session: Session, version: int) -> None:
+    if version != session.version:
+        raise StaleVersion(f"the edit applies to version {version} but the choreography is at version "
+                           f"{session.version}; fetch it again and reapply the edit")
+
+
+def _check_count(ctx: Context, count: int) -> int:
+    if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or not 0 <= count < ctx.counts:
+        raise EditError(f"eight-count {count!r} is out of range: the song has {ctx.counts} eight-counts (0 to {ctx.counts - 1})")
+    return int(count)
+
+
+def _commit(session: Session, new: State) -> Session:
+    return Session(session.version + 1, new, (session.undo + (session.state,))[-HISTORY:], ())
+
+
+def set_move(session: Session, ctx: Context, version: int, count: int, move: int) -> Session:
+    check_version(session, version)
+    count = _check_count(ctx, count)
+    q = len(ctx.features)
+    if isinstance(move, bool) or not isinstance(move, (int, np.integer)) or not 0 <= move < q:
+        raise EditError(f"move {move!r} is out of range: the vocabulary has {q} moves (0 to {q - 1})")
+    if count in session.state.locked:
+        raise LockConflict(f"eight-count {count} is locked to move {session.state.moves[count]}; unlock it first")
+    moves = list(session.state.moves)
+    moves[count] = int(move)
+    return _commit(session, replace(session.state, moves=tuple(moves)))
+
+
+def lock(session: Session, ctx: Context, version: int, count: int) -> Session:
+    check_version(session, version)
+    count = _check_count(ctx, count)
+    if count in session.state.locked:
+        raise LockConflict(f"eight-count {count} is already locked")
+    return _commit(session, replace(session.state, locked=tuple(sorted(session.state.locked + (count,)))))
+
+
+def unlock(session: Session, ctx: Context, version: int, count: int) -> Session:
+    check_version(session, version)
+    count = _check_count(ctx, count)
+    if count not in session.state.locked:
+        raise LockConflict(f"eight-count {count} is not locked")
+    return _commit(session, replace(session.state, locked=tuple(c for c in session.state.locked if c != count)))
+
+
+def rerecommend(session: Session, ctx: Context, version: int) -> Session:
+    """Search again for the unlocked counts; the locked ones keep their moves."""
+    check_version(session, version)
+    locked = {c: session.state.moves[c] for c in session.state.locked}
+    chor = choreograph(ctx.count_melody, ctx.count_segment, ctx.features, ctx.graph,
+                       beam_width=ctx.beam_width, locked=locked, seed=ctx.seed)
+    return _commit(session, replace(session.state, moves=tuple(chor.moves)))
+
+
+def undo(session: Session, version: int) -> Session:
+    check_version(session, version)
+    if not session.undo:
+        raise NothingToUndo("nothing to undo: the choreography is as recommended")
+    return Session(session.version + 1, session.undo[-1], session.undo[:-1], session.redo + (session.state,))
+
+
+def redo(session: Session, version: int) -> Session:
+    check_version(session, version)
+    if not session.redo:
+        raise NothingToUndo("nothing to redo: no edit was undone since the last edit")
+    return Session(session.version + 1, session.redo[-1], session.undo + (session.state,), session.redo[:-1])
+
+
+def scored(session: Session, ctx: Context) -> Choreography:
+    """The current dance with each count's score broken into its terms."""
+    return score_choreography(list(session.state.moves), ctx.count_melody, ctx.count_segment, ctx.features)
+
+
+def ranked_alternatives(session: Session, ctx: Context, count: int, top: int = 5) -> list[CountChoice]:
+    """Moves that could replace the one at `count`, best first, each score with its terms."""
+    count = _check_count(ctx, count)
+    if top < 1:
+        raise EditError(f"top must be at least 1, got {top}")
+    return alternatives(count, scored(session, ctx), ctx.count_melody, ctx.count_segment, ctx.features,
+                        ctx.graph, top=top)
