@@ -1,0 +1,206 @@
+"""The service's embedded store: SQLite for metadata, a folder of artifact files beside it.
+
+Both live in COACTIVE_HOME/service. The database runs in WAL mode with full sync and
+every write is one transaction, so a committed row survives a `kill -9`; artifact
+files are written to a temporary name and renamed into place before the row that
+names them is committed, so a row never points at half a file. An edit reads the
+current session, checks its version and writes the new one in the same IMMEDIATE
+transaction: two edits of the same version cannot both be accepted.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import sqlite3
+import threading
+import time
+import uuid
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Callable
+
+from service import store
+
+SCHEMA = """
+CREATE TABLE IF NOT EXISTS songs (
+    id TEXT PRIMARY KEY, filename TEXT NOT NULL, size INTEGER NOT NULL, sha256 TEXT NOT NULL,
+    path TEXT NOT NULL, created REAL NOT NULL);
+CREATE INDEX IF NOT EXISTS songs_sha ON songs (sha256);
+CREATE TABLE IF NOT EXISTS analyses (
+    song_id TEXT PRIMARY KEY REFERENCES songs (id), path TEXT NOT NULL, created REAL NOT NULL);
+CREATE TABLE IF NOT EXISTS choreographies (
+    id TEXT PRIMARY KEY, song_id TEXT NOT NULL REFERENCES songs (id), character TEXT NOT NULL,
+    options TEXT NOT NULL, session TEXT NOT NULL, version INTEGER NOT NULL,
+    created REAL NOT NULL, updated REAL NOT NULL);
+CREATE TABLE IF NOT EXISTS edits (
+    choreography_id TEXT NOT NULL REFERENCES choreographies (id), version INTEGER NOT NULL,
+    op TEXT NOT NULL, args TEXT NOT NULL, created REAL NOT NULL,
+    PRIMARY KEY (choreography_id, version));
+CREATE TABLE IF NOT EXISTS jobs (
+    id TEXT PRIMARY KEY, kind TEXT NOT NULL, character TEXT NOT NULL, state TEXT NOT NULL,
+    stage TEXT NOT NULL DEFAULT '', done REAL NOT NULL DEFAULT 0, total REAL NOT NULL DEFAULT 0,
+    message TEXT NOT NULL DEFAULT '', created REAL NOT NULL, updated REAL NOT NULL);
+"""
+
+def new_id() -> str:
+    return uuid.uuid4().hex[:16]
+
+
+class Store:
+    """One SQLite connection shared by the request threads behind a lock, and the artifact folder."""
+
+    def __init__(self, root: Path | None = None):
+        self.root = Path(root or store.home() / "service")
+        self.root.mkdir(parents=True, exist_ok=True)
+        self._lock = threading.RLock()
+        self._db = sqlite3.connect(self.root / "coactive.db", isolation_level=None, check_same_thread=False)
+        self._db.row_factory = sqlite3.Row
+        self._db.execute("PRAGMA journal_mode=WAL")
+        self._db.execute("PRAGMA synchronous=FULL")
+        self._db.execute("PRAGMA foreign_keys=ON")
+        self._db.execute("PRAGMA busy_timeout=5000")
+        with self.transaction() as db:
+            for statement in SCHEMA.split(";"):
+                if statement.strip():
+                    db.execute(statement)
+
+    @contextmanager
+    def transaction(self):
+        """BEGIN IMMEDIATE ... COMMIT, rolled back if the block raises."""
+        with self._lock:
+            self._db.execute("BEGIN IMMEDIATE")
+            try:
+                yield self._db
+            except BaseException:
+                self._db.execute("ROLLBACK")
+                raise
+            self._db.execute("COMMIT")
+
+    def _one(self, sql: str, *args) -> dict | None:
+        with self._lock:
+            row = self._db.execute(sql, args).fetchone()
+        return dict(row) if row else None
+
+    def close(self) -> None:
+        with self._lock:
+            self._db.close()
+
+    # ------------------------------------------------------------ artifacts
+
+    def artifact(self, *parts: str) -> Path:
+        return self.root.joinpath("artifacts", *parts)
+
+    def temp_file(self, suffix: str = "") -> Path:
+        """A fresh path in the artifact folder's tmp/ (same file system, so a rename is atomic)."""
+        folder = self.artifact("tmp")
+        folder.mkdir(parents=True, exist_ok=True)
+        return folder / f"{new_id()}{suffix}"
+
+    # ------------------------------------------------------------ songs and analyses
+
+    def add_song(self, filename: str, received: Path, size: int, sha256: str) -> dict:
+        """Move the fully received file into place and record it; the same bytes give the same song."""
+        same = self._one("SELECT * FROM songs WHERE sha256 = ? AND size = ?", sha256, size)
+        if same:
+            received.unlink(missing_ok=True)
+            return same
+        song_id = new_id()
+        path = self.artifact("songs", song_id + Path(filename).suffix.lower())
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with open(received, "rb+") as f:
+            os.fsync(f.fileno())
+        os.replace(received, path)
+        row = {"id": song_id, "filename": filename, "size": size, "sha256": sha256, "path": str(path), "created": time.time()}
+        with self.transaction() as db:
+            db.execute("INSERT INTO songs VALUES (:id, :filename, :size, :sha256, :path, :created)", row)
+        return row
+
+    def song(self, song_id: str) -> dict | None:
+        return self._one("SELECT * FROM songs WHERE id = ?", song_id)
+
+    def save_analysis(self, song_id: str, analysis: dict) -> None:
+        path = self.artifact("analyses", f"{song_id}.json")
+        store.write_json(path, analysis)
+        with self.transaction() as db:
+            db.execute("INSERT OR REPLACE INTO analyses VALUES (?, ?, ?)", (song_id, str(path), time.time()))
+
+    def analysis(self, song_id: str) -> dict | None:
+        row = self._one("SELECT path FROM analyses WHERE song_id = ?", song_id)
+        return store.read_json(row["path"]) if row else None
+
+    # ------------------------------------------------------------ choreographies
+
+    def add_choreography(self, song_id: str, character: str, options: dict, session: dict) -> dict:
+        now = time.time()
+        row = {"id": new_id(), "song_id": song_id, "character": character, "options": json.dumps(options),
+               "session": json.dumps(session), "version": session["version"], "created": now, "updated": now}
+        with self.transaction() as db:
+            db.execute("INSERT INTO choreographies VALUES (:id, :song_id, :character, :options, :session, :version, "
+                       ":created, :updated)", row)
+            db.execute("INSERT INTO edits VALUES (?, ?, 'recommend', '{}', ?)", (row["id"], session["version"], now))
+        return self._decode(row)
+
+    @staticmethod
+    def _decode(row: dict) -> dict:
+        return {**row, "options": json.loads(row["options"]), "session": json.loads(row["session"])}
+
+    def choreography(self, chor_id: str) -> dict | None:
+        row = self._one("SELECT * FROM choreographies WHERE id = ?", chor_id)
+        return self._decode(row) if row else None
+
+    def edit(self, chor_id: str, op: str, args: dict, change: Callable[[dict], dict]) -> dict | None:
+        """Apply `change` (session dict -> new session dict, raising to refuse) in one transaction.
+
+        Returns the updated choreography, or None when there is no such choreography.
+        """
+        with self.transaction() as db:
+            row = db.execute("SELECT * FROM choreographies WHERE id = ?", (chor_id,)).fetchone()
+            if row is None:
+                return None
+            new = change(json.loads(row["session"]))
+            now = time.time()
+            db.execute("UPDATE choreographies SET session = ?, version = ?, updated = ? WHERE id = ?",
+                       (json.dumps(new), new["version"], now, chor_id))
+            db.execute("INSERT INTO edits VALUES (?, ?, ?, ?, ?)", (chor_id, new["version"], op, json.dumps(args), now))
+        return self.choreography(chor_id)
+
+    def edits(self, chor_id: str) -> list[dict]:
+        with self._lock:
+            rows = self._db.execute("SELECT * FROM edits WHERE choreography_id = ? ORDER BY version", (chor_id,)).fetchall()
+        return [dict(r) for r in rows]
+
+    # ------------------------------------------------------------ jobs
+
+    def add_job(self, kind: str, character: str) -> dict:
+        now = time.time()
+        row = {"id": new_id(), "kind": kind, "character": character, "state": "queued", "stage": "", "done": 0.0,
+               "total": 0.0, "message": "", "created": now, "updated": now}
+        with self.transaction() as db:
+            db.execute("INSERT INTO jobs VALUES (:id, :kind, :character, :state, :stage, :done, :total, :message, "
+                       ":created, :updated)", row)
+        return row
+
+    def update_job(self, job_id: str, **fields) -> None:
+        fields["updated"] = time.time()
+        names = ", ".join(f"{k} = :{k}" for k in fields)
+        with self.transaction() as db:
+            db.execute(f"UPDATE jobs SET {names} WHERE id = :id", {**fields, "id": job_id})
+
+    def job(self, job_id: str) -> dict | None:
+        return self._one("SELECT * FROM jobs WHERE id = ?", job_id)
+
+    def jobs(self) -> list[dict]:
+        with self._lock:
+            return [dict(r) for r in self._db.execute("SELECT * FROM jobs ORDER BY created").fetchall()]
+
+    def interrupt_running_jobs(self) -> int:
+        """On start: jobs left queued or running by a server that stopped are marked interrupted."""
+        with self.transaction() as db:
+            cur = db.execute("UPDATE jobs SET state = 'interrupted', message = 'the server stopped while the job ran; "
+                             "start it again', updated = ? WHERE state IN ('queued', 'running')", (time.time(),))
+            return cur.rowcount
+
+    def clear_temp(self) -> None:
+        shutil.rmtree(self.artifact("tmp"), ignore_errors=True)
