@@ -162,7 +162,124 @@ def salamander() -> dict:
     }
 
 
-BUILTINS = {"salamander": salamander}
+
+Z = [0.0, 0.0]
+
+
+def _spherical(name, parent, child, origin, limits, angle=None, velocity=None, follow=False) -> dict:
+    """A spherical joint; `limits`, `angle` and `velocity` map roll/yaw/pitch to [lo, hi] (missing: no variance)."""
+    angle, velocity = angle or {}, velocity or {}
+    return {
+        "name": name,
+        "type": "spherical",
+        "parent": parent,
+        "child": child,
+        "origin": [float(x) for x in origin],
+        "limits": {k: _rng(*limits[k]) for k in ("roll", "yaw", "pitch")},
+        "babble": {
+            "angle": {k: _rng(*angle.get(k, Z)) for k in ("roll", "yaw", "pitch")},
+            "velocity": {k: _rng(*velocity.get(k, Z)) for k in ("roll", "yaw", "pitch")},
+        },
+        "follow_parent": follow,
+    }
+
+
+def _revolute(name, parent, child, origin, axis, limits, angle, velocity, follow=False) -> dict:
+    return {
+        "name": name,
+        "type": "revolute",
+        "parent": parent,
+        "child": child,
+        "origin": [float(x) for x in origin],
+        "axis": [float(a) for a in axis],
+        "limits": _rng(*limits),
+        "babble": {"angle": _rng(*angle), "velocity": _rng(*velocity)},
+        "follow_parent": follow,
+    }
+
+
+def _box(name, size, mass, offset=(0, 0, 0), friction=None) -> dict:
+    out = {"name": name, "shape": "box", "size": [float(x) for x in size], "mass": mass,
+           "offset": [float(x) for x in offset]}
+    if friction is not None:
+        out["friction"] = friction
+    return out
+
+
+def _capsule(name, radius, length, axis, mass, offset=(0, 0, 0), friction=None) -> dict:
+    out = {"name": name, "shape": "capsule", "axis": axis, "size": [radius, length], "mass": mass,
+           "offset": [float(x) for x in offset]}
+    if friction is not None:
+        out["friction"] = friction
+    return out
+
+
+SNAKE_SEGMENT = 0.1
+SNAKE_RADIUS = 0.025
+
+
+def _chain(babble_axis: str) -> tuple[list[dict], list[dict]]:
+    """Ten capsule segments in series, head first, nine spherical joints babbling about one axis."""
+    links, joints = [], []
+    for k in range(10):
+        links.append(_capsule(f"seg{k + 1}", SNAKE_RADIUS, SNAKE_SEGMENT - 2 * SNAKE_RADIUS, "x", 0.2,
+                              offset=(-SNAKE_SEGMENT / 2, 0, 0)))
+    links[0]["offset"] = [0.0, 0.0, 0.0]
+    for k in range(1, 10):
+        origin = (-SNAKE_SEGMENT / 2 if k == 1 else -SNAKE_SEGMENT, 0, 0)
+        joints.append(_spherical(
+            f"joint_{k}", f"seg{k}", f"seg{k + 1}", origin,
+            limits={"roll": (-0.3, 0.3), "yaw": (-1.2, 1.2), "pitch": (-1.2, 1.2)},
+            angle={babble_axis: (-1, 1)}, velocity={babble_axis: (-3, 3)}, follow=True,
+        ))
+    # at the salamander's position gain 0.7 a third of the caterpillar's episodes lifting its body blew
+    # past 80 rad/s; at 0.3 one in 30 does, with the same tracking error (0.03 rad)
+    tune_pd(links, joints, position_gain=0.3)
+    return links, joints
+
+
+def snake() -> dict:
+    """The snake of the seed's §3.1.1.1: 10 segments, 9 spherical joints, 27 DOF, 1 m, 2 kg.
+
+    Every joint babbles yaw in [-1, 1] with initial yaw velocity in [-3, 3]; roll and
+    pitch have no variance; each target is uniform or its parent's with probability
+    0.5. The whole body lies on the ground, so no link is forbidden from touching it.
+    """
+    links, joints = _chain("yaw")
+    return {
+        "name": "snake",
+        "description": "Snake (seed §3.1.1.1): 10 segments, 9 spherical joints, 27 DOF, 1 m long.",
+        "root_height": SNAKE_RADIUS,
+        "links": links,
+        "joints": joints,
+        "forbidden_ground_links": [],
+        "mirror": {},
+    }
+
+
+def caterpillar() -> dict:
+    """The snake turned 90 degrees so that its babble bends it vertically (seed §3.1.1.1, Figure 3.6).
+
+    Turning the snake's joint frames 90 degrees about its spine carries the babbled
+    axis, the snake's vertical one, onto the lateral axis. Character files keep joint
+    frames aligned with the body, so the turn is written as its result: the snake's yaw
+    ranges ([-1, 1], velocity [-3, 3]) sit on pitch, yaw has no variance. The body,
+    limits and gains are the snake's (its yaw and pitch limits are the same), so this is
+    exactly the snake babbled with the lateral preferred axis.
+    """
+    links, joints = _chain("pitch")
+    return {
+        "name": "caterpillar",
+        "description": "Caterpillar: the snake turned to babble vertical undulation (seed §3.1.1.1, Figure 3.6), 27 DOF.",
+        "root_height": SNAKE_RADIUS,
+        "links": links,
+        "joints": joints,
+        "forbidden_ground_links": [],
+        "mirror": {},
+    }
+
+
+BUILTINS = {"salamander": salamander, "snake": snake, "caterpillar": caterpillar}
 
 
 def render(name: str) -> str:
