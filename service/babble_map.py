@@ -1,0 +1,121 @@
+"""A map of the babble corpus: a 2-D t-SNE embedding of its poses (seed Figures 3.3, 3.7).
+
+Poses that lie close in the map are close in joint space. Colouring by episode shows
+how each micro behaviour traces a path; colouring by dominant coactivation (the
+largest |projection| of the pose onto the top-k coactivation directions) shows which
+regions of the corpus each coactivation stands for. Large corpora are subsampled
+(seeded) to a bounded count, since t-SNE's cost grows with the square of it.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from service.babble import BabbleCorpus
+from service.character import Character
+from service.coactivation import Coactivations
+from service.gallery import GalleryError, check_folder
+from service.pipeline import DanceOptions, Progress, _noop, prepare
+from service.store import atomic_path
+
+COLOUR_BY = ("episode", "coactivation")
+
+
+@dataclass(frozen=True)
+class MapSettings:
+    colour_by: str = "coactivation"
+    k: int = 8  # coactivations considered for the dominant one
+    max_poses: int = 2000
+    perplexity: float = 30.0
+    seed: int = 0
+
+
+@dataclass
+class BabbleMap:
+    coords: np.ndarray  # (p, 2) t-SNE coordinates
+    index: np.ndarray  # (p,) row of each mapped pose in the corpus
+    episode: np.ndarray  # (p,)
+    dominant: np.ndarray  # (p,) 0-based index of the dominant coactivation
+    png: Path | None = None
+
+
+def dominant_coactivation(poses: np.ndarray, coacts: Coactivations, k: int) -> np.ndarray:
+    """(m,) index of the top-k coactivation with the largest |projection| of each pose on its unit direction."""
+    c = coacts.matrix(min(k, len(coacts.singular_values)))
+    norm = np.linalg.norm(c, axis=1, keepdims=True)
+    directions = np.divide(c, norm, out=np.zeros_like(c), where=norm > 0)
+    return np.abs(np.asarray(poses) @ directions.T).argmax(axis=1)
+
+
+def embed(corpus: BabbleCorpus, coacts: Coactivations, settings: MapSettings = MapSettings()) -> BabbleMap:
+    """t-SNE of (a seeded subsample of) the corpus' poses."""
+    from sklearn.manifold import TSNE
+
+    _check(settings)
+    m = len(corpus.poses)
+    if m < 3:
+        raise GalleryError(f"the babble corpus holds {m} poses; a map needs at least 3")
+    rng = np.random.default_rng(settings.seed)
+    index = np.sort(rng.choice(m, settings.max_poses, replace=False)) if m > settings.max_poses else np.arange(m)
+    poses = corpus.poses[index]
+    perplexity = min(settings.perplexity, (len(index) - 1) / 3)
+    coords = TSNE(n_components=2, perplexity=perplexity, init="pca", random_state=settings.seed).fit_transform(poses)
+    return BabbleMap(coords=coords, index=index, episode=corpus.episode[index],
+                     dominant=dominant_coactivation(poses, coacts, settings.k))
+
+
+def _check(s: MapSettings) -> None:
+    if s.colour_by not in COLOUR_BY:
+        raise GalleryError(f"colour by must be one of {COLOUR_BY}, got {s.colour_by!r}")
+    if s.k < 1:
+        raise GalleryError(f"k must be at least 1, got {s.k}")
+    if s.max_poses < 3:
+        raise GalleryError(f"max poses must be at least 3, got {s.max_poses}")
+    if not s.perplexity > 0:
+        raise GalleryError(f"perplexity must be positive, got {s.perplexity}")
+
+
+def babble_map(character: Character, out_dir: str | os.PathLike, settings: MapSettings = MapSettings(),
+               options: DanceOptions = DanceOptions(), progress: Progress = _noop) -> BabbleMap:
+    """Embed the character's (cached) babble corpus and write babble_map.png into `out_dir`."""
+    _check(settings)
+    folder = check_folder(Path(out_dir))
+    artifacts = prepare(character, options, progress)
+    result = embed(artifacts.corpus, artifacts.coactivations, settings)
+    result.png = folder / "babble_map.png"
+    plot_map(result.png, result, settings.colour_by,
+             title=f"{character.name}: t-SNE of {len(result.index)} of {len(artifacts.corpus.poses)} babble poses")
+    return result
+
+
+def plot_map(path: Path, result: BabbleMap, colour_by: str, title: str = "") -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7.5, 6.5), dpi=100)
+    x, y = result.coords.T
+    if colour_by == "episode":
+        points = ax.scatter(x, y, c=result.episode, cmap="viridis", s=8, linewidths=0)
+        fig.colorbar(points, ax=ax, label="babble episode")
+    else:
+        cmap = plt.get_cmap("tab10" if result.dominant.max() < 10 else "tab20")
+        for i in np.unique(result.dominant):
+            sel = result.dominant == i
+            ax.scatter(x[sel], y[sel], color=cmap(i % cmap.N), s=8, linewidths=0, label=f"C{i + 1}")
+        ax.legend(title="dominant coactivation", fontsize=8, markerscale=2, loc="best")
+    ax.set_xticks([])
+    ax.set_yticks([])
+    ax.set_xlabel("t-SNE 1")
+    ax.set_ylabel("t-SNE 2")
+    if title:
+        ax.set_title(title, fontsize=10)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png")
+    plt.close(fig)
