@@ -16,7 +16,7 @@ import hashlib
 import json
 import math
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -157,22 +157,35 @@ def builtin_names() -> list[str]:
 
 
 def resolve(name_or_path: str | os.PathLike) -> Path:
-    """A built-in character name or a path to the user's own file."""
+    """A built-in character name or a path to the user's own file (.json, .urdf, .xml or .mjcf)."""
+    from service.importer import SUFFIXES
+
     text = str(name_or_path)
     builtin = Path(_builtin.__file__).parent / f"{text}.json"
-    if os.sep not in text and not text.endswith(".json") and builtin.exists():
+    looks_like_path = "/" in text or os.sep in text or Path(text).suffix.lower() in (".json", *SUFFIXES)
+    if not looks_like_path and builtin.exists():
         return builtin
     path = Path(text)
     if path.is_file():
         return path
     raise CharacterError(
         f"unknown character {text!r}: use a built-in name ({', '.join(builtin_names())}) "
-        "or the path to a character .json file"
+        "or the path to a character file (.json, or URDF .urdf, or MJCF .xml/.mjcf)"
     )
 
 
 def load(name_or_path: str | os.PathLike) -> Character:
+    """A validated character; URDF and MJCF files go through `service.importer` first."""
+    from service.importer import SUFFIXES, import_file
+
     path = resolve(name_or_path)
+    if path.suffix.lower() in SUFFIXES:
+        try:
+            imported = import_file(path)
+            ch = parse(imported.data, source_hash=imported.source_hash)
+        except CharacterError as e:
+            raise CharacterError(f"{path}: {e}") from None
+        return replace(ch, warnings=imported.warnings + ch.warnings)
     if path.stat().st_size > MAX_FILE_BYTES:
         raise CharacterError(f"{path}: file is larger than {MAX_FILE_BYTES} bytes")
     raw = path.read_bytes()
