@@ -1,0 +1,66 @@
+"""`coactive serve` (the gRPC service) and `coactive batch` (its reference client)."""
+
+from __future__ import annotations
+
+import os
+
+from client_plugin.batch import BatchError
+from service.server import ConfigError
+
+ERRORS = (ConfigError, BatchError)
+
+
+def cmd_serve(args) -> int:
+    from service.server import Config, serve
+    from service.worker import ServiceOptions
+
+    options = ServiceOptions(babble_episodes=args.babble_episodes, moves=args.moves, beam_width=args.beam_width,
+                             seed=args.seed)
+    cfg = Config(host=args.host, port=args.port, token=args.token or os.environ.get("COACTIVE_TOKEN") or None,
+                 cert=args.cert, key=args.key, max_upload_bytes=int(args.max_upload_mb * 1024 * 1024),
+                 workers=args.workers, queue=args.queue, options=options)
+    return serve(cfg)
+
+
+def cmd_batch(args) -> int:
+    from client_plugin.batch import run
+
+    return run(args)
+
+
+def register(sub) -> None:
+    from service.worker import ServiceOptions
+
+    defaults = ServiceOptions()
+    p = sub.add_parser("serve", help="run the headless gRPC service",
+                       description="Serve the coactive.v1 gRPC API (characters, songs, choreographies, performances, "
+                                   "jobs) with health checking and reflection. The store lives in "
+                                   "$COACTIVE_HOME/service. Binding beyond loopback requires --token.")
+    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default: 127.0.0.1)")
+    p.add_argument("--port", type=int, default=50051, help="port (default: 50051; 0 picks a free one and prints it)")
+    p.add_argument("--token", help="require 'authorization: Bearer TOKEN' on every call (default: $COACTIVE_TOKEN)")
+    p.add_argument("--cert", help="PEM certificate chain: serve TLS (with --key)")
+    p.add_argument("--key", help="PEM private key of --cert")
+    p.add_argument("--max-upload-mb", type=float, default=200.0, help="largest song upload (default: 200)")
+    p.add_argument("--workers", type=int, default=2, help="worker processes for heavy work (default: 2)")
+    p.add_argument("--queue", type=int, default=16, help="heavy tasks that may wait beyond those (default: 16)")
+    p.add_argument("--babble-episodes", type=int, default=defaults.babble_episodes,
+                   help="motor babble episodes of a vocabulary job (default: %(default)s)")
+    p.add_argument("--moves", type=int, default=defaults.moves, help="moves a vocabulary job finds (default: %(default)s)")
+    p.add_argument("--beam-width", type=int, default=defaults.beam_width, help="default beam width (default: %(default)s)")
+    p.add_argument("--seed", type=int, default=0, help="seed of babble and exploration (default: 0)")
+    p.set_defaults(func=cmd_serve)
+
+    p = sub.add_parser("batch", help="turn songs into USD clips through a running service",
+                       description="For every song: upload, analyse, recommend, perform; write DIR/SONG.usda and "
+                                   "DIR/SONG.json. SONGS may be files, folders or globs.")
+    p.add_argument("songs", nargs="+", help="audio files, folders of them, or globs")
+    p.add_argument("--server", default="127.0.0.1:50051", help="service address (default: 127.0.0.1:50051)")
+    p.add_argument("--character", "-c", default="salamander", help="built-in character (default: salamander)")
+    p.add_argument("--output", "-o", required=True, help="folder to write SONG.usda and SONG.json into")
+    p.add_argument("--resume", action="store_true", help="skip songs whose .usda and .json are already in the folder")
+    p.add_argument("--token", help="token of the server (default: $COACTIVE_TOKEN)")
+    p.add_argument("--ca", help="PEM root certificate: connect with TLS")
+    p.add_argument("--retries", type=int, default=5, help="retries of a call that finds the server UNAVAILABLE (default: 5)")
+    p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_batch)

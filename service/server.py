@@ -1,0 +1,685 @@
+"""The headless gRPC service: a thin layer over the pipeline, the editing session and the store.
+
+Every RPC checks its input, reads or writes the embedded store (service/db.py) and hands
+heavy work (analysis, babble and move discovery, performance) to the executor, waiting
+for it no longer than the call's deadline. Errors become status codes whose message
+says what to fix: INVALID_ARGUMENT for bad input, NOT_FOUND for an unknown id,
+FAILED_PRECONDITION for a step out of order (a lock conflict, a missing vocabulary),
+ABORTED for a stale version, RESOURCE_EXHAUSTED for an over-size upload or a full
+queue, DEADLINE_EXCEEDED, UNAUTHENTICATED. Any bind beyond loopback requires a token.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import hmac
+import inspect
+import ipaddress
+import os
+import shutil
+import signal
+import sys
+import threading
+import time
+from concurrent import futures
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import grpc
+import numpy as np
+from grpc_health.v1 import health, health_pb2, health_pb2_grpc
+from grpc_reflection.v1alpha import reflection
+
+from service import editing, worker
+from service.api import coactive_pb2 as pb
+from service.api import coactive_pb2_grpc as rpc
+from service.db import Store
+from service.executor import Busy, Cancelled, Executor, LocalExecutor, WorkerDied
+from service.worker import ServiceOptions
+
+AUDIO_SUFFIXES = (".wav", ".flac", ".ogg", ".mp3")
+CHUNK = 256 * 1024
+SERVICES = ("Characters", "Songs", "Choreographies", "Performances", "Jobs")
+JOB_STATES = {"queued": pb.JOB_STATE_QUEUED, "running": pb.JOB_STATE_RUNNING, "succeeded": pb.JOB_STATE_SUCCEEDED,
+              "failed": pb.JOB_STATE_FAILED, "cancelled": pb.JOB_STATE_CANCELLED,
+              "interrupted": pb.JOB_STATE_INTERRUPTED}
+ENDED = ("succeeded", "failed", "cancelled", "interrupted")
+
+
+class ConfigError(ValueError):
+    """A server configuration that must not start (e.g. a public bind without a token)."""
+
+
+@dataclass(frozen=True)
+class Config:
+    host: str = "127.0.0.1"
+    port: int = 50051
+    token: str | None = None
+    cert: str | None = None  # PEM certificate chain; with key, serve TLS
+    key: str | None = None
+    max_upload_bytes: int = 200 * 1024 * 1024
+    workers: int = 2  # worker processes for heavy work
+    queue: int = 16  # heavy tasks waiting beyond those
+    rpc_threads: int = 32
+    max_concurrent_rpcs: int = 128
+    options: ServiceOptions = field(default_factory=ServiceOptions)
+
+
+def is_loopback(host: str) -> bool:
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:
+        return False
+
+
+def check_config(cfg: Config) -> None:
+    if not is_loopback(cfg.host) and not cfg.token:
+        raise ConfigError(f"refusing to listen on {cfg.host}: anything but loopback (127.0.0.1) needs a token; "
+                          "give --token SECRET (or set COACTIVE_TOKEN) and send it as 'authorization: Bearer SECRET'")
+    if bool(cfg.cert) != bool(cfg.key):
+        raise ConfigError("TLS needs both --cert and --key")
+    for path in (cfg.cert, cfg.key):
+        if path and not Path(path).is_file():
+            raise ConfigError(f"TLS file {path} does not exist")
+
+
+# ---------------------------------------------------------------- errors
+
+
+class NotFound(LookupError):
+    pass
+
+
+class Precondition(RuntimeError):
+    pass
+
+
+class TooLarge(RuntimeError):
+    pass
+
+
+class Deadline(RuntimeError):
+    pass
+
+
+def _status(e: BaseException) -> grpc.StatusCode:
+    from exporters.usd import ExportError
+
+    if isinstance(e, NotFound):
+        return grpc.StatusCode.NOT_FOUND
+    if isinstance(e, editing.StaleVersion):
+        return grpc.StatusCode.ABORTED
+    if isinstance(e, (editing.LockConflict, editing.NothingToUndo, Precondition)):
+        return grpc.StatusCode.FAILED_PRECONDITION
+    if isinstance(e, (Busy, TooLarge)):
+        return grpc.StatusCode.RESOURCE_EXHAUSTED
+    if isinstance(e, Deadline):
+        return grpc.StatusCode.DEADLINE_EXCEEDED
+    if isinstance(e, Cancelled):
+        return grpc.StatusCode.CANCELLED
+    if isinstance(e, ExportError):
+        return grpc.StatusCode.INTERNAL
+    if isinstance(e, ValueError):  # EditError, AudioError, CharacterError
+        return grpc.StatusCode.INVALID_ARGUMENT
+    return grpc.StatusCode.INTERNAL
+
+
+def handled(fn):
+    """Turn the exceptions of an RPC (plain or streaming) into a status code and message."""
+    def fail(context, e):
+        code = _status(e)
+        message = str(e) if code != grpc.StatusCode.INTERNAL else f"internal error: {type(e).__name__}: {e}"
+        context.abort(code, message)
+
+    if inspect.isgeneratorfunction(fn):
+        @functools.wraps(fn)
+        def stream(self, request, context):
+            try:
+                yield from fn(self, request, context)
+            except grpc.RpcError:
+                raise
+            except Exception as e:
+                fail(context, e)
+        return stream
+
+    @functools.wraps(fn)
+    def unary(self, request, context):
+        try:
+            return fn(self, request, context)
+        except grpc.RpcError:
+            raise
+        except Exception as e:
+            fail(context, e)
+    return unary
+
+
+class TokenInterceptor(grpc.ServerInterceptor):
+    """Calls must carry `authorization: Bearer TOKEN`; health checks need none."""
+
+    def __init__(self, token: str):
+        self.expected = f"Bearer {token}".encode()
+
+    def intercept_service(self, continuation, details):
+        if details.method.startswith("/grpc.health.v1.Health/"):
+            return continuation(details)
+        sent = dict(details.invocation_metadata).get("authorization")
+        if sent is None:
+            return self._deny(continuation(details), "this server needs a token: send metadata "
+                                                     "'authorization: Bearer TOKEN'")
+        if not hmac.compare_digest(sent.encode(), self.expected):
+            return self._deny(continuation(details), "the token sent in 'authorization' is wrong; check it")
+        return continuation(details)
+
+    @staticmethod
+    def _deny(handler, message):
+        def abort(request, context):
+            context.abort(grpc.StatusCode.UNAUTHENTICATED, message)
+
+        if handler is None:
+            return None
+        if handler.request_streaming and handler.response_streaming:
+            return grpc.stream_stream_rpc_method_handler(abort)
+        if handler.request_streaming:
+            return grpc.stream_unary_rpc_method_handler(abort)
+        if handler.response_streaming:
+            return grpc.unary_stream_rpc_method_handler(abort)
+        return grpc.unary_unary_rpc_method_handler(abort)
+
+
+# ---------------------------------------------------------------- shared state
+
+
+class Engine:
+    """What the servicers share: the store, the executor, the options and cached contexts."""
+
+    def __init__(self, cfg: Config, db: Store, executor: Executor):
+        self.cfg, self.db, self.executor = cfg, db, executor
+        self.options = cfg.options
+        self._lock = threading.Lock()
+        self._vocabularies: dict[str, object] = {}
+        self._contexts: dict[tuple, editing.Context] = {}
+        self.tasks: dict[str, object] = {}  # job id -> running Task
+
+    def character(self, name: str):
+        from service import character as characters
+
+        if name not in characters.builtin_names():
+            raise NotFound(f"unknown character {name!r}; the built-ins are {', '.join(characters.builtin_names())}")
+        return characters.load(name)
+
+    def song(self, song_id: str) -> dict:
+        song = self.db.song(song_id) if song_id else None
+        if song is None:
+            raise NotFound(f"no song {song_id!r}; upload it with Songs.UploadSong and use the id it returns")
+        return song
+
+    def vocabulary(self, name: str):
+        from service.vocabulary import Vocabulary
+
+        ch = self.character(name)
+        with self._lock:
+            if name in self._vocabularies:
+                return self._vocabularies[name]
+        if not worker.vocabulary_ready(ch, self.options):
+            raise Precondition(f"{name} has no move vocabulary yet; start a JOB_KIND_VOCABULARY job for it "
+                               "(Jobs.StartJob) and wait for it to succeed")
+        vocab = Vocabulary.load(worker.vocabulary_folder(ch, self.options))
+        with self._lock:
+            return self._vocabularies.setdefault(name, vocab)
+
+    def context(self, song_id: str, character: str, beam_width: int, seed: int) -> editing.Context:
+        k = (song_id, character, beam_width, seed)
+        with self._lock:
+            if k in self._contexts:
+                return self._contexts[k]
+        analysis = self.db.analysis(song_id)
+        if analysis is None:
+            self.song(song_id)
+            raise Precondition(f"song {song_id} is not analysed yet; call Songs.AnalyzeSong first")
+        vocab = self.vocabulary(character)
+        ctx = editing.Context(np.asarray(analysis["count_melody"]), np.asarray(analysis["count_segments"]),
+                              vocab.features, vocab.graph, beam_width=beam_width, seed=seed)
+        with self._lock:
+            return self._contexts.setdefault(k, ctx)
+
+    def wait(self, task, context, what: str):
+        """The task's result, cancelling it when the call's deadline passes or the client goes away."""
+        while True:
+            remaining = context.time_remaining()
+            if remaining is not None and remaining <= 0:
+                task.cancel()
+                raise Deadline(f"the deadline passed before {what} finished; give the call a longer deadline")
+            if not context.is_active():
+                task.cancel()
+                raise Cancelled(f"the client went away during {what}")
+            try:
+                return task.result(timeout=min(0.25, remaining) if remaining is not None else 0.25)
+            except futures.TimeoutError:
+                continue
+            except WorkerDied as e:
+                raise RuntimeError(f"{what} failed: {e}") from None
+
+    def submit(self, context, fn, *args, on_progress=None):
+        remaining = context.time_remaining() if context is not None else None
+        if remaining is not None and remaining < 0.01:
+            raise Deadline("the call's deadline is already over; give it a longer deadline")
+        return self.executor.submit(fn, *args, on_progress=on_progress)
+
+
+# ---------------------------------------------------------------- servicers
+
+
+def _range(pair) -> pb.Range:
+    return pb.Range(low=float(pair[0]), high=float(pair[1]))
+
+
+class Characters(rpc.CharactersServicer):
+    def __init__(self, engine: Engine):
+        self.engine = engine
+
+    def _info(self, ch) -> pb.CharacterInfo:
+        dofs = []
+        for j in ch.joints:
+            for k, name in enumerate(j.dof_names):
+                dofs.append(pb.Dof(name=name, joint=j.name, limit=_range((j.lower[k], j.upper[k])),
+                                   babble_angle=_range(j.babble_angle[k]), babble_velocity=_range(j.babble_velocity[k])))
+        return pb.CharacterInfo(name=ch.name, description=ch.description, links=[l.name for l in ch.links],
+                                joints=[j.name for j in ch.joints], dofs=dofs, total_mass=ch.total_mass,
+                                vocabulary_ready=worker.vocabulary_ready(ch, self.engine.options))
+
+    @handled
+    def ListCharacters(self, request, context):
+        from service.character import builtin_names
+
+        return pb.ListCharactersResponse(characters=[self._info(self.engine.character(n)) for n in builtin_names()])
+
+    @handled
+    def DescribeCharacter(self, request, context):
+        return self._info(self.engine.character(request.name))
+
+
+def _check_audio(path: Path, filename: str) -> None:
+    """A quick look at the received file: decodable audio with all the frames its header announces."""
+    import soundfile as sf
+
+    from service.music import AudioError, _wav_truncated
+
+    try:
+        info = sf.info(str(path))
+    except (sf.LibsndfileError, RuntimeError) as e:
+        raise AudioError(f"{filename} is not audio the server can decode ({e}); send a complete wav, flac, ogg "
+                         "or mp3 file") from None
+    if info.frames == 0:
+        raise AudioError(f"{filename} holds no audio samples; export the song again")
+    if _wav_truncated(path):
+        raise AudioError(f"{filename} is truncated: the file ends before the audio its header announces; "
+                         "export it again")
+
+
+class Songs(rpc.SongsServicer):
+    def __init__(self, engine: Engine):
+        self.engine = engine
+
+    @handled
+    def UploadSong(self, request_iterator, context):
+        db, limit = self.engine.db, self.engine.cfg.max_upload_bytes
+        header, received, digest = None, 0, hashlib.sha256()
+        tmp = None
+        try:
+            for message in request_iterator:
+                if header is None:
+                    if not message.HasField("header") or not message.header.filename:
+                        raise ValueError("the first message of an upload must carry the header (filename and size)")
+                    header = message.header
+                    suffix = Path(header.filename).suffix.lower()
+                    if suffix not in AUDIO_SUFFIXES:
+                        raise ValueError(f"{header.filename}: songs must be {', '.join(AUDIO_SUFFIXES)} files")
+                    if header.size <= 0:
+                        raise ValueError(f"{header.filename}: the header's size must be the file's size in bytes")
+                    if header.size > limit:
+                        raise TooLarge(f"{header.filename} is {header.size} bytes; this server takes songs up to "
+                                       f"{limit} bytes (shorten or compress it, e.g. to ogg)")
+                    tmp = db.temp_file(suffix)
+                    out = open(tmp, "wb")
+                elif message.HasField("header"):
+                    raise ValueError("only the first message of an upload may carry a header")
+                received += len(message.chunk)
+                if received > limit:
+                    raise TooLarge(f"{header.filename}: more than {limit} bytes arrived; this server takes songs up "
+                                   "to that size (shorten or compress it)")
+                if received > header.size:
+                    raise ValueError(f"{header.filename}: more bytes arrived than the {header.size} the header "
+                                     "announced; send the file's true size")
+                digest.update(message.chunk)
+                out.write(message.chunk)
+            if header is None:
+                raise ValueError("the upload was empty; send a header, then the file in chunks")
+            out.close()
+            if received != header.size:
+                raise ValueError(f"{header.filename}: the upload ended after {received} of {header.size} bytes; "
+                                 "send the whole file")
+            _check_audio(tmp, header.filename)
+            song = db.add_song(Path(header.filename).name, tmp, received, digest.hexdigest())
+            tmp = None
+            return pb.Song(id=song["id"], filename=song["filename"], size=song["size"], sha256=song["sha256"])
+        finally:
+            if tmp is not None:
+                if not out.closed:
+                    out.close()
+                tmp.unlink(missing_ok=True)
+
+    @handled
+    def AnalyzeSong(self, request, context):
+        engine = self.engine
+        song = engine.song(request.song_id)
+        analysis = engine.db.analysis(song["id"])
+        if analysis is None:
+            task = engine.submit(context, worker.analyze_song, song["path"])
+            analysis = engine.wait(task, context, "the analysis")
+            engine.db.save_analysis(song["id"], analysis)
+        segments = analysis["count_segments"]
+        return pb.Analysis(
+            song_id=song["id"], duration=analysis["duration"], tempo=analysis["tempo"], beats=analysis["beats"],
+            eight_counts=[pb.EightCount(start=a, end=b, segment=s) for (a, b), s in zip(analysis["eight_counts"], segments)],
+            melody_line=analysis["melody_line"], segments=analysis["segments"], json=_json(analysis))
+
+
+def _json(data) -> str:
+    import json
+
+    return json.dumps(data)
+
+
+class Choreographies(rpc.ChoreographiesServicer):
+    def __init__(self, engine: Engine):
+        self.engine = engine
+
+    def _load(self, chor_id: str) -> dict:
+        chor = self.engine.db.choreography(chor_id) if chor_id else None
+        if chor is None:
+            raise NotFound(f"no choreography {chor_id!r}; make one with Choreographies.Recommend")
+        return chor
+
+    def _ctx(self, chor: dict) -> editing.Context:
+        o = chor["options"]
+        return self.engine.context(chor["song_id"], chor["character"], o["beam_width"], o["seed"])
+
+    def _message(self, chor: dict, ctx: editing.Context) -> pb.Choreography:
+        session = editing.Session.from_dict(chor["session"])
+        scored = editing.scored(session, ctx)
+        return pb.Choreography(
+            id=chor["id"], song_id=chor["song_id"], character=chor["character"], version=session.version,
+            moves=session.state.moves, locked=session.state.locked,
+            choices=[pb.Choice(move=c.move, score=c.score, terms=c.terms) for c in scored.choices],
+            total_score=scored.total_score, vocabulary_size=len(ctx.features),
+            can_undo=bool(session.undo), can_redo=bool(session.redo))
+
+    def _edit(self, request, op: str, args: dict, change):
+        chor = self._load(request.choreography_id)
+        ctx = self._ctx(chor)
+        done = self.engine.db.edit(chor["id"], op, {"version": request.version, **args},
+                                   lambda d: change(editing.Session.from_dict(d), ctx).to_dict())
+        return self._message(done, ctx)
+
+    @handled
+    def Recommend(self, request, context):
+        engine = self.engine
+        song = engine.song(request.song_id)
+        engine.character(request.character)
+        beam = request.beam_width or engine.options.beam_width
+        if beam < 1 or beam > 256:
+            raise ValueError(f"beam_width must be 1 to 256 (0 for the server's {engine.options.beam_width}), got {beam}")
+        ctx = engine.context(song["id"], request.character, beam, request.seed)
+        session = editing.start(ctx)
+        chor = engine.db.add_choreography(song["id"], request.character, {"beam_width": beam, "seed": request.seed},
+                                          session.to_dict())
+        return self._message(chor, ctx)
+
+    @handled
+    def GetChoreography(self, request, context):
+        chor = self._load(request.choreography_id)
+        return self._message(chor, self._ctx(chor))
+
+    @handled
+    def SetMove(self, request, context):
+        return self._edit(request, "set_move", {"count": request.count, "move": request.move},
+                          lambda s, ctx: editing.set_move(s, ctx, request.version, request.count, request.move))
+
+    @handled
+    def Lock(self, request, context):
+        return self._edit(request, "lock", {"count": request.count},
+                          lambda s, ctx: editing.lock(s, ctx, request.version, request.count))
+
+    @handled
+    def Unlock(self, request, context):
+        return self._edit(request, "unlock", {"count": request.count},
+                          lambda s, ctx: editing.unlock(s, ctx, request.version, request.count))
+
+    @handled
+    def Rerecommend(self, request, context):
+        return self._edit(request, "rerecommend", {},
+                          lambda s, ctx: editing.rerecommend(s, ctx, request.version))
+
+    @handled
+    def Undo(self, request, context):
+        return self._edit(request, "undo", {}, lambda s, ctx: editing.undo(s, request.version))
+
+    @handled
+    def Redo(self, request, context):
+        return self._edit(request, "redo", {}, lambda s, ctx: editing.redo(s, request.version))
+
+    @handled
+    def Alternatives(self, request, context):
+        chor = self._load(request.choreography_id)
+        session = editing.Session.from_dict(chor["session"])
+        alts = editing.ranked_alternatives(session, self._ctx(chor), request.count, request.top or 5)
+        return pb.AlternativesResponse(version=session.version, alternatives=[
+            pb.Choice(move=a.move, score=a.score, terms=a.terms) for a in alts])
+
+
+class Performances(rpc.PerformancesServicer):
+    def __init__(self, engine: Engine, choreographies: Choreographies):
+        self.engine, self.choreographies = engine, choreographies
+
+    @handled
+    def Perform(self, request, context):
+        import json
+
+        engine = self.engine
+        chor = self.choreographies._load(request.choreography_id)
+        session = editing.Session.from_dict(chor["session"])
+        if request.version and request.version != session.version:
+            raise editing.StaleVersion(f"asked to perform version {request.version} but the choreography is at "
+                                       f"version {session.version}; fetch it again (or send version 0 for the latest)")
+        fps = request.fps or engine.options.fps
+        if not 1 <= fps <= 240:
+            raise ValueError(f"fps must be 1 to 240 (0 for 30), got {fps}")
+        song = engine.song(chor["song_id"])
+        analysis = engine.db.analysis(song["id"])
+        engine.vocabulary(chor["character"])
+        folder = engine.db.artifact("performances", f"{chor['id']}-v{session.version}-{fps:g}")
+        usd = folder / f"{Path(song['filename']).stem}.usda"
+        report_path = folder / "report.json"
+        if not report_path.exists():
+            work = engine.db.temp_file()
+            work.mkdir()
+            audio = work / song["filename"]
+            try:
+                os.link(song["path"], audio)
+            except OSError:
+                shutil.copyfile(song["path"], audio)
+            options = ServiceOptions(**{**engine.options.__dict__, "fps": fps})
+            task = engine.submit(context, worker.perform_dance, chor["character"], options, str(audio), analysis,
+                                 list(session.state.moves), str(work / usd.name))
+            try:
+                report = engine.wait(task, context, "the performance")
+                report.update(song=song["filename"], choreography_id=chor["id"], version=session.version)
+                (work / "report.json").write_text(json.dumps(report, indent=1))
+                folder.parent.mkdir(parents=True, exist_ok=True)
+                try:
+                    os.replace(work, folder)
+                except OSError:  # another call finished the same performance first
+                    pass
+            finally:
+                shutil.rmtree(work, ignore_errors=True)
+        with open(usd, "rb") as f:
+            while chunk := f.read(CHUNK):
+                yield pb.PerformResponse(usda_chunk=chunk)
+        yield pb.PerformResponse(report_json=report_path.read_text())
+
+
+def _job_message(job: dict) -> pb.Job:
+    return pb.Job(id=job["id"], kind=pb.JOB_KIND_VOCABULARY, character=job["character"], state=JOB_STATES[job["state"]],
+                  stage=job["stage"], done=job["done"], total=job["total"], message=job["message"],
+                  created=job["created"], updated=job["updated"])
+
+
+class Jobs(rpc.JobsServicer):
+    """Long jobs run in the executor whatever happens to the call that started them."""
+
+    def __init__(self, engine: Engine):
+        self.engine = engine
+        self._lock = threading.Lock()
+
+    def _job(self, job_id: str) -> dict:
+        job = self.engine.db.job(job_id) if job_id else None
+        if job is None:
+            raise NotFound(f"no job {job_id!r}; list them with Jobs.ListJobs")
+        return job
+
+    @handled
+    def StartJob(self, request, context):
+        engine = self.engine
+        if request.kind != pb.JOB_KIND_VOCABULARY:
+            raise ValueError(f"unknown job kind {request.kind}; this server runs JOB_KIND_VOCABULARY "
+                             "(babble and move discovery)")
+        engine.character(request.character)
+        with self._lock:
+            for job in engine.db.jobs():
+                if job["character"] == request.character and job["state"] in ("queued", "running"):
+                    return _job_message(job)
+            job = engine.db.add_job("vocabulary", request.character)
+            last = [0.0]
+
+            def progress(stage, done, total):
+                now = time.monotonic()
+                if now - last[0] > 0.2 or done >= total:
+                    last[0] = now
+                    engine.db.update_job(job["id"], state="running", stage=stage, done=done, total=total)
+
+            try:
+                task = engine.submit(None, worker.build_vocabulary, request.character, engine.options,
+                                     on_progress=progress)
+            except Busy:
+                engine.db.update_job(job["id"], state="failed", message="the server was busy; start it again later")
+                raise
+            engine.tasks[job["id"]] = task
+        task.future.add_done_callback(lambda f: self._finished(job["id"], f))
+        return _job_message(engine.db.job(job["id"]))
+
+    def _finished(self, job_id: str, future) -> None:
+        self.engine.tasks.pop(job_id, None)
+        error = future.exception()
+        if error is None:
+            result = future.result()
+            self.engine.db.update_job(job_id, state="succeeded",
+                                      message=f"{result['vocabulary_size']} moves{' (cached)' if result['cached'] else ''}")
+        elif isinstance(error, Cancelled):
+            self.engine.db.update_job(job_id, state="cancelled", message="cancelled")
+        else:
+            self.engine.db.update_job(job_id, state="failed", message=f"{type(error).__name__}: {error}")
+
+    @handled
+    def WatchJob(self, request, context):
+        job = self._job(request.job_id)
+        last = None
+        while context.is_active():
+            key = (job["state"], job["stage"], job["done"], job["updated"])
+            if key != last:
+                last = key
+                yield _job_message(job)
+            if job["state"] in ENDED:
+                return
+            time.sleep(0.1)
+            job = self.engine.db.job(job["id"])
+
+    @handled
+    def CancelJob(self, request, context):
+        job = self._job(request.job_id)
+        task = self.engine.tasks.get(job["id"])
+        if job["state"] in ENDED or task is None:
+            raise Precondition(f"job {job['id']} has already ended ({job['state']}); nothing to cancel")
+        task.cancel()
+        try:
+            task.future.exception(timeout=10)
+        except futures.TimeoutError:
+            pass
+        deadline = time.monotonic() + 2
+        while self.engine.db.job(job["id"])["state"] not in ENDED and time.monotonic() < deadline:
+            time.sleep(0.02)
+        return _job_message(self.engine.db.job(job["id"]))
+
+    @handled
+    def ListJobs(self, request, context):
+        return pb.ListJobsResponse(jobs=[_job_message(j) for j in self.engine.db.jobs()])
+
+    @handled
+    def GetJob(self, request, context):
+        return _job_message(self._job(request.job_id))
+
+
+# ---------------------------------------------------------------- the server
+
+
+def build_server(cfg: Config, db: Store | None = None, executor: Executor | None = None):
+    """A started grpc.Server and its bound port (cfg.port 0 picks a free one)."""
+    check_config(cfg)
+    db = db or Store()
+    db.interrupt_running_jobs()
+    db.clear_temp()
+    engine = Engine(cfg, db, executor or LocalExecutor(cfg.workers, cfg.queue))
+    interceptors = [TokenInterceptor(cfg.token)] if cfg.token else []
+    server = grpc.server(futures.ThreadPoolExecutor(cfg.rpc_threads, thread_name_prefix="coactive-rpc"),
+                         interceptors=interceptors, maximum_concurrent_rpcs=cfg.max_concurrent_rpcs,
+                         options=[("grpc.max_receive_message_length", 4 * CHUNK)])
+    choreographies = Choreographies(engine)
+    rpc.add_CharactersServicer_to_server(Characters(engine), server)
+    rpc.add_SongsServicer_to_server(Songs(engine), server)
+    rpc.add_ChoreographiesServicer_to_server(choreographies, server)
+    rpc.add_PerformancesServicer_to_server(Performances(engine, choreographies), server)
+    rpc.add_JobsServicer_to_server(Jobs(engine), server)
+    health_servicer = health.HealthServicer()
+    health_pb2_grpc.add_HealthServicer_to_server(health_servicer, server)
+    names = [pb.DESCRIPTOR.services_by_name[s].full_name for s in SERVICES]
+    reflection.enable_server_reflection(names + [health.SERVICE_NAME, reflection.SERVICE_NAME], server)
+    address = f"{cfg.host}:{cfg.port}" if ":" not in cfg.host else f"[{cfg.host.strip('[]')}]:{cfg.port}"
+    if cfg.cert:
+        creds = grpc.ssl_server_credentials([(Path(cfg.key).read_bytes(), Path(cfg.cert).read_bytes())])
+        port = server.add_secure_port(address, creds)
+    else:
+        port = server.add_insecure_port(address)
+    if port == 0:
+        raise ConfigError(f"cannot listen on {address}: the port is taken or the host is not this machine's")
+    server.start()
+    for name in [""] + names:
+        health_servicer.set(name, health_pb2.HealthCheckResponse.SERVING)
+    server.engine = engine
+    return server, port
+
+
+def serve(cfg: Config) -> int:
+    """Run until SIGINT or SIGTERM; prints the address it listens on (flushed, for scripts)."""
+    server, port = build_server(cfg)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    scheme = "tls" if cfg.cert else "insecure"
+    print(f"coactive serving on {cfg.host}:{port} ({scheme}{', token required' if cfg.token else ''}); "
+          f"store {server.engine.db.root}", flush=True)
+    stop.wait()
+    server.stop(grace=5).wait()
+    server.engine.executor.shutdown()
+    return 0
