@@ -15,11 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from service.babble import BabbleCorpus
 from service.character import Character
 from service.coactivation import Coactivations
-from service.gallery import GalleryError, check_folder
-from service.pipeline import DanceOptions, Progress, _noop, prepare
+from service.gallery import GalleryError, _artifacts, check_folder
 from service.store import atomic_path
 
 COLOUR_BY = ("episode", "coactivation")
@@ -51,7 +49,7 @@ def dominant_coactivation(poses: np.ndarray, coacts: Coactivations, k: int) -> n
     return np.abs(np.asarray(poses) @ directions.T).argmax(axis=1)
 
 
-def embed(corpus: BabbleCorpus, coacts: Coactivations, settings: MapSettings = MapSettings()) -> BabbleMap:
+def embed(corpus, coacts: Coactivations, settings: MapSettings = MapSettings()) -> BabbleMap:
     """t-SNE of (a seeded subsample of) the corpus' poses."""
     from sklearn.manifold import TSNE
 
@@ -80,11 +78,11 @@ def _check(s: MapSettings) -> None:
 
 
 def babble_map(character: Character, out_dir: str | os.PathLike, settings: MapSettings = MapSettings(),
-               options: DanceOptions = DanceOptions(), progress: Progress = _noop) -> BabbleMap:
+               options=None, progress=None) -> BabbleMap:
     """Embed the character's (cached) babble corpus and write babble_map.png into `out_dir`."""
     _check(settings)
     folder = check_folder(Path(out_dir))
-    artifacts = prepare(character, options, progress)
+    artifacts = _artifacts(character, options, progress)
     result = embed(artifacts.corpus, artifacts.coactivations, settings)
     result.png = folder / "babble_map.png"
     plot_map(result.png, result, settings.colour_by,

@@ -20,11 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
-from exporters.usd import Clip, write_clip
 from service.character import Character
 from service.coactivation import Coactivations
 from service.physics import World
-from service.pipeline import DanceOptions, Progress, _noop, prepare
 from service.store import atomic_path
 
 CLEARANCE = 0.001  # m between the lowest link and the ground
@@ -66,6 +64,21 @@ def check_folder(folder: Path) -> Path:
     return folder
 
 
+def _artifacts(character: Character, options, progress):
+    """The character's cached babble corpus and coactivations, made by the dance's own `prepare`.
+
+    `options` are the dance's `DanceOptions` (default: the dance's defaults, so the cache is
+    shared); `progress(stage, done, total)` as for the dance.
+    """
+    from service.pipeline import DanceOptions, prepare
+
+    return prepare(character, options or DanceOptions(), progress or _quiet)
+
+
+def _quiet(stage: str, done: float, total: float) -> None:
+    pass
+
+
 def excitation(settings: GallerySettings, corpus_size: int) -> np.ndarray:
     """(F,) excitation a(t) over one period, F = period·fps frames (the cycle's end is its start)."""
     frames = max(2, round(settings.period * settings.fps))
@@ -104,21 +117,23 @@ def coactivation_motion(character: Character, coacts: Coactivations, index: int,
 
 
 def coactivation_gallery(character: Character, out_dir: str | os.PathLike, settings: GallerySettings = GallerySettings(),
-                         options: DanceOptions = DanceOptions(), progress: Progress = _noop) -> Gallery:
+                         options=None, progress=None) -> Gallery:
     """Write coactivation_NN.usda per top-k coactivation and coactivations.png into `out_dir`.
 
     The corpus and coactivations come from `prepare`, so they are the dance's own, cached
     under the same key when `options` match the dance's.
     """
+    from exporters.usd import Clip, write_clip
+    from service.render import Scene
+
     _check_settings(settings)
+    progress = progress or _quiet
     folder = check_folder(Path(out_dir))
-    artifacts = prepare(character, options, progress)
+    artifacts = _artifacts(character, options, progress)
     coacts, m = artifacts.coactivations, len(artifacts.corpus.poses)
     k = min(settings.k, len(coacts.singular_values))
     clips, strips = [], []
     columns = np.linspace(0, round(settings.period * settings.fps), settings.phases, endpoint=False).round().astype(int)
-    from service.render import Scene
-
     with Scene(character, *settings.tile) as scene:
         rest = None
         for i in range(k):

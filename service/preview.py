@@ -1,0 +1,112 @@
+"""A video of a performance with its song, so an animator can judge a dance without a DCC.
+
+Frames come from `service.render` (pybullet's software renderer, headless) with the
+camera following the body; they are piped raw into the ffmpeg binary that ships in the
+imageio-ffmpeg wheel, which encodes H.264 (yuv420p, playable everywhere) and muxes the
+song as AAC. The file is written under a temporary name beside the target and renamed
+over it only once ffmpeg has finished, so a failure leaves nothing half-written.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import subprocess
+import uuid
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from service.character import Character
+from service.performance import Performance
+
+FORMATS = (".mp4", ".mov", ".mkv")
+
+
+class PreviewError(RuntimeError):
+    """A preview that cannot be written; the message says why."""
+
+
+def check_preview_path(path: str | os.PathLike) -> Path:
+    """Refuse early a preview path that cannot be written, with a one-line reason."""
+    path = Path(path)
+    if path.suffix.lower() not in FORMATS:
+        raise PreviewError(f"preview {path} must end in one of {', '.join(FORMATS)}")
+    folder = path.parent if str(path.parent) else Path(".")
+    if path.is_dir():
+        raise PreviewError(f"cannot write preview {path}: it is a folder")
+    if not folder.is_dir():
+        raise PreviewError(f"cannot write preview {path}: folder {folder} does not exist")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise PreviewError(f"cannot write preview {path}: folder {folder} is not writable")
+    return path
+
+
+def check_size(size: tuple[int, int]) -> tuple[int, int]:
+    w, h = (int(v) for v in size)
+    if w < 16 or h < 16 or w % 2 or h % 2:
+        raise PreviewError(f"preview size must be even and at least 16x16 (H.264 in yuv420p), got {w}x{h}")
+    return w, h
+
+
+def frame_indices(times: np.ndarray, fps: float, duration: float) -> np.ndarray:
+    """Index of the performance frame nearest each video frame at `fps` over `duration` seconds."""
+    wanted = np.arange(max(1, int(round(duration * fps)))) / fps
+    return np.rint(np.interp(wanted, times, np.arange(len(times)))).astype(int)
+
+
+def write_preview(path: str | os.PathLike, character: Character, performance: Performance,
+                  audio_path: str | os.PathLike | None, fps: float = 30.0, size: tuple[int, int] = (640, 360),
+                  progress: Callable[[int, int], None] | None = None) -> Path:
+    """Render `performance` at `fps` and `size` (width, height) to an H.264 video with the song; returns the path."""
+    import imageio_ffmpeg
+
+    from service.render import follow_targets, iter_frames
+
+    path = check_preview_path(path)
+    width, height = check_size(size)
+    if not (np.isfinite(fps) and fps > 0):
+        raise PreviewError(f"preview fps must be positive, got {fps}")
+    if audio_path is not None and not Path(audio_path).is_file():
+        raise PreviewError(f"audio file {audio_path} does not exist")
+    times = np.asarray(performance.frame_times, dtype=float)
+    duration = float(times[-1]) if len(times) > 1 else 1.0 / fps
+    pick = frame_indices(times, fps, duration)
+    positions, orientations = performance.link_positions[pick], performance.link_orientations[pick]
+    targets = follow_targets(positions, fps=fps)
+
+    tmp = path.with_name(f".{path.stem}.{uuid.uuid4().hex[:12]}.tmp{path.suffix}")
+    command = [imageio_ffmpeg.get_ffmpeg_exe(), "-nostdin", "-y", "-loglevel", "error",
+               "-f", "rawvideo", "-pix_fmt", "rgb24", "-s", f"{width}x{height}", "-r", f"{fps:g}", "-i", "-"]
+    if audio_path is not None:
+        command += ["-i", str(audio_path), "-map", "0:v:0", "-map", "1:a:0", "-c:a", "aac", "-b:a", "160k",
+                    "-t", f"{len(pick) / fps:.6f}"]
+    command += ["-c:v", "libx264", "-preset", "veryfast", "-crf", "23", "-pix_fmt", "yuv420p",
+                "-movflags", "+faststart", str(tmp)]
+    errors = Path(f"{tmp}.log")
+    try:
+        with open(errors, "wb") as log:
+            encoder = subprocess.Popen(command, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=log)
+            try:
+                for n, frame in enumerate(iter_frames(character, positions, orientations, width, height, targets)):
+                    encoder.stdin.write(frame.tobytes())
+                    if progress:
+                        progress(n + 1, len(pick))
+                encoder.stdin.close()
+            except BrokenPipeError:
+                pass
+            except BaseException:
+                encoder.kill()
+                raise
+            finally:
+                rc = encoder.wait()
+        if rc != 0:
+            reason = errors.read_text(errors="replace").strip().splitlines()
+            raise PreviewError(f"ffmpeg could not write preview {path}: {reason[-1] if reason else f'exit status {rc}'}")
+        os.replace(tmp, path)
+    finally:
+        for leftover in (tmp, errors):
+            with contextlib.suppress(OSError):
+                leftover.unlink()
+    return path
