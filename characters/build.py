@@ -215,21 +215,24 @@ def _capsule(name, radius, length, axis, mass, offset=(0, 0, 0), friction=None) 
 
 
 SNAKE_SEGMENT = 0.1
-SNAKE_RADIUS = 0.025
+SNAKE_WIDTH, SNAKE_HEIGHT = 0.05, 0.035
 
 
 def _chain(babble_axis: str) -> tuple[list[dict], list[dict]]:
-    """Ten capsule segments in series, head first, nine spherical joints babbling about one axis."""
+    """Ten flat-bellied box segments in series, head first, nine spherical joints babbling about one axis.
+
+    Round (capsule) segments rolled: on the demo song the snake flipped onto its back
+    at the first change of move; a flat belly and a small roll range keep it upright.
+    """
     links, joints = [], []
     for k in range(10):
-        links.append(_capsule(f"seg{k + 1}", SNAKE_RADIUS, SNAKE_SEGMENT - 2 * SNAKE_RADIUS, "x", 0.2,
-                              offset=(-SNAKE_SEGMENT / 2, 0, 0)))
-    links[0]["offset"] = [0.0, 0.0, 0.0]
+        links.append(_box(f"seg{k + 1}", (SNAKE_SEGMENT - 0.01, SNAKE_WIDTH, SNAKE_HEIGHT), 0.2,
+                          offset=(0 if k == 0 else -SNAKE_SEGMENT / 2, 0, 0)))
     for k in range(1, 10):
         origin = (-SNAKE_SEGMENT / 2 if k == 1 else -SNAKE_SEGMENT, 0, 0)
         joints.append(_spherical(
             f"joint_{k}", f"seg{k}", f"seg{k + 1}", origin,
-            limits={"roll": (-0.3, 0.3), "yaw": (-1.2, 1.2), "pitch": (-1.2, 1.2)},
+            limits={"roll": (-0.15, 0.15), "yaw": (-1.2, 1.2), "pitch": (-1.2, 1.2)},
             angle={babble_axis: (-1, 1)}, velocity={babble_axis: (-3, 3)}, follow=True,
         ))
     # at the salamander's position gain 0.7 a third of the caterpillar's episodes lifting its body blew
@@ -249,7 +252,7 @@ def snake() -> dict:
     return {
         "name": "snake",
         "description": "Snake (seed §3.1.1.1): 10 segments, 9 spherical joints, 27 DOF, 1 m long.",
-        "root_height": SNAKE_RADIUS,
+        "root_height": SNAKE_HEIGHT / 2,
         "links": links,
         "joints": joints,
         "forbidden_ground_links": [],
@@ -271,7 +274,7 @@ def caterpillar() -> dict:
     return {
         "name": "caterpillar",
         "description": "Caterpillar: the snake turned to babble vertical undulation (seed §3.1.1.1, Figure 3.6), 27 DOF.",
-        "root_height": SNAKE_RADIUS,
+        "root_height": SNAKE_HEIGHT / 2,
         "links": links,
         "joints": joints,
         "forbidden_ground_links": [],
@@ -279,7 +282,178 @@ def caterpillar() -> dict:
     }
 
 
-BUILTINS = {"salamander": salamander, "snake": snake, "caterpillar": caterpillar}
+def cheetah() -> dict:
+    """The cheetah of the seed's §3.1.1.3: 26 segments, 17 spherical + 8 revolute joints, 59 DOF, 36 kg.
+
+    A trunk (the root) with three chest segments forward to the neck and head and two
+    loin segments back to the pelvis, four legs (thigh, shin, metapodial, paw: shoulder
+    or hip, knee, ankle, heel) and a three-segment tail. At rest the legs stand straight
+    under the body, paws flat. Knees and ankles turn about the lateral axis.
+
+    Babble ranges are Table 6.2 as the seed README puts it back together: the spine
+    babbles pitch (lateral axis), the shoulders and hips yaw (vertical axis, which with
+    joint frames aligned to the body twists a standing leg about its length); the
+    README's first "HR Heel" row is the HL Heel. Tail-2 and Tail-3 print a roll velocity
+    range [1, 0] (†): taken as no variance, as for every other roll velocity, since the
+    babble keeps its episodes without it. Spine and thigh (shoulder, hip) joints follow
+    their parent with probability 0.5; the rest, the neck included, are independent.
+    """
+    leg_x, leg_y = 0.2, 0.09  # shoulders and hips, from the chest3 and pelvis frames
+    thigh, shin, meta, paw_h = 0.26, 0.22, 0.12, 0.03
+    spine_len, spine_h = 0.15, 0.12
+    height = thigh + shin + meta + paw_h
+    links = [_box("trunk", (spine_len, 0.16, spine_h), 5.0, offset=(0, 0, 0))]
+    joints = []
+    spine_limits = {"roll": (-0.2, 0.2), "yaw": (-0.3, 0.3), "pitch": (-1.05, 1.05)}
+    spine_babble = dict(angle={"yaw": (-0.1, 0.1), "pitch": (-1, 1)}, velocity={"pitch": (-4, 4)})
+    parent = "trunk"
+    for k, mass in zip((1, 2, 3), (3.0, 3.0, 3.0)):
+        name = f"chest{k}"
+        links.append(_box(name, (spine_len, 0.16, spine_h), mass, offset=(spine_len / 2, 0, 0)))
+        origin = (spine_len / 2 if k == 1 else spine_len, 0, 0)
+        joints.append(_spherical(f"spine_{k}", parent, name, origin, spine_limits, **spine_babble, follow=True))
+        parent = name
+    links.append(_box("head", (0.16, 0.1, 0.1), 2.0, offset=(0.08, 0, 0.04)))
+    joints.append(_spherical("neck", "chest3", "head", (spine_len, 0, 0.03),
+                             {"roll": (-0.3, 0.3), "yaw": (-0.5, 0.5), "pitch": (-0.5, 0.5)}))
+    parent = "trunk"
+    for k, name, mass in ((4, "loin", 4.0), (5, "pelvis", 4.0)):
+        links.append(_box(name, (spine_len, 0.16, spine_h), mass, offset=(-spine_len / 2, 0, 0)))
+        origin = (-spine_len / 2 if k == 4 else -spine_len, 0, 0)
+        joints.append(_spherical(f"spine_{k}", parent, name, origin, spine_limits, **spine_babble, follow=True))
+        parent = name
+    hips = {"fl": ("chest3", leg_x - spine_len / 2 - 0.05, 1), "fr": ("chest3", leg_x - spine_len / 2 - 0.05, -1),
+            "hl": ("pelvis", -spine_len / 2, 1), "hr": ("pelvis", -spine_len / 2, -1)}
+    for side, (body, x, sign) in hips.items():
+        front = side[0] == "f"
+        links += [
+            _capsule(f"{side}_thigh", 0.035, thigh - 0.07, "z", 1.5, offset=(0, 0, -thigh / 2)),
+            _capsule(f"{side}_shin", 0.028, shin - 0.056, "z", 0.8, offset=(0, 0, -shin / 2)),
+            _capsule(f"{side}_meta", 0.022, meta - 0.044, "z", 0.4, offset=(0, 0, -meta / 2)),
+            _box(f"{side}_paw", (0.09, 0.06, paw_h), 0.25, offset=(0.02, 0, -paw_h / 2), friction=1.2),
+        ]
+        if front:
+            top = _spherical(f"{side}_shoulder", body, f"{side}_thigh", (x, sign * leg_y, 0),
+                             {"roll": (-0.3, 0.3), "yaw": (-1.3, 1.3), "pitch": (-0.6, 0.6)},
+                             angle={"roll": (-0.1, 0.1), "yaw": (-1.25, 1.25), "pitch": (-0.1, 0.1)},
+                             velocity={"pitch": (-4, 4)}, follow=True)
+            knee, ankle = ((-0.1, 2.1), (0, 2)), ((-1.6, 0.1), (-1.5, 0))
+        else:
+            top = _spherical(f"{side}_hip", body, f"{side}_thigh", (x, sign * leg_y, 0),
+                             {"roll": (-0.3, 0.3), "yaw": (-1.3, 1.3), "pitch": (-0.6, 0.6)},
+                             angle={"roll": (-0.1, 0.1), "yaw": (-1.25, 1.25), "pitch": (-0.1, 0.1)},
+                             velocity={"yaw": (-4, 4)}, follow=True)
+            knee, ankle = ((-2.1, 0.1), (-2, 0)), ((-0.6, 1.3), (-0.5, 1.2))
+        joints += [
+            top,
+            _revolute(f"{side}_knee", f"{side}_thigh", f"{side}_shin", (0, 0, -thigh), (0, 1, 0),
+                      knee[0], knee[1], (-2, 2)),
+            _revolute(f"{side}_ankle", f"{side}_shin", f"{side}_meta", (0, 0, -shin), (0, 1, 0),
+                      ankle[0], ankle[1], (-2, 2)),
+            _spherical(f"{side}_heel", f"{side}_meta", f"{side}_paw", (0, 0, -meta),
+                       {"roll": (-0.3, 0.3), "yaw": (-0.3, 0.3), "pitch": (-0.4, 0.4)},
+                       angle={"yaw": (-0.1, 0.1), "pitch": (-0.1, 0.1)}),
+        ]
+    parent, origin = "pelvis", (-spine_len, 0, 0.02)
+    for k, mass in zip((1, 2, 3), (0.6, 0.45, 0.3)):
+        name = f"tail{k}"
+        links.append(_capsule(name, 0.03, 0.12, "x", mass, offset=(-0.09, 0, 0)))
+        velocity = {"yaw": (-1, 1), "pitch": (-1, 1)}  # Tail-2, Tail-3 roll velocity [1, 0] (†): no variance
+        joints.append(_spherical(f"tail_{k}", parent, name, origin,
+                                 {"roll": (-0.3, 0.3), "yaw": (-0.6, 0.6), "pitch": (-0.6, 0.6)},
+                                 angle={"roll": (-0.1, 0.1), "yaw": (-0.1, 0.1), "pitch": (-0.1, 0.1)},
+                                 velocity=velocity))
+        parent, origin = name, (-0.18, 0, 0)
+    support = {f"{side}_{j}": 0.25 for side in ("fl", "fr") for j in ("shoulder", "knee", "ankle", "heel")}
+    support.update({f"{side}_{j}": 0.25 for side in ("hl", "hr") for j in ("hip", "knee", "ankle", "heel")})
+    tune_pd(links, joints, support=support, position_gain=0.3)
+    return {
+        "name": "cheetah",
+        "description": "Cheetah (seed §3.1.1.3, Table 6.2): 26 segments, 17 spherical + 8 revolute joints, 59 DOF.",
+        "root_height": height,
+        "links": links,
+        "joints": joints,
+        "forbidden_ground_links": ["trunk", "chest1", "chest2", "chest3", "loin", "pelvis"],
+        "mirror": {f"fl_{j}": f"fr_{j}" for j in ("shoulder", "knee", "ankle", "heel")}
+        | {f"hl_{j}": f"hr_{j}" for j in ("hip", "knee", "ankle", "heel")},
+    }
+
+
+def kangaroo() -> dict:
+    """The kangaroo of the seed's §3.1.1.4: 16 segments, 9 spherical + 6 revolute joints, 33 DOF, 13 kg.
+
+    A pelvis (the root) over two legs (thigh, shin, long foot, toe: hip, knee, heel, toe
+    joints), three spine segments leaning forward to the neck and head, and a
+    three-segment tail stepping down behind to rest its tip on the ground: it stands on
+    its two feet and its tail. Every joint turns about the lateral axis; the revolute
+    ones (Leg, Heel, Toe) have the lateral axis as their axis.
+
+    Babble ranges are Table 6.3; spine and tail targets follow their parent with
+    probability 0.5, the neck and the legs are independent. Negative spine pitch raises
+    the chest, negative thigh pitch swings a thigh forward, positive heel and toe angles
+    lift the body onto the toes.
+    """
+    thigh, shin, foot_h = 0.2, 0.22, 0.03
+    height = thigh + shin + foot_h
+    links = [_box("pelvis", (0.2, 0.18, 0.14), 3.0)]
+    joints = []
+    spine_limits = {"roll": (-0.2, 0.2), "yaw": (-0.3, 0.3), "pitch": (-1.1, 0.35)}
+    parent, origin = "pelvis", (0.1, 0, 0.04)
+    for k, mass in zip((1, 2, 3), (1.5, 1.3, 1.1)):
+        name = f"spine{k}"
+        links.append(_box(name, (0.14, 0.16, 0.12), mass, offset=(0.07, 0, 0)))
+        joints.append(_spherical(f"spine_{k}", parent, name, origin, spine_limits,
+                                 angle={"yaw": (-0.1, 0.1), "pitch": (-1, 0.25)}, velocity={"pitch": (-2, 4)},
+                                 follow=True))
+        parent, origin = name, (0.14, 0, 0.03)
+    links.append(_box("head", (0.14, 0.08, 0.08), 0.6, offset=(0.06, 0, 0.03)))
+    joints.append(_spherical("neck", "spine3", "head", origin, {"roll": (-0.3, 0.3), "yaw": (-0.3, 0.3), "pitch": (-0.3, 0.3)},
+                             angle={"yaw": (-0.1, 0.1), "pitch": (-0.1, 0.1)}))
+    for side, sign in (("right", -1), ("left", 1)):
+        links += [
+            _capsule(f"{side}_thigh", 0.045, thigh - 0.09, "z", 1.2, offset=(0, 0, -thigh / 2)),
+            _capsule(f"{side}_leg", 0.03, shin - 0.06, "z", 0.5, offset=(0, 0, -shin / 2)),
+            _box(f"{side}_heel", (0.18, 0.07, foot_h), 0.25, offset=(0.07, 0, -foot_h / 2), friction=1.2),
+            _box(f"{side}_toe", (0.08, 0.07, foot_h), 0.1, offset=(0.04, 0, -foot_h / 2), friction=1.2),
+        ]
+        joints += [
+            _spherical(f"{side}_thigh", "pelvis", f"{side}_thigh", (0, sign * 0.07, 0),
+                       {"roll": (-0.3, 0.3), "yaw": (-0.3, 0.3), "pitch": (-2.1, 0.6)},
+                       angle={"yaw": (-0.1, 0.1), "pitch": (-2, 0.5)}, velocity={"pitch": (-1, 1)}),
+            _revolute(f"{side}_leg", f"{side}_thigh", f"{side}_leg", (0, 0, -thigh), (0, 1, 0),
+                      (-0.3, 0.8), (0, 0.5), (-1, 1)),
+            _revolute(f"{side}_heel", f"{side}_leg", f"{side}_heel", (0, 0, -shin), (0, 1, 0),
+                      (-0.3, 1.6), (0.5, 1.5), (-0.1, 0.1)),
+            _revolute(f"{side}_toe", f"{side}_heel", f"{side}_toe", (0.16, 0, 0), (0, 1, 0),
+                      (-0.3, 1.1), (0, 1), (-0.1, 0.1)),
+        ]
+    tail_r = 0.03
+    parent, origin = "pelvis", (-0.1, 0, -0.08)
+    drops = [(-0.15, 0, -0.15), (-0.15, 0, -(height - 0.08 - 0.15 - tail_r + 0.005))]  # tip 5 mm into the ground: it rests there
+    for k, mass in zip((1, 2, 3), (0.7, 0.5, 0.4)):
+        name = f"tail{k}"
+        links.append(_capsule(name, tail_r, 0.1, "x", mass, offset=(-0.08, 0, 0), friction=1.0))
+        joints.append(_spherical(f"tail_{k}", parent, name, origin,
+                                 {"roll": (-0.2, 0.2), "yaw": (-0.3, 0.3), "pitch": (-0.6, 0.6)},
+                                 angle={"yaw": (-0.1, 0.1), "pitch": (-0.5, 0.5)}, velocity={"pitch": (-0.4, 0.4)},
+                                 follow=True))
+        parent = name
+        origin = drops[k - 1] if k < 3 else origin
+    support = {f"{side}_{j}": 0.45 for side in ("right", "left") for j in ("thigh", "leg", "heel", "toe")}
+    support.update({f"tail_{k}": 0.1 for k in (1, 2, 3)})
+    tune_pd(links, joints, support=support, position_gain=0.3)
+    return {
+        "name": "kangaroo",
+        "description": "Kangaroo (seed §3.1.1.4, Table 6.3): 16 segments, 9 spherical + 6 revolute joints, 33 DOF.",
+        "root_height": height,
+        "links": links,
+        "joints": joints,
+        "forbidden_ground_links": ["pelvis", "spine1", "spine2", "spine3", "head"],
+        "mirror": {f"left_{j}": f"right_{j}" for j in ("thigh", "leg", "heel", "toe")},
+    }
+
+
+BUILTINS = {"salamander": salamander, "snake": snake, "caterpillar": caterpillar, "cheetah": cheetah, "kangaroo": kangaroo}
 
 
 def render(name: str) -> str:

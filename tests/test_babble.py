@@ -59,3 +59,73 @@ def test_coactivations_rank_the_corpus(corpus):
     assert co.explained()[-1] == pytest.approx(1.0)
     u = co.targets(np.array([1.0, -0.5]))
     np.testing.assert_allclose(u, co.basis[0] - 0.5 * co.basis[1])
+
+
+def test_episodes_depend_only_on_the_seed_and_their_index(salamander):
+    from service.babble import run_episodes
+
+    alone = run_episodes(salamander, BabbleConfig(seed=5), range(3, 6))
+    after = run_episodes(salamander, BabbleConfig(seed=5), range(0, 6))[3:]
+    for (e, p, _), (f, q, _) in zip(alone, after):
+        assert e == f and (p is None) == (q is None)
+        if p is not None:
+            np.testing.assert_array_equal(p, q)
+
+
+def test_workers_give_the_same_corpus(corpus, salamander):
+    two = babble(salamander, BabbleConfig(episodes=12, seed=5, workers=2))
+    np.testing.assert_array_equal(two.poses, corpus.poses)
+    np.testing.assert_array_equal(two.episode, corpus.episode)
+    assert (two.kept, two.discarded) == (corpus.kept, corpus.discarded)
+    assert two.seconds > 0 and two.steps == corpus.steps > 0
+
+
+def test_corpus_keeps_its_timing_through_save_and_load(corpus, tmp_path):
+    from service.babble import BabbleCorpus
+
+    corpus.save(tmp_path / "c.npz")
+    back = BabbleCorpus.load(tmp_path / "c.npz")
+    assert back.seconds == corpus.seconds and back.steps == corpus.steps and back.config == corpus.config
+    assert f"{back.kept} of 12 episodes" in back.summary()
+
+
+def test_preferred_axis_reshapes_the_ranges(salamander):
+    from service.babble import babble_ranges
+
+    names = salamander.dof_names
+    own = babble_ranges(salamander)
+    np.testing.assert_array_equal(own[0], salamander.babble_angle)
+    vertical = babble_ranges(salamander, "vertical")  # Table 6.1 already babbles yaw only
+    np.testing.assert_array_equal(vertical[0], own[0])
+    lateral = babble_ranges(salamander, "lateral")
+    i = names.index("spine_5.pitch")
+    assert tuple(lateral[0][i]) == (-0.5, 0.5)  # the yaw range [-1, 1], clipped to the pitch limits
+    assert tuple(lateral[1][i]) == (-3.0, 3.0)
+    assert tuple(lateral[0][names.index("spine_5.yaw")]) == (0.0, 0.0)
+    twist = babble_ranges(salamander, "none")
+    for axis in ("roll", "yaw", "pitch"):
+        assert np.diff(twist[0][names.index(f"spine_5.{axis}")])[0] > 0
+    with pytest.raises(ValueError, match="preferred_axis"):
+        babble_ranges(salamander, "diagonal")
+
+
+def test_the_snake_babbled_laterally_is_the_caterpillar():
+    from service.character import load
+
+    snake, caterpillar = load("snake"), load("caterpillar")
+    config = BabbleConfig(episodes=6, seed=2)
+    lateral = babble(snake, BabbleConfig(episodes=6, seed=2, preferred_axis="lateral"))
+    np.testing.assert_array_equal(lateral.poses, babble(caterpillar, config).poses)
+    vertical = babble(snake, config)
+    yaw, pitch = np.arange(1, 27, 3), np.arange(2, 27, 3)
+    # snake-like: the corpus bends side to side; caterpillar-like: it bends up and down
+    assert np.abs(vertical.poses[:, yaw]).mean() > 5 * np.abs(vertical.poses[:, pitch]).mean()
+    assert np.abs(lateral.poses[:, pitch]).mean() > 5 * np.abs(lateral.poses[:, yaw]).mean()
+
+
+def test_no_preferred_axis_twists_the_spine(salamander):
+    names = salamander.dof_names
+    roll = [names.index(f"spine_{k}.roll") for k in range(3, 13)]
+    own = babble(salamander, BabbleConfig(episodes=6, seed=1, mirror=False))
+    free = babble(salamander, BabbleConfig(episodes=6, seed=1, mirror=False, preferred_axis="none"))
+    assert np.abs(free.poses[:, roll]).mean() > 3 * np.abs(own.poses[:, roll]).mean()
