@@ -65,7 +65,7 @@ def main() -> None:
 Salamander, default vocabulary ({len(vocab)} moves, lag compensation {vocab.lag * 1000:.0f} ms). One performance per
 song and setting (physics is deterministic).
 
-| song | seconds | tempo found | eight-counts | distinct moves | | BAS, clock not led | BAS, led by the lag | ratio |
+| song | seconds | tempo found | eight-counts | distinct moves | on its feet | BAS, clock not led | BAS, led by the lag | ratio |
 |---|---|---|---|---|---|---|---|---|
 {table}
 
