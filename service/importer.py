@@ -61,6 +61,10 @@ REFERENCE_ATTRIBUTES = ("filename", "file", "meshdir", "texturedir", "assetdir")
 CONTINUOUS_LIMITS = (-math.pi, math.pi)
 SPHERICAL_LIMIT = math.pi / 4
 MIN_CAPSULE_LENGTH = 1e-3
+# sane physical ranges: finite values far outside them still break the simulation
+MIN_SIZE, MAX_LENGTH = 1e-4, 100.0  # m
+MIN_MASS, MAX_MASS = 1e-6, 1e5  # kg
+MAX_TORQUE = 1e6  # N m
 TORQUE_MARGIN = 3.0
 _SCHEME = re.compile(r"^[A-Za-z][A-Za-z0-9+.-]*:")
 _NAME = re.compile(r"^[A-Za-z0-9_-]+$")
@@ -81,13 +85,13 @@ def import_file(path) -> Imported:
     """Check a URDF or MJCF file (and its sidecar) and convert it to character data."""
     path = Path(path)
     folder = path.absolute().parent.resolve()
-    raw = _read(path)
+    raw = _read(path, "")
     digest = hashlib.sha256(raw)
     side = sidecar_path(path)
     sidecar = {}
     if side.exists():
         _check_reference(side.name, folder, f"sidecar {side.name}")
-        side_raw = _read(side)
+        side_raw = _read(side, f"sidecar {side.name}: ")
         digest.update(b"\0sidecar\0" + side_raw)
         sidecar = _parse_sidecar(side_raw, side.name)
     root = parse_xml(raw)
@@ -100,23 +104,25 @@ def import_file(path) -> Imported:
     else:
         raise CharacterError(f"root element <{root.tag}>: expected <robot> (URDF) or <mujoco> (MJCF)")
     name = re.sub(r"[^A-Za-z0-9_-]", "_", name or path.stem)[:64] or "character"
-    data = _assemble(name, links, joints, sidecar, side.name, warnings)
+    data = _assemble(name, links, joints, "link" if root.tag == "robot" else "body", sidecar, side.name, warnings)
     data.setdefault("description", f"imported from {path.name}")
+    digest.update(b"\0data\0" + json.dumps(data, sort_keys=True).encode())
     return Imported(data, tuple(warnings), digest.hexdigest()[:16])
 
 
-def _read(path: Path) -> bytes:
+def _read(path: Path, label: str) -> bytes:
+    """At most MAX_FILE_BYTES of a regular file; `label` starts the messages."""
     try:
         if not path.is_file():
-            raise CharacterError(f"{path.name}: not a regular file")
+            raise CharacterError(f"{label}not a regular file")
         if path.stat().st_size > MAX_FILE_BYTES:
-            raise CharacterError(f"{path.name}: file is larger than {MAX_FILE_BYTES} bytes")
+            raise CharacterError(f"{label}file is larger than {MAX_FILE_BYTES} bytes")
         with open(path, "rb") as f:
             raw = f.read(MAX_FILE_BYTES + 1)
     except OSError as e:
-        raise CharacterError(f"{path.name}: cannot read it ({e.strerror})") from None
+        raise CharacterError(f"{label}cannot read it ({e.strerror})") from None
     if len(raw) > MAX_FILE_BYTES:
-        raise CharacterError(f"{path.name}: file is larger than {MAX_FILE_BYTES} bytes")
+        raise CharacterError(f"{label}file is larger than {MAX_FILE_BYTES} bytes")
     return raw
 
 
@@ -225,9 +231,16 @@ def _float(text: str | None, where: str, what: str, positive=False, default=None
     return value
 
 
-def _limits(lo: float, hi: float, where: str) -> list[float]:
+def _limits(lo: float, hi: float, where: str, warnings: list[str], scale: float = 1.0) -> list[float]:
+    """A revolute range in radians (the file's values times `scale`), clamped to [-pi, pi]."""
     if lo > hi:
-        raise CharacterError(f"{where}: limit lower {lo} is above upper {hi}")
+        raise CharacterError(f"{where}: limit lower {lo:g} is above upper {hi:g}")
+    lo, hi = lo * scale, hi * scale
+    if lo < -math.pi or hi > math.pi:
+        lo, hi = max(lo, -math.pi), min(hi, math.pi)
+        if lo > hi:
+            raise CharacterError(f"{where}: limits lie outside [-pi, pi]")
+        warnings.append(f"{where}: limits wider than [-pi, pi] clamped to [{lo:.4g}, {hi:.4g}]")
     return [lo, hi]
 
 
@@ -288,6 +301,13 @@ def _aligned_axis(v: np.ndarray) -> int | None:
 def _shape(kind: str, dims: tuple[float, ...], rotation: np.ndarray, offset, mass: float,
            where: str, warnings: list[str]) -> dict:
     """A character link from a primitive: box full extents, sphere (r,), capsule/cylinder (r, length) along the geometry's z."""
+    if not all(MIN_SIZE <= d <= MAX_LENGTH for d in dims):
+        raise CharacterError(f"{where}: {kind} sizes must lie between {MIN_SIZE:g} and {MAX_LENGTH:g} m, "
+                             f"got {', '.join(f'{d:g}' for d in dims)}")
+    if any(abs(v) > MAX_LENGTH for v in offset):
+        raise CharacterError(f"{where}: origin lies more than {MAX_LENGTH:g} m from the link frame")
+    if not MIN_MASS <= mass <= MAX_MASS:
+        raise CharacterError(f"{where}: mass {mass:g} kg must lie between {MIN_MASS:g} and {MAX_MASS:g} kg")
     link = {"mass": mass, "offset": [float(v) for v in offset]}
     if kind == "sphere":
         return {"shape": "sphere", "size": [dims[0]], **link}
@@ -406,7 +426,7 @@ def _urdf_joint(el: Element, index: int, warnings: list[str]) -> dict:
             if limit is None:
                 raise CharacterError(f"{where}: revolute joint without <limit>")
             joint["limits"] = _limits(_float(limit.get("lower"), where, "limit lower"),
-                                      _float(limit.get("upper"), where, "limit upper"), where)
+                                      _float(limit.get("upper"), where, "limit upper"), where, warnings)
         else:
             joint["limits"] = list(CONTINUOUS_LIMITS)
             joint["default_limits"] = "continuous joint limited to [-pi, pi]"
@@ -469,9 +489,15 @@ def _mjcf_rotation(el: Element, where: str, eulerseq: str, to_rad: float) -> np.
 
 def _mjcf_geom(body: Element, where: str, shift: np.ndarray, eulerseq: str, to_rad: float,
                warnings: list[str]) -> dict:
-    geoms = body.findall("geom")
+    geoms = []
+    for g in body.findall("geom"):
+        if g.get("contype") == "0" and g.get("conaffinity") == "0":
+            warnings.append(f"{where}: visual-only geom {g.get('name') or g.get('type', 'sphere')!r} ignored; "
+                            "the body is drawn as its colliding shape")
+        else:
+            geoms.append(g)
     if len(geoms) != 1:
-        raise CharacterError(f"{where}: {len(geoms)} geoms; a character link has exactly one shape")
+        raise CharacterError(f"{where}: {len(geoms)} colliding geoms; a character link has exactly one shape")
     g = geoms[0]
     part = f"{where} {_describe(g) if g.get('name') else '<geom>'}"
     kind = g.get("type", "sphere")
@@ -570,8 +596,7 @@ def _mjcf_joint(el: Element, parent: str, child: str, origin, to_rad: float, war
             joint["limits"] = list(CONTINUOUS_LIMITS)
             joint["default_limits"] = "unlimited hinge limited to [-pi, pi]"
         else:
-            lo, hi = (v * to_rad for v in _floats(span, 2, where, "range"))
-            joint["limits"] = _limits(lo, hi, where)
+            joint["limits"] = _limits(*_floats(span, 2, where, "range"), where, warnings, to_rad)
     elif jtype == "ball":
         joint["type"] = "spherical"
         if span is None:
@@ -599,7 +624,7 @@ def _from_mjcf(mj: Element, warnings: list[str]):
         raise CharacterError("compiler coordinate 'global' is not supported; use local coordinates")
     for el, where in _walk(mj):
         if el.tag in ("default", "include", "frame", "replicate", "attach"):
-            raise CharacterError(f"{where}: <{el.tag}> is not supported; write the model out in one file without it")
+            raise CharacterError(f"{where}: not supported; write the model out in one file without <{el.tag}>")
         if el.get("class") or el.get("childclass"):
             raise CharacterError(f"{where}: default classes are not supported; write the attributes out")
     for section in ("equality", "tendon"):
@@ -692,9 +717,9 @@ def _parse_sidecar(raw: bytes, name: str) -> dict:
     return data
 
 
-def _tree(links: list[dict], joints: list[dict]) -> tuple[list[dict], list[dict]]:
+def _tree(links: list[dict], joints: list[dict], link_kind: str) -> tuple[list[dict], list[dict]]:
     """Links and joints parents first (what `tune_pd` and babble expect), after checking they form one tree."""
-    for kind, items in (("link", links), ("joint", joints)):
+    for kind, items in ((link_kind, links), ("joint", joints)):
         seen = set()
         for item in items:
             if item["name"] in seen:
@@ -764,11 +789,11 @@ def _bottom(link: dict) -> float:
     return link["offset"][2] - half
 
 
-def _assemble(name: str, links: list[dict], joints: list[dict], sidecar: dict, sidecar_name: str,
+def _assemble(name: str, links: list[dict], joints: list[dict], link_kind: str, sidecar: dict, sidecar_name: str,
               warnings: list[str]) -> dict:
     if not joints:
         raise CharacterError("no movable joint: a character needs at least one")
-    links, joints = _tree(links, joints)
+    links, joints = _tree(links, joints, link_kind)
     by_name = {j["name"]: j for j in joints}
     for joint, entry in sidecar.get("joints", {}).items():
         if joint not in by_name:
@@ -783,6 +808,11 @@ def _assemble(name: str, links: list[dict], joints: list[dict], sidecar: dict, s
     for joint in support:
         if joint not in by_name:
             raise CharacterError(f"sidecar {sidecar_name}: support: unknown joint {joint!r}")
+    for j in joints:
+        if any(abs(v) > MAX_LENGTH for v in j["origin"]):
+            raise CharacterError(f"joint {j['name']!r}: origin lies more than {MAX_LENGTH:g} m from its parent")
+        if j["effort"] is not None and j["effort"] > MAX_TORQUE:
+            raise CharacterError(f"joint {j['name']!r}: torque limit {j['effort']:g} N m is above {MAX_TORQUE:g}")
     tune_pd(links, joints, support=support, torque_margin=TORQUE_MARGIN)
     for j in joints:
         effort = j.pop("effort")
