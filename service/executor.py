@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import threading
+import time
 from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Callable, Protocol
 
@@ -57,7 +58,21 @@ class Executor(Protocol):
     def shutdown(self) -> None: ...
 
 
+def _orphan_watch(parent_pid: int) -> None:
+    """End this worker when the server that owns it is gone (even after a kill -9)."""
+    import os
+
+    while True:
+        time.sleep(1.0)
+        if os.getppid() != parent_pid:
+            os._exit(1)
+
+
 def _child(conn, fn, args) -> None:
+    import os
+
+    threading.Thread(target=_orphan_watch, args=(os.getppid(),), daemon=True).start()
+
     def progress(stage, done, total):
         conn.send(("progress", (stage, float(done), float(total))))
 
