@@ -57,7 +57,7 @@ SUFFIXES = (".urdf", ".xml", ".mjcf")
 SIDECAR_SUFFIX = ".coactive.json"
 SIDECAR_KEYS = ("description", "root_height", "forbidden_ground_links", "mirror", "support", "joints")
 SIDECAR_JOINT_KEYS = ("babble", "limits", "follow_parent")
-REFERENCE_ATTRIBUTES = ("filename", "file", "meshdir", "texturedir", "assetdir")
+REFERENCE_ATTRIBUTES = ("filename", "file", "href", "meshdir", "texturedir", "assetdir")
 CONTINUOUS_LIMITS = (-math.pi, math.pi)
 SPHERICAL_LIMIT = math.pi / 4
 MIN_CAPSULE_LENGTH = 1e-3
@@ -74,7 +74,7 @@ _NAME = re.compile(r"^[A-Za-z0-9_-]+$")
 class Imported:
     data: dict
     warnings: tuple[str, ...]
-    source_hash: str  # covers the file and its sidecar
+    source_hash: str  # covers the file, its sidecar and the data made of them
 
 
 def sidecar_path(path: Path) -> Path:
@@ -96,6 +96,9 @@ def import_file(path) -> Imported:
         sidecar = _parse_sidecar(side_raw, side.name)
     root = parse_xml(raw)
     check_references(root, folder)
+    for el, where in _walk(root):
+        if el.tag.startswith("{"):
+            raise CharacterError(f"{where}: namespaced elements (xacro? xinclude?) are not supported; expand the file first")
     warnings: list[str] = []
     if root.tag == "robot":
         name, links, joints = _from_urdf(root, warnings)
@@ -442,9 +445,6 @@ def _urdf_joint(el: Element, index: int, warnings: list[str]) -> dict:
 
 
 def _from_urdf(robot: Element, warnings: list[str]):
-    for el in robot.iter():
-        if el.tag.startswith("{"):
-            raise CharacterError(f"element <{el.tag}>: namespaced elements (xacro?) are not supported; expand the file first")
     link_els, joint_els = robot.findall("link"), robot.findall("joint")
     if len(link_els) > MAX_LINKS or len(joint_els) > MAX_LINKS:
         raise CharacterError(f"robot: {len(link_els)} links and {len(joint_els)} joints; at most {MAX_LINKS} of each")

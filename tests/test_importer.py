@@ -271,7 +271,7 @@ HOSTILE = {
     "missing limit": (urdf(KNEE_LIMIT + ' velocity="10"/>', ""), r"joint 'fl_knee': revolute joint without <limit>"),
     "bad name": (urdf('"fl_shin"', '"fl shin"').replace('link="fl_shin"', 'link="fl shin"'), r"link 'fl shin': names must be"),
     "xacro": (urdf('<robot name="quad">', '<robot name="quad" xmlns:xacro="http://www.ros.org/wiki/xacro"><xacro:property name="a" value="1"/>'),
-              r"namespaced elements \(xacro\?\)"),
+              r"xacro}property 'a': namespaced elements \(xacro\?"),
     "huge box": (urdf('<box size="0.36 0.24 0.06"/>', '<box size="1e9 0.24 0.06"/>'),
                  r"link 'base' <collision>: box sizes must lie between 0.0001 and 100 m"),
     "tiny sphere": (urdf('<capsule radius="0.02" length="0.04"/>', '<sphere radius="1e-300"/>'),
