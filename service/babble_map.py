@@ -27,7 +27,7 @@ COLOUR_BY = ("episode", "coactivation")
 class MapSettings:
     colour_by: str = "coactivation"
     k: int = 8  # coactivations considered for the dominant one
-    max_poses: int = 2000
+    max_poses: int = 1500
     perplexity: float = 30.0
     seed: int = 0
 
@@ -52,6 +52,7 @@ def dominant_coactivation(poses: np.ndarray, coacts: Coactivations, k: int) -> n
 def embed(corpus, coacts: Coactivations, settings: MapSettings = MapSettings()) -> BabbleMap:
     """t-SNE of (a seeded subsample of) the corpus' poses."""
     from sklearn.manifold import TSNE
+    from threadpoolctl import threadpool_limits
 
     _check(settings)
     m = len(corpus.poses)
@@ -61,7 +62,10 @@ def embed(corpus, coacts: Coactivations, settings: MapSettings = MapSettings()) 
     index = np.sort(rng.choice(m, settings.max_poses, replace=False)) if m > settings.max_poses else np.arange(m)
     poses = corpus.poses[index]
     perplexity = min(settings.perplexity, (len(index) - 1) / 3)
-    coords = TSNE(n_components=2, perplexity=perplexity, init="pca", random_state=settings.seed).fit_transform(poses)
+    # one thread: on a busy machine OpenMP's spinning threads made a 120-pose map take 31 s instead of 1 s
+    with threadpool_limits(1):
+        coords = TSNE(n_components=2, perplexity=perplexity, init="pca",
+                      random_state=settings.seed).fit_transform(poses)
     return BabbleMap(coords=coords, index=index, episode=corpus.episode[index],
                      dominant=dominant_coactivation(poses, coacts, settings.k))
 

@@ -26,7 +26,8 @@ def _progress_bar(quiet: bool):
     def update(stage: str, done: float, total: float) -> None:
         bar = bars.get(stage)
         if bar is None:
-            unit = "s" if stage == "performance" else ("episodes" if stage == "babble" else "moves")
+            unit = {"performance": "s", "babble": "episodes", "preview": "frames", "gallery": "coactivations"}.get(
+                stage, "moves")
             bar = bars[stage] = tqdm(total=round(total, 1), desc=stage, unit=unit, leave=False, file=sys.stderr,
                                      bar_format="{desc:>12} {bar} {n:.0f}/{total:.0f} {unit} [{elapsed}<{remaining}]")
         if stage == "performance":
@@ -55,6 +56,17 @@ def _summary(report: dict) -> str:
     return "\n".join(lines)
 
 
+def _size(text: str) -> tuple[int, int]:
+    """WxH, e.g. 640x360, as (width, height)."""
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT such as 640x360, got {text!r}") from None
+    if w < 16 or h < 16 or w % 2 or h % 2:
+        raise argparse.ArgumentTypeError(f"width and height must be even and at least 16, got {text!r}")
+    return w, h
+
+
 def cmd_dance(args) -> int:
     from service.babble import BabbleConfig
     from service.moves import ExplorationConfig
@@ -67,7 +79,8 @@ def cmd_dance(args) -> int:
         fps=args.fps,
         seed=args.seed,
     )
-    report = dance(args.song, args.character, args.output, options, _progress_bar(args.quiet))
+    report = dance(args.song, args.character, args.output, options, _progress_bar(args.quiet), preview=args.preview,
+                   preview_fps=args.preview_fps, preview_size=args.preview_size)
     print(_summary(report))
     return 1 if report["fell"] and args.fail_on_fall else 0
 
@@ -125,6 +138,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--babble-episodes", type=int, default=BabbleConfig().episodes, help="motor babble episodes (default: %(default)s)")
     p.add_argument("--beam-width", type=int, default=8, help="beam width of the choreography search (default: 8)")
     p.add_argument("--fps", type=float, default=30.0, help="frame rate of the USD clip (default: 30)")
+    p.add_argument("--preview", metavar="OUT.mp4", type=Path, default=None,
+                   help="also render the performance to this video (H.264 with the song, .mp4/.mov/.mkv); checked "
+                        "before any work starts")
+    p.add_argument("--preview-fps", type=float, default=30.0, metavar="FPS",
+                   help="frame rate of the preview video (default: 30; 15 halves the frames to render)")
+    p.add_argument("--preview-size", type=_size, default=(640, 360), metavar="WxH",
+                   help="preview picture size, even numbers (default: 640x360; 320x180 renders about 4x faster)")
     p.add_argument("--fail-on-fall", action="store_true", help="exit with status 1 when the character falls")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_dance)

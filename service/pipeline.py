@@ -118,11 +118,26 @@ def _check_output(out: Path) -> None:
         raise DanceError(f"cannot write {out}: folder {folder} is not writable (choose another -o)")
 
 
+def _check_preview(path, fps: float, size: tuple[int, int]) -> Path:
+    from service.preview import PreviewError, check_preview_path, check_size
+
+    try:
+        check_size(size)
+        if not (np.isfinite(fps) and fps > 0):
+            raise PreviewError(f"preview fps must be positive, got {fps}")
+        return check_preview_path(path)
+    except PreviewError as e:
+        raise DanceError(str(e)) from None
+
+
 def dance(song: str | os.PathLike, character: str | os.PathLike = "salamander", out: str | os.PathLike = "out/dance.usda",
-          options: DanceOptions = DanceOptions(), progress: Progress = _noop) -> dict:
-    """Make the dance and write OUT.usda, OUT.json and OUT.png; returns the report."""
+          options: DanceOptions = DanceOptions(), progress: Progress = _noop, preview: str | os.PathLike | None = None,
+          preview_fps: float = 30.0, preview_size: tuple[int, int] = (640, 360)) -> dict:
+    """Make the dance and write OUT.usda, OUT.json and OUT.png, and the video `preview` if given; returns the report."""
     out = Path(out)
     _check_output(out)
+    if preview is not None:
+        preview = _check_preview(preview, preview_fps, preview_size)
     timings = Timings()
     ch = characters.load(character)
     with timings.stage("music"):
@@ -174,7 +189,20 @@ def dance(song: str | os.PathLike, character: str | os.PathLike = "salamander", 
         except Exception:
             png_path.unlink(missing_ok=True)
             raise
+    outputs = {"usd": str(out), "json": str(json_path), "png": str(png_path)}
+    if preview is not None:
+        from service.preview import write_preview
+
+        with timings.stage("preview"):
+            try:
+                write_preview(preview, ch, perf, song, fps=preview_fps, size=preview_size,
+                              progress=lambda done, total: progress("preview", done, total))
+            except BaseException:  # all outputs or none, as for the other failures
+                out.unlink(missing_ok=True)
+                png_path.unlink(missing_ok=True)
+                raise
+        outputs["preview"] = str(preview)
     report["timings"] = {k: round(v, 3) for k, v in timings.stages.items()}
-    report["outputs"] = {"usd": str(out), "json": str(json_path), "png": str(png_path)}
+    report["outputs"] = outputs
     write_json(json_path, report)
     return report
