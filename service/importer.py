@@ -3,26 +3,35 @@
 `import_file(path)` returns the dict `service.character.parse` takes. The file is
 treated as hostile until it has passed every check, and none of it reaches pybullet:
 pybullet only ever sees the URDF that `character.to_urdf` writes from validated data.
+A `.urdf`, `.xml` or `.mjcf` file is URDF when its root is `<robot>`, MJCF when it is
+`<mujoco>`.
 
 The rules, each rejection a `CharacterError` naming the offending element:
 
 - The XML is parsed by defusedxml: no DTD, no entities (so no external entities and no
-  entity expansion bombs), at most `character.MAX_FILE_BYTES`; not an empty file.
-- Every file reference (`filename`, `file`, `meshdir`, `texturedir`, `assetdir`, in
-  any element) is checked before anything else: relative, no URL or drive scheme, no
-  `..`, and, symbolic links followed, inside the character file's own folder.
+  entity expansion bombs), at most `character.MAX_FILE_BYTES`, not empty; namespaced
+  elements (unexpanded xacro, XInclude) are refused.
+- Every file reference (`filename`, `file`, `href`, `meshdir`, `texturedir`,
+  `assetdir`, in any element; MJCF asset files also joined to their folder) is checked
+  before anything else: relative, no URL or drive scheme, no `..`, and, symbolic links
+  followed, inside the character file's own folder.
 - Geometry: box, sphere, capsule; a cylinder becomes a capsule of the same radius and
   overall length (a warning says so). Meshes are refused where they would be simulated
-  (a URDF collision, an MJCF geom); a URDF visual mesh beside a primitive collision is
-  dropped with a warning, the link being drawn as its collision shape. One shape per
-  link; its rotation must line the shape up with the link's axes.
+  (a URDF collision, a colliding MJCF geom); a URDF visual mesh beside a primitive
+  collision, or an MJCF geom with contype and conaffinity 0, is dropped with a warning,
+  the link being drawn as its collision shape. One shape per link; its rotation must
+  line the shape up with the link's axes. The centre of mass is the shape's centre and
+  the inertia is the shape's (the file's inertia tensor is not used).
 - Joints: URDF revolute, continuous (limits default to ±π, with a warning), spherical
   (pybullet's URDF extension; limits default to ±π/4 per DOF, with a warning); MJCF
-  hinge and ball, a free joint only on the root body. Fixed joints and bodies without a
-  joint are refused: a character link holds one shape, so the child cannot be merged
-  into its parent. Joints may not rotate their child frame (URDF origin rpy, MJCF body
-  orientation): the character model has no joint rotation.
-- Positive finite masses, finite limits with lower <= upper, at most
+  hinge (unlimited: ±π) and ball (`range="0 max"`: ±max per DOF; unlimited: ±π/4), a
+  free joint only on the root body. Revolute limits wider than ±π are clamped to it,
+  with a warning. Fixed joints and bodies without a joint are refused: a character
+  link holds one shape, so the child cannot be merged into its parent. Joints may not
+  rotate their child frame (URDF origin rpy, MJCF body orientation): the character
+  model has no joint rotation. MJCF `<default>`, `<include>` and `<frame>` are refused.
+- Positive finite masses and sizes within sane physical ranges (`MIN_SIZE` ..
+  `MAX_LENGTH`, `MIN_MASS` .. `MAX_MASS`), finite limits with lower <= upper, at most
   `character.MAX_LINKS` links and joints, one tree with one root, unique names.
 - Torque limits come from URDF `effort` or MJCF `actuatorfrcrange`/actuator ranges;
   without one it is derived from the body (with a warning). PD gains are
@@ -33,6 +42,7 @@ Coactive's own data lives in a JSON sidecar next to the file, `NAME.coactive.jso
 mirror pairs, support shares for `tune_pd`, and per joint its babble ranges, limits
 (which replace the file's or the defaults) and whether its babble target follows its
 parent. Joints without babble ranges babble within half their limits (`parse` warns).
+The source hash covers the file, the sidecar and the data made of them.
 """
 
 from __future__ import annotations
@@ -511,8 +521,8 @@ def _mjcf_geom(body: Element, where: str, shift: np.ndarray, eulerseq: str, to_r
         raise CharacterError(f"{part}: fromto is supported for capsules and cylinders only")
     if fromto is not None:
         a, b = np.array(_floats(fromto, 6, part, "fromto")).reshape(2, 3)
-        radius = _float((g.get("size") or "").split()[0] if (g.get("size") or "").split() else None,
-                        part, "size radius", positive=True)
+        size = (g.get("size") or "").split()
+        radius = _float(size[0] if size else None, part, "size radius", positive=True)
         length = float(np.linalg.norm(b - a))
         if length <= 0:
             raise CharacterError(f"{part}: fromto ends coincide")
