@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import os
 import subprocess
+import tempfile
 import uuid
 from pathlib import Path
 from typing import Callable
@@ -84,9 +85,8 @@ def write_preview(path: str | os.PathLike, character: Character, performance: Pe
                     "-t", f"{len(pick) / fps:.6f}"]
     command += ["-c:v", "libx264", "-preset", "veryfast", "-crf", "23", "-pix_fmt", "yuv420p",
                 "-movflags", "+faststart", str(tmp)]
-    errors = Path(f"{tmp}.log")
     try:
-        with open(errors, "wb") as log:
+        with tempfile.TemporaryFile() as log:
             encoder = subprocess.Popen(command, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=log)
             try:
                 for n, frame in enumerate(iter_frames(character, positions, orientations, width, height, targets)):
@@ -94,19 +94,25 @@ def write_preview(path: str | os.PathLike, character: Character, performance: Pe
                     if progress:
                         progress(n + 1, len(pick))
                 encoder.stdin.close()
-            except BrokenPipeError:
+            except BrokenPipeError:  # ffmpeg gave up; its log says why
                 pass
             except BaseException:
                 encoder.kill()
                 raise
             finally:
                 rc = encoder.wait()
-        if rc != 0:
-            reason = errors.read_text(errors="replace").strip().splitlines()
-            raise PreviewError(f"ffmpeg could not write preview {path}: {reason[-1] if reason else f'exit status {rc}'}")
+            if rc != 0:
+                log.seek(0)
+                reason = log.read().decode(errors="replace").strip().splitlines()
+                raise PreviewError(f"ffmpeg could not write preview {path}: "
+                                   f"{reason[-1] if reason else f'exit status {rc}'}")
+        fd = os.open(tmp, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
         os.replace(tmp, path)
     finally:
-        for leftover in (tmp, errors):
-            with contextlib.suppress(OSError):
-                leftover.unlink()
+        with contextlib.suppress(OSError):
+            tmp.unlink()
     return path
