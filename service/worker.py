@@ -9,10 +9,15 @@ from __future__ import annotations
 import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
-from service.pipeline import DanceOptions, Progress, _noop
+Progress = Callable[[str, float, float], None]  # (stage, done, total)
+
+
+def _noop(stage: str, done: float, total: float) -> None:
+    pass
 
 
 @dataclass(frozen=True)
@@ -25,9 +30,11 @@ class ServiceOptions:
     seed: int = 0
     fps: float = 30.0
 
-    def dance(self) -> DanceOptions:
+    def dance(self):
+        """The pipeline's DanceOptions for these knobs."""
         from service.babble import BabbleConfig
         from service.moves import ExplorationConfig
+        from service.pipeline import DanceOptions
 
         return DanceOptions(babble=BabbleConfig(episodes=self.babble_episodes, seed=self.seed),
                             exploration=ExplorationConfig(count=self.moves, seed=self.seed),

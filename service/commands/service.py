@@ -4,14 +4,16 @@ from __future__ import annotations
 
 import os
 
-from client_plugin.batch import BatchError
-from service.server import ConfigError
 
-ERRORS = (ConfigError, BatchError)
+class ServiceCommandError(RuntimeError):
+    """A refused server configuration or an impossible batch, shown as one line (the modules load lazily)."""
+
+
+ERRORS = (ServiceCommandError,)
 
 
 def cmd_serve(args) -> int:
-    from service.server import Config, serve
+    from service.server import Config, ConfigError, serve
     from service.worker import ServiceOptions
 
     options = ServiceOptions(babble_episodes=args.babble_episodes, moves=args.moves, beam_width=args.beam_width,
@@ -19,13 +21,19 @@ def cmd_serve(args) -> int:
     cfg = Config(host=args.host, port=args.port, token=args.token or os.environ.get("COACTIVE_TOKEN") or None,
                  cert=args.cert, key=args.key, max_upload_bytes=int(args.max_upload_mb * 1024 * 1024),
                  workers=args.workers, queue=args.queue, options=options)
-    return serve(cfg)
+    try:
+        return serve(cfg)
+    except ConfigError as e:
+        raise ServiceCommandError(str(e)) from None
 
 
 def cmd_batch(args) -> int:
-    from client_plugin.batch import run
+    from client_plugin.batch import BatchError, run
 
-    return run(args)
+    try:
+        return run(args)
+    except BatchError as e:
+        raise ServiceCommandError(str(e)) from None
 
 
 def register(sub) -> None:
