@@ -129,13 +129,13 @@ class Scene:
             renderer=pybullet.ER_TINY_RENDERER, shadow=0, lightDirection=(0.4, -0.5, 1.0),
             flags=pybullet.ER_NO_SEGMENTATION_MASK,
         )
-        body = np.asarray(depth, dtype=np.float32).reshape(self.height, self.width) < 1.0
-        image = self._ground(eye, target)
-        image[body] = np.asarray(rgba, dtype=np.uint8).reshape(self.height, self.width, 4)[body, :3]
-        return image
+        body = (np.asarray(depth, dtype=np.float32) < 1.0).reshape(self.height, self.width, 1)
+        rgb = np.asarray(rgba, dtype=np.uint8).reshape(self.height, self.width, 4)[:, :, :3]
+        return np.where(body, rgb, self._ground(eye, target))
 
     def _rays(self, eye: np.ndarray, target: np.ndarray):
-        """Per pixel: where its ray meets the ground relative to the eye (x, y), how far off (fog), whether it does.
+        """Per pixel: where its ray meets the ground relative to the eye (x, y), the two tile colours there
+        faded into the sky with distance, and the window of pixels near the target that shadows may darken.
 
         These depend only on the view direction and the eye's height, which stay the same
         while the camera follows the body, so they are computed once per height.
@@ -153,21 +153,28 @@ class Scene:
         t = np.where(down, -eye[2] / np.where(down, rays[..., 2], -1.0), 0.0)
         fog = np.clip(t * np.linalg.norm(rays, axis=-1) / (60 * self.radius), 0, 1) ** 0.7
         fog[~down] = 1.0
+        fog = fog[..., None]
+        tiles = [(colour * (1 - fog) + SKY * fog).round().astype(np.uint8) for colour in (TILE_LIGHT, TILE_DARK)]
+        dx, dy = t * rays[..., 0], t * rays[..., 1]
+        near = down & ((dx + eye[0] - target[0]) ** 2 + (dy + eye[1] - target[1]) ** 2 < (2.5 * self.radius) ** 2)
+        rows, cols = np.flatnonzero(near.any(axis=1)), np.flatnonzero(near.any(axis=0))
+        window = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1)) if len(rows) else None
         self._ray_key = key
-        self._ray_cache = ((t * rays[..., 0]).astype(np.float32), (t * rays[..., 1]).astype(np.float32),
-                           (1 - fog).astype(np.float32), (fog[..., None] * SKY).astype(np.float32))
+        self._ray_cache = (dx.astype(np.float32), dy.astype(np.float32), tiles, (SKY * fog).astype(np.float32), window)
         return self._ray_cache
 
     def _ground(self, eye: np.ndarray, target: np.ndarray) -> np.ndarray:
         """The checkered plane z = 0 seen from `eye`, fading into the sky far off, with soft link shadows."""
-        dx, dy, clear, sky = self._rays(eye, target)
+        dx, dy, (light_tile, dark_tile), sky, window = self._rays(eye, target)
+        inv = np.float32(1 / self.tile)
         x, y = dx + np.float32(eye[0]), dy + np.float32(eye[1])
-        dark = (np.floor(x / self.tile) + np.floor(y / self.tile)) % 2
-        shade = self._light(x, y) * clear
-        colour = (TILE_LIGHT + dark[..., None] * (TILE_DARK - TILE_LIGHT)).astype(np.float32)
-        colour *= shade[..., None]
-        colour += sky
-        return colour.astype(np.uint8)
+        dark = (np.floor(x * inv) + np.floor(y * inv)).astype(np.int32) & 1
+        image = np.where(dark[..., None].astype(bool), dark_tile, light_tile)
+        if window is not None:
+            lit = self._light(x[window], y[window])[..., None]
+            haze = sky[window]
+            image[window] = ((image[window] - haze) * lit + haze).astype(np.uint8)
+        return image
 
     def _light(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """(H, W) share of light on the ground: darker under each link, softer and fainter the higher it is.
