@@ -35,7 +35,7 @@ def _common(p: argparse.ArgumentParser, default_folder: str) -> None:
     from service.babble import BabbleConfig
     from service.moves import ExplorationConfig
 
-    p.add_argument("character", help="built-in name (see `coactive characters`) or path to a character .json")
+    p.add_argument("character", help="built-in name (see `coactive characters`) or path to a character file")
     p.add_argument("--output-dir", "-o", type=Path, default=None, metavar="FOLDER",
                    help=f"folder to write into, created if missing (default: {default_folder})")
     p.add_argument("--k", "-k", type=int, default=8, help="how many top coactivations (default: %(default)s)")
@@ -44,7 +44,7 @@ def _common(p: argparse.ArgumentParser, default_folder: str) -> None:
     p.add_argument("--moves", type=int, default=ExplorationConfig().count,
                    help="move vocabulary size, part of the cache key shared with `dance` (the vocabulary is built "
                         "too on first use) (default: %(default)s)")
-    p.add_argument("--seed", type=int, default=0, help="seed of babble, exploration and t-SNE (default: 0)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the babble, the move exploration and the t-SNE (default: 0)")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bars")
 
 
@@ -79,7 +79,6 @@ def cmd_coactivations(args) -> int:
 
 def cmd_babble_map(args) -> int:
     from service.babble_map import MapSettings, babble_map
-
     from service.character import load
 
     ch = load(args.character)
