@@ -9,7 +9,7 @@ pybullet's TinyRenderer (`ER_TINY_RENDERER`) runs in DIRECT mode on the CPU, so 
 needs no display and no GPU. It fills pixels slowly (a textured ground plane made a
 640x360 frame 8x slower than the body alone), so the body is drawn by TinyRenderer and
 the checkered ground and the links' soft shadows under it are ray-cast in numpy with
-the same camera, then composited where TinyRenderer's depth buffer holds the body.
+the same camera, then composited where TinyRenderer's segmentation mask holds the body.
 """
 
 from __future__ import annotations
@@ -59,6 +59,14 @@ def body_radius(character: Character, positions: np.ndarray) -> float:
     return float(max(np.linalg.norm(p - centre) + link_reach(l) for p, l in zip(positions, character.links)))
 
 
+def tile_size(radius: float) -> float:
+    """Checker tile edge: a round length (1, 2 or 5 times a power of ten) near a third of the body's radius."""
+    wanted = max(radius, 1e-3) / 3
+    candidates = [m * 10.0**e for e in range(math.floor(math.log10(wanted)) - 1, math.floor(math.log10(wanted)) + 2)
+                  for m in (1, 2, 5)]
+    return min(candidates, key=lambda c: abs(math.log(c / wanted)))
+
+
 class Scene:
     """A kinematic copy of `character` in its own pybullet client, and a camera of a fixed size."""
 
@@ -70,7 +78,7 @@ class Scene:
         self.width, self.height = int(width), int(height)
         self.camera = camera
         self.radius = radius if radius is not None else body_radius(character, rest_frames(character)[0])
-        self.tile = 10 ** round(math.log10(max(self.radius, 1e-3)) - 0.5)  # a body spans a few tiles
+        self.tile = tile_size(self.radius)
         self._shadow_size = np.array([0.6 * link_reach(l) for l in character.links])
         with _quiet_fds():
             self.client = BulletClient(connection_mode=pybullet.DIRECT)
@@ -78,7 +86,7 @@ class Scene:
         self._positions = np.zeros((len(self.bodies), 3))
         aspect = self.width / self.height
         self.projection = self.client.computeProjectionMatrixFOV(
-            fov=camera.fov, aspect=aspect, nearVal=0.02 * self.radius, farVal=200 * self.radius)
+            fov=camera.fov, aspect=aspect, nearVal=0.02 * self.radius, farVal=50 * self.radius)
         half = math.tan(math.radians(camera.fov) / 2)
         self.distance = camera.margin * self.radius / (half * min(aspect, 1.0))
         # pixel centres on the image plane at unit distance, for the ground's rays
@@ -124,12 +132,12 @@ class Scene:
         d = np.asarray(self.camera.direction, dtype=float)
         eye = target + self.distance * d / np.linalg.norm(d)
         view = self.client.computeViewMatrix(eye.tolist(), target.tolist(), [0, 0, 1])
-        _, _, rgba, depth, _ = self.client.getCameraImage(
+        _, _, rgba, _, segmentation = self.client.getCameraImage(
             self.width, self.height, viewMatrix=view, projectionMatrix=self.projection,
             renderer=pybullet.ER_TINY_RENDERER, shadow=0, lightDirection=(0.4, -0.5, 1.0),
-            flags=pybullet.ER_NO_SEGMENTATION_MASK,
         )
-        body = (np.asarray(depth, dtype=np.float32) < 1.0).reshape(self.height, self.width, 1)
+        # the segmentation mask, not the depth buffer: far-away depth rounds to just under 1.0
+        body = (np.asarray(segmentation) >= 0).reshape(self.height, self.width, 1)
         rgb = np.asarray(rgba, dtype=np.uint8).reshape(self.height, self.width, 4)[:, :, :3]
         return np.where(body, rgb, self._ground(eye, target))
 
