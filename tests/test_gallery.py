@@ -64,6 +64,19 @@ def test_render_draws_the_body_and_different_poses_differently(salamander, bent)
     assert np.array_equal(frames, again)  # deterministic
 
 
+def test_every_builtin_character_renders_over_the_ground():
+    from service.character import builtin_names, load
+    from service.render import TILE_DARK, render_frames, rest_frames
+
+    for name in builtin_names():
+        character = load(name)
+        positions, orientations = rest_frames(character)
+        frame = render_frames(character, positions[None], orientations[None], 96, 64)[0]
+        assert body_pixels(frame).sum() > 20, name
+        blue_tiles = (np.abs(frame.astype(int) - TILE_DARK.astype(int)).sum(axis=2) < 30).mean()
+        assert blue_tiles > 0.05, name  # the ground is drawn, not the renderer's white background
+
+
 def test_kinematic_clip_sits_on_the_ground_without_bobbing(salamander, bent):
     positions, _ = bent
     assert np.isfinite(positions).all()
@@ -161,7 +174,11 @@ def test_coactivations_and_babble_map_commands(home, tmp_path):
     assert len(clips) == 2 and all(validate(c) == [] for c in clips)
     assert (tmp_path / "gallery" / "coactivations.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
-    run = coactive("babble-map", "salamander", "--max-poses", "50", "-o", tmp_path / "map", *TINY_FLAGS, home=home)
+    from service.character import resolve
+
+    # a character named by its file's path shares the built-in's cache: the key is its content
+    run = coactive("babble-map", resolve("salamander"), "--max-poses", "50", "-o", tmp_path / "map", *TINY_FLAGS,
+                   home=home)
     assert run.returncode == 0, run.stderr
     assert (tmp_path / "map" / "babble_map.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
