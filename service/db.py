@@ -1,7 +1,9 @@
 """The service's embedded store: SQLite for metadata, a folder of artifact files beside it.
 
-Both live in COACTIVE_HOME/service. The database runs in WAL mode with full sync and
-every write is one transaction, so a committed row survives a `kill -9`; artifact
+Both live in COACTIVE_HOME/service. The database runs in WAL mode and every write is one
+transaction, so a committed row survives a `kill -9` of the server. With sync "NORMAL"
+(the default) the WAL is flushed to the disk at checkpoints: a power cut may lose the
+last few commits; "FULL" flushes every commit (about 3 ms more per edit here). Artifact
 files are written to a temporary name and renamed into place before the row that
 names them is committed, so a row never points at half a file. An edit reads the
 current session, checks its version and writes the new one in the same IMMEDIATE
@@ -51,14 +53,16 @@ def new_id() -> str:
 class Store:
     """One SQLite connection shared by the request threads behind a lock, and the artifact folder."""
 
-    def __init__(self, root: Path | None = None):
+    def __init__(self, root: Path | None = None, sync: str = "NORMAL"):
         self.root = Path(root or store.home() / "service")
         self.root.mkdir(parents=True, exist_ok=True)
         self._lock = threading.RLock()
         self._db = sqlite3.connect(self.root / "coactive.db", isolation_level=None, check_same_thread=False)
         self._db.row_factory = sqlite3.Row
         self._db.execute("PRAGMA journal_mode=WAL")
-        self._db.execute("PRAGMA synchronous=FULL")
+        if sync not in ("NORMAL", "FULL"):
+            raise ValueError(f"sync must be NORMAL or FULL, got {sync!r}")
+        self._db.execute(f"PRAGMA synchronous={sync}")
         self._db.execute("PRAGMA foreign_keys=ON")
         self._db.execute("PRAGMA busy_timeout=5000")
         with self.transaction() as db:
@@ -144,10 +148,15 @@ class Store:
 
     @staticmethod
     def _decode(row: dict) -> dict:
-        return {**row, "options": json.loads(row["options"]), "session": json.loads(row["session"])}
+        out = {**row, "options": json.loads(row["options"])}
+        if "session" in row:
+            out["session"] = json.loads(row["session"])
+        return out
 
-    def choreography(self, chor_id: str) -> dict | None:
-        row = self._one("SELECT * FROM choreographies WHERE id = ?", chor_id)
+    def choreography(self, chor_id: str, session: bool = True) -> dict | None:
+        """The row with options and session decoded; session=False leaves the session out (cheaper)."""
+        columns = "*" if session else "id, song_id, character, options, version, created, updated"
+        row = self._one(f"SELECT {columns} FROM choreographies WHERE id = ?", chor_id)
         return self._decode(row) if row else None
 
     def edit(self, chor_id: str, op: str, args: dict, change: Callable[[dict], dict]) -> dict | None:
@@ -164,7 +173,8 @@ class Store:
             db.execute("UPDATE choreographies SET session = ?, version = ?, updated = ? WHERE id = ?",
                        (json.dumps(new), new["version"], now, chor_id))
             db.execute("INSERT INTO edits VALUES (?, ?, ?, ?, ?)", (chor_id, new["version"], op, json.dumps(args), now))
-        return self.choreography(chor_id)
+        return {**dict(row), "options": json.loads(row["options"]), "session": new, "version": new["version"],
+                "updated": now}
 
     def edits(self, chor_id: str) -> list[dict]:
         with self._lock:

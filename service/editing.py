@@ -11,13 +11,14 @@ the store: the server persists `Session.to_dict()` after each accepted edit.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 
 import numpy as np
 
-from service.choreography import Choreography, CountChoice, alternatives, choreograph, score_choreography
+from service.choreography import Choreography, CountChoice, _score, _tables, _validate, alternatives, choreograph
 from service.move_graph import MoveFeatures, MoveGraph
 
-HISTORY = 200  # undo steps kept
+HISTORY = 100  # undo steps kept
 
 
 class EditError(ValueError):
@@ -51,6 +52,12 @@ class Context:
     def counts(self) -> int:
         return len(self.count_segment)
 
+    @cached_property
+    def tables(self):
+        """The choreographer's score tables for this song and vocabulary, built once: every edit rescores."""
+        melody, segment = _validate(self.count_melody, self.count_segment, self.features, None)
+        return _tables(melody, segment, self.features, None, 0.05, 0.25)
+
 
 @dataclass(frozen=True)
 class State:
@@ -66,18 +73,35 @@ class Session:
     redo: tuple[State, ...] = field(default=())
 
     def to_dict(self) -> dict:
-        def s(x: State):
-            return {"moves": list(x.moves), "locked": list(x.locked)}
-
-        return {"version": self.version, "state": s(self.state), "undo": [s(x) for x in self.undo],
-                "redo": [s(x) for x in self.redo]}
+        """JSON-ready; each undo and redo step is stored as the counts it changes, so edits stay cheap."""
+        return {"version": self.version, "state": {"moves": list(self.state.moves), "locked": list(self.state.locked)},
+                "undo": _chain(self.undo, self.state), "redo": _chain(self.redo, self.state)}
 
     @classmethod
     def from_dict(cls, d: dict) -> "Session":
-        def s(x):
-            return State(tuple(int(m) for m in x["moves"]), tuple(int(c) for c in x["locked"]))
+        state = State(tuple(d["state"]["moves"]), tuple(d["state"]["locked"]))
+        return cls(int(d["version"]), state, _unchain(d["undo"], state), _unchain(d["redo"], state))
 
-        return cls(int(d["version"]), s(d["state"]), tuple(s(x) for x in d["undo"]), tuple(s(x) for x in d["redo"]))
+
+def _chain(stack: tuple[State, ...], top: State) -> list[dict]:
+    """A stack of states as differences: each entry turns the state above it (the last: `top`) into it."""
+    out, above = [], top
+    for state in reversed(stack):
+        out.append({"moves": [[i, m] for i, (m, n) in enumerate(zip(state.moves, above.moves)) if m != n],
+                    "locked": list(state.locked)})
+        above = state
+    return out[::-1]
+
+
+def _unchain(diffs: list[dict], top: State) -> tuple[State, ...]:
+    out, above = [], top
+    for d in reversed(diffs):
+        moves = list(above.moves)
+        for i, m in d["moves"]:
+            moves[i] = m
+        above = State(tuple(moves), tuple(d["locked"]))
+        out.append(above)
+    return tuple(out[::-1])
 
 
 def start(ctx: Context) -> Session:
@@ -157,7 +181,7 @@ def redo(session: Session, version: int) -> Session:
 
 def scored(session: Session, ctx: Context) -> Choreography:
     """The current dance with each count's score broken into its terms."""
-    return score_choreography(list(session.state.moves), ctx.count_melody, ctx.count_segment, ctx.features)
+    return _score(ctx.tables, list(session.state.moves))
 
 
 def ranked_alternatives(session: Session, ctx: Context, count: int, top: int = 5) -> list[CountChoice]:

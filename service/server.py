@@ -63,6 +63,7 @@ class Config:
     queue: int = 16  # heavy tasks waiting beyond those
     rpc_threads: int = 32
     max_concurrent_rpcs: int = 128
+    fsync_every_edit: bool = False  # the store's sync FULL instead of NORMAL (see service/db.py)
     options: ServiceOptions = field(default_factory=ServiceOptions)
 
 
@@ -397,8 +398,8 @@ class Choreographies(rpc.ChoreographiesServicer):
     def __init__(self, engine: Engine):
         self.engine = engine
 
-    def _load(self, chor_id: str) -> dict:
-        chor = self.engine.db.choreography(chor_id) if chor_id else None
+    def _load(self, chor_id: str, session: bool = True) -> dict:
+        chor = self.engine.db.choreography(chor_id, session) if chor_id else None
         if chor is None:
             raise NotFound(f"no choreography {chor_id!r}; make one with Choreographies.Recommend")
         return chor
@@ -407,8 +408,8 @@ class Choreographies(rpc.ChoreographiesServicer):
         o = chor["options"]
         return self.engine.context(chor["song_id"], chor["character"], o["beam_width"], o["seed"])
 
-    def _message(self, chor: dict, ctx: editing.Context) -> pb.Choreography:
-        session = editing.Session.from_dict(chor["session"])
+    def _message(self, chor: dict, ctx: editing.Context, session: editing.Session | None = None) -> pb.Choreography:
+        session = session or editing.Session.from_dict(chor["session"])
         scored = editing.scored(session, ctx)
         return pb.Choreography(
             id=chor["id"], song_id=chor["song_id"], character=chor["character"], version=session.version,
@@ -418,11 +419,16 @@ class Choreographies(rpc.ChoreographiesServicer):
             can_undo=bool(session.undo), can_redo=bool(session.redo))
 
     def _edit(self, request, op: str, args: dict, change):
-        chor = self._load(request.choreography_id)
+        chor = self._load(request.choreography_id, session=False)
         ctx = self._ctx(chor)
-        done = self.engine.db.edit(chor["id"], op, {"version": request.version, **args},
-                                   lambda d: change(editing.Session.from_dict(d), ctx).to_dict())
-        return self._message(done, ctx)
+        new = []
+
+        def apply(stored: dict) -> dict:
+            new.append(change(editing.Session.from_dict(stored), ctx))
+            return new[-1].to_dict()
+
+        done = self.engine.db.edit(chor["id"], op, {"version": request.version, **args}, apply)
+        return self._message(done, ctx, new[-1])
 
     @handled
     def Recommend(self, request, context):
@@ -637,7 +643,7 @@ class Jobs(rpc.JobsServicer):
 def build_server(cfg: Config, db: Store | None = None, executor: Executor | None = None):
     """A started grpc.Server and its bound port (cfg.port 0 picks a free one)."""
     check_config(cfg)
-    db = db or Store()
+    db = db or Store(sync="FULL" if cfg.fsync_every_edit else "NORMAL")
     db.interrupt_running_jobs()
     db.clear_temp()
     engine = Engine(cfg, db, executor or LocalExecutor(cfg.workers, cfg.queue))

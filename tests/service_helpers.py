@@ -33,9 +33,9 @@ class Server:
 
     def start(self) -> None:
         env = dict(os.environ, COACTIVE_HOME=str(self.home), PYTHONUNBUFFERED="1")
-        log = open(self.home / "server.log", "a")
-        self.proc = subprocess.Popen([sys.executable, "-m", "service.cli", "serve", "--port", "0", *self.args],
-                                     stdout=subprocess.PIPE, stderr=log, text=True, env=env)
+        with open(self.home / "server.log", "a") as log:
+            self.proc = subprocess.Popen([sys.executable, "-m", "service.cli", "serve", "--port", "0", *self.args],
+                                         stdout=subprocess.PIPE, stderr=log, text=True, env=env)
         line = self.proc.stdout.readline()
         match = re.search(r"serving on [\d.]+:(\d+)", line)
         assert match, f"server did not start: {line!r}\n{(self.home / 'server.log').read_text()[-3000:]}"
@@ -62,6 +62,7 @@ class Server:
         """kill -9: no shutdown code runs."""
         self.proc.send_signal(signal.SIGKILL)
         self.proc.wait(30)
+        self.proc.stdout.close()
 
     def stop(self) -> None:
         if self.proc and self.proc.poll() is None:
@@ -69,4 +70,6 @@ class Server:
             try:
                 self.proc.wait(30)
             except subprocess.TimeoutExpired:
-                self.kill()
+                self.proc.kill()
+                self.proc.wait(30)
+            self.proc.stdout.close()

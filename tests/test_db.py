@@ -40,3 +40,9 @@ def test_jobs_left_running_are_marked_interrupted_on_start(tmp_path):
     db.update_job(b["id"], state="succeeded")
     assert Store(tmp_path / "s").interrupt_running_jobs() == 1
     assert [j["state"] for j in db.jobs()] == ["interrupted", "succeeded"]
+
+
+def test_sync_is_normal_or_full(tmp_path):
+    assert Store(tmp_path / "a", sync="FULL")._db.execute("PRAGMA synchronous").fetchone()[0] == 2
+    with pytest.raises(ValueError, match="NORMAL or FULL"):
+        Store(tmp_path / "b", sync="OFF")

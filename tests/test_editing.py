@@ -83,3 +83,11 @@ def test_session_round_trips_through_a_dict(ctx):
     s = editing.lock(editing.set_move(editing.start(ctx), ctx, 1, 0, 3), ctx, 2, 0)
     assert Session.from_dict(s.to_dict()) == s
     assert editing.scored(s, ctx).moves == list(s.state.moves)
+
+
+def test_the_cached_score_equals_score_choreography(ctx):
+    from service.choreography import score_choreography
+
+    s = editing.set_move(editing.start(ctx), ctx, 1, 0, 5)
+    assert editing.scored(s, ctx).to_dict() == score_choreography(list(s.state.moves), ctx.count_melody,
+                                                                  ctx.count_segment, ctx.features).to_dict()
