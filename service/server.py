@@ -16,10 +16,10 @@ import hashlib
 import hmac
 import inspect
 import ipaddress
+import json
 import os
 import shutil
 import signal
-import sys
 import threading
 import time
 from concurrent import futures
@@ -385,13 +385,7 @@ class Songs(rpc.SongsServicer):
         return pb.Analysis(
             song_id=song["id"], duration=analysis["duration"], tempo=analysis["tempo"], beats=analysis["beats"],
             eight_counts=[pb.EightCount(start=a, end=b, segment=s) for (a, b), s in zip(analysis["eight_counts"], segments)],
-            melody_line=analysis["melody_line"], segments=analysis["segments"], json=_json(analysis))
-
-
-def _json(data) -> str:
-    import json
-
-    return json.dumps(data)
+            melody_line=analysis["melody_line"], segments=analysis["segments"], json=json.dumps(analysis))
 
 
 class Choreographies(rpc.ChoreographiesServicer):
@@ -492,8 +486,6 @@ class Performances(rpc.PerformancesServicer):
 
     @handled
     def Perform(self, request, context):
-        import json
-
         engine = self.engine
         chor = self.choreographies._load(request.choreography_id)
         session = editing.Session.from_dict(chor["session"])
