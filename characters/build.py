@@ -283,7 +283,7 @@ def caterpillar() -> dict:
 
 
 def cheetah() -> dict:
-    """The cheetah of the seed's §3.1.1.3: 26 segments, 17 spherical + 8 revolute joints, 59 DOF, 36 kg.
+    """The cheetah of the seed's §3.1.1.3: 26 segments, 17 spherical + 8 revolute joints, 59 DOF, 37 kg.
 
     A trunk (the root) with three chest segments forward to the neck and head and two
     loin segments back to the pelvis, four legs (thigh, shin, metapodial, paw: shoulder
@@ -297,14 +297,22 @@ def cheetah() -> dict:
     range [1, 0] (†): taken as no variance, as for every other roll velocity, since the
     babble keeps its episodes without it. Spine and thigh (shoulder, hip) joints follow
     their parent with probability 0.5; the rest, the neck included, are independent.
+
+    Standing: dance moves swing each DOF up to 0.8 of its smaller joint limit, so the
+    limits of the DOFs the table barely babbles (leg roll and pitch, paw tilt, spine
+    roll, tail) are kept just outside their babble ranges: the legs hold the body while
+    the spine, shoulder twist and neck dance. With the limits of a first version (leg
+    pitch ±0.6, 9 cm stance, 63 cm legs) half the moves of a vocabulary toppled the
+    cheetah within 8 s; a 13 cm stance, 54 cm legs and these limits leave about one in
+    five, and on the demo song it stays up.
     """
-    leg_x, leg_y = 0.2, 0.09  # shoulders and hips, from the chest3 and pelvis frames
-    thigh, shin, meta, paw_h = 0.26, 0.22, 0.12, 0.03
+    leg_x, leg_y = 0.2, 0.13  # shoulders and hips, from the chest3 and pelvis frames
+    thigh, shin, meta, paw_h = 0.22, 0.19, 0.1, 0.03
     spine_len, spine_h = 0.15, 0.12
     height = thigh + shin + meta + paw_h
     links = [_box("trunk", (spine_len, 0.16, spine_h), 5.0, offset=(0, 0, 0))]
     joints = []
-    spine_limits = {"roll": (-0.2, 0.2), "yaw": (-0.3, 0.3), "pitch": (-1.05, 1.05)}
+    spine_limits = {"roll": (-0.12, 0.12), "yaw": (-0.3, 0.3), "pitch": (-1.05, 1.05)}
     spine_babble = dict(angle={"yaw": (-0.1, 0.1), "pitch": (-1, 1)}, velocity={"pitch": (-4, 4)})
     parent = "trunk"
     for k, mass in zip((1, 2, 3), (3.0, 3.0, 3.0)):
@@ -330,20 +338,20 @@ def cheetah() -> dict:
             _capsule(f"{side}_thigh", 0.035, thigh - 0.07, "z", 1.5, offset=(0, 0, -thigh / 2)),
             _capsule(f"{side}_shin", 0.028, shin - 0.056, "z", 0.8, offset=(0, 0, -shin / 2)),
             _capsule(f"{side}_meta", 0.022, meta - 0.044, "z", 0.4, offset=(0, 0, -meta / 2)),
-            _box(f"{side}_paw", (0.09, 0.06, paw_h), 0.25, offset=(0.02, 0, -paw_h / 2), friction=1.2),
+            _box(f"{side}_paw", (0.1, 0.08, paw_h), 0.3, offset=(0.02, 0, -paw_h / 2), friction=1.2),
         ]
         if front:
             top = _spherical(f"{side}_shoulder", body, f"{side}_thigh", (x, sign * leg_y, 0),
-                             {"roll": (-0.3, 0.3), "yaw": (-1.3, 1.3), "pitch": (-0.6, 0.6)},
+                             {"roll": (-0.12, 0.12), "yaw": (-1.3, 1.3), "pitch": (-0.2, 0.2)},
                              angle={"roll": (-0.1, 0.1), "yaw": (-1.25, 1.25), "pitch": (-0.1, 0.1)},
                              velocity={"pitch": (-4, 4)}, follow=True)
             knee, ankle = ((-0.1, 2.1), (0, 2)), ((-1.6, 0.1), (-1.5, 0))
         else:
             top = _spherical(f"{side}_hip", body, f"{side}_thigh", (x, sign * leg_y, 0),
-                             {"roll": (-0.3, 0.3), "yaw": (-1.3, 1.3), "pitch": (-0.6, 0.6)},
+                             {"roll": (-0.12, 0.12), "yaw": (-1.3, 1.3), "pitch": (-0.2, 0.2)},
                              angle={"roll": (-0.1, 0.1), "yaw": (-1.25, 1.25), "pitch": (-0.1, 0.1)},
                              velocity={"yaw": (-4, 4)}, follow=True)
-            knee, ankle = ((-2.1, 0.1), (-2, 0)), ((-0.6, 1.3), (-0.5, 1.2))
+            knee, ankle = ((-2.1, 0.1), (-2, 0)), ((-0.5, 1.3), (-0.5, 1.2))
         joints += [
             top,
             _revolute(f"{side}_knee", f"{side}_thigh", f"{side}_shin", (0, 0, -thigh), (0, 1, 0),
@@ -351,7 +359,7 @@ def cheetah() -> dict:
             _revolute(f"{side}_ankle", f"{side}_shin", f"{side}_meta", (0, 0, -shin), (0, 1, 0),
                       ankle[0], ankle[1], (-2, 2)),
             _spherical(f"{side}_heel", f"{side}_meta", f"{side}_paw", (0, 0, -meta),
-                       {"roll": (-0.3, 0.3), "yaw": (-0.3, 0.3), "pitch": (-0.4, 0.4)},
+                       {"roll": (-0.12, 0.12), "yaw": (-0.15, 0.15), "pitch": (-0.15, 0.15)},
                        angle={"yaw": (-0.1, 0.1), "pitch": (-0.1, 0.1)}),
         ]
     parent, origin = "pelvis", (-spine_len, 0, 0.02)
@@ -360,13 +368,16 @@ def cheetah() -> dict:
         links.append(_capsule(name, 0.03, 0.12, "x", mass, offset=(-0.09, 0, 0)))
         velocity = {"yaw": (-1, 1), "pitch": (-1, 1)}  # Tail-2, Tail-3 roll velocity [1, 0] (†): no variance
         joints.append(_spherical(f"tail_{k}", parent, name, origin,
-                                 {"roll": (-0.3, 0.3), "yaw": (-0.6, 0.6), "pitch": (-0.6, 0.6)},
+                                 {"roll": (-0.15, 0.15), "yaw": (-0.3, 0.3), "pitch": (-0.4, 0.4)},
                                  angle={"roll": (-0.1, 0.1), "yaw": (-0.1, 0.1), "pitch": (-0.1, 0.1)},
                                  velocity=velocity))
         parent, origin = name, (-0.18, 0, 0)
     support = {f"{side}_{j}": 0.25 for side in ("fl", "fr") for j in ("shoulder", "knee", "ankle", "heel")}
     support.update({f"{side}_{j}": 0.25 for side in ("hl", "hr") for j in ("hip", "knee", "ankle", "heel")})
-    tune_pd(links, joints, support=support, position_gain=0.3)
+    tune_pd(links, joints, support=support)
+    for j in joints:
+        if j["name"].startswith("tail"):
+            j["kp"] = 0.3  # the light tail spun past 80 rad/s in a sixth of the episodes at 0.7
     return {
         "name": "cheetah",
         "description": "Cheetah (seed §3.1.1.3, Table 6.2): 26 segments, 17 spherical + 8 revolute joints, 59 DOF.",
@@ -392,56 +403,63 @@ def kangaroo() -> dict:
     probability 0.5, the neck and the legs are independent. Negative spine pitch raises
     the chest, negative thigh pitch swings a thigh forward, positive heel and toe angles
     lift the body onto the toes.
+
+    Standing: a biped on PD motors has no ankle roll, so it rocks sideways and tips
+    over. The feet are 11 cm wide and 20 cm apart, the tail leans on the ground, and
+    every limit off the lateral axis (roll, yaw) and the knee, heel and toe limits below
+    zero are kept just outside their babble ranges, so dance moves (up to 0.8 of the
+    smaller limit) move it about the lateral axis, as the seed babbles it. With ±0.3
+    limits and 7 cm feet 12 of 24 vocabulary moves toppled it within 8 s; now 1 in 24.
     """
     thigh, shin, foot_h = 0.2, 0.22, 0.03
     height = thigh + shin + foot_h
     links = [_box("pelvis", (0.2, 0.18, 0.14), 3.0)]
     joints = []
-    spine_limits = {"roll": (-0.2, 0.2), "yaw": (-0.3, 0.3), "pitch": (-1.1, 0.35)}
+    spine_limits = {"roll": (-0.1, 0.1), "yaw": (-0.15, 0.15), "pitch": (-1.1, 0.35)}
     parent, origin = "pelvis", (0.1, 0, 0.04)
-    for k, mass in zip((1, 2, 3), (1.5, 1.3, 1.1)):
+    for k, mass in zip((1, 2, 3), (1.2, 1.0, 0.8)):
         name = f"spine{k}"
         links.append(_box(name, (0.14, 0.16, 0.12), mass, offset=(0.07, 0, 0)))
         joints.append(_spherical(f"spine_{k}", parent, name, origin, spine_limits,
                                  angle={"yaw": (-0.1, 0.1), "pitch": (-1, 0.25)}, velocity={"pitch": (-2, 4)},
                                  follow=True))
         parent, origin = name, (0.14, 0, 0.03)
-    links.append(_box("head", (0.14, 0.08, 0.08), 0.6, offset=(0.06, 0, 0.03)))
-    joints.append(_spherical("neck", "spine3", "head", origin, {"roll": (-0.3, 0.3), "yaw": (-0.3, 0.3), "pitch": (-0.3, 0.3)},
+    links.append(_box("head", (0.14, 0.08, 0.08), 0.5, offset=(0.06, 0, 0.03)))
+    joints.append(_spherical("neck", "spine3", "head", origin, {"roll": (-0.1, 0.1), "yaw": (-0.15, 0.15), "pitch": (-0.3, 0.3)},
                              angle={"yaw": (-0.1, 0.1), "pitch": (-0.1, 0.1)}))
     for side, sign in (("right", -1), ("left", 1)):
         links += [
             _capsule(f"{side}_thigh", 0.045, thigh - 0.09, "z", 1.2, offset=(0, 0, -thigh / 2)),
             _capsule(f"{side}_leg", 0.03, shin - 0.06, "z", 0.5, offset=(0, 0, -shin / 2)),
-            _box(f"{side}_heel", (0.18, 0.07, foot_h), 0.25, offset=(0.07, 0, -foot_h / 2), friction=1.2),
-            _box(f"{side}_toe", (0.08, 0.07, foot_h), 0.1, offset=(0.04, 0, -foot_h / 2), friction=1.2),
+            _box(f"{side}_heel", (0.18, 0.11, foot_h), 0.4, offset=(0.07, 0, -foot_h / 2), friction=1.2),
+            _box(f"{side}_toe", (0.08, 0.11, foot_h), 0.15, offset=(0.04, 0, -foot_h / 2), friction=1.2),
         ]
         joints += [
-            _spherical(f"{side}_thigh", "pelvis", f"{side}_thigh", (0, sign * 0.07, 0),
-                       {"roll": (-0.3, 0.3), "yaw": (-0.3, 0.3), "pitch": (-2.1, 0.6)},
+            _spherical(f"{side}_thigh", "pelvis", f"{side}_thigh", (0, sign * 0.1, 0),
+                       {"roll": (-0.1, 0.1), "yaw": (-0.12, 0.12), "pitch": (-2.1, 0.6)},
                        angle={"yaw": (-0.1, 0.1), "pitch": (-2, 0.5)}, velocity={"pitch": (-1, 1)}),
             _revolute(f"{side}_leg", f"{side}_thigh", f"{side}_leg", (0, 0, -thigh), (0, 1, 0),
-                      (-0.3, 0.8), (0, 0.5), (-1, 1)),
+                      (-0.05, 0.8), (0, 0.5), (-1, 1)),
             _revolute(f"{side}_heel", f"{side}_leg", f"{side}_heel", (0, 0, -shin), (0, 1, 0),
-                      (-0.3, 1.6), (0.5, 1.5), (-0.1, 0.1)),
+                      (-0.05, 1.6), (0.5, 1.5), (-0.1, 0.1)),
             _revolute(f"{side}_toe", f"{side}_heel", f"{side}_toe", (0.16, 0, 0), (0, 1, 0),
-                      (-0.3, 1.1), (0, 1), (-0.1, 0.1)),
+                      (-0.05, 1.1), (0, 1), (-0.1, 0.1)),
         ]
     tail_r = 0.03
     parent, origin = "pelvis", (-0.1, 0, -0.08)
-    drops = [(-0.15, 0, -0.15), (-0.15, 0, -(height - 0.08 - 0.15 - tail_r + 0.005))]  # tip 5 mm into the ground: it rests there
+    drops = [(-0.15, 0, -0.15), (-0.15, 0, -(height - 0.08 - 0.15 - tail_r + 0.015))]  # tip 15 mm into the ground: it leans on it
     for k, mass in zip((1, 2, 3), (0.7, 0.5, 0.4)):
         name = f"tail{k}"
         links.append(_capsule(name, tail_r, 0.1, "x", mass, offset=(-0.08, 0, 0), friction=1.0))
         joints.append(_spherical(f"tail_{k}", parent, name, origin,
-                                 {"roll": (-0.2, 0.2), "yaw": (-0.3, 0.3), "pitch": (-0.6, 0.6)},
+                                 {"roll": (-0.1, 0.1), "yaw": (-0.15, 0.15), "pitch": (-0.6, 0.6)},
                                  angle={"yaw": (-0.1, 0.1), "pitch": (-0.5, 0.5)}, velocity={"pitch": (-0.4, 0.4)},
                                  follow=True))
         parent = name
         origin = drops[k - 1] if k < 3 else origin
     support = {f"{side}_{j}": 0.45 for side in ("right", "left") for j in ("thigh", "leg", "heel", "toe")}
-    support.update({f"tail_{k}": 0.1 for k in (1, 2, 3)})
-    tune_pd(links, joints, support=support, position_gain=0.3)
+    support.update({f"tail_{k}": 0.3 for k in (1, 2, 3)})
+    tune_pd(links, joints, support=support)
     return {
         "name": "kangaroo",
         "description": "Kangaroo (seed §3.1.1.4, Table 6.3): 16 segments, 9 spherical + 6 revolute joints, 33 DOF.",
