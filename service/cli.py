@@ -81,6 +81,8 @@ def cmd_dance(args) -> int:
     )
     report = dance(args.song, args.character, args.output, options, _progress_bar(args.quiet), preview=args.preview,
                    preview_fps=args.preview_fps, preview_size=args.preview_size)
+    for warning in report.get("character_warnings", []):
+        print(f"coactive: warning: {warning}", file=sys.stderr)
     print(_summary(report))
     return 1 if report["fell"] and args.fail_on_fall else 0
 
@@ -131,7 +133,7 @@ def build_parser() -> argparse.ArgumentParser:
                                    "character's babble corpus and move vocabulary are built on first use and "
                                    "cached under $COACTIVE_HOME (default ~/.coactive).")
     p.add_argument("song", help="audio file: wav, flac, ogg or mp3")
-    p.add_argument("--character", "-c", default="salamander", help="built-in name or path to a character .json (default: salamander)")
+    p.add_argument("--character", "-c", default="salamander", help="built-in name, or the path to a character .json, URDF or MJCF file (default: salamander)")
     p.add_argument("--output", "-o", default="out/dance.usda", help="USD clip to write (default: out/dance.usda)")
     p.add_argument("--seed", type=int, default=0, help="seed of every random process (default: 0)")
     p.add_argument("--moves", type=int, default=ExplorationConfig().count, help="size of the move vocabulary to build (default: %(default)s)")

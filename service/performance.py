@@ -16,7 +16,7 @@ from typing import Callable
 import numpy as np
 
 from service.character import Character
-from service.moves import active_dofs, move_pose, peak_frequency
+from service.moves import move_pose, peak_frequency
 from service.physics import World
 
 

@@ -70,12 +70,17 @@ def _noop(stage: str, done: float, total: float) -> None:
     pass
 
 
+def artifact_folder(character: Character, options: DanceOptions = DanceOptions()) -> Path:
+    """Where a character's artifacts for these options live: a new folder whenever the file or options change."""
+    return entry("characters", character.name,
+                 key(character.source_hash, asdict(options.babble), asdict(options.exploration)))
+
+
 def prepare(character: Character, options: DanceOptions = DanceOptions(), progress: Progress = _noop,
             timings: Timings | None = None) -> Artifacts:
     """Babble corpus, coactivations and move vocabulary of a character, from the cache when they exist."""
     timings = timings or Timings()
-    digest = key(character.source_hash, asdict(options.babble), asdict(options.exploration))
-    folder = entry("characters", character.name, digest)
+    folder = artifact_folder(character, options)
     done = folder / "complete"
     if done.exists():
         return Artifacts(BabbleCorpus.load(folder / "babble.npz"), Coactivations.load(folder / "coactivations.npz"),
@@ -161,6 +166,7 @@ def dance(song: str | os.PathLike, character: str | os.PathLike = "salamander", 
     report = {
         "song": str(Path(song)),
         "character": ch.name,
+        "character_warnings": list(ch.warnings),
         "tempo": float(music.tempo),
         "duration": float(music.duration),
         "beats": [float(b) for b in music.beats],

@@ -7,7 +7,7 @@ returns plain data, and reports progress through `progress(stage, done, total)`.
 from __future__ import annotations
 
 import os
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
@@ -43,11 +43,9 @@ class ServiceOptions:
 
 def vocabulary_folder(character, options: ServiceOptions) -> Path:
     """Where `pipeline.prepare` caches this character's artifacts for these options."""
-    from service.store import entry, key
+    from service.pipeline import artifact_folder
 
-    dance = options.dance()
-    return entry("characters", character.name,
-                 key(character.source_hash, asdict(dance.babble), asdict(dance.exploration)))
+    return artifact_folder(character, options.dance())
 
 
 def vocabulary_ready(character, options: ServiceOptions) -> bool:

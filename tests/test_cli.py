@@ -4,7 +4,6 @@ import json
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -72,6 +71,7 @@ def test_report_says_what_happened(danced, song):
     assert np.mean(hits < 0.07) > 0.8
     assert len(report["eight_counts"]) >= 5
     assert report["fell"] is False, report["fall_reason"]
+    assert report["character_warnings"] == [] and "warning" not in run.stderr
     assert report["beat_alignment_score"] >= 0.5
     for stage in ("music", "babble", "vocabulary", "choreography", "performance", "export"):
         assert stage in report["timings"]

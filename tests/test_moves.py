@@ -1,5 +1,4 @@
 import numpy as np
-import pytest
 
 from service.moves import (ExplorationConfig, ValidityConfig, active_dofs, amplitude_limits, is_unique,
                            is_valid_move, mirror_move, move_pose, random_exploration, simulate_move)

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pybullet as p
 import pytest
-from pxr import Gf, Sdf, Usd, UsdGeom, UsdMedia
+from pxr import Sdf, Usd, UsdGeom, UsdMedia
 
 import exporters.usd as usd_module
 from exporters import Clip, ExportError, read_layer_data, write_clip
