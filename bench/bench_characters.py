@@ -1,8 +1,8 @@
 """Babble and vocabulary of every built-in character.
 
 Per character: babble poses per second on one worker process and on two (the scaling
-ratio), babble's cost against bare physics stepping (the same number of steps with the
-PD driving a fixed pose, no sampling, recording or checks), and the moves random
+ratio), babble's cost against bare physics stepping (the same episodes, same starts and
+targets, stepped in one world with nothing read, recorded or checked), and the moves random
 exploration found against the physics validations it spent. Baseline for the ratios:
 one worker, and bare stepping.
 """
@@ -20,23 +20,30 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from bench.report import median, write_section  # noqa: E402
 from characters.build import BUILTINS  # noqa: E402
-from service.babble import BabbleConfig, babble  # noqa: E402
+from service.babble import BabbleConfig, babble, babble_ranges, episode_rng, sample_target  # noqa: E402
 from service.character import load  # noqa: E402
 from service.moves import ExplorationConfig, random_exploration  # noqa: E402
-from service.physics import World  # noqa: E402
+from service.physics import DEFAULT_DT, World  # noqa: E402
 
-EPISODES = 48
+EPISODES = 96
 REPEATS = 3
 
 
-def bare_steps_per_second(character, steps: int) -> float:
-    """Physics steps per second with the PD holding the rest pose: the floor babble cannot beat."""
+def bare_steps_per_second(character, config: BabbleConfig) -> float:
+    """Physics steps per second of the same episodes (same starts and targets) with nothing read or checked."""
+    angle, velocity = babble_ranges(character, config.preferred_axis)
+    steps = round(config.duration / DEFAULT_DT)
     with World(character) as w:
         w.set_pose(np.zeros(character.dof_count))
-        w.drive(np.zeros(character.dof_count))
+        start = w.save()
         t = time.perf_counter()
-        w.step(steps)
-        return steps / (time.perf_counter() - t)
+        for e in range(config.episodes):
+            rng = episode_rng(config.seed, e)
+            w.restore(start)
+            w.set_pose(rng.uniform(*angle.T), rng.uniform(*velocity.T))
+            w.drive(sample_target(character, rng, config.follow_probability, angle))
+            w.step(steps)
+        return config.episodes * steps / (time.perf_counter() - t)
 
 
 def babble_rate(character, workers: int) -> tuple[float, float, object]:
@@ -55,7 +62,7 @@ def main() -> None:
         ch = load(name)
         one, one_steps, corpus = babble_rate(ch, 1)
         two, _, _ = babble_rate(ch, 2)
-        bare = median(bare_steps_per_second(ch, corpus.steps // 4) for _ in range(REPEATS))
+        bare = median(bare_steps_per_second(ch, corpus.config) for _ in range(REPEATS))
         rows.append((name, ch.dof_count, corpus.kept, corpus.kept + corpus.discarded, len(corpus.poses),
                      one, two, two / one, bare / one_steps))
         t = time.perf_counter()
@@ -73,8 +80,9 @@ def main() -> None:
     )
     body = f"""
 Babble: {EPISODES} episodes of 0.5 s (seed 0), median of {REPEATS} runs; poses are recorded (unmirrored)
-poses per wall-clock second, corpus size counts the mirrored poses too. The overhead is the babble's wall
-time per physics step against bare stepping (PD holding the rest pose, nothing sampled, read or checked).
+poses per wall-clock second, corpus size counts the mirrored poses too. The overhead is babble's wall time
+per physics step against bare stepping of the same episodes (same starts and targets, one world, nothing
+read, recorded or checked, discarded episodes run to the end); it includes the worlds' start and the checks.
 The machine was shared with other engineers' jobs: load average {load_before[0]:.1f} at the start and
 {load_after[0]:.1f} at the end on {os.cpu_count()} cores, so the two-worker figures in particular are
 what was left over, not what two free cores give.
