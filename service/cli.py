@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -73,7 +74,7 @@ def cmd_dance(args) -> int:
     from service.pipeline import DanceOptions, dance
 
     options = DanceOptions(
-        babble=BabbleConfig(episodes=args.babble_episodes, seed=args.seed),
+        babble=BabbleConfig(episodes=args.babble_episodes, seed=args.seed, workers=args.workers),
         exploration=ExplorationConfig(count=args.moves, seed=args.seed),
         beam_width=args.beam_width,
         fps=args.fps,
@@ -138,6 +139,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of every random process (default: 0)")
     p.add_argument("--moves", type=int, default=ExplorationConfig().count, help="size of the move vocabulary to build (default: %(default)s)")
     p.add_argument("--babble-episodes", type=int, default=BabbleConfig().episodes, help="motor babble episodes (default: %(default)s)")
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 1,
+                   help="processes for motor babble; the corpus is the same for any count (default: this machine's cores, %(default)s)")
     p.add_argument("--beam-width", type=int, default=8, help="beam width of the choreography search (default: 8)")
     p.add_argument("--fps", type=float, default=30.0, help="frame rate of the USD clip (default: 30)")
     p.add_argument("--preview", metavar="OUT.mp4", type=Path, default=None,

@@ -37,3 +37,14 @@ def test_an_interrupted_build_is_not_taken_for_a_finished_one(coactive_home):
     first = prepare(ch, TINY)
     (first.folder / "complete").unlink()
     assert not prepare(ch, TINY).cached
+
+
+def test_the_worker_count_shares_one_cache_entry(coactive_home):
+    from dataclasses import replace
+
+    from service.pipeline import artifact_folder
+
+    ch = load("salamander")
+    two = replace(TINY, babble=replace(TINY.babble, workers=2))
+    assert artifact_folder(ch, TINY) == artifact_folder(ch, two)
+    assert artifact_folder(ch, TINY) != artifact_folder(ch, replace(TINY, babble=replace(TINY.babble, episodes=5)))
