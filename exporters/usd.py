@@ -32,6 +32,7 @@ import numpy as np
 from pxr import Gf, Kind, Sdf, Tf, Usd, UsdGeom, UsdMedia, Vt
 
 from service.character import Character, Link
+from service.store import durable_replace
 
 FORMATS = (".usda", ".usdc", ".usd")
 RESERVED_KEY = "coactive"
@@ -262,12 +263,7 @@ def _publish(layer: Sdf.Layer, path: Path) -> None:
     tmp = path.with_name(f".{path.stem}.{uuid.uuid4().hex[:12]}.tmp{path.suffix}")
     try:
         _export(layer, tmp)
-        fd = os.open(tmp, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-        os.replace(tmp, path)
+        durable_replace(tmp, path)
     except BaseException:
         with contextlib.suppress(OSError):  # keep the original error, not a failed clean-up
             tmp.unlink()

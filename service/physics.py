@@ -98,7 +98,24 @@ class Contacts:
         return any(n in self.links for n in names)
 
 
-class World:
+class OwnsClient:
+    """Disconnects its pybullet client when closed or when a `with` block ends."""
+
+    client: BulletClient | None
+
+    def close(self) -> None:
+        if self.client is not None:
+            self.client.disconnect()
+            self.client = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+class World(OwnsClient):
     """One character on a ground plane, with state save/restore for cheap episode resets."""
 
     def __init__(self, character: Character, dt: float = DEFAULT_DT, solver_iterations: int | None = None):
@@ -149,17 +166,6 @@ class World:
                 c.setJointMotorControl2(self.body, jid, pybullet.VELOCITY_CONTROL, force=0)
         self.forbidden = {self.link_index[n] for n in character.forbidden_ground_links}
         self.time = 0.0
-
-    def close(self) -> None:
-        if self.client is not None:
-            self.client.disconnect()
-            self.client = None
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
 
     def _joint_targets(self, pose: np.ndarray) -> list:
         """Per-joint pybullet targets: a quaternion for a spherical joint, an angle for a revolute one."""

@@ -21,6 +21,7 @@ import numpy as np
 
 from service.character import Character
 from service.performance import Performance
+from service.store import durable_replace
 
 FORMATS = (".mp4", ".mov", ".mkv")
 
@@ -106,12 +107,7 @@ def write_preview(path: str | os.PathLike, character: Character, performance: Pe
                 reason = log.read().decode(errors="replace").strip().splitlines()
                 raise PreviewError(f"ffmpeg could not write preview {path}: "
                                    f"{reason[-1] if reason else f'exit status {rc}'}")
-        fd = os.open(tmp, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-        os.replace(tmp, path)
+        durable_replace(tmp, path)
     finally:
         with contextlib.suppress(OSError):
             tmp.unlink()

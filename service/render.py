@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from service.character import Character, Link
-from service.physics import BulletClient, World, _quiet_fds, pybullet
+from service.physics import BulletClient, OwnsClient, World, _quiet_fds, pybullet
 
 # a colour per link, cycled: warm for the body, readable against the blue checker
 PALETTE = (
@@ -67,7 +67,7 @@ def tile_size(radius: float) -> float:
     return min(candidates, key=lambda c: abs(math.log(c / wanted)))
 
 
-class Scene:
+class Scene(OwnsClient):
     """A kinematic copy of `character` in its own pybullet client, and a camera of a fixed size."""
 
     def __init__(self, character: Character, width: int, height: int, camera: Camera = Camera(),
@@ -108,17 +108,6 @@ class Scene:
                                         rgbaColor=rgba, visualFramePosition=link.offset,
                                         visualFrameOrientation=c.getQuaternionFromEuler(rpy))
         return c.createMultiBody(baseMass=0, baseVisualShapeIndex=shape, baseCollisionShapeIndex=-1)
-
-    def close(self) -> None:
-        if self.client is not None:
-            self.client.disconnect()
-            self.client = None
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
 
     def pose(self, positions: np.ndarray, orientations: np.ndarray) -> None:
         """Place every link at its world frame: positions (L, 3), quaternions (L, 4) x, y, z, w."""

@@ -31,6 +31,16 @@ def entry(kind: str, name: str, digest: str) -> Path:
     return home() / kind / f"{name}-{digest}"
 
 
+def durable_replace(tmp: Path, path: Path) -> None:
+    """Flush a finished temporary file to disk, then rename it over `path`."""
+    fd = os.open(tmp, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+    os.replace(tmp, path)
+
+
 @contextmanager
 def atomic_path(path: Path, suffix: str | None = None):
     """Yield a temporary path beside `path`; it replaces `path` only if the block succeeds."""
@@ -40,7 +50,7 @@ def atomic_path(path: Path, suffix: str | None = None):
     os.close(fd)
     try:
         yield Path(tmp)
-        os.replace(tmp, path)
+        durable_replace(Path(tmp), path)
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
