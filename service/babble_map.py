@@ -18,7 +18,7 @@ import numpy as np
 from service.character import Character
 from service.coactivation import Coactivations
 from service.gallery import GalleryError, _artifacts, check_folder
-from service.store import atomic_path
+from service.report import save_figure
 
 COLOUR_BY = ("episode", "coactivation")
 
@@ -115,9 +115,4 @@ def plot_map(path: Path, result: BabbleMap, colour_by: str, title: str = "") -> 
     ax.set_yticks([])
     ax.set_xlabel("t-SNE 1")
     ax.set_ylabel("t-SNE 2")
-    if title:
-        ax.set_title(title, fontsize=10)
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png")
-    plt.close(fig)
+    save_figure(fig, path, title)

@@ -9,6 +9,18 @@ import numpy as np
 from service.store import atomic_path
 
 
+def save_figure(fig, path: Path, title: str = "", **savefig) -> None:
+    """Title, lay out and write a matplotlib figure as a PNG atomically, then free it."""
+    import matplotlib.pyplot as plt
+
+    if title:
+        fig.axes[0].set_title(title, fontsize=10)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", **savefig)
+    plt.close(fig)
+
+
 def plot_profile(path: Path, speed_times, body_speed, beats, melody_line, eight_counts, title: str = "") -> None:
     """The seed's Figure 4.4: body speed and melody line over time, beats as light lines."""
     import matplotlib
@@ -35,9 +47,4 @@ def plot_profile(path: Path, speed_times, body_speed, beats, melody_line, eight_
     ax.set_ylim(0, 1.05)
     ax.set_xlim(0, max(float(speed_times[-1]) if len(speed_times) else 1.0, 1.0))
     ax.legend(loc="upper right", fontsize=8)
-    if title:
-        ax.set_title(title, fontsize=10)
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png")
-    plt.close(fig)
+    save_figure(fig, path, title)
