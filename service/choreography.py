@@ -289,8 +289,20 @@ def score_choreography(moves, count_melody, count_segment, features: list[MoveFe
 
     The graph plays no part in the score; it only limits which dances the search tries.
     """
+    return score_with_tables(score_tables(count_melody, count_segment, features, weights, similar_tol, energy_scale),
+                             moves)
+
+
+def score_tables(count_melody, count_segment, features: list[MoveFeatures], weights: dict[str, float] | None = None,
+                 similar_tol: float = 0.05, energy_scale: float = 0.25) -> _Tables:
+    """The score tables of one song and vocabulary, built once to score many edited dances."""
     melody, segment = _validate(count_melody, count_segment, features, None)
-    return _score(_tables(melody, segment, features, weights, similar_tol, energy_scale), moves)
+    return _tables(melody, segment, features, weights, similar_tol, energy_scale)
+
+
+def score_with_tables(tables: _Tables, moves) -> Choreography:
+    """Score a dance (one move per count) with tables from `score_tables`."""
+    return _score(tables, moves)
 
 
 def _score(t: _Tables, moves) -> Choreography:

@@ -15,7 +15,8 @@ from functools import cached_property
 
 import numpy as np
 
-from service.choreography import Choreography, CountChoice, _score, _tables, _validate, alternatives, choreograph
+from service.choreography import (Choreography, CountChoice, alternatives, choreograph, score_tables,
+                                  score_with_tables)
 from service.move_graph import MoveFeatures, MoveGraph
 
 HISTORY = 100  # undo steps kept
@@ -55,8 +56,7 @@ class Context:
     @cached_property
     def tables(self):
         """The choreographer's score tables for this song and vocabulary, built once: every edit rescores."""
-        melody, segment = _validate(self.count_melody, self.count_segment, self.features, None)
-        return _tables(melody, segment, self.features, None, 0.05, 0.25)
+        return score_tables(self.count_melody, self.count_segment, self.features)
 
 
 @dataclass(frozen=True)
@@ -181,7 +181,7 @@ def redo(session: Session, version: int) -> Session:
 
 def scored(session: Session, ctx: Context) -> Choreography:
     """The current dance with each count's score broken into its terms."""
-    return _score(ctx.tables, list(session.state.moves))
+    return score_with_tables(ctx.tables, list(session.state.moves))
 
 
 def ranked_alternatives(session: Session, ctx: Context, count: int, top: int = 5) -> list[CountChoice]:
