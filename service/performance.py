@@ -180,13 +180,8 @@ def kinematic_beats(times: np.ndarray, speed: np.ndarray, smooth: float = 0.03) 
 def beat_alignment_score(music_beats: np.ndarray, motion_beats: np.ndarray, sigma: float = 0.05) -> float:
     """Mean over music beats of exp(-d²/2σ²), d the distance to the nearest kinematic beat."""
     music_beats = np.asarray(music_beats, dtype=float)
-    motion_beats = np.sort(np.asarray(motion_beats, dtype=float))
-    if len(music_beats) == 0:
+    motion_beats = np.asarray(motion_beats, dtype=float)
+    if len(music_beats) == 0 or len(motion_beats) == 0:
         return 0.0
-    if len(motion_beats) == 0:
-        return 0.0
-    i = np.clip(np.searchsorted(motion_beats, music_beats), 1, len(motion_beats) - 1) if len(motion_beats) > 1 else np.zeros(len(music_beats), int)
-    d = np.abs(music_beats - motion_beats[i])
-    if len(motion_beats) > 1:
-        d = np.minimum(d, np.abs(music_beats - motion_beats[i - 1]))
+    d = np.abs(music_beats[:, None] - motion_beats[None, :]).min(axis=1)
     return float(np.mean(np.exp(-(d**2) / (2 * sigma**2))))
