@@ -5,7 +5,8 @@ its progress as (stage, done, total), and cancel(). `LocalExecutor` runs each ta
 its own worker process, at most `workers` at once and at most `queue` waiting; more
 raises Busy, which the server turns into RESOURCE_EXHAUSTED. Processes come from a
 forkserver (never a fork of the threaded gRPC server) that has the pipeline imported
-already. A cancelled task's process is terminated. A Ray implementation is not written yet.
+already. A cancelled task's process is terminated. `map` runs many small pieces of work
+(move validation, rollouts) on a pool of long-lived processes.
 """
 
 from __future__ import annotations
@@ -55,6 +56,8 @@ class Task:
 class Executor(Protocol):
     def submit(self, fn: Callable, *args, on_progress: Callable[[str, float, float], None] | None = None) -> Task: ...
 
+    def map(self, fn: Callable, items, chunksize: int = 1) -> list: ...
+
     def shutdown(self) -> None: ...
 
 
@@ -99,6 +102,7 @@ class LocalExecutor:
         self._threads = ThreadPoolExecutor(workers, thread_name_prefix="coactive-worker")
         self._lock = threading.Lock()
         self._pending = 0
+        self._pool = None
 
     def submit(self, fn: Callable, *args, on_progress=None) -> Task:
         with self._lock:
@@ -156,5 +160,23 @@ class LocalExecutor:
             proc.join(5)
             parent.close()
 
+    def map(self, fn: Callable, items, chunksize: int = 1) -> list:
+        """fn over items on a pool of `workers` long-lived processes, results in order.
+
+        For many small pieces of work (validating moves, rollouts): the processes stay up
+        between calls, so fn can keep a per-process cache (a loaded pybullet world).
+        fn must be a module-level function; with workers <= 1 it runs in this process.
+        """
+        items = list(items)
+        if self.workers <= 1:
+            return [fn(item) for item in items]
+        with self._lock:
+            if self._pool is None:
+                self._pool = self._ctx.Pool(self.workers)
+        return self._pool.map(fn, items, chunksize)
+
     def shutdown(self) -> None:
         self._threads.shutdown(wait=False, cancel_futures=True)
+        if self._pool is not None:
+            self._pool.terminate()
+            self._pool = None
