@@ -27,6 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from bench.report import median, write_section  # noqa: E402
 from client_plugin.batch import Client, upload_requests  # noqa: E402
 from service.api import coactive_pb2 as pb  # noqa: E402
+from service.local_server import LocalServer  # noqa: E402
 from service.songgen import SongSpec, synthesize  # noqa: E402
 
 CLIENTS = int(os.environ.get("BENCH_CLIENTS", "16"))
@@ -75,15 +76,13 @@ def load_client(address, song_id, stop_at, latencies, failures, lock, recommend:
 
 
 def main() -> None:
-    from tests.service_helpers import Server
-
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         song = synthesize(SongSpec(bpm=122.0, duration=180.0, style="rock", syncopation=0.2), seed=11)
         path = tmp / "song3min.wav"
         sf.write(path, song.y, song.sr)
         (tmp / "home").mkdir()
-        server = Server(tmp / "home")
+        server = LocalServer(tmp / "home")
         os.environ["COACTIVE_HOME"] = str(tmp / "home")
         try:
             client = Client(server.channel(), retries=0)
