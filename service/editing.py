@@ -112,9 +112,14 @@ def start(ctx: Context) -> Session:
 
 
 def check_version(session: Session, version: int) -> None:
-    if version != session.version:
+    require_version(session.version, version)
+
+
+def require_version(current: int, version: int) -> None:
+    """StaleVersion unless `version` is `current`; needs only the stored version number, not the session."""
+    if version != current:
         raise StaleVersion(f"the edit applies to version {version} but the choreography is at version "
-                           f"{session.version}; fetch it again and reapply the edit")
+                           f"{current}; fetch it again and reapply the edit")
 
 
 def _check_count(ctx: Context, count: int) -> int:

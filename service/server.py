@@ -414,6 +414,7 @@ class Choreographies(rpc.ChoreographiesServicer):
 
     def _edit(self, request, op: str, args: dict, change):
         chor = self._load(request.choreography_id, session=False)
+        editing.require_version(chor["version"], request.version)  # cheap refusal; the transaction checks again
         ctx = self._ctx(chor)
         new = []
 
@@ -487,11 +488,15 @@ class Performances(rpc.PerformancesServicer):
     @handled
     def Perform(self, request, context):
         engine = self.engine
+        head = self.choreographies._load(request.choreography_id, session=False)
+        if request.version and request.version != head["version"]:
+            raise editing.StaleVersion(f"asked to perform version {request.version} but the choreography is at "
+                                       f"version {head['version']}; fetch it again (or send version 0 for the latest)")
         chor = self.choreographies._load(request.choreography_id)
         session = editing.Session.from_dict(chor["session"])
-        if request.version and request.version != session.version:
-            raise editing.StaleVersion(f"asked to perform version {request.version} but the choreography is at "
-                                       f"version {session.version}; fetch it again (or send version 0 for the latest)")
+        if request.version and request.version != session.version:  # an edit landed between the two reads
+            raise editing.StaleVersion(f"asked to perform version {request.version} but the choreography is now at "
+                                       f"version {session.version}; fetch it again")
         fps = request.fps or engine.options.fps
         if not 1 <= fps <= 240:
             raise ValueError(f"fps must be 1 to 240 (0 for 30), got {fps}")

@@ -256,6 +256,21 @@ def test_perform_streams_the_usd_clip_and_the_report(client, chor):
     assert code == grpc.StatusCode.ABORTED
 
 
+def test_a_stale_version_is_refused_before_the_stored_session_is_read(client, chor, home):
+    import sqlite3
+
+    fresh = client.choreographies.Recommend(pb.RecommendRequest(song_id=chor.song_id, character="salamander", seed=7),
+                                            timeout=60)
+    with sqlite3.connect(home / "service" / "coactive.db") as db:  # a session no parser could read
+        db.execute("UPDATE choreographies SET session = '{broken' WHERE id = ?", (fresh.id,))
+    code, message = code_of(client.performances.Perform, pb.PerformRequest(choreography_id=fresh.id, version=5),
+                            timeout=30)
+    assert code == grpc.StatusCode.ABORTED and "version 1" in message
+    code, message = code_of(client.choreographies.SetMove, pb.SetMoveRequest(choreography_id=fresh.id, version=3,
+                                                                             count=0, move=0), timeout=30)
+    assert code == grpc.StatusCode.ABORTED and "version 1" in message
+
+
 def test_the_batch_client_turns_a_folder_of_songs_into_clips(server, songs, tmp_path, vocabulary):
     out = tmp_path / "clips"
     cmd = [sys.executable, "-m", "service.cli", "batch", "--server", server.address, str(songs[0].parent), "-o",
