@@ -5,7 +5,8 @@ Also the reference for writing a client of your own: it uses only the generated 
 analysis, makes sure the character has a move vocabulary (starting a job and watching
 its progress if not), asks for a recommended choreography, performs it and writes
 DIR/SONG.usda and DIR/SONG.json. Calls that find the server UNAVAILABLE are retried
-with exponential backoff.
+with exponential backoff. A character given as a file (URDF, MJCF or Coactive's JSON,
+with its NAME.coactive.json sidecar when there is one) is uploaded first.
 """
 
 from __future__ import annotations
@@ -26,6 +27,8 @@ from service.api import coactive_pb2_grpc as rpc
 
 AUDIO_SUFFIXES = (".wav", ".flac", ".ogg", ".mp3")
 CHUNK = 256 * 1024
+CHARACTER_SUFFIXES = (".json", ".urdf", ".xml", ".mjcf")
+SIDECAR_SUFFIX = ".coactive.json"
 
 
 class BatchError(RuntimeError):
@@ -90,6 +93,15 @@ def upload_requests(path: Path):
     with open(path, "rb") as f:
         while chunk := f.read(CHUNK):
             yield pb.UploadSongRequest(chunk=chunk)
+
+
+def upload_character(client: Client, path: Path) -> pb.CharacterInfo:
+    """Send a character file (.json, .urdf, .xml, .mjcf) and its NAME.coactive.json sidecar, if any, to the server."""
+    stem = path.name[: len(path.name) - len(path.suffix)]
+    sidecar = path.with_name(stem + SIDECAR_SUFFIX)
+    request = pb.UploadCharacterRequest(filename=path.name, data=path.read_bytes(),
+                                        sidecar=sidecar.read_bytes() if sidecar.is_file() else b"")
+    return client.call(client.characters.UploadCharacter, request)
 
 
 def ensure_vocabulary(client: Client, character: str, on_progress=None) -> None:
@@ -172,17 +184,25 @@ def run(args) -> int:
 
     bar = tqdm(total=len(songs), unit="song", file=sys.stderr, disable=args.quiet, desc="batch")
     rows = []
+    character = args.character
     try:
+        if Path(character).suffix.lower() in CHARACTER_SUFFIXES:
+            if not Path(character).is_file():
+                raise BatchError(f"character file {character} does not exist; give a built-in name or a file")
+            try:
+                character = upload_character(client, Path(character)).name
+            except grpc.RpcError as e:
+                raise BatchError(f"{character}: the server refused the character ({e.code().name}): {e.details()}")
         for song in songs:
             row = {"song": song.name, "status": "skipped"}
             bar.set_postfix_str(song.name)
             start = time.monotonic()
             if not (args.resume and done(song, out)):
                 try:
-                    ensure_vocabulary(client, args.character,
-                                      lambda job: bar.set_postfix_str(f"{args.character}: {job.stage} "
+                    ensure_vocabulary(client, character,
+                                      lambda job: bar.set_postfix_str(f"{character}: {job.stage} "
                                                                       f"{job.done:.0f}/{job.total:.0f}"))
-                    row.update(dance_song(client, song, args.character, out), status="done")
+                    row.update(dance_song(client, song, character, out), status="done")
                 except grpc.RpcError as e:
                     row.update(status="failed", error=f"{e.code().name}: {e.details()}")
                 except BatchError as e:

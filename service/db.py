@@ -40,11 +40,18 @@ CREATE TABLE IF NOT EXISTS edits (
     choreography_id TEXT NOT NULL REFERENCES choreographies (id), version INTEGER NOT NULL,
     op TEXT NOT NULL, args TEXT NOT NULL, created REAL NOT NULL,
     PRIMARY KEY (choreography_id, version));
+CREATE TABLE IF NOT EXISTS characters (
+    id TEXT PRIMARY KEY, name TEXT NOT NULL UNIQUE, filename TEXT NOT NULL, sha256 TEXT NOT NULL,
+    path TEXT NOT NULL, created REAL NOT NULL);
 CREATE TABLE IF NOT EXISTS jobs (
     id TEXT PRIMARY KEY, kind TEXT NOT NULL, character TEXT NOT NULL, state TEXT NOT NULL,
     stage TEXT NOT NULL DEFAULT '', done REAL NOT NULL DEFAULT 0, total REAL NOT NULL DEFAULT 0,
     message TEXT NOT NULL DEFAULT '', created REAL NOT NULL, updated REAL NOT NULL);
 """
+
+class NameTaken(ValueError):
+    """An upload whose name another stored upload already has."""
+
 
 def new_id() -> str:
     return uuid.uuid4().hex[:16]
@@ -133,6 +140,40 @@ class Store:
     def analysis(self, song_id: str) -> dict | None:
         row = self._one("SELECT path FROM analyses WHERE song_id = ?", song_id)
         return store.read_json(row["path"]) if row else None
+
+    # ------------------------------------------------------------ uploaded characters
+
+    def add_character(self, name: str, filename: str, received: Path, sha256: str) -> dict:
+        """Move a checked character's folder (the file, maybe its sidecar) into place and record it.
+
+        The same name with the same bytes gives the stored character; with other bytes, a NameTaken.
+        """
+        for f in received.iterdir():
+            with open(f, "rb+") as out:
+                os.fsync(out.fileno())
+        with self.transaction() as db:
+            same = db.execute("SELECT * FROM characters WHERE name = ?", (name,)).fetchone()
+            if same:
+                if same["sha256"] != sha256:
+                    raise NameTaken(f"a character named {name!r} is already uploaded (id {same['id']}) from other "
+                                    "bytes; give yours another name (URDF robot name, MJCF model, or the JSON's name)")
+                shutil.rmtree(received, ignore_errors=True)
+                return dict(same)
+            char_id = new_id()
+            folder = self.artifact("characters", char_id)
+            folder.parent.mkdir(parents=True, exist_ok=True)
+            os.replace(received, folder)
+            row = {"id": char_id, "name": name, "filename": filename, "sha256": sha256,
+                   "path": str(folder / filename), "created": time.time()}
+            db.execute("INSERT INTO characters VALUES (:id, :name, :filename, :sha256, :path, :created)", row)
+        return row
+
+    def character(self, name_or_id: str) -> dict | None:
+        return self._one("SELECT * FROM characters WHERE name = ? OR id = ?", name_or_id, name_or_id)
+
+    def characters(self) -> list[dict]:
+        with self._lock:
+            return [dict(r) for r in self._db.execute("SELECT * FROM characters ORDER BY name").fetchall()]
 
     # ------------------------------------------------------------ choreographies
 

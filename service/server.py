@@ -18,6 +18,7 @@ import inspect
 import ipaddress
 import json
 import os
+import re
 import shutil
 import signal
 import threading
@@ -34,12 +35,15 @@ from grpc_reflection.v1alpha import reflection
 from service import editing, worker
 from service.api import coactive_pb2 as pb
 from service.api import coactive_pb2_grpc as rpc
-from service.db import Store
+from service.character import MAX_FILE_BYTES
+from service.db import NameTaken, Store
 from service.executor import Busy, Cancelled, Executor, LocalExecutor, WorkerDied
 from service.worker import ServiceOptions
 
 AUDIO_SUFFIXES = (".wav", ".flac", ".ogg", ".mp3")
+CHARACTER_FILENAME = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]{0,127}$")
 CHUNK = 256 * 1024
+MAX_MESSAGE = 2 * MAX_FILE_BYTES + CHUNK  # a character upload: the file and its sidecar
 SERVICES = ("Characters", "Songs", "Choreographies", "Performances", "Jobs")
 JOB_STATES = {"queued": pb.JOB_STATE_QUEUED, "running": pb.JOB_STATE_RUNNING, "succeeded": pb.JOB_STATE_SUCCEEDED,
               "failed": pb.JOB_STATE_FAILED, "cancelled": pb.JOB_STATE_CANCELLED,
@@ -111,6 +115,8 @@ def _status(e: BaseException) -> grpc.StatusCode:
 
     if isinstance(e, NotFound):
         return grpc.StatusCode.NOT_FOUND
+    if isinstance(e, NameTaken):
+        return grpc.StatusCode.ALREADY_EXISTS
     if isinstance(e, editing.StaleVersion):
         return grpc.StatusCode.ABORTED
     if isinstance(e, (editing.LockConflict, editing.NothingToUndo, Precondition)):
@@ -201,15 +207,36 @@ class Engine:
         self.options = cfg.options
         self._lock = threading.Lock()
         self._vocabularies: dict[str, object] = {}
+        self._characters: dict[str, object] = {}
         self._contexts: dict[tuple, editing.Context] = {}
         self.tasks: dict[str, object] = {}  # job id -> running Task
 
-    def character(self, name: str):
+    def resolve(self, ref: str) -> tuple[str, str]:
+        """(name, source) of a built-in's name or an uploaded character's name or id.
+
+        `source` is what `character.load` takes in a worker: the built-in's name or the stored file.
+        """
         from service import character as characters
 
-        if name not in characters.builtin_names():
-            raise NotFound(f"unknown character {name!r}; the built-ins are {', '.join(characters.builtin_names())}")
-        return characters.load(name)
+        if ref in characters.builtin_names():
+            return ref, ref
+        row = self.db.character(ref) if ref else None
+        if row is None:
+            raise NotFound(f"unknown character {ref!r}; the built-ins are {', '.join(characters.builtin_names())}, "
+                           "or upload your own with Characters.UploadCharacter and use its name or id")
+        return row["name"], row["path"]
+
+    def character(self, ref: str):
+        """The validated character, loaded once per server (uploaded names never change their file)."""
+        from service import character as characters
+
+        name, source = self.resolve(ref)
+        with self._lock:
+            if name in self._characters:
+                return self._characters[name]
+        ch = characters.load(source)
+        with self._lock:
+            return self._characters.setdefault(name, ch)
 
     def song(self, song_id: str) -> dict:
         song = self.db.song(song_id) if song_id else None
@@ -281,7 +308,7 @@ class Characters(rpc.CharactersServicer):
     def __init__(self, engine: Engine):
         self.engine = engine
 
-    def _info(self, ch) -> pb.CharacterInfo:
+    def _info(self, ch, char_id: str = "") -> pb.CharacterInfo:
         dofs = []
         for j in ch.joints:
             for k, name in enumerate(j.dof_names):
@@ -289,17 +316,61 @@ class Characters(rpc.CharactersServicer):
                                    babble_angle=_range(j.babble_angle[k]), babble_velocity=_range(j.babble_velocity[k])))
         return pb.CharacterInfo(name=ch.name, description=ch.description, links=[l.name for l in ch.links],
                                 joints=[j.name for j in ch.joints], dofs=dofs, total_mass=ch.total_mass,
-                                vocabulary_ready=worker.vocabulary_ready(ch, self.engine.options))
+                                vocabulary_ready=worker.vocabulary_ready(ch, self.engine.options),
+                                id=char_id, builtin=not char_id, warnings=ch.warnings)
+
+    def _described(self, ref: str) -> pb.CharacterInfo:
+        row = self.engine.db.character(ref) if ref else None
+        return self._info(self.engine.character(ref), row["id"] if row else "")
 
     @handled
     def ListCharacters(self, request, context):
         from service.character import builtin_names
 
-        return pb.ListCharactersResponse(characters=[self._info(self.engine.character(n)) for n in builtin_names()])
+        names = builtin_names() + [row["name"] for row in self.engine.db.characters()]
+        return pb.ListCharactersResponse(characters=[self._described(n) for n in names])
 
     @handled
     def DescribeCharacter(self, request, context):
-        return self._info(self.engine.character(request.name))
+        return self._described(request.name)
+
+    @handled
+    def UploadCharacter(self, request, context):
+        """Check the file as the CLI does, in a folder of its own, then store that folder whole."""
+        from service import character as characters
+        from service.importer import SUFFIXES, sidecar_path
+
+        filename, data, sidecar = request.filename, request.data, request.sidecar
+        suffixes = (".json", *SUFFIXES)
+        if not filename or not CHARACTER_FILENAME.match(filename) or Path(filename).suffix.lower() not in suffixes:
+            raise ValueError(f"filename {filename!r}: name the file as it is on disk, without folders, ending in "
+                             f"{', '.join(suffixes)} (letters, digits, '.', '_' and '-' only)")
+        for label, blob in (("the file", data), ("the sidecar", sidecar)):
+            if len(blob) > characters.MAX_FILE_BYTES:
+                raise TooLarge(f"{filename}: {label} is {len(blob)} bytes; this server takes character files up to "
+                               f"{characters.MAX_FILE_BYTES} bytes")
+        if sidecar and Path(filename).suffix.lower() == ".json":
+            raise ValueError(f"{filename}: a sidecar goes with a URDF or MJCF file; put Coactive's extras in the "
+                             "JSON itself")
+        folder = self.engine.db.temp_file()
+        folder.mkdir()
+        try:
+            path = folder / filename
+            path.write_bytes(data)
+            if sidecar:
+                sidecar_path(path).write_bytes(sidecar)
+            try:
+                ch = characters.load(path)
+            except characters.CharacterError as e:
+                raise characters.CharacterError(str(e).replace(str(path), filename)) from None
+            if ch.name in characters.builtin_names():
+                raise ValueError(f"{filename}: {ch.name!r} is a built-in character's name; give yours another "
+                                 "(URDF robot name, MJCF model, or the JSON's name)")
+            digest = hashlib.sha256(data + b"\0sidecar\0" + sidecar).hexdigest()
+            row = self.engine.db.add_character(ch.name, filename, folder, digest)
+        finally:
+            shutil.rmtree(folder, ignore_errors=True)
+        return self._info(self.engine.character(row["id"]), row["id"])
 
 
 def _check_audio(path: Path, filename: str) -> None:
@@ -429,13 +500,13 @@ class Choreographies(rpc.ChoreographiesServicer):
     def Recommend(self, request, context):
         engine = self.engine
         song = engine.song(request.song_id)
-        engine.character(request.character)
+        name, _ = engine.resolve(request.character)
         beam = request.beam_width or engine.options.beam_width
         if beam < 1 or beam > 256:
             raise ValueError(f"beam_width must be 1 to 256 (0 for the server's {engine.options.beam_width}), got {beam}")
-        ctx = engine.context(song["id"], request.character, beam, request.seed)
+        ctx = engine.context(song["id"], name, beam, request.seed)
         session = editing.start(ctx)
-        chor = engine.db.add_choreography(song["id"], request.character, {"beam_width": beam, "seed": request.seed},
+        chor = engine.db.add_choreography(song["id"], name, {"beam_width": beam, "seed": request.seed},
                                           session.to_dict())
         return self._message(chor, ctx)
 
@@ -515,7 +586,7 @@ class Performances(rpc.PerformancesServicer):
             except OSError:
                 shutil.copyfile(song["path"], audio)
             options = ServiceOptions(**{**engine.options.__dict__, "fps": fps})
-            task = engine.submit(context, worker.perform_dance, chor["character"], options, str(audio), analysis,
+            task = engine.submit(context, worker.perform_dance, engine.resolve(chor["character"])[1], options, str(audio), analysis,
                                  list(session.state.moves), str(work / usd.name))
             try:
                 report = engine.wait(task, context, "the performance")
@@ -559,12 +630,13 @@ class Jobs(rpc.JobsServicer):
         if request.kind != pb.JOB_KIND_VOCABULARY:
             raise ValueError(f"unknown job kind {request.kind}; this server runs JOB_KIND_VOCABULARY "
                              "(babble and move discovery)")
-        engine.character(request.character)
+        name, source = engine.resolve(request.character)
+        engine.character(name)
         with self._lock:
             for job in engine.db.jobs():
-                if job["character"] == request.character and job["state"] in ("queued", "running"):
+                if job["character"] == name and job["state"] in ("queued", "running"):
                     return _job_message(job)
-            job = engine.db.add_job("vocabulary", request.character)
+            job = engine.db.add_job("vocabulary", name)
             last = [0.0]
 
             def progress(stage, done, total):
@@ -574,7 +646,7 @@ class Jobs(rpc.JobsServicer):
                     engine.db.update_job(job["id"], state="running", stage=stage, done=done, total=total)
 
             try:
-                task = engine.submit(None, worker.build_vocabulary, request.character, engine.options,
+                task = engine.submit(None, worker.build_vocabulary, source, engine.options,
                                      on_progress=progress)
             except Busy:
                 engine.db.update_job(job["id"], state="failed", message="the server was busy; start it again later")
@@ -647,7 +719,7 @@ def build_server(cfg: Config, db: Store | None = None, executor: Executor | None
     interceptors = [TokenInterceptor(cfg.token)] if cfg.token else []
     server = grpc.server(futures.ThreadPoolExecutor(cfg.rpc_threads, thread_name_prefix="coactive-rpc"),
                          interceptors=interceptors, maximum_concurrent_rpcs=cfg.max_concurrent_rpcs,
-                         options=[("grpc.max_receive_message_length", 4 * CHUNK)])
+                         options=[("grpc.max_receive_message_length", MAX_MESSAGE)])
     choreographies = Choreographies(engine)
     rpc.add_CharactersServicer_to_server(Characters(engine), server)
     rpc.add_SongsServicer_to_server(Songs(engine), server)

@@ -6,6 +6,7 @@ once, and last a `kill -9` in the middle of a burst of edits.
 """
 
 import json
+import re
 import subprocess
 import sys
 import threading
@@ -20,6 +21,7 @@ from client_plugin.batch import Client, upload_requests
 from service.api import coactive_pb2 as pb
 from service.db import Store
 from tests.service_helpers import SMALL, Server, write_song
+from tests.test_importer import HOSTILE, QUADRUPED, SIDECAR
 
 pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
 
@@ -86,6 +88,61 @@ def test_characters_list_and_describe(client):
     assert code == grpc.StatusCode.NOT_FOUND and "salamander" in message
 
 
+# ---------------------------------------------------------------- uploaded characters
+
+
+def upload_character(client, filename, data, sidecar=None):
+    request = pb.UploadCharacterRequest(filename=filename, data=data.encode() if isinstance(data, str) else data,
+                                        sidecar=json.dumps(sidecar).encode() if sidecar else b"")
+    return client.characters.UploadCharacter(request, timeout=60)
+
+
+@pytest.fixture(scope="module")
+def quad(client):
+    return upload_character(client, "robot.urdf", QUADRUPED, SIDECAR)
+
+
+def test_an_uploaded_urdf_is_stored_listed_and_described(client, quad):
+    assert quad.name == "quad" and quad.id and not quad.builtin and quad.description == "a test quadruped"
+    assert len(quad.dofs) == 8 and any("mesh" in w for w in quad.warnings)
+    assert upload_character(client, "robot.urdf", QUADRUPED, SIDECAR).id == quad.id  # the same file once
+    listed = {c.name: c for c in client.characters.ListCharacters(pb.ListCharactersRequest(), timeout=30).characters}
+    assert listed["quad"].id == quad.id and listed["salamander"].builtin
+    for ref in ("quad", quad.id):
+        described = client.characters.DescribeCharacter(pb.DescribeCharacterRequest(name=ref), timeout=30)
+        assert described.id == quad.id and [d.name for d in described.dofs] == [d.name for d in quad.dofs]
+    code, message = code_of(upload_character, client, "other.urdf", QUADRUPED.replace('lower="-0.6"', 'lower="-0.5"'))
+    assert code == grpc.StatusCode.ALREADY_EXISTS and "'quad'" in message
+
+
+@pytest.mark.parametrize("case", ["xxe", "billion laughs", "dtd", "absolute mesh", "dotdot mesh", "file url",
+                                  "collision mesh", "too many links", "negative mass", "nan limit", "fixed joint",
+                                  "cycle", "xacro", "huge box", "deep nesting", "wrong root", "garbage", "empty"])
+def test_a_bad_character_upload_is_invalid_argument_with_the_importers_message(client, case):
+    text, message = HOSTILE[case]
+    code, details = code_of(upload_character, client, "robot.urdf", text)
+    assert code == grpc.StatusCode.INVALID_ARGUMENT and re.search(message, details), details
+    assert details.startswith("robot.urdf: ") and "/tmp" not in details
+
+
+def test_bad_character_names_sidecars_and_sizes_are_refused(client):
+    code, message = code_of(upload_character, client, "robot.urdf", QUADRUPED, {"joints": {"nope": {}}})
+    assert code == grpc.StatusCode.INVALID_ARGUMENT and "nope" in message
+    code, message = code_of(upload_character, client, "../robot.urdf", QUADRUPED)
+    assert code == grpc.StatusCode.INVALID_ARGUMENT and "without folders" in message
+    code, message = code_of(upload_character, client, "robot.stl", QUADRUPED)
+    assert code == grpc.StatusCode.INVALID_ARGUMENT and ".urdf" in message
+    code, message = code_of(upload_character, client, "quad.json", "{}", {"description": "x"})
+    assert code == grpc.StatusCode.INVALID_ARGUMENT and "sidecar" in message
+    code, message = code_of(upload_character, client, "robot.urdf", QUADRUPED.replace('name="quad"', 'name="snake"'))
+    assert code == grpc.StatusCode.INVALID_ARGUMENT and "built-in" in message
+    code, message = code_of(upload_character, client, "robot.urdf", HOSTILE["huge"][0])
+    assert code == grpc.StatusCode.RESOURCE_EXHAUSTED and "up to 2000000 bytes" in message
+    code, _ = code_of(client.characters.DescribeCharacter, pb.DescribeCharacterRequest(name="robot"), timeout=30)
+    assert code == grpc.StatusCode.NOT_FOUND
+
+
+# ---------------------------------------------------------------- songs
 # ---------------------------------------------------------------- songs
 
 
@@ -254,6 +311,20 @@ def test_perform_streams_the_usd_clip_and_the_report(client, chor):
     assert 0 <= report["beat_alignment_score"] <= 1 and report["version"] == chor.version
     code, _ = code_of(client.performances.Perform, pb.PerformRequest(choreography_id=chor.id, version=99), timeout=30)
     assert code == grpc.StatusCode.ABORTED
+
+
+def test_an_uploaded_character_gets_a_vocabulary_a_choreography_and_a_performance(client, quad, song):
+    job = client.jobs.StartJob(pb.StartJobRequest(kind=pb.JOB_KIND_VOCABULARY, character=quad.id), timeout=30)
+    assert job.character == "quad"
+    last = list(client.jobs.WatchJob(pb.GetJobRequest(job_id=job.id), timeout=300))[-1]
+    assert last.state == pb.JOB_STATE_SUCCEEDED, last.message
+    client.songs.AnalyzeSong(pb.AnalyzeSongRequest(song_id=song.id), timeout=120)
+    ch = client.choreographies.Recommend(pb.RecommendRequest(song_id=song.id, character="quad"), timeout=60)
+    assert ch.character == "quad" and ch.vocabulary_size == 2 and len(ch.moves) >= 4
+    parts = list(client.performances.Perform(pb.PerformRequest(choreography_id=ch.id), timeout=300))
+    report = json.loads(parts[-1].report_json)
+    assert report["character"] == "quad" and [c["move"] for c in report["eight_counts"]] == list(ch.moves)
+    assert b"fl_shin" in b"".join(p.usda_chunk for p in parts if p.HasField("usda_chunk"))
 
 
 def test_a_stale_version_is_refused_before_the_stored_session_is_read(client, chor, home):

@@ -47,6 +47,16 @@ class DescribeCharacterRequest(_message.Message):
     name: str
     def __init__(self, name: _Optional[str] = ...) -> None: ...
 
+class UploadCharacterRequest(_message.Message):
+    __slots__ = ("filename", "data", "sidecar")
+    FILENAME_FIELD_NUMBER: _ClassVar[int]
+    DATA_FIELD_NUMBER: _ClassVar[int]
+    SIDECAR_FIELD_NUMBER: _ClassVar[int]
+    filename: str
+    data: bytes
+    sidecar: bytes
+    def __init__(self, filename: _Optional[str] = ..., data: _Optional[bytes] = ..., sidecar: _Optional[bytes] = ...) -> None: ...
+
 class Range(_message.Message):
     __slots__ = ("low", "high")
     LOW_FIELD_NUMBER: _ClassVar[int]
@@ -70,7 +80,7 @@ class Dof(_message.Message):
     def __init__(self, name: _Optional[str] = ..., joint: _Optional[str] = ..., limit: _Optional[_Union[Range, _Mapping]] = ..., babble_angle: _Optional[_Union[Range, _Mapping]] = ..., babble_velocity: _Optional[_Union[Range, _Mapping]] = ...) -> None: ...
 
 class CharacterInfo(_message.Message):
-    __slots__ = ("name", "description", "links", "joints", "dofs", "total_mass", "vocabulary_ready")
+    __slots__ = ("name", "description", "links", "joints", "dofs", "total_mass", "vocabulary_ready", "id", "builtin", "warnings")
     NAME_FIELD_NUMBER: _ClassVar[int]
     DESCRIPTION_FIELD_NUMBER: _ClassVar[int]
     LINKS_FIELD_NUMBER: _ClassVar[int]
@@ -78,6 +88,9 @@ class CharacterInfo(_message.Message):
     DOFS_FIELD_NUMBER: _ClassVar[int]
     TOTAL_MASS_FIELD_NUMBER: _ClassVar[int]
     VOCABULARY_READY_FIELD_NUMBER: _ClassVar[int]
+    ID_FIELD_NUMBER: _ClassVar[int]
+    BUILTIN_FIELD_NUMBER: _ClassVar[int]
+    WARNINGS_FIELD_NUMBER: _ClassVar[int]
     name: str
     description: str
     links: _containers.RepeatedScalarFieldContainer[str]
@@ -85,7 +98,10 @@ class CharacterInfo(_message.Message):
     dofs: _containers.RepeatedCompositeFieldContainer[Dof]
     total_mass: float
     vocabulary_ready: bool
-    def __init__(self, name: _Optional[str] = ..., description: _Optional[str] = ..., links: _Optional[_Iterable[str]] = ..., joints: _Optional[_Iterable[str]] = ..., dofs: _Optional[_Iterable[_Union[Dof, _Mapping]]] = ..., total_mass: _Optional[float] = ..., vocabulary_ready: _Optional[bool] = ...) -> None: ...
+    id: str
+    builtin: bool
+    warnings: _containers.RepeatedScalarFieldContainer[str]
+    def __init__(self, name: _Optional[str] = ..., description: _Optional[str] = ..., links: _Optional[_Iterable[str]] = ..., joints: _Optional[_Iterable[str]] = ..., dofs: _Optional[_Iterable[_Union[Dof, _Mapping]]] = ..., total_mass: _Optional[float] = ..., vocabulary_ready: _Optional[bool] = ..., id: _Optional[str] = ..., builtin: _Optional[bool] = ..., warnings: _Optional[_Iterable[str]] = ...) -> None: ...
 
 class UploadHeader(_message.Message):
     __slots__ = ("filename", "size")

@@ -46,6 +46,11 @@ class CharactersStub:
                 request_serializer=coactive_dot_v1_dot_coactive__pb2.DescribeCharacterRequest.SerializeToString,
                 response_deserializer=coactive_dot_v1_dot_coactive__pb2.CharacterInfo.FromString,
                 _registered_method=True)
+        self.UploadCharacter = channel.unary_unary(
+                '/coactive.v1.Characters/UploadCharacter',
+                request_serializer=coactive_dot_v1_dot_coactive__pb2.UploadCharacterRequest.SerializeToString,
+                response_deserializer=coactive_dot_v1_dot_coactive__pb2.CharacterInfo.FromString,
+                _registered_method=True)
 
 
 class CharactersServicer:
@@ -65,6 +70,18 @@ class CharactersServicer:
         context.set_details('Method not implemented!')
         raise NotImplementedError('Method not implemented!')
 
+    def UploadCharacter(self, request, context):
+        """A user's own character, checked exactly as `coactive dance --character FILE` checks it
+        (hardened XML, file references confined, bounded counts and sizes); bad files are
+        INVALID_ARGUMENT naming the offending element, files over 2,000,000 bytes
+        RESOURCE_EXHAUSTED. Once stored it is listed, described, and usable by its name or id
+        wherever a character is asked for. Names are unique: the same file again gives the
+        same character, a different file under a taken name is ALREADY_EXISTS.
+        """
+        context.set_code(grpc.StatusCode.UNIMPLEMENTED)
+        context.set_details('Method not implemented!')
+        raise NotImplementedError('Method not implemented!')
+
 
 def add_CharactersServicer_to_server(servicer, server):
     rpc_method_handlers = {
@@ -76,6 +93,11 @@ def add_CharactersServicer_to_server(servicer, server):
             'DescribeCharacter': grpc.unary_unary_rpc_method_handler(
                     servicer.DescribeCharacter,
                     request_deserializer=coactive_dot_v1_dot_coactive__pb2.DescribeCharacterRequest.FromString,
+                    response_serializer=coactive_dot_v1_dot_coactive__pb2.CharacterInfo.SerializeToString,
+            ),
+            'UploadCharacter': grpc.unary_unary_rpc_method_handler(
+                    servicer.UploadCharacter,
+                    request_deserializer=coactive_dot_v1_dot_coactive__pb2.UploadCharacterRequest.FromString,
                     response_serializer=coactive_dot_v1_dot_coactive__pb2.CharacterInfo.SerializeToString,
             ),
     }
@@ -134,6 +156,33 @@ class Characters:
             target,
             '/coactive.v1.Characters/DescribeCharacter',
             coactive_dot_v1_dot_coactive__pb2.DescribeCharacterRequest.SerializeToString,
+            coactive_dot_v1_dot_coactive__pb2.CharacterInfo.FromString,
+            options,
+            channel_credentials,
+            insecure,
+            call_credentials,
+            compression,
+            wait_for_ready,
+            timeout,
+            metadata,
+            _registered_method=True)
+
+    @staticmethod
+    def UploadCharacter(request,
+            target,
+            options=(),
+            channel_credentials=None,
+            call_credentials=None,
+            insecure=False,
+            compression=None,
+            wait_for_ready=None,
+            timeout=None,
+            metadata=None):
+        return grpc.experimental.unary_unary(
+            request,
+            target,
+            '/coactive.v1.Characters/UploadCharacter',
+            coactive_dot_v1_dot_coactive__pb2.UploadCharacterRequest.SerializeToString,
             coactive_dot_v1_dot_coactive__pb2.CharacterInfo.FromString,
             options,
             channel_credentials,
