@@ -206,7 +206,12 @@ def babble(
                 results += part
                 if progress:
                     progress(len(part))
-    results.sort(key=lambda r: r[0])
+    return corpus_from_episodes(character, config, results, time.perf_counter() - t0)
+
+
+def corpus_from_episodes(character: Character, config: BabbleConfig, results: list, seconds: float = 0.0) -> BabbleCorpus:
+    """The corpus of every episode's (episode, poses or None, steps), in episode order, mirrored if configured."""
+    results = sorted(results, key=lambda r: r[0])
     kept = [(e, p) for e, p, _ in results if p is not None]
     steps = sum(s for *_, s in results)
     if not kept:
@@ -222,4 +227,4 @@ def babble(
         episode = np.concatenate([episode, episode])
         mirrored = np.concatenate([mirrored, ~mirrored])
     return BabbleCorpus(poses, episode, mirrored, len(kept), config.episodes - len(kept), config,
-                        seconds=time.perf_counter() - t0, steps=steps)
+                        seconds=seconds, steps=steps)

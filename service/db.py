@@ -250,7 +250,8 @@ class Store:
         """On start: jobs left queued or running by a server that stopped are marked interrupted."""
         with self.transaction() as db:
             cur = db.execute("UPDATE jobs SET state = 'interrupted', message = 'the server stopped while the job ran; "
-                             "start it again', updated = ? WHERE state IN ('queued', 'running')", (time.time(),))
+                             "resume it from its last checkpoint with Jobs.ResumeJob', updated = ? "
+                             "WHERE state IN ('queued', 'running')", (time.time(),))
             return cur.rowcount
 
     def clear_temp(self) -> None:

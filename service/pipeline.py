@@ -106,14 +106,21 @@ def prepare(character: Character, options: DanceOptions = DanceOptions(), progre
             progress("moves", found[0], options.exploration.count)
 
         vocab = build_vocabulary(character, options.exploration, progress=tick_moves)
+    save_artifacts(folder, character, options, corpus, coacts, vocab)
+    return Artifacts(corpus, coacts, vocab, False, folder)
+
+
+def save_artifacts(folder: Path, character: Character, options: DanceOptions, corpus: BabbleCorpus,
+                   coacts: Coactivations, vocab: Vocabulary) -> None:
+    """Write a character's artifacts into its folder, the `complete` marker last, so a cache hit is always whole."""
+    folder.mkdir(parents=True, exist_ok=True)
     for name, obj in (("babble.npz", corpus), ("coactivations.npz", coacts)):
         tmp = folder / f".{name}.tmp.npz"
         obj.save(tmp)
         os.replace(tmp, folder / name)
     vocab.save(folder)
-    write_json(done, {"character": character.name, "hash": character.source_hash,
-                      "babble": asdict(options.babble), "exploration": asdict(options.exploration)})
-    return Artifacts(corpus, coacts, vocab, False, folder)
+    write_json(folder / "complete", {"character": character.name, "hash": character.source_hash,
+                                     "babble": asdict(options.babble), "exploration": asdict(options.exploration)})
 
 
 def _check_output(out: Path) -> None:
@@ -140,7 +147,7 @@ def _check_preview(path, fps: float, size: tuple[int, int]) -> Path:
 
 def dance(song: str | os.PathLike, character: str | os.PathLike = "salamander", out: str | os.PathLike = "out/dance.usda",
           options: DanceOptions = DanceOptions(), progress: Progress = _noop, preview: str | os.PathLike | None = None,
-          preview_fps: float = 30.0, preview_size: tuple[int, int] = (640, 360)) -> dict:
+          preview_fps: float = 30.0, preview_size: tuple[int, int] = (640, 360), controller: str = "auto") -> dict:
     """Make the dance and write OUT.usda, OUT.json and OUT.png, and the video `preview` if given; returns the report."""
     out = Path(out)
     _check_output(out)
@@ -156,9 +163,18 @@ def dance(song: str | os.PathLike, character: str | os.PathLike = "salamander", 
         chor = choreograph_song(music, vocab.features, vocab.graph, beam_width=options.beam_width, seed=options.seed)
     score = Score(beats=music.beats, count_beats=music.count_beats,
                   moves=[vocab.moves[m] for m in chor.moves], duration=music.duration)
+    from service.dance_policy import TrainingError, choose_controller, perform_with_policy
+
+    try:
+        controller_name, policy = choose_controller(ch, artifacts.folder.name, controller)
+    except TrainingError as e:
+        raise DanceError(str(e)) from None
     with timings.stage("performance"):
-        perf = perform(ch, score, lead=vocab.lag, fps=options.fps,
-                       progress=lambda dt: progress("performance", dt, music.duration))
+        play = lambda dt: progress("performance", dt, music.duration)  # noqa: E731
+        if policy is None:
+            perf = perform(ch, score, lead=vocab.lag, fps=options.fps, progress=play)
+        else:
+            perf = perform_with_policy(ch, score, policy, lead=vocab.lag, fps=options.fps, progress=play)
     danced = music.beats[(music.beats >= music.eight_counts[0, 0]) & (music.beats <= music.eight_counts[-1, 1])]
     motion_beats = kinematic_beats(perf.speed_times, perf.body_speed)
     bas = beat_alignment_score(danced, motion_beats, sigma=0.05)
@@ -181,6 +197,7 @@ def dance(song: str | os.PathLike, character: str | os.PathLike = "salamander", 
         "beat_alignment_score": bas,
         "beat_alignment_sigma": 0.05,
         "lag_compensation": vocab.lag,
+        "controller": controller_name,
         "vocabulary_size": len(vocab),
         "artifacts_cached": artifacts.cached,
         "frames": len(perf.frame_times),

@@ -49,6 +49,7 @@ JOB_STATES = {"queued": pb.JOB_STATE_QUEUED, "running": pb.JOB_STATE_RUNNING, "s
               "failed": pb.JOB_STATE_FAILED, "cancelled": pb.JOB_STATE_CANCELLED,
               "interrupted": pb.JOB_STATE_INTERRUPTED}
 ENDED = ("succeeded", "failed", "cancelled", "interrupted")
+RESUMABLE = ("failed", "cancelled", "interrupted")
 
 
 class ConfigError(ValueError):
@@ -630,40 +631,69 @@ class Jobs(rpc.JobsServicer):
         if request.kind != pb.JOB_KIND_VOCABULARY:
             raise ValueError(f"unknown job kind {request.kind}; this server runs JOB_KIND_VOCABULARY "
                              "(babble and move discovery)")
-        name, source = engine.resolve(request.character)
+        name, _ = engine.resolve(request.character)
         engine.character(name)
         with self._lock:
             for job in engine.db.jobs():
                 if job["character"] == name and job["state"] in ("queued", "running"):
                     return _job_message(job)
             job = engine.db.add_job("vocabulary", name)
-            last = [0.0]
-
-            def progress(stage, done, total):
-                now = time.monotonic()
-                if now - last[0] > 0.2 or done >= total:
-                    last[0] = now
-                    engine.db.update_job(job["id"], state="running", stage=stage, done=done, total=total)
-
-            try:
-                task = engine.submit(None, worker.build_vocabulary, source, engine.options,
-                                     on_progress=progress)
-            except Busy:
-                engine.db.update_job(job["id"], state="failed", message="the server was busy; start it again later")
-                raise
-            engine.tasks[job["id"]] = task
-        task.future.add_done_callback(lambda f: self._finished(job["id"], f))
+            self._run(job)
         return _job_message(engine.db.job(job["id"]))
+
+    @handled
+    def ResumeJob(self, request, context):
+        engine = self.engine
+        with self._lock:
+            job = self._job(request.job_id)
+            if job["state"] not in RESUMABLE:
+                raise Precondition(f"job {job['id']} is {job['state']}; only an interrupted, cancelled or failed "
+                                   "job can be resumed")
+            for other in engine.db.jobs():
+                if other["character"] == job["character"] and other["state"] in ("queued", "running"):
+                    raise Precondition(f"job {other['id']} of {job['character']} is {other['state']}; watch it "
+                                       "instead (Jobs.WatchJob)")
+            saved = worker.checkpoint_summary(str(self._checkpoints(job["id"])))
+            engine.db.update_job(job["id"], state="queued",
+                                 message=f"resumed from the checkpoint: {saved}" if saved else "resumed from the start")
+            self._run(job)
+        return _job_message(engine.db.job(job["id"]))
+
+    def _checkpoints(self, job_id: str) -> Path:
+        return self.engine.db.artifact("jobs", job_id)
+
+    def _run(self, job: dict) -> None:
+        """Hand the job to the executor; progress goes to the store, at most five writes a second."""
+        engine, last = self.engine, [0.0]
+
+        def progress(stage, done, total):
+            now = time.monotonic()
+            if now - last[0] > 0.2 or done >= total:
+                last[0] = now
+                engine.db.update_job(job["id"], state="running", stage=stage, done=done, total=total)
+
+        try:
+            task = engine.submit(None, worker.build_vocabulary, engine.resolve(job["character"])[1], engine.options,
+                                 str(self._checkpoints(job["id"])), on_progress=progress)
+        except Busy:
+            engine.db.update_job(job["id"], state="failed", message="the server was busy; resume it later")
+            raise
+        engine.tasks[job["id"]] = task
+        task.future.add_done_callback(lambda f: self._finished(job["id"], f))
 
     def _finished(self, job_id: str, future) -> None:
         self.engine.tasks.pop(job_id, None)
         error = future.exception()
         if error is None:
-            result = future.result()
-            self.engine.db.update_job(job_id, state="succeeded",
-                                      message=f"{result['vocabulary_size']} moves{' (cached)' if result['cached'] else ''}")
+            result, resumed = future.result(), future.result()["resumed"]
+            message = f"{result['vocabulary_size']} moves{' (cached)' if result['cached'] else ''}"
+            if resumed:
+                message += (f"; resumed: {resumed['babble_episodes']} babble episodes from the checkpoint, "
+                            f"{resumed['babble_run']} run{', coactivations from the checkpoint' if resumed.get('coactivations') else ''}")
+            self.engine.db.update_job(job_id, state="succeeded", message=message)
         elif isinstance(error, Cancelled):
-            self.engine.db.update_job(job_id, state="cancelled", message="cancelled")
+            self.engine.db.update_job(job_id, state="cancelled", message="cancelled; Jobs.ResumeJob goes on from its "
+                                                                         "last checkpoint")
         else:
             self.engine.db.update_job(job_id, state="failed", message=f"{type(error).__name__}: {error}")
 

@@ -7,11 +7,15 @@ returns plain data, and reports progress through `progress(stage, done, total)`.
 from __future__ import annotations
 
 import os
+import shutil
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
+
+from service import store
 
 Progress = Callable[[str, float, float], None]  # (stage, done, total)
 
@@ -58,13 +62,124 @@ def analyze_song(path: str, progress: Progress = _noop) -> dict:
     return analyze(path).to_dict()
 
 
-def build_vocabulary(character: str, options: ServiceOptions, progress: Progress = _noop) -> dict:
-    """Babble, coactivations and move discovery (or the cached result)."""
-    from service import character as characters
-    from service.pipeline import prepare
+CHECKPOINT_EPISODES = 16  # babble episodes between two checkpoints of a vocabulary job
 
-    artifacts = prepare(characters.load(character), options.dance(), progress)
-    return {"vocabulary_size": len(artifacts.vocabulary), "cached": artifacts.cached}
+
+def build_vocabulary(character: str, options: ServiceOptions, checkpoints: str = "", progress: Progress = _noop) -> dict:
+    """Babble, coactivations and move discovery of a character (a built-in's name or a file), or the cached result.
+
+    With `checkpoints` (a folder of the job in the store) every finished stage, and the
+    babble every CHECKPOINT_EPISODES episodes, is saved there atomically; run again with
+    the same folder, the job skips what is saved. The folder is removed once the
+    vocabulary is in the cache.
+    """
+    from service import character as characters
+    from service.coactivation import Coactivations, coactivations
+    from service.pipeline import prepare, save_artifacts
+    from service.vocabulary import build_vocabulary as discover
+
+    ch = characters.load(character)
+    if not checkpoints:
+        artifacts = prepare(ch, options.dance(), progress)
+        return {"vocabulary_size": len(artifacts.vocabulary), "cached": artifacts.cached, "resumed": {}}
+    folder, dance = vocabulary_folder(ch, options), options.dance()
+    if (folder / "complete").exists():
+        return {"vocabulary_size": len(prepare(ch, dance).vocabulary), "cached": True, "resumed": {}}
+    cp = _checkpoint_folder(Path(checkpoints), folder)
+    corpus, resumed = checkpointed_babble(ch, dance.babble, cp, progress)
+    coacts_path = cp / "coactivations.npz"
+    if coacts_path.exists():
+        coacts = Coactivations.load(coacts_path)
+        resumed["coactivations"] = True
+    else:
+        coacts = coactivations(corpus.poses)
+        with store.atomic_path(coacts_path) as tmp:
+            coacts.save(tmp)
+    found = [0]
+
+    def tick_moves(n):
+        found[0] += n
+        progress("moves", found[0], dance.exploration.count)
+
+    vocab = discover(ch, dance.exploration, progress=tick_moves)
+    save_artifacts(folder, ch, dance, corpus, coacts, vocab)
+    shutil.rmtree(cp, ignore_errors=True)
+    return {"vocabulary_size": len(vocab), "cached": False, "resumed": resumed}
+
+
+def _checkpoint_folder(cp: Path, artifacts: Path) -> Path:
+    """The job's checkpoint folder, emptied when it holds checkpoints of other options or another character file."""
+    mark = cp / "for.json"
+    if cp.exists() and (not mark.exists() or store.read_json(mark) != {"artifacts": str(artifacts)}):
+        shutil.rmtree(cp)
+    if not mark.exists():
+        store.write_json(mark, {"artifacts": str(artifacts)})
+    return cp
+
+
+def checkpoint_summary(checkpoints: str) -> str:
+    """What a job's checkpoint folder holds, in words ("" when nothing)."""
+    cp = Path(checkpoints)
+    if (cp / "coactivations.npz").exists():
+        return "babble and coactivations"
+    if (cp / "babble.npz").exists():
+        return "babble"
+    episodes = sum(int(np.load(p)["count"]) for p in cp.glob("babble-*.npz"))
+    return f"{episodes} babble episodes" if episodes else ""
+
+
+def checkpointed_babble(ch, config, cp: Path, progress: Progress = _noop, chunk: int = CHECKPOINT_EPISODES):
+    """The babble corpus, from the checkpoint when whole, else run chunk by chunk, each chunk saved as it ends.
+
+    Returns the corpus and what came from checkpoints. Episodes are seeded by (seed, index),
+    so a resumed corpus is the corpus of an uninterrupted run.
+    """
+    from service.babble import BabbleCorpus, corpus_from_episodes, run_episodes
+
+    whole = cp / "babble.npz"
+    if whole.exists():
+        progress("babble", config.episodes, config.episodes)
+        return BabbleCorpus.load(whole), {"babble_episodes": config.episodes, "babble_run": 0}
+    chunks = {cp / f"babble-{a:06d}.npz": range(a, min(config.episodes, a + chunk))
+              for a in range(0, config.episodes, chunk)}
+    results, skipped, ran = [], 0, 0
+    for path, episodes in chunks.items():
+        if path.exists():
+            results += _load_episodes(path)
+            skipped += len(episodes)
+    if skipped:
+        progress("babble", skipped, config.episodes)
+    t0 = time.perf_counter()
+    for path, episodes in chunks.items():
+        if not path.exists():
+            part = run_episodes(ch, config, episodes)
+            _save_episodes(path, part)
+            results += part
+            ran += len(episodes)
+            progress("babble", skipped + ran, config.episodes)
+    corpus = corpus_from_episodes(ch, config, results, time.perf_counter() - t0)
+    with store.atomic_path(whole) as tmp:
+        corpus.save(tmp)
+    for path in cp.glob("babble-*.npz"):
+        path.unlink()
+    return corpus, {"babble_episodes": skipped, "babble_run": ran}
+
+
+def _save_episodes(path: Path, part: list) -> None:
+    kept = [p for _, p, _ in part if p is not None]
+    with store.atomic_path(path) as tmp:
+        np.savez(tmp, count=len(part), episode=[e for e, _, _ in part], steps=[s for *_, s in part],
+                 length=[-1 if p is None else len(p) for _, p, _ in part],
+                 poses=np.concatenate(kept) if kept else np.zeros((0, 0)))
+
+
+def _load_episodes(path: Path) -> list:
+    z = np.load(path)
+    out, at = [], 0
+    for e, s, n in zip(z["episode"], z["steps"], z["length"]):
+        out.append((int(e), None if n < 0 else z["poses"][at:at + n], int(s)))
+        at += max(0, int(n))
+    return out
 
 
 def perform_dance(character: str, options: ServiceOptions, song_path: str, analysis: dict, moves: list[int],

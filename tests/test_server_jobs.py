@@ -107,7 +107,7 @@ def test_kill_9_in_the_middle_of_a_job_marks_it_interrupted(server, client):
     with server.channel() as channel:
         c = Client(channel, metadata=AUTH, retries=0)
         got = c.jobs.GetJob(pb.GetJobRequest(job_id=job.id), metadata=AUTH, timeout=30)
-        assert got.state == pb.JOB_STATE_INTERRUPTED and "start it again" in got.message
+        assert got.state == pb.JOB_STATE_INTERRUPTED and "Jobs.ResumeJob" in got.message
         again = start(c, "snake")
         assert again.id != job.id
         assert c.jobs.CancelJob(pb.GetJobRequest(job_id=again.id), metadata=AUTH, timeout=60).state == pb.JOB_STATE_CANCELLED

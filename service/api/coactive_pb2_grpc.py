@@ -855,6 +855,11 @@ class JobsStub:
                 request_serializer=coactive_dot_v1_dot_coactive__pb2.GetJobRequest.SerializeToString,
                 response_deserializer=coactive_dot_v1_dot_coactive__pb2.Job.FromString,
                 _registered_method=True)
+        self.ResumeJob = channel.unary_unary(
+                '/coactive.v1.Jobs/ResumeJob',
+                request_serializer=coactive_dot_v1_dot_coactive__pb2.GetJobRequest.SerializeToString,
+                response_deserializer=coactive_dot_v1_dot_coactive__pb2.Job.FromString,
+                _registered_method=True)
 
 
 class JobsServicer:
@@ -893,6 +898,16 @@ class JobsServicer:
         context.set_details('Method not implemented!')
         raise NotImplementedError('Method not implemented!')
 
+    def ResumeJob(self, request, context):
+        """Run an interrupted, cancelled or failed job again under its id, from its last
+        checkpoint: a vocabulary job saves its babble every 16 episodes and each finished
+        stage (babble, coactivations) in the store, and skips them when resumed. Move
+        discovery is not checkpointed within itself: resumed in it, it starts that stage over.
+        """
+        context.set_code(grpc.StatusCode.UNIMPLEMENTED)
+        context.set_details('Method not implemented!')
+        raise NotImplementedError('Method not implemented!')
+
 
 def add_JobsServicer_to_server(servicer, server):
     rpc_method_handlers = {
@@ -918,6 +933,11 @@ def add_JobsServicer_to_server(servicer, server):
             ),
             'GetJob': grpc.unary_unary_rpc_method_handler(
                     servicer.GetJob,
+                    request_deserializer=coactive_dot_v1_dot_coactive__pb2.GetJobRequest.FromString,
+                    response_serializer=coactive_dot_v1_dot_coactive__pb2.Job.SerializeToString,
+            ),
+            'ResumeJob': grpc.unary_unary_rpc_method_handler(
+                    servicer.ResumeJob,
                     request_deserializer=coactive_dot_v1_dot_coactive__pb2.GetJobRequest.FromString,
                     response_serializer=coactive_dot_v1_dot_coactive__pb2.Job.SerializeToString,
             ),
@@ -1057,6 +1077,33 @@ class Jobs:
             request,
             target,
             '/coactive.v1.Jobs/GetJob',
+            coactive_dot_v1_dot_coactive__pb2.GetJobRequest.SerializeToString,
+            coactive_dot_v1_dot_coactive__pb2.Job.FromString,
+            options,
+            channel_credentials,
+            insecure,
+            call_credentials,
+            compression,
+            wait_for_ready,
+            timeout,
+            metadata,
+            _registered_method=True)
+
+    @staticmethod
+    def ResumeJob(request,
+            target,
+            options=(),
+            channel_credentials=None,
+            call_credentials=None,
+            insecure=False,
+            compression=None,
+            wait_for_ready=None,
+            timeout=None,
+            metadata=None):
+        return grpc.experimental.unary_unary(
+            request,
+            target,
+            '/coactive.v1.Jobs/ResumeJob',
             coactive_dot_v1_dot_coactive__pb2.GetJobRequest.SerializeToString,
             coactive_dot_v1_dot_coactive__pb2.Job.FromString,
             options,

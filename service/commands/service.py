@@ -66,7 +66,8 @@ def register(sub) -> None:
                                    "DIR/SONG.json. SONGS may be files, folders or globs.")
     p.add_argument("songs", nargs="+", help="audio files, folders of them, or globs")
     p.add_argument("--server", default="127.0.0.1:50051", help="service address (default: 127.0.0.1:50051)")
-    p.add_argument("--character", "-c", default="salamander", help="built-in character, or a character file (.json, .urdf, .xml, .mjcf; a NAME.coactive.json "
+    p.add_argument("--character", "-c", default="salamander",
+                   help="built-in character, or a character file (.json, .urdf, .xml, .mjcf; a NAME.coactive.json "
                         "beside it goes too) to upload first (default: salamander)")
     p.add_argument("--output", "-o", required=True, help="folder to write SONG.usda and SONG.json into")
     p.add_argument("--resume", action="store_true", help="skip songs whose .usda and .json are already in the folder")
