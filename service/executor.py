@@ -7,6 +7,13 @@ raises Busy, which the server turns into RESOURCE_EXHAUSTED. Processes come from
 forkserver (never a fork of the threaded gRPC server) that has the pipeline imported
 already. A cancelled task's process is terminated. `map` runs many small pieces of work
 (move validation, rollouts) on a pool of long-lived processes.
+
+`RayExecutor` does the same on a Ray cluster: a local one it starts (`local`), the one
+this machine belongs to (`auto`), or one at an address. Ray workers import the project
+by name, so on a remote cluster every node needs the same checkout installed in the
+same Python environment (`pip install -e '.[ray]'`), or the cluster started with a
+runtime_env that carries it; a local cluster started from the repository needs nothing.
+`make_executor` picks one of the two.
 """
 
 from __future__ import annotations
@@ -180,3 +187,192 @@ class LocalExecutor:
         if self._pool is not None:
             self._pool.terminate()
             self._pool = None
+
+
+class ExecutorError(RuntimeError):
+    """The executor cannot start (ray missing, a cluster out of reach); the message says what to do."""
+
+
+def make_executor(workers: int = 2, queue: int = 16, ray: str | None = None) -> Executor:
+    """Local worker processes, or a Ray cluster when `ray` is an address, `auto` or `local`."""
+    if ray is None:
+        return LocalExecutor(workers, queue)
+    return RayExecutor(workers, queue, address=ray)
+
+
+def _import_ray():
+    try:
+        import ray
+    except ImportError:
+        raise ExecutorError("ray is not installed: pip install 'coactive[ray]' (or pip install ray), "
+                            "or leave out --ray to use local worker processes") from None
+    return ray
+
+
+def _reachable(address: str, seconds: float = 5.0) -> None:
+    """A quick TCP check, because ray.init waits minutes on an address nobody answers."""
+    import socket
+
+    hostport = address.split("://", 1)[-1]
+    host, _, port = hostport.rpartition(":")
+    if not host or not port.isdigit():
+        raise ExecutorError(f"--ray {address!r} is not HOST:PORT, ray://HOST:PORT, 'auto' or 'local'")
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=seconds).close()
+    except OSError as e:
+        raise ExecutorError(f"cannot reach the Ray cluster at {address}: {e.strerror or e}; check the address "
+                            f"(the head node's GCS port, 6379 by default) or start one with `ray start --head`") from None
+
+
+def connect_ray(address: str = "local", workers: int = 2):
+    """The ray module, initialised: reuse a running session, else start or join the one named."""
+    ray = _import_ray()
+    if ray.is_initialized():
+        return ray
+    if address == "local":
+        ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+        return ray
+    if address != "auto":
+        _reachable(address)
+    try:
+        ray.init(address=address, log_to_driver=False)
+    except ConnectionError as e:
+        raise ExecutorError(f"no Ray cluster at {address!r} ({e}); start one with `ray start --head`, "
+                            f"or use --ray local for one on this machine") from None
+    return ray
+
+
+class _ProgressBoard:
+    """A Ray actor the remote tasks report their progress to, collected by the executor."""
+
+    def __init__(self):
+        self.reports: dict[str, list] = {}
+
+    def report(self, key: str, stage: str, done: float, total: float) -> None:
+        self.reports.setdefault(key, []).append((stage, float(done), float(total)))
+
+    def take(self, key: str) -> list:
+        return self.reports.pop(key, [])
+
+
+def _remote_call(board, key: str, fn, args):
+    """What runs on a Ray worker: fn with a progress callback that reports to the board."""
+    last = []
+
+    def progress(stage, done, total):
+        last[:] = [board.report.remote(key, stage, done, total)]
+
+    try:
+        return fn(*args, progress=progress)
+    finally:
+        if last:
+            import ray
+
+            ray.get(last[0])  # every report is on the board before the result is
+
+
+def _remote_chunk(fn, chunk: list) -> list:
+    return [fn(item) for item in chunk]
+
+
+class RayExecutor:
+    """Ray tasks, `workers` at a time, `queue` more waiting; same behaviour as LocalExecutor.
+
+    A task that raises has its own exception raised from Task.result; a Ray worker that
+    dies (killed, out of memory, its node lost) gives WorkerDied. Tasks are never retried.
+    """
+
+    def __init__(self, workers: int = 2, queue: int = 16, address: str = "local"):
+        self.workers, self.queue, self.address = workers, queue, address
+        self._started = not _import_ray().is_initialized()
+        self._ray = ray = connect_ray(address, workers)
+        self._board = ray.remote(num_cpus=0)(_ProgressBoard).remote()
+        self._call = ray.remote(max_retries=0)(_remote_call)
+        self._chunk = ray.remote(max_retries=0)(_remote_chunk)
+        self._threads = ThreadPoolExecutor(workers, thread_name_prefix="coactive-ray")
+        self._lock = threading.Lock()
+        self._pending = 0
+        self._count = 0
+
+    def submit(self, fn: Callable, *args, on_progress=None) -> Task:
+        with self._lock:
+            if self._pending >= self.workers + self.queue:
+                raise Busy(f"the server is busy: {self._pending} heavy tasks are running or queued "
+                           f"(limit {self.workers + self.queue}); retry later")
+            self._pending += 1
+            self._count += 1
+            key = f"{id(self)}-{self._count}"
+        task = Task()
+        task.on_progress = on_progress
+        self._threads.submit(self._run, task, key, fn, args)
+        return task
+
+    def _run(self, task: Task, key: str, fn, args) -> None:
+        result, error = None, None
+        try:
+            if task.cancelled:
+                raise Cancelled("cancelled before it started")
+            result = self._on_ray(task, key, fn, args)
+        except BaseException as e:
+            error = e
+        with self._lock:
+            self._pending -= 1
+        if error is None:
+            task.future.set_result(result)
+        else:
+            task.future.set_exception(error)
+
+    def _deliver(self, task: Task, key: str) -> None:
+        for report in self._ray.get(self._board.take.remote(key)):
+            task.progress = report
+            if task.on_progress:
+                task.on_progress(*report)
+
+    def _on_ray(self, task: Task, key: str, fn, args):
+        ray = self._ray
+        ref = self._call.remote(self._board, key, fn, args)
+        while True:
+            if task.cancelled:
+                if not ray.wait([ref], timeout=0)[0]:
+                    ray.cancel(ref, force=True)
+                self._board.take.remote(key)
+                raise Cancelled("cancelled while it ran")
+            ready, _ = ray.wait([ref], timeout=0.1)
+            self._deliver(task, key)
+            if ready:
+                return self._get(ref)
+
+    def _get(self, ref):
+        from ray import exceptions as rex
+
+        try:
+            return self._ray.get(ref)
+        except rex.RayTaskError as e:
+            cause = getattr(e, "cause", None)
+            if isinstance(cause, BaseException):
+                raise cause from None
+            raise RuntimeError(str(e)) from None
+        except (rex.WorkerCrashedError, rex.NodeDiedError, rex.RayActorError, rex.OutOfMemoryError,
+                rex.LocalRayletDiedError, rex.ObjectLostError) as e:
+            raise WorkerDied(f"the Ray worker ended without a result ({type(e).__name__})") from None
+        except rex.TaskCancelledError:
+            raise Cancelled("the task was cancelled on the cluster") from None
+
+    def map(self, fn: Callable, items, chunksize: int = 1) -> list:
+        """fn over items as Ray tasks of `chunksize` items each, results in order.
+
+        Ray keeps its worker processes between tasks, so a per-process cache in fn's
+        module is reused as on LocalExecutor. fn must be importable on the workers.
+        When one item raises, the other chunks still run to their end: cancelling a
+        task Ray has just finished can abort the driver (Ray 2.61, task_manager.cc).
+        """
+        items = list(items)
+        chunksize = max(1, int(chunksize))
+        refs = [self._chunk.remote(fn, items[i:i + chunksize]) for i in range(0, len(items), chunksize)]
+        return [value for ref in refs for value in self._get(ref)]
+
+    def shutdown(self) -> None:
+        self._threads.shutdown(wait=False, cancel_futures=True)
+        self._ray.kill(self._board)
+        if self._started:
+            self._ray.shutdown()
