@@ -37,7 +37,7 @@ from service.api import coactive_pb2 as pb
 from service.api import coactive_pb2_grpc as rpc
 from service.character import MAX_FILE_BYTES
 from service.db import NameTaken, Store
-from service.executor import Busy, Cancelled, Executor, LocalExecutor, WorkerDied
+from service.executor import Busy, Cancelled, Executor, WorkerDied, make_executor
 from service.worker import ServiceOptions
 
 AUDIO_SUFFIXES = (".wav", ".flac", ".ogg", ".mp3")
@@ -66,6 +66,7 @@ class Config:
     max_upload_bytes: int = 200 * 1024 * 1024
     workers: int = 2  # worker processes for heavy work
     queue: int = 16  # heavy tasks waiting beyond those
+    ray: str | None = None  # run heavy work on a Ray cluster: an address, "auto" or "local"
     rpc_threads: int = 32
     max_concurrent_rpcs: int = 128
     fsync_every_edit: bool = False  # the store's sync FULL instead of NORMAL (see service/db.py)
@@ -745,7 +746,7 @@ def build_server(cfg: Config, db: Store | None = None, executor: Executor | None
     db = db or Store(sync="FULL" if cfg.fsync_every_edit else "NORMAL")
     db.interrupt_running_jobs()
     db.clear_temp()
-    engine = Engine(cfg, db, executor or LocalExecutor(cfg.workers, cfg.queue))
+    engine = Engine(cfg, db, executor or make_executor(cfg.workers, cfg.queue, cfg.ray))
     interceptors = [TokenInterceptor(cfg.token)] if cfg.token else []
     server = grpc.server(futures.ThreadPoolExecutor(cfg.rpc_threads, thread_name_prefix="coactive-rpc"),
                          interceptors=interceptors, maximum_concurrent_rpcs=cfg.max_concurrent_rpcs,
