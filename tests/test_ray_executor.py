@@ -168,3 +168,22 @@ def test_ppo_learns_a_few_hundred_steps_on_ray_actors(session):
         assert action.shape == (2,)
     finally:
         env.close()
+
+
+def test_serve_with_ray_local_answers_health_and_a_bad_address_is_refused(tmp_path):
+    import subprocess
+    import sys
+
+    from service.local_server import LocalServer
+
+    server = LocalServer(tmp_path, "--ray", "local", "--workers", "1")
+    try:
+        assert server.proc.poll() is None
+    finally:
+        server.stop()
+    assert "Started a local Ray instance" in (tmp_path / "server.log").read_text()
+    env = dict(os.environ, COACTIVE_HOME=str(tmp_path))
+    done = subprocess.run([sys.executable, "-m", "service.cli", "serve", "--port", "0", "--ray", "127.0.0.1:1"],
+                          capture_output=True, text=True, env=env, timeout=60)
+    assert done.returncode != 0 and "cannot reach the Ray cluster at 127.0.0.1:1" in done.stderr
+    assert done.stderr.strip().count("\n") == 0, done.stderr

@@ -13,6 +13,7 @@ ERRORS = (ServiceCommandError,)
 
 
 def cmd_serve(args) -> int:
+    from service.executor import ExecutorError
     from service.server import Config, ConfigError, serve
     from service.worker import ServiceOptions
 
@@ -20,10 +21,11 @@ def cmd_serve(args) -> int:
                              seed=args.seed)
     cfg = Config(host=args.host, port=args.port, token=args.token or os.environ.get("COACTIVE_TOKEN") or None,
                  cert=args.cert, key=args.key, max_upload_bytes=int(args.max_upload_mb * 1024 * 1024),
-                 workers=args.workers, queue=args.queue, fsync_every_edit=args.fsync_every_edit, options=options)
+                 workers=args.workers, queue=args.queue, ray=args.ray, fsync_every_edit=args.fsync_every_edit,
+                 options=options)
     try:
         return serve(cfg)
-    except ConfigError as e:
+    except (ConfigError, ExecutorError) as e:
         raise ServiceCommandError(str(e)) from None
 
 
@@ -52,6 +54,9 @@ def register(sub) -> None:
     p.add_argument("--max-upload-mb", type=float, default=200.0, help="largest song upload (default: 200)")
     p.add_argument("--workers", type=int, default=2, help="worker processes for heavy work (default: 2)")
     p.add_argument("--queue", type=int, default=16, help="heavy tasks that may wait beyond those (default: 16)")
+    p.add_argument("--ray", metavar="ADDRESS", help="run heavy work on a Ray cluster instead of local processes: "
+                                                     "HOST:PORT or ray://HOST:PORT, 'auto' for the cluster this "
+                                                     "machine is in, 'local' to start one here with --workers CPUs")
     p.add_argument("--fsync-every-edit", action="store_true",
                    help="flush every commit to the disk: edits survive a power cut too, at about 3 ms each")
     p.add_argument("--babble-episodes", type=int, default=defaults.babble_episodes,
