@@ -30,7 +30,7 @@ class EnvActor:
         self.env = _patch_env(factory())
 
     def spaces(self):
-        return self.env.observation_space, self.env.action_space, getattr(self.env, "render_mode", None)
+        return self.env.observation_space, self.env.action_space
 
     def step(self, action):
         observation, reward, terminated, truncated, info = self.env.step(action)
@@ -88,7 +88,7 @@ class RayVecEnv(VecEnv):
         self._ray = connect_ray(ray, workers=max(1, int(np.ceil(len(env_fns) * cpus_per_env))))
         actor = self._ray.remote(num_cpus=cpus_per_env, max_restarts=0)(EnvActor)
         self.actors = [actor.remote(fn) for fn in env_fns]
-        self.waiting, self.closed = False, False
+        self.waiting, self.closed, self._pending = False, False, []
         try:
             spaces = self._ray.get([a.spaces.remote() for a in self.actors], timeout=start_timeout)
         except self._ray.exceptions.GetTimeoutError:
@@ -97,9 +97,7 @@ class RayVecEnv(VecEnv):
             raise ExecutorError(f"{len(env_fns)} environments of {cpus_per_env} CPU each did not start within "
                                 f"{start_timeout:.0f} s on a Ray cluster of {cpus:g} CPUs; use fewer environments "
                                 f"or a smaller cpus_per_env") from None
-        observation_space, action_space, self.render_mode = spaces[0]
-        super().__init__(len(env_fns), observation_space, action_space)
-        self._pending = []
+        super().__init__(len(env_fns), *spaces[0])
 
     def step_async(self, actions: np.ndarray) -> None:
         self._pending = [a.step.remote(action) for a, action in zip(self.actors, actions, strict=True)]

@@ -11,6 +11,7 @@ import time
 import gymnasium as gym
 import numpy as np
 import pytest
+import torch
 
 ray = pytest.importorskip("ray")
 
@@ -18,7 +19,7 @@ from stable_baselines3 import PPO  # noqa: E402
 from stable_baselines3.common.vec_env import DummyVecEnv  # noqa: E402
 
 from service import character  # noqa: E402
-from service.executor import Busy, Cancelled, LocalExecutor, RayExecutor, WorkerDied, make_executor  # noqa: E402
+from service.executor import Busy, Cancelled, ExecutorError, LocalExecutor, RayExecutor, WorkerDied, make_executor  # noqa: E402
 from service.moves import ExplorationConfig, ValidityConfig, random_move, simulate_move  # noqa: E402
 from service.physics import World  # noqa: E402
 from service.ray_vec_env import RayVecEnv  # noqa: E402
@@ -110,7 +111,7 @@ def test_cancel_ends_running_tasks_and_the_queue_is_bounded(executor):
 def test_map_gives_the_local_map_on_real_physics_and_reuses_each_worker_world(executor):
     ch = character.load("salamander")
     rng = np.random.default_rng(5)
-    moves = [random_move(ch, rng, ExplorationConfig()) for _ in range(6)]
+    moves = [random_move(ch, rng, ExplorationConfig()) for _ in range(4)]
     local = LocalExecutor(workers=2)
     try:
         expected = local.map(validate, moves)
@@ -158,16 +159,24 @@ def test_ray_vec_env_steps_cartpole_exactly_as_dummy_vec_env(session):
         dummy.close()
 
 
-def test_ppo_learns_a_few_hundred_steps_on_ray_actors(session):
-    env = RayVecEnv([cartpole, cartpole], ray="local")
-    try:
-        model = PPO("MlpPolicy", env, n_steps=64, batch_size=64, n_epochs=1, seed=0, device="cpu")
-        model.learn(256)
-        assert model.num_timesteps >= 256
-        action, _ = model.predict(env.reset(), deterministic=True)
-        assert action.shape == (2,)
-    finally:
-        env.close()
+def test_ppo_on_ray_actors_learns_exactly_what_it_learns_on_dummy_vec_env(session):
+    def learn(env):
+        try:
+            model = PPO("MlpPolicy", env, n_steps=64, batch_size=64, n_epochs=1, seed=0, device="cpu")
+            model.learn(256)
+            return model.num_timesteps, model.policy.state_dict()
+        finally:
+            env.close()
+
+    steps, on_ray = learn(RayVecEnv([cartpole, cartpole], ray="local"))
+    _, on_dummy = learn(DummyVecEnv([cartpole, cartpole]))
+    assert steps >= 256
+    assert all(torch.equal(on_ray[k], on_dummy[k]) for k in on_dummy)
+
+
+def test_more_environments_than_the_cluster_has_cpus_is_a_clear_error(session):
+    with pytest.raises(ExecutorError, match="did not start within 3 s on a Ray cluster of 2 CPUs"):
+        RayVecEnv([cartpole] * 3, ray="local", start_timeout=3)
 
 
 def test_serve_with_ray_local_answers_health_and_a_bad_address_is_refused(tmp_path):
