@@ -1,0 +1,341 @@
+"""The dance controller's world as a Gymnasium environment (seed §4.2.2).
+
+`Stage` plays a `Score` in physics under per-joint phase clocks and scores the body
+against a kinematic target character; `DanceEnv` makes seeded practice episodes on it;
+`perform_with_policy` plays a whole song with a trained policy on the same stage.
+
+Episodes: the character starts at its rest pose; a beat grid is drawn with a random
+tempo and slightly uneven beat intervals; at curriculum level 0 one random move plays
+for one eight-count, each level doubles the beats and draws a random move per count,
+switching at count boundaries (the Score's quarter-beat cross-fade).
+
+Action, a residual phase progression: joint j has its own clock τ_j in song seconds,
+and its DOFs are driven to the Score's target at τ_j. Per control step of Δt the
+clock advances by Δt·(1 + β·a_j), a_j ∈ [-1, 1], β = `rate_bound` = 0.5, and stays
+within `max_offset` = 0.25 beat of the open-loop clock t + lead. So a clock never runs
+backward (at least 0.5Δt) nor jerks forward (at most 1.5Δt), the seed's bound of the
+local phase progression to (0, c/(t_tempo·f_sim)) read as (0, 2Δt) per step. Action 0
+is exactly the open-loop beat clock of `service.performance` with its measured lead:
+an untrained policy performs the baseline, and PPO learns corrections to it.
+
+Observation: current and next moves (flattened), the switch flag, seconds to the next
+beat, the global phase (sin, cos), the tempo, ground contact per link, link positions
+and velocities and joint angles and velocities (in the root's heading frame), their
+differences to the kinematic target, and each clock's offset from the open-loop clock.
+
+The kinematic target is a second pybullet client whose character is set to the Score's
+pose at song time t (no lead: the body, not its PD targets, should be there) by
+resetting its joints, with the root at the simulated root's ground position and
+heading; it is never stepped. A second body in the same client would be stepped with
+the first at every substep (bench/bench_control.py measures both).
+
+Reward in [0, 1]: a weighted mean of exp(-k·error) for pose (quaternion distance per
+joint), joint velocity, root orientation, end effectors and centre of mass; the
+velocity weight grows as the next beat approaches and drops after it, asking for a
+slow extreme pose on the beat. Termination: the root flips, a forbidden link touches
+the ground, the centre of mass is over 0.5 m from the target's, or the reward summed
+so far is under ρ·R_max (R_max = one per step) after the first beat.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gymnasium as gym
+import numpy as np
+
+from service.character import Character
+from service.performance import Score, beat_position
+from service.physics import World, quat_from_euler, rotate
+
+BEATS_PER_COUNT = 8
+
+
+@dataclass(frozen=True)
+class ControlConfig:
+    """How the controller acts and is judged; a trained policy keeps the one it learned with."""
+
+    control_hz: float = 30.0
+    rate_bound: float = 0.5  # β: a clock advances by Δt·(1 ± β) per control step
+    max_offset: float = 0.25  # beats a joint clock may run from the open-loop clock
+    tempo_range: tuple[float, float] = (80.0, 160.0)  # BPM of practice episodes
+    beat_jitter: float = 0.02  # relative spread of practice beat intervals
+    rho: float = 0.25  # cumulative-reward termination threshold, times R_max
+    com_limit: float = 0.5  # metres between the centres of mass of body and target
+    min_up: float = 0.3  # the root's up axis must keep this much of world z
+    max_level: int = 2  # curriculum levels: 8, 16, 32 beats
+
+
+def yaw_of(q: np.ndarray) -> float:
+    x, y, z, w = q
+    return float(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
+
+
+def quat_angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Rotation angle (…) between quaternions a and b (x, y, z, w)."""
+    dot = np.abs((np.asarray(a) * np.asarray(b)).sum(axis=-1))
+    return 2 * np.arccos(np.clip(dot, 0.0, 1.0))
+
+
+class Stage:
+    """One character in physics under per-joint clocks, and its kinematic target."""
+
+    def __init__(self, character: Character, config: ControlConfig = ControlConfig(), lead: float = 0.0):
+        self.character, self.config, self.lead = character, config, lead
+        self.world = World(character)
+        self.kinematic = World(character)
+        self.substeps = max(1, round(1 / (config.control_hz * self.world.dt)))
+        self.dt = self.substeps * self.world.dt
+        self.joints = len(character.joints)
+        self.dof_joint = np.array([j for j, s in enumerate(character.dof_slices) for _ in range(s.stop - s.start)])
+        sph = [s for s, j in zip(character.dof_slices, character.joints) if j.type == "spherical"]
+        self._sph = np.array([s.start for s in sph], dtype=int)
+        self._rev = np.array([s.start for s, j in zip(character.dof_slices, character.joints) if j.type != "spherical"],
+                             dtype=int)
+        parents = {j.parent for j in character.joints}
+        self._ends = np.array([i for i, l in enumerate(character.links) if l.name not in parents], dtype=int)
+        self._mass = np.array([l.mass for l in character.links])
+        self._offset = np.array([l.offset for l in character.links], dtype=float)
+        self.world.set_pose(np.zeros(character.dof_count))
+        self.rest_height = float(self.world.link_frames()[0][0, 2])
+        self._rest = self.world.save()
+        self._fresh = True
+        self.score: Score | None = None
+
+    def close(self) -> None:
+        self.world.close()
+        self.kinematic.close()
+
+    # --- playing -----------------------------------------------------------------------------
+    def begin(self, score: Score) -> None:
+        """Back to the rest pose at song time 0, every clock on the open-loop clock."""
+        if not self._fresh:
+            self.world.restore(self._rest)
+        self._fresh = False
+        self.score = score
+        self.t, self._substep = 0.0, 0
+        self.offsets = np.zeros(self.joints)
+        self.last_targets = np.zeros(self.character.dof_count)
+        self.total_reward, self.steps = 0.0, 0
+        self._interval = float(np.median(np.diff(score.beats)))
+        self._prev_kin = None
+        self._sense()
+
+    def advance(self, action: np.ndarray, on_substep=None) -> None:
+        """One control step: clocks advance by the bounded action, the PD targets follow them for each substep."""
+        cfg, dt = self.config, self.world.dt
+        change = cfg.rate_bound * np.clip(np.asarray(action, dtype=float), -1.0, 1.0)
+        k = np.arange(1, self.substeps + 1)[:, None]
+        span = cfg.max_offset * self._interval
+        # offsets from the open-loop clock, so that action 0 gives its very times
+        offsets = np.clip(self.offsets[None, :] + k * dt * change[None, :], -span, span)
+        clock = (self._substep + k) * dt + self.lead
+        times = clock + offsets
+        targets = self._targets(times)
+        for i in range(self.substeps):
+            self.world.drive(targets[i])
+            self.world.step()
+            if on_substep is not None:
+                on_substep(self._substep + i + 1)
+        self.offsets = offsets[-1]
+        self.last_targets = targets[-1]
+        self._substep += self.substeps
+        self.t = self._substep * dt
+        self.steps += 1
+        self._sense()
+
+    @property
+    def clocks(self) -> np.ndarray:
+        """Each joint's clock, in song seconds."""
+        return self.t + self.lead + self.offsets
+
+    def _targets(self, times: np.ndarray) -> np.ndarray:
+        """PD targets (K, d) for joint clock times (K, J): each DOF takes its joint's clock."""
+        flat = times.ravel()
+        uniq, inverse = np.unique(flat, return_inverse=True)
+        poses = self.score.targets(uniq, 0.0)[inverse].reshape(*times.shape, -1)
+        return poses[:, self.dof_joint, np.arange(len(self.dof_joint))]
+
+    # --- sensing -----------------------------------------------------------------------------
+    def _links(self, world: World) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        c = world.client
+        states = c.getLinkStates(world.body, world.joint_ids, computeLinkVelocity=1, computeForwardKinematics=1)
+        base_p, base_q = c.getBasePositionAndOrientation(world.body)
+        base_v = c.getBaseVelocity(world.body)[0]
+        root = self.character.link(self.character.root)
+        by_id = {jid: (s[4], s[5], s[6]) for jid, s in zip(world.joint_ids, states)}
+        by_id[-1] = (np.array(base_p) - rotate(np.array(base_q), np.array(root.offset)), base_q, base_v)
+        pos = np.array([by_id[i][0] for i in world.link_ids], dtype=float)
+        orn = np.array([by_id[i][1] for i in world.link_ids], dtype=float)
+        vel = np.array([by_id[i][2] for i in world.link_ids], dtype=float)
+        return pos, orn, vel
+
+    def _pose_kinematic(self, pose: np.ndarray, xy: np.ndarray, yaw: float) -> None:
+        """Put the kinematic character at `pose`, its root on the body's ground position and heading."""
+        k = self.kinematic
+        q = quat_from_euler(0.0, 0.0, yaw)
+        root = np.array([xy[0], xy[1], self.rest_height])
+        com = root + rotate(q, np.array(self.character.link(self.character.root).offset))
+        k.client.resetBasePositionAndOrientation(k.body, com.tolist(), q.tolist())
+        targets = k._joint_targets(pose)
+        k.client.resetJointStatesMultiDof(k.body, k.joint_ids, targets)
+
+    def _sense(self) -> None:
+        """Read the body and pose the kinematic target at song time t."""
+        ch = self.character
+        pos, orn, vel = self._links(self.world)
+        angles, ang_vel = self.world.joint_state()
+        yaw = yaw_of(orn[0])
+        target = self.score.target(self.t, 0.0)
+        before = self.score.target(max(0.0, self.t - self.dt), 0.0)
+        target_vel = (target - before) / self.dt
+        self._pose_kinematic(target, pos[0, :2], yaw)
+        kpos, korn, _ = self._links(self.kinematic)
+        kvel = np.zeros_like(kpos) if self._prev_kin is None else (kpos - self._prev_kin) / self.dt
+        self._prev_kin = kpos
+        contacts = np.zeros(len(ch.links))
+        index = {lid: i for i, lid in enumerate(self.world.link_ids)}
+        for p in self.world.client.getContactPoints(self.world.body, self.world.plane):
+            contacts[index[p[3]]] = 1.0
+        self.sensed = dict(pos=pos, orn=orn, vel=vel, angles=angles, ang_vel=ang_vel, yaw=yaw, target=target,
+                           target_vel=target_vel, kpos=kpos, korn=korn, kvel=kvel, contacts=contacts)
+
+    def com(self, pos: np.ndarray, orn: np.ndarray) -> np.ndarray:
+        centres = pos + rotate(orn, self._offset)
+        return (self._mass[:, None] * centres).sum(axis=0) / self._mass.sum()
+
+    def beat_state(self) -> dict:
+        """Where song time t sits on the beat grid: counts, moves, beat fraction, time to the next beat."""
+        s = self.score
+        b = float(beat_position(s.beats, self.t))
+        starts = s.count_beats[:, 0]
+        now = int(np.clip(np.searchsorted(starts, b, side="right") - 1, 0, len(s.moves) - 1))
+        after = int(np.clip(np.searchsorted(starts, np.floor(b) + 1, side="right") - 1, 0, len(s.moves) - 1))
+        nxt = np.searchsorted(s.beats, self.t, side="right")
+        to_next = float(s.beats[nxt] - self.t) if nxt < len(s.beats) else self._interval
+        i = int(np.clip(np.floor(b), 0, len(s.beats) - 2))
+        return dict(beat=b, now=now, after=after, fraction=b - np.floor(b), to_next=to_next,
+                    tempo=60.0 / float(s.beats[i + 1] - s.beats[i]))
+
+    def observation(self) -> np.ndarray:
+        z = self.sensed
+        beat = self.beat_state()
+        q_yaw = quat_from_euler(0.0, 0.0, -z["yaw"])
+        root = z["pos"][0]
+
+        def local(v):
+            return rotate(np.broadcast_to(q_yaw, (*v.shape[:-1], 4)), v)
+
+        pos, kpos = local(z["pos"] - root), local(z["kpos"] - root)
+        vel, kvel = local(z["vel"]), local(z["kvel"])
+        up = rotate(z["orn"][0], np.array([0.0, 0.0, 1.0]))
+        moves = self.score.moves
+        parts = [
+            moves[beat["now"]].ravel(), moves[beat["after"]].ravel(),
+            [float(beat["now"] != beat["after"]), beat["to_next"], np.sin(np.pi * (beat["beat"] + 0.5)),
+             np.cos(np.pi * (beat["beat"] + 0.5)), beat["fraction"], beat["tempo"] / 120.0, root[2], *up],
+            z["contacts"], pos.ravel(), vel.ravel(), z["angles"], z["ang_vel"],
+            (kpos - pos).ravel(), (kvel - vel).ravel(), z["target"] - z["angles"], z["target_vel"] - z["ang_vel"],
+            self.offsets / self._interval,
+        ]
+        return np.clip(np.concatenate([np.ravel(p) for p in parts]), -100.0, 100.0).astype(np.float32)
+
+    def reward(self) -> tuple[float, dict]:
+        z, ch = self.sensed, self.character
+        err = z["target"] - z["angles"]
+        t, a = z["target"], z["angles"]
+        d = []
+        if len(self._sph):
+            s = self._sph
+            qt = quat_from_euler(t[s], t[s + 2], t[s + 1])
+            qa = quat_from_euler(a[s], a[s + 2], a[s + 1])
+            d.append(quat_angle(qt, qa))
+        if len(self._rev):
+            d.append(np.abs(err[self._rev]))
+        joint_err = np.concatenate(d)
+        terms = {
+            "pose": float(np.exp(-8.0 * np.mean(joint_err**2))),
+            "velocity": float(np.exp(-0.05 * np.mean((z["target_vel"] - z["ang_vel"]) ** 2))),
+            "root": float(np.exp(-8.0 * quat_angle(z["orn"][0], z["korn"][0]) ** 2)),
+            "end_effectors": float(np.exp(-80.0 * np.mean(((z["kpos"] - z["pos"])[self._ends] ** 2).sum(-1)))),
+            "com": float(np.exp(-40.0 * np.sum((self.com(z["kpos"], z["korn"]) - self.com(z["pos"], z["orn"])) ** 2))),
+        }
+        w_vel = 0.05 + 0.2 * self.beat_state()["fraction"] ** 2
+        weights = {"pose": 0.45, "velocity": w_vel, "root": 0.1, "end_effectors": 0.15, "com": 0.1}
+        r = sum(weights[k] * terms[k] for k in terms) / sum(weights.values())
+        return float(r), terms
+
+    def failure(self) -> str:
+        """Why the episode must end now, or "" while the dance goes on."""
+        z = self.sensed
+        if self.world.forbidden_contact():
+            return "a forbidden link touched the ground"
+        if rotate(z["orn"][0], np.array([0.0, 0.0, 1.0]))[2] < self.config.min_up:
+            return "the body flipped over"
+        if np.linalg.norm(self.com(z["kpos"], z["korn"]) - self.com(z["pos"], z["orn"])) > self.config.com_limit:
+            return "the centre of mass is over 0.5 m from the target's"
+        if self.t > 1.5 * self._interval and self.total_reward < self.config.rho * self.steps:
+            return "the reward summed so far is under rho * R_max"
+        return ""
+
+
+def practice_score(rng: np.random.Generator, moves: np.ndarray, level: int, config: ControlConfig) -> Score:
+    """A practice choreography: random tempo, uneven beats, 8·2^level beats, one random move per count."""
+    counts = 2**level
+    interval = 60.0 / rng.uniform(*config.tempo_range)
+    gaps = interval * (1 + rng.uniform(-config.beat_jitter, config.beat_jitter, BEATS_PER_COUNT * counts + 2))
+    beats = interval + np.concatenate([[0.0], np.cumsum(gaps)])
+    picks = rng.integers(0, len(moves), counts) if level > 0 else np.full(1, rng.integers(0, len(moves)))
+    count_beats = np.array([[1 + BEATS_PER_COUNT * i, 1 + BEATS_PER_COUNT * (i + 1)] for i in range(counts)])
+    return Score(beats=beats, count_beats=count_beats, moves=[np.asarray(moves[i]) for i in picks],
+                 duration=float(beats[-1]))
+
+
+class DanceEnv(gym.Env):
+    """Seeded practice episodes of the dance controller; see the module docstring."""
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, character: Character, moves, lead: float = 0.0, level: int = 0,
+                 config: ControlConfig = ControlConfig(), seed: int | None = None):
+        moves = np.asarray(moves, dtype=float)
+        if moves.ndim != 3 or moves.shape[1:] != (character.dof_count, 2) or len(moves) == 0:
+            raise ValueError(f"moves must be an (n, {character.dof_count}, 2) array of {character.name} moves, "
+                             f"got shape {moves.shape}")
+        self.character, self.moves, self.config = character, moves, config
+        self.level = int(np.clip(level, 0, config.max_level))
+        self.stage = Stage(character, config, lead)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (self.stage.joints,), dtype=np.float32)
+        self.stage.begin(practice_score(np.random.default_rng(0), moves, 0, config))
+        size = len(self.stage.observation())
+        self.observation_space = gym.spaces.Box(-100.0, 100.0, (size,), dtype=np.float32)
+        self.survived: list[bool] = []
+        if seed is not None:
+            self.reset(seed=seed)
+
+    def set_level(self, level: int) -> None:
+        self.level = int(np.clip(level, 0, self.config.max_level))
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        level = (options or {}).get("level", self.level)
+        score = practice_score(self.np_random, self.moves, int(level), self.config)
+        self.stage.begin(score)
+        return self.stage.observation(), {"level": int(level)}
+
+    def step(self, action):
+        st = self.stage
+        st.advance(action)
+        r, terms = st.reward()
+        st.total_reward += r
+        why = st.failure()
+        terminated = bool(why)
+        truncated = not terminated and st.t >= st.score.duration - 1e-9
+        info = {"terms": terms, "failure": why, "beat": st.beat_state()["beat"]}
+        if terminated or truncated:
+            self.survived.append(not terminated)
+            info["survived"] = not terminated
+        return st.observation(), r, terminated, truncated, info
+
+    def close(self) -> None:
+        self.stage.close()

@@ -1,0 +1,147 @@
+"""The dance controller's environment: a real pybullet world under per-joint phase clocks."""
+
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+from service.dance_env import BEATS_PER_COUNT, ControlConfig, DanceEnv, practice_score
+from service.performance import beat_position
+
+LEAD = 0.033
+
+
+@pytest.fixture()
+def env(salamander, salamander_moves):
+    e = DanceEnv(salamander, np.array(salamander_moves.moves), lead=LEAD, seed=0)
+    yield e
+    e.close()
+
+
+def test_passes_gymnasiums_env_checker(env):
+    check_env(env, skip_render_check=True)
+
+
+def test_practice_episodes_follow_the_curriculum(salamander_moves):
+    moves = np.array(salamander_moves.moves)
+    cfg = ControlConfig()
+    first = practice_score(np.random.default_rng(0), moves, 0, cfg)
+    assert len(first.moves) == 1 and first.count_beats.tolist() == [[1, 1 + BEATS_PER_COUNT]]
+    hard = practice_score(np.random.default_rng(0), moves, 2, cfg)
+    assert len(hard.moves) == 4 and hard.count_beats[-1, 1] - hard.count_beats[0, 0] == 32
+    # counts abut, so moves switch exactly at count boundaries
+    assert (hard.count_beats[1:, 0] == hard.count_beats[:-1, 1]).all()
+    tempi = [60 / np.median(np.diff(practice_score(np.random.default_rng(s), moves, 0, cfg).beats)) for s in range(20)]
+    assert min(tempi) >= cfg.tempo_range[0] * 0.97 and max(tempi) <= cfg.tempo_range[1] * 1.03
+    assert np.ptp(tempi) > 30  # tempo is drawn, not fixed
+
+
+def test_bounded_actions_never_run_a_clock_backward_nor_jerk_it_forward(env):
+    env.reset(seed=1)
+    st = env.stage
+    rng = np.random.default_rng(0)
+    span = env.config.max_offset * st._interval
+    for i in range(60):
+        before = st.clocks.copy()
+        action = rng.choice([-5.0, -1.0, 0.0, 1.0, 5.0], size=env.action_space.shape)  # beyond the box too
+        env.step(action)
+        step = st.clocks - before
+        assert (step >= (1 - env.config.rate_bound) * st.dt - 1e-9).all()
+        assert (step <= (1 + env.config.rate_bound) * st.dt + 1e-9).all()
+        assert (np.abs(st.clocks - (st.t + LEAD)) <= span + 1e-9).all()
+
+
+def test_zero_action_is_exactly_the_open_loop_beat_clock(env):
+    env.reset(seed=2)
+    st = env.stage
+    for _ in range(40):
+        env.step(np.zeros(env.action_space.shape))
+        np.testing.assert_allclose(st.last_targets, st.score.target(st.t, LEAD), atol=1e-9)
+
+
+def test_reward_is_in_unit_interval_and_prefers_the_clock_to_random_flailing(env):
+    def episode_reward(pick, seed):
+        env.reset(seed=seed)
+        rewards = []
+        for _ in range(90):
+            _, r, term, trunc, info = env.step(pick())
+            assert 0.0 <= r <= 1.0 and all(0.0 <= v <= 1.0 for v in info["terms"].values())
+            rewards.append(r)
+            if term or trunc:
+                break
+        return np.mean(rewards)
+
+    rng = np.random.default_rng(0)
+    clock = episode_reward(lambda: np.zeros(env.action_space.shape), 3)
+    flail = episode_reward(lambda: rng.choice([-1.0, 1.0], size=env.action_space.shape), 3)
+    assert clock > 0.5
+    assert clock > flail
+
+
+def test_flipping_the_body_over_ends_the_episode(env):
+    env.reset(seed=4)
+    w = env.stage.world
+    pos, _ = w.root_pose()
+    w.client.resetBasePositionAndOrientation(w.body, (pos + [0, 0, 0.3]).tolist(), [1.0, 0.0, 0.0, 0.0])
+    _, _, terminated, truncated, info = env.step(np.zeros(env.action_space.shape))
+    assert terminated and not truncated
+    assert info["failure"] and info["survived"] is False
+
+
+def test_centre_of_mass_far_from_the_target_ends_the_episode(env):
+    env.reset(seed=4)
+    w = env.stage.world
+    pos, orn = w.root_pose()
+    w.client.resetBasePositionAndOrientation(w.body, (pos + [0, 0, 1.5]).tolist(), orn.tolist())
+    _, _, terminated, _, info = env.step(np.zeros(env.action_space.shape))
+    assert terminated and "centre of mass" in info["failure"]
+
+
+def test_low_cumulative_reward_ends_the_episode_after_the_first_beat(salamander, salamander_moves):
+    strict = DanceEnv(salamander, np.array(salamander_moves.moves), lead=LEAD,
+                      config=ControlConfig(rho=0.999), seed=5)
+    try:
+        steps, info, terminated = 0, {}, False
+        while not terminated:
+            _, _, terminated, truncated, info = strict.step(np.zeros(strict.action_space.shape))
+            steps += 1
+            assert not truncated
+        assert "rho" in info["failure"]
+        assert strict.stage.t > 1.5 * strict.stage._interval
+    finally:
+        strict.close()
+
+
+def test_a_clean_episode_is_truncated_at_the_end_of_its_beats(env):
+    env.reset(seed=6)
+    done = False
+    while not done:
+        _, _, terminated, truncated, info = env.step(np.zeros(env.action_space.shape))
+        done = terminated or truncated
+    assert truncated and info["survived"]
+    assert beat_position(env.stage.score.beats, env.stage.t) >= env.stage.score.count_beats[-1, 1]
+
+
+def test_same_seed_same_episode(salamander, salamander_moves):
+    def run(seed):
+        e = DanceEnv(salamander, np.array(salamander_moves.moves), lead=LEAD, level=1)
+        try:
+            rng = np.random.default_rng(9)
+            out = []
+            for ep in range(2):  # the second episode starts from the restored rest state
+                obs, _ = e.reset(seed=seed + ep)
+                out.append(obs)
+                for _ in range(25):
+                    obs, r, *_ = e.step(rng.uniform(-1, 1, e.action_space.shape))
+                    out.append(np.append(obs, r))
+            return np.concatenate(out)
+        finally:
+            e.close()
+
+    a, b, c = run(11), run(11), run(12)
+    np.testing.assert_allclose(a, b, atol=1e-6)
+    assert not np.allclose(a, c)
+
+
+def test_moves_of_another_character_are_refused(salamander):
+    with pytest.raises(ValueError, match="moves must be"):
+        DanceEnv(salamander, np.zeros((2, 3, 2)))
