@@ -1,0 +1,113 @@
+"""`coactive train-dance`: train a character's dance controller with PPO, with checkpoints and resume."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from service.dance_policy import TrainingError
+
+ERRORS = (TrainingError,)
+
+
+def register(sub) -> None:
+    from service.dance_policy import TrainConfig
+
+    d = TrainConfig()
+    p = sub.add_parser(
+        "train-dance", help="train a character's dance controller (PPO) and write its policy file",
+        description="Train the dance controller of CHARACTER with PPO on its move vocabulary (the one `coactive "
+                    "dance` builds and caches with the default options), checkpointing every K steps under "
+                    "$COACTIVE_HOME/train-dance; --resume carries on from the last checkpoint. The policy file "
+                    "(default policies/CHARACTER.pt, which `coactive dance` uses) holds the actor, the observation "
+                    "normaliser and the moves it practised.")
+    p.add_argument("character", help="built-in name or path to a character file")
+    p.add_argument("--steps", type=int, default=d.steps, help="environment steps in all (default: %(default)s)")
+    p.add_argument("--workers", type=int, default=d.workers, help="worker processes stepping environments (default: %(default)s)")
+    p.add_argument("--seed", type=int, default=d.seed, help="seed of PPO and the practice episodes (default: %(default)s)")
+    p.add_argument("--checkpoint-every", type=int, default=d.checkpoint_every, metavar="K",
+                   help="steps between checkpoints (default: %(default)s)")
+    p.add_argument("--resume", action="store_true", help="carry on from the last checkpoint in the checkpoint folder")
+    p.add_argument("--checkpoints", type=Path, default=None, metavar="FOLDER",
+                   help="checkpoint folder (default: $COACTIVE_HOME/train-dance/CHARACTER-VOCABULARY)")
+    p.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
+                   help="step the environments on Ray actors: a local Ray without ADDRESS, or `auto` or a cluster address")
+    p.add_argument("--output", "-o", type=Path, default=None, metavar="FILE",
+                   help="policy file to write (default: policies/CHARACTER.pt in the source tree)")
+    p.add_argument("--quiet", "-q", action="store_true", help="no progress bars")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    import shlex
+    import time
+
+    from service import character as characters
+    from service.cli import _progress_bar
+    from service.dance_policy import POLICIES, TrainConfig, export_policy, latest_checkpoint, train
+    from service.pipeline import DanceOptions, artifact_folder, prepare
+    from service.store import home
+
+    for flag in ("steps", "workers", "checkpoint_every"):
+        if getattr(args, flag) < 1:
+            raise TrainingError(f"--{flag.replace('_', '-')} must be at least 1, got {getattr(args, flag)}")
+    out = args.output or POLICIES / f"{Path(str(args.character)).stem}.pt"
+    if out.suffix != ".pt":
+        raise TrainingError(f"policy file {out} must end in .pt")
+    if not out.parent.is_dir():
+        raise TrainingError(f"cannot write {out}: folder {out.parent} does not exist")
+    ch = characters.load(args.character)
+    for warning in ch.warnings:
+        print(f"coactive: warning: {warning}", file=sys.stderr)
+    options = DanceOptions()
+    vocab_key = artifact_folder(ch, options).name
+    folder = args.checkpoints or home() / "train-dance" / vocab_key
+    if args.resume and latest_checkpoint(folder) is None:
+        raise TrainingError(f"nothing to resume in {folder}: no checkpoint there yet (train without --resume)")
+    vocab = prepare(ch, options, _progress_bar(args.quiet)).vocabulary
+    config = TrainConfig(steps=args.steps, workers=args.workers, seed=args.seed, checkpoint_every=args.checkpoint_every)
+    bar = _train_bar(args.quiet, args.steps)
+    started = time.perf_counter()
+    state = train(ch, vocab.moves, vocab.lag, folder, config, resume=args.resume, vocabulary_key=vocab_key,
+                  ray=args.ray, progress=bar)
+    if not args.quiet:
+        bar.close()
+    meta = {
+        "character": ch.name, "source_hash": ch.source_hash, "vocabulary": vocab_key, "moves": vocab.moves,
+        "train_moves": state["train_moves"], "held_out_moves": state["held_out_moves"], "lead": vocab.lag,
+        "control": _control_dict(config), "steps": state["steps"], "level": state["level"], "seed": args.seed,
+        "workers": args.workers, "wall_seconds": round(state["wall_seconds"], 1),
+        "command": "coactive " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:2] == ["train-dance"]
+        else f"coactive train-dance {args.character} --steps {args.steps} --workers {args.workers} --seed {args.seed}",
+    }
+    export_policy(out, state["model"], state["normalizer"], meta)
+    print(f"{ch.name}: {state['steps']} steps, curriculum level {state['level']}, "
+          f"{time.perf_counter() - started:.0f} s this run ({state['wall_seconds']:.0f} s in all); "
+          f"wrote {out}; checkpoints in {folder}")
+    return 0
+
+
+def _control_dict(config) -> dict:
+    from dataclasses import asdict
+
+    return asdict(config.control)
+
+
+class _Bar:
+    def __init__(self, total: int):
+        from tqdm import tqdm
+
+        self.bar = tqdm(total=total, desc="train-dance", unit="steps", file=sys.stderr, leave=False)
+
+    def __call__(self, done: int, total: int) -> None:
+        self.bar.update(done - self.bar.n)
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+def _train_bar(quiet: bool, total: int):
+    if quiet:
+        return None
+    return _Bar(total)

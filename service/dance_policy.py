@@ -1,0 +1,376 @@
+"""Training the dance controller with PPO, checkpointing it, and dancing a Score with it.
+
+PPO is Stable-Baselines3's (clipped surrogate, GAE advantages, the value function fit
+to the λ-returns, i.e. TD(λ)), over `SubprocVecEnv` worker processes (or the project's
+`RayVecEnv` when asked), with observations normalised by `VecNormalize`. The curriculum
+moves up a level when 90% of the last 20 practice episodes at the current level
+survived. Every `checkpoint_every` steps the model, the normaliser, the level and the
+step count are written into a fresh checkpoint folder and then `latest.json` is
+replaced atomically, so an interrupted run resumes from its last checkpoint.
+
+A finished policy is exported as one small torch file: the actor's weights, the
+observation normaliser, the moves it practised and held out, the vocabulary key and
+the control settings; `perform_with_policy` needs neither SB3 nor the checkpoint.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import pickle
+import shutil
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from service.character import Character
+from service.dance_env import ControlConfig, DanceEnv, Stage
+from service.performance import Performance, Score
+from service.store import atomic_path, read_json, write_json
+
+POLICIES = Path(__file__).resolve().parent.parent / "policies"
+
+
+class TrainingError(RuntimeError):
+    """Training that cannot start or resume; the message says what to do."""
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    steps: int = 50_000
+    workers: int = 2
+    seed: int = 0
+    checkpoint_every: int = 10_000
+    n_steps: int = 256  # per worker per rollout
+    batch_size: int = 128
+    epochs: int = 5
+    learning_rate: float = 3e-4
+    gamma: float = 0.95
+    gae_lambda: float = 0.95
+    net: tuple[int, ...] = (64, 64)
+    log_std_init: float = -1.5  # small exploration around the open-loop clock
+    promote_after: int = 20  # episodes judged for a curriculum step
+    promote_share: float = 0.9
+    control: ControlConfig = field(default_factory=ControlConfig)
+
+
+def split_moves(moves: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Practice and held-out indices of a vocabulary: every fourth move is held out."""
+    idx = np.arange(len(moves))
+    held = idx[idx % 4 == 3] if len(moves) >= 4 else idx[:0]
+    return np.setdiff1d(idx, held), held
+
+
+def _make_env(character: Character, moves: np.ndarray, lead: float, level: int, control: ControlConfig, seed: int):
+    def make():
+        from stable_baselines3.common.monitor import Monitor
+
+        return Monitor(DanceEnv(character, moves, lead=lead, level=level, config=control, seed=seed),
+                       info_keywords=("survived",))
+
+    return make
+
+
+def _vec_env(fns: list, ray: str | None):
+    if ray:
+        try:
+            from service.ray_vec_env import RayVecEnv
+        except ImportError:
+            raise TrainingError("--ray needs service/ray_vec_env.py (RayVecEnv), which this checkout lacks; "
+                                "train without --ray") from None
+        return RayVecEnv(fns, ray=ray)
+    if len(fns) == 1:
+        from stable_baselines3.common.vec_env import DummyVecEnv
+
+        return DummyVecEnv(fns)
+    from stable_baselines3.common.vec_env import SubprocVecEnv
+
+    return SubprocVecEnv(fns, start_method="forkserver")
+
+
+def _callbacks(folder: Path, config: TrainConfig, state: dict, total: int, progress):
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class Curriculum(BaseCallback):
+        """Raises the curriculum level once the current one is mostly survived; checkpoints; reports progress."""
+
+        def __init__(self):
+            super().__init__()
+            self.level = state["level"]
+            self.judged: list[bool] = []
+            self.next_checkpoint = (state["steps"] // config.checkpoint_every + 1) * config.checkpoint_every
+
+        def _on_step(self) -> bool:
+            for info in self.locals["infos"]:
+                if "survived" in info:
+                    self.judged.append(bool(info["survived"]))
+            if len(self.judged) >= config.promote_after and self.level < config.control.max_level:
+                if np.mean(self.judged[-config.promote_after:]) >= config.promote_share:
+                    self.level += 1
+                    self.judged.clear()
+                    self.training_env.env_method("set_level", self.level)
+            state["level"], state["steps"] = self.level, int(self.num_timesteps)
+            if progress:
+                progress(self.num_timesteps, total)
+            if self.num_timesteps >= self.next_checkpoint:
+                save_checkpoint(folder, self.model, state)
+                while self.next_checkpoint <= self.num_timesteps:
+                    self.next_checkpoint += config.checkpoint_every
+            return True
+
+    return Curriculum()
+
+
+def save_checkpoint(folder: Path, model, state: dict) -> Path:
+    """Model, normaliser and state in a new folder, then `latest.json` pointed at it; older ones pruned."""
+    steps = int(model.num_timesteps)
+    target = folder / f"checkpoint-{steps:09d}"
+    tmp = folder / f".{target.name}.tmp"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    model.save(tmp / "model.zip")
+    model.get_vec_normalize_env().save(str(tmp / "vecnormalize.pkl"))
+    write_json(tmp / "state.json", {**state, "steps": steps})
+    shutil.rmtree(target, ignore_errors=True)
+    os.replace(tmp, target)
+    write_json(folder / "latest.json", {"checkpoint": target.name, "steps": steps, "level": state["level"]})
+    for old in sorted(folder.glob("checkpoint-*"))[:-2]:
+        shutil.rmtree(old, ignore_errors=True)
+    return target
+
+
+def latest_checkpoint(folder: Path) -> tuple[Path, dict] | None:
+    latest = Path(folder) / "latest.json"
+    if not latest.exists():
+        return None
+    pointer = read_json(latest)
+    ck = Path(folder) / pointer["checkpoint"]
+    return ck, read_json(ck / "state.json")
+
+
+def train(character: Character, moves: np.ndarray, lead: float, folder: Path, config: TrainConfig = TrainConfig(),
+          resume: bool = False, vocabulary_key: str = "", ray: str | None = None,
+          progress: Callable[[int, int], None] | None = None) -> dict:
+    """Train (or resume) a policy for `character` on the practice moves; returns the final state."""
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    torch.set_num_threads(1)
+    folder = Path(folder)
+    train_idx, held_idx = split_moves(moves)
+    found = latest_checkpoint(folder) if resume else None
+    if resume and found is None:
+        raise TrainingError(f"nothing to resume in {folder}: no checkpoint there yet (train without --resume)")
+    if found is not None:
+        ck, state = found
+        if state["character"] != character.name or state["source_hash"] != character.source_hash:
+            raise TrainingError(f"checkpoint {ck} is of another character file ({state['character']}); "
+                                f"use another folder or train without --resume")
+    else:
+        if folder.exists() and any(folder.glob("checkpoint-*")):
+            shutil.rmtree(folder)
+        folder.mkdir(parents=True, exist_ok=True)
+        state = {"character": character.name, "source_hash": character.source_hash, "steps": 0, "level": 0,
+                 "seed": config.seed, "wall_seconds": 0.0, "vocabulary": vocabulary_key}
+    fns = [_make_env(character, moves[train_idx], lead, state["level"], config.control, config.seed + 1000 * i)
+           for i in range(config.workers)]
+    venv = _vec_env(fns, ray)
+    if found is not None:
+        venv = VecNormalize.load(str(ck / "vecnormalize.pkl"), venv)
+        model = PPO.load(ck / "model.zip", env=venv, device="cpu")
+        model.num_timesteps = int(state["steps"])
+    else:
+        venv = VecNormalize(venv, norm_obs=True, norm_reward=True, gamma=config.gamma)
+        model = PPO("MlpPolicy", venv, n_steps=config.n_steps, batch_size=config.batch_size, n_epochs=config.epochs,
+                    learning_rate=config.learning_rate, gamma=config.gamma, gae_lambda=config.gae_lambda,
+                    policy_kwargs={"net_arch": list(config.net), "log_std_init": config.log_std_init},
+                    seed=config.seed, device="cpu", verbose=0)
+    venv.seed(config.seed + state["steps"])
+    remaining = config.steps - state["steps"]
+    started = time.perf_counter()
+    base_wall = float(state.get("wall_seconds", 0.0))
+    callback = _callbacks(folder, config, state, config.steps, progress)
+    try:
+        if remaining > 0:
+            model.learn(remaining, callback=callback, reset_num_timesteps=False)
+        state["steps"] = int(model.num_timesteps)
+        state["wall_seconds"] = base_wall + time.perf_counter() - started
+        save_checkpoint(folder, model, state)
+    finally:
+        venv.close()
+    state.update(model=model, normalizer=venv, train_moves=train_idx, held_out_moves=held_idx)
+    return state
+
+
+# --- the exported policy --------------------------------------------------------------------
+
+@dataclass
+class DancePolicy:
+    """A trained actor: normalised observation in, deterministic phase-progression action out."""
+
+    layers: list  # [(weight, bias)] of the tanh MLP, the last one linear
+    obs_mean: np.ndarray
+    obs_var: np.ndarray
+    clip_obs: float
+    meta: dict
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        x = np.clip((obs - self.obs_mean) / np.sqrt(self.obs_var + 1e-8), -self.clip_obs, self.clip_obs)
+        for i, (w, b) in enumerate(self.layers):
+            x = x @ w.T + b
+            if i + 1 < len(self.layers):
+                x = np.tanh(x)
+        return np.clip(x, -1.0, 1.0)
+
+    @property
+    def control(self) -> ControlConfig:
+        c = dict(self.meta["control"])
+        c["tempo_range"] = tuple(c["tempo_range"])
+        return ControlConfig(**c)
+
+    @property
+    def moves(self) -> np.ndarray:
+        return np.array(self.meta["moves"], dtype=float)
+
+
+def export_policy(path: Path, model, normalizer, meta: dict) -> Path:
+    """Write the actor and normaliser of a trained model, with `meta`, atomically to one small torch file."""
+    import torch
+
+    sd = model.policy.state_dict()
+    linear = sorted({k.rsplit(".", 1)[0] for k in sd if k.startswith("mlp_extractor.policy_net.")},
+                    key=lambda k: int(k.split(".")[-1]))
+    names = linear + ["action_net"]
+    blob = {
+        "layers": [[sd[f"{n}.weight"].float().clone(), sd[f"{n}.bias"].float().clone()] for n in names],
+        "obs_mean": torch.tensor(normalizer.obs_rms.mean, dtype=torch.float64),
+        "obs_var": torch.tensor(normalizer.obs_rms.var, dtype=torch.float64),
+        "clip_obs": float(normalizer.clip_obs),
+        "meta": json.loads(json.dumps(meta, default=_plain)),
+    }
+    with atomic_path(Path(path), suffix=".pt") as tmp:
+        torch.save(blob, tmp)
+    return Path(path)
+
+
+def _plain(v):
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    if isinstance(v, (np.integer, np.floating)):
+        return v.item()
+    raise TypeError(f"cannot store {type(v).__name__} in a policy file")
+
+
+def load_policy(path: str | os.PathLike) -> DancePolicy:
+    import torch
+
+    path = Path(path)
+    if not path.is_file():
+        raise TrainingError(f"no dance policy at {path}; train one with `coactive train-dance`")
+    try:
+        blob = torch.load(path, weights_only=True)
+        layers = [(w.numpy().astype(np.float64), b.numpy().astype(np.float64)) for w, b in blob["layers"]]
+        return DancePolicy(layers, blob["obs_mean"].numpy(), blob["obs_var"].numpy(), float(blob["clip_obs"]),
+                           blob["meta"])
+    except (KeyError, RuntimeError, ValueError, TypeError, EOFError, pickle.UnpicklingError) as e:
+        raise TrainingError(f"{path} is not a dance policy file ({e}); retrain it with `coactive train-dance`") from None
+
+
+def committed_policy(character: Character) -> Path | None:
+    """The policy committed for a built-in character, if there is one for this very character file."""
+    path = POLICIES / f"{character.name}.pt"
+    if not path.is_file():
+        return None
+    try:
+        meta = load_policy(path).meta
+    except TrainingError:
+        return None
+    return path if meta.get("source_hash") == character.source_hash else None
+
+
+CONTROLLERS = ("auto", "policy", "clock")
+
+
+def choose_controller(character: Character, vocabulary_key: str, mode: str = "auto",
+                      path: Path | None = None) -> tuple[str, DancePolicy | None]:
+    """The controller a dance uses and how the report names it: ("policy FILE", policy) or ("open-loop beat clock", None).
+
+    `auto` takes the character's committed policy when it was trained on this very
+    vocabulary; `policy` takes it (or `path`) whatever vocabulary it practised on.
+    """
+    if mode not in CONTROLLERS:
+        raise TrainingError(f"unknown controller {mode!r}: choose one of {', '.join(CONTROLLERS)}")
+    if mode == "clock":
+        return "open-loop beat clock", None
+    path = Path(path) if path is not None else committed_policy(character)
+    if path is None:
+        if mode == "policy":
+            raise TrainingError(f"no trained dance policy for {character.name}: train one with "
+                                f"`coactive train-dance {character.name}` or use --controller clock")
+        return "open-loop beat clock", None
+    policy = load_policy(path)
+    same = policy.meta.get("vocabulary") == vocabulary_key
+    if mode == "auto" and not same:
+        return f"open-loop beat clock (policy {path} practised another vocabulary)", None
+    return f"policy {path}" + ("" if same else " (practised another vocabulary)"), policy
+
+
+def perform_with_policy(character: Character, score: Score, policy: DancePolicy | None, lead: float = 0.0,
+                        fps: float = 30.0, speed_hz: float = 120.0, min_up: float = 0.3,
+                        progress: Callable[[float], None] | None = None) -> Performance:
+    """Simulate the score from rest under the policy and record it like `performance.perform` does.
+
+    With `policy=None` the clocks take action 0, the open-loop beat clock itself.
+    """
+    control = policy.control if policy is not None else ControlConfig()
+    stage = Stage(character, control, lead)
+    try:
+        stage.begin(score)
+        world = stage.world
+        steps = int(np.ceil(score.duration / world.dt))
+        frame_every = max(1, round(1 / (fps * world.dt)))
+        speed_every = max(1, round(1 / (speed_hz * world.dt)))
+        rec = {"ft": [], "pos": [], "orn": [], "st": [], "speed": []}
+        fall = {"fell": False, "time": None, "reason": ""}
+        count = [0]
+
+        def record(i: int) -> None:
+            t = i * world.dt
+            if i % frame_every == 0:
+                p, q = world.link_frames()
+                rec["ft"].append(t)
+                rec["pos"].append(p)
+                rec["orn"].append(q)
+                if not fall["fell"]:
+                    if world.forbidden_contact():
+                        fall.update(fell=True, time=t, reason="a forbidden link touched the ground")
+                    elif world.root_up() < min_up:
+                        fall.update(fell=True, time=t, reason="the body flipped over")
+            if i % speed_every == 0:
+                rec["st"].append(t)
+                rec["speed"].append(world.link_speeds().mean())
+
+        def on_substep(i: int) -> None:
+            count[0] = i
+            if i <= steps:
+                record(i)
+
+        record(0)
+        zero = np.zeros(stage.joints)
+        while count[0] < steps:
+            action = policy.act(stage.observation()) if policy is not None else zero
+            stage.advance(action, on_substep)
+            if progress:
+                progress(stage.dt)
+        return Performance(
+            fps=1 / (frame_every * world.dt), frame_times=np.array(rec["ft"]), link_positions=np.array(rec["pos"]),
+            link_orientations=np.array(rec["orn"]), speed_times=np.array(rec["st"]), body_speed=np.array(rec["speed"]),
+            fell=fall["fell"], fall_time=fall["time"], fall_reason=fall["reason"], lead=lead,
+            sim_seconds=steps * world.dt,
+        )
+    finally:
+        stage.close()

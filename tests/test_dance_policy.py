@@ -1,0 +1,155 @@
+"""Training the dance controller (real SB3 PPO), checkpoints and resume, and dancing with a policy."""
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+import soundfile as sf
+
+from service.dance_env import ControlConfig, practice_score
+from service.dance_policy import (POLICIES, TrainConfig, TrainingError, choose_controller, export_policy,
+                                  latest_checkpoint, load_policy, perform_with_policy, train)
+from service.performance import perform
+
+LEAD = 0.033
+TINY = TrainConfig(steps=192, workers=1, n_steps=32, batch_size=32, epochs=1, checkpoint_every=64, promote_after=2)
+
+KILLED_RUN = textwrap.dedent("""
+    import os, signal, sys
+    import numpy as np
+    from service.character import load
+    from service.dance_policy import TrainConfig, train
+
+    folder, moves = sys.argv[1], np.load(sys.argv[2])
+
+    def kill_after(done, total):
+        if done >= 100:  # past the checkpoint at 64, before the next at 128
+            os.kill(os.getpid(), signal.SIGKILL)
+
+    config = TrainConfig(steps=192, workers=1, n_steps=32, batch_size=32, epochs=1, checkpoint_every=64,
+                         promote_after=2)
+    train(load("salamander"), moves, 0.033, folder, config, progress=kill_after)
+""")
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory, salamander, salamander_moves):
+    """A run killed with SIGKILL after its first checkpoint, then resumed to the end."""
+    folder = tmp_path_factory.mktemp("train")
+    moves = np.array(salamander_moves.moves)
+    np.save(folder / "moves.npy", moves)
+    killed = subprocess.run([sys.executable, "-c", KILLED_RUN, str(folder / "run"), str(folder / "moves.npy")],
+                            capture_output=True, text=True, timeout=300, env=dict(os.environ))
+    assert killed.returncode == -9, killed.stderr
+    before = latest_checkpoint(folder / "run")
+    seen = []
+    state = train(salamander, moves, LEAD, folder / "run", TINY, resume=True, progress=lambda d, t: seen.append(d))
+    return folder, moves, before, seen, state
+
+
+def test_resume_after_a_kill_continues_from_the_last_checkpoint(trained):
+    folder, _, before, seen, state = trained
+    assert before is not None
+    _, checkpointed = before
+    assert checkpointed["steps"] == 64  # the kill at step 100 lost less than one interval
+    assert seen[0] == 65 and seen[-1] == TINY.steps
+    assert state["steps"] == TINY.steps and state["model"].num_timesteps == TINY.steps
+    assert latest_checkpoint(folder / "run")[1]["steps"] == TINY.steps
+
+
+def test_resume_without_a_checkpoint_says_so(tmp_path, salamander, salamander_moves):
+    with pytest.raises(TrainingError, match="nothing to resume"):
+        train(salamander, np.array(salamander_moves.moves), LEAD, tmp_path / "empty", TINY, resume=True)
+
+
+def test_exported_policy_acts_like_the_trained_model(trained, tmp_path):
+    folder, moves, _, _, state = trained
+    path = export_policy(tmp_path / "p.pt", state["model"], state["normalizer"],
+                         {"character": "salamander", "moves": moves, "control": {**ControlConfig().__dict__}})
+    assert path.stat().st_size < 400_000
+    policy = load_policy(path)
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        obs = rng.normal(size=state["normalizer"].observation_space.shape).astype(np.float32) * 3
+        expected, _ = state["model"].predict(state["normalizer"].normalize_obs(obs), deterministic=True)
+        np.testing.assert_allclose(policy.act(obs), expected, atol=1e-5)
+    np.testing.assert_allclose(policy.moves, moves)
+
+
+def test_a_corrupt_policy_file_is_refused(tmp_path):
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a policy")
+    with pytest.raises(TrainingError, match="not a dance policy"):
+        load_policy(bad)
+    with pytest.raises(TrainingError, match="no dance policy"):
+        load_policy(tmp_path / "missing.pt")
+
+
+def test_without_a_policy_the_performance_is_the_open_loop_clocks(salamander, salamander_moves):
+    score = practice_score(np.random.default_rng(1), np.array(salamander_moves.moves), 1, ControlConfig())
+    clock = perform(salamander, score, lead=LEAD)
+    staged = perform_with_policy(salamander, score, None, lead=LEAD)
+    assert staged.link_positions.shape == clock.link_positions.shape
+    np.testing.assert_allclose(staged.link_positions, clock.link_positions, atol=1e-6)
+    np.testing.assert_allclose(staged.body_speed, clock.body_speed, atol=1e-6)
+
+
+def test_perform_with_a_trained_policy_gives_a_whole_performance(trained, salamander, tmp_path):
+    folder, moves, _, _, state = trained
+    path = export_policy(tmp_path / "p.pt", state["model"], state["normalizer"],
+                         {"moves": moves, "control": {**ControlConfig().__dict__}})
+    score = practice_score(np.random.default_rng(2), moves, 0, ControlConfig())
+    perf = perform_with_policy(salamander, score, load_policy(path), lead=LEAD)
+    assert perf.fps == pytest.approx(30.0)
+    assert len(perf.frame_times) == int(np.ceil(score.duration / (1 / 240))) // 8 + 1
+    assert perf.link_positions.shape == (len(perf.frame_times), len(salamander.links), 3)
+    assert np.isfinite(perf.link_positions).all() and np.isfinite(perf.body_speed).all()
+    assert perf.body_speed.max() > 0.01  # it moved
+
+
+def test_choose_controller(salamander):
+    assert choose_controller(salamander, "any", "clock") == ("open-loop beat clock", None)
+    with pytest.raises(TrainingError, match="unknown controller"):
+        choose_controller(salamander, "any", "fast")
+    committed = POLICIES / "salamander.pt"
+    key = load_policy(committed).meta["vocabulary"]
+    label, policy = choose_controller(salamander, key, "auto")
+    assert label == f"policy {committed}" and policy is not None
+    label, policy = choose_controller(salamander, "salamander-other", "auto")
+    assert label.startswith("open-loop beat clock") and policy is None
+    label, policy = choose_controller(salamander, "salamander-other", "policy")
+    assert label.startswith(f"policy {committed}") and policy is not None
+
+
+def coactive(*args, home):
+    env = dict(os.environ, COACTIVE_HOME=str(home))
+    return subprocess.run([sys.executable, "-m", "service.cli", *map(str, args)], capture_output=True, text=True,
+                          env=env, timeout=600)
+
+
+def test_dance_says_which_controller_it_used(tmp_path):
+    from service.songgen import SongSpec, synthesize
+
+    s = synthesize(SongSpec(bpm=124.0, duration=12.0, arrangement=(("verse", 2), ("chorus", 2))), seed=3)
+    song = tmp_path / "short.wav"
+    sf.write(song, s.y, s.sr)
+    small = ["--moves", "4", "--babble-episodes", "8", "--quiet"]
+    for controller, said in (("policy", f"policy {POLICIES / 'salamander.pt'}"), ("clock", "open-loop beat clock")):
+        out = tmp_path / f"{controller}.usda"
+        run = coactive("dance", song, "-o", out, "--controller", controller, *small, home=tmp_path / "home")
+        assert run.returncode == 0, run.stderr
+        assert f"controller: {said}" in run.stdout
+        report = json.loads(out.with_suffix(".json").read_text())
+        assert report["controller"].startswith(said)
+        assert out.exists() and report["frames"] > 300
+
+
+def test_train_dance_refuses_bad_flags(tmp_path):
+    run = coactive("train-dance", "salamander", "--steps", "0", home=tmp_path)
+    assert run.returncode == 3 and "--steps must be at least 1" in run.stderr
+    run = coactive("train-dance", "salamander", "--resume", "--checkpoints", tmp_path / "none", home=tmp_path)
+    assert run.returncode == 3 and "nothing to resume" in run.stderr
