@@ -52,6 +52,7 @@ def _summary(report: dict) -> str:
         lines.append("  stayed on its feet for the whole song")
     lines.append(f"  beat alignment score {report['beat_alignment_score']:.3f} (sigma 50 ms), "
                  f"lag compensation {report['lag_compensation'] * 1000:.0f} ms")
+    lines.append(f"  controller: {report.get('controller', 'open-loop beat clock')}")
     lines.append("  timings: " + ", ".join(f"{k} {v:.2f} s" for k, v in report["timings"].items()))
     lines.append("  wrote " + ", ".join(report["outputs"].values()))
     return "\n".join(lines)
@@ -81,7 +82,7 @@ def cmd_dance(args) -> int:
         seed=args.seed,
     )
     report = dance(args.song, args.character, args.output, options, _progress_bar(args.quiet), preview=args.preview,
-                   preview_fps=args.preview_fps, preview_size=args.preview_size)
+                   preview_fps=args.preview_fps, preview_size=args.preview_size, controller=args.controller)
     for warning in report.get("character_warnings", []):
         print(f"coactive: warning: {warning}", file=sys.stderr)
     print(_summary(report))
@@ -150,6 +151,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="frame rate of the preview video (default: 30; 15 halves the frames to render)")
     p.add_argument("--preview-size", type=_size, default=(640, 360), metavar="WxH",
                    help="preview picture size, even numbers (default: 640x360; 320x180 renders about 4x faster)")
+    p.add_argument("--controller", choices=("auto", "policy", "clock"), default="auto",
+                   help="who keeps the character on the beat: its trained policy (policies/CHARACTER.pt, from "
+                        "`coactive train-dance`), the open-loop beat clock, or auto: the policy when one was trained "
+                        "on this vocabulary, else the clock (default: auto)")
     p.add_argument("--fail-on-fall", action="store_true", help="exit with status 1 when the character falls")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_dance)
