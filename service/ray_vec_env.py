@@ -77,8 +77,9 @@ class RayVecEnv(VecEnv):
     """len(env_fns) environments, each in a Ray actor holding `cpus_per_env` CPUs.
 
     `ray` is as for RayExecutor: `local`, `auto` or an address; a running Ray session is
-    reused. The actors must all be placed within `start_timeout` seconds, else the
-    cluster lacks the CPUs and the error says so.
+    reused, and left running by close() (Ray ends a local one when this process exits).
+    The actors must all be placed within `start_timeout` seconds, else the cluster lacks
+    the CPUs and the error says so.
     """
 
     def __init__(self, env_fns: list[Callable[[], gym.Env]], ray: str = "local", cpus_per_env: float = 1.0,
