@@ -82,7 +82,8 @@ def cmd_dance(args) -> int:
         seed=args.seed,
     )
     report = dance(args.song, args.character, args.output, options, _progress_bar(args.quiet), preview=args.preview,
-                   preview_fps=args.preview_fps, preview_size=args.preview_size, controller=args.controller)
+                   preview_fps=args.preview_fps, preview_size=args.preview_size, controller=args.controller,
+                   vocabulary=args.vocabulary)
     for warning in report.get("character_warnings", []):
         print(f"coactive: warning: {warning}", file=sys.stderr)
     print(_summary(report))
@@ -155,6 +156,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="who keeps the character on the beat: its trained policy (policies/CHARACTER.pt, from "
                         "`coactive train-dance`), the open-loop beat clock, or auto: the policy when one was trained "
                         "on this vocabulary, else the clock (default: auto)")
+    p.add_argument("--vocabulary", type=Path, default=None, metavar="FOLDER",
+                   help="dance with a vocabulary saved by `coactive moves` instead of the cached one (no babble)")
     p.add_argument("--fail-on-fall", action="store_true", help="exit with status 1 when the character falls")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_dance)

@@ -145,20 +145,37 @@ def _check_preview(path, fps: float, size: tuple[int, int]) -> Path:
         raise DanceError(str(e)) from None
 
 
+def _saved_vocabulary(character: Character, folder) -> Vocabulary:
+    from service.discovery import DiscoveryError, load_vocabulary
+
+    try:
+        return load_vocabulary(character, folder)
+    except DiscoveryError as e:
+        raise DanceError(str(e)) from None
+
+
 def dance(song: str | os.PathLike, character: str | os.PathLike = "salamander", out: str | os.PathLike = "out/dance.usda",
           options: DanceOptions = DanceOptions(), progress: Progress = _noop, preview: str | os.PathLike | None = None,
-          preview_fps: float = 30.0, preview_size: tuple[int, int] = (640, 360), controller: str = "auto") -> dict:
-    """Make the dance and write OUT.usda, OUT.json and OUT.png, and the video `preview` if given; returns the report."""
+          preview_fps: float = 30.0, preview_size: tuple[int, int] = (640, 360), controller: str = "auto",
+          vocabulary: str | os.PathLike | None = None) -> dict:
+    """Make the dance and write OUT.usda, OUT.json and OUT.png, and the video `preview` if given; returns the report.
+
+    `vocabulary` is a folder saved by `coactive moves`, danced instead of the cached one.
+    """
     out = Path(out)
     _check_output(out)
     if preview is not None:
         preview = _check_preview(preview, preview_fps, preview_size)
     timings = Timings()
     ch = characters.load(character)
+    saved = _saved_vocabulary(ch, vocabulary) if vocabulary is not None else None
     with timings.stage("music"):
         music = music_stage.analyze(song)
-    artifacts = prepare(ch, options, progress, timings)
-    vocab = artifacts.vocabulary
+    if saved is None:
+        artifacts = prepare(ch, options, progress, timings)
+        vocab, vocab_key, cached = artifacts.vocabulary, artifacts.folder.name, artifacts.cached
+    else:
+        vocab, vocab_key, cached = saved, Path(vocabulary).resolve().name, True
     with timings.stage("choreography"):
         chor = choreograph_song(music, vocab.features, vocab.graph, beam_width=options.beam_width, seed=options.seed)
     score = Score(beats=music.beats, count_beats=music.count_beats,
@@ -166,7 +183,7 @@ def dance(song: str | os.PathLike, character: str | os.PathLike = "salamander", 
     from service.dance_policy import TrainingError, choose_controller, perform_with_policy
 
     try:
-        controller_name, policy = choose_controller(ch, artifacts.folder.name, controller)
+        controller_name, policy = choose_controller(ch, vocab_key, controller)
     except TrainingError as e:
         raise DanceError(str(e)) from None
     with timings.stage("performance"):
@@ -199,7 +216,7 @@ def dance(song: str | os.PathLike, character: str | os.PathLike = "salamander", 
         "lag_compensation": vocab.lag,
         "controller": controller_name,
         "vocabulary_size": len(vocab),
-        "artifacts_cached": artifacts.cached,
+        "artifacts_cached": cached,
         "frames": len(perf.frame_times),
         "fps": perf.fps,
     }
