@@ -10,13 +10,16 @@ for one eight-count, each level doubles the beats and draws a random move per co
 switching at count boundaries (the Score's quarter-beat cross-fade).
 
 Action, a residual phase progression: joint j has its own clock τ_j in song seconds,
-and its DOFs are driven to the Score's target at τ_j. Per control step of Δt the
-clock advances by Δt·(1 + β·a_j), a_j ∈ [-1, 1], β = `rate_bound` = 0.5, and stays
-within `max_offset` = 0.25 beat of the open-loop clock t + lead. So a clock never runs
-backward (at least 0.5Δt) nor jerks forward (at most 1.5Δt), the seed's bound of the
-local phase progression to (0, c/(t_tempo·f_sim)) read as (0, 2Δt) per step. Action 0
-is exactly the open-loop beat clock of `service.performance` with its measured lead:
-an untrained policy performs the baseline, and PPO learns corrections to it.
+and its DOFs are driven to the Score's target at τ_j. The clock is the open-loop
+clock t + lead plus an offset o_j; per physics substep of δt the offset gains
+δt·β·a_j (a_j ∈ [-1, 1], β = `rate_bound` = 0.5), relaxes toward 0 with a time
+constant of one beat, and is kept within `max_offset` = 0.1 beat. So a clock advances
+by between (1 - β - 0.1)δt and (1 + β + 0.1)δt per substep, 0.4 to 1.6 times the beat
+clock: it never runs backward nor jerks forward, the seed's bound of the local phase
+progression to (0, c/(t_tempo·f_sim)) read as (0, 2δt). Action 0 is exactly the
+open-loop beat clock of `service.performance` with its measured lead: an untrained
+policy performs the baseline, and PPO learns corrections to it; the relaxation keeps
+exploration noise from piling up into joints that drift apart.
 
 Observation: current and next moves (flattened), the switch flag, seconds to the next
 beat, the global phase (sin, cos), the tempo, ground contact per link, link positions
@@ -56,8 +59,8 @@ class ControlConfig:
     """How the controller acts and is judged; a trained policy keeps the one it learned with."""
 
     control_hz: float = 30.0
-    rate_bound: float = 0.5  # β: a clock advances by Δt·(1 ± β) per control step
-    max_offset: float = 0.25  # beats a joint clock may run from the open-loop clock
+    rate_bound: float = 0.5  # β: an action of ±1 moves a clock by ±β·δt per substep
+    max_offset: float = 0.1  # beats a joint clock may run from the open-loop clock
     tempo_range: tuple[float, float] = (80.0, 160.0)  # BPM of practice episodes
     beat_jitter: float = 0.02  # relative spread of practice beat intervals
     rho: float = 0.25  # cumulative-reward termination threshold, times R_max
@@ -128,7 +131,8 @@ class Stage:
         k = np.arange(1, self.substeps + 1)[:, None]
         span = cfg.max_offset * self._interval
         # offsets from the open-loop clock, so that action 0 gives its very times
-        offsets = np.clip(self.offsets[None, :] + k * dt * change[None, :], -span, span)
+        relax = np.exp(-k * dt / self._interval)
+        offsets = np.clip(self.offsets[None, :] * relax + k * dt * change[None, :], -span, span)
         clock = (self._substep + k) * dt + self.lead
         times = clock + offsets
         targets = self._targets(times)

@@ -8,6 +8,12 @@ survived. Every `checkpoint_every` steps the model, the normaliser, the level an
 step count are written into a fresh checkpoint folder and then `latest.json` is
 replaced atomically, so an interrupted run resumes from its last checkpoint.
 
+Each checkpoint, and the untrained model at step 0 (which is the open-loop clock up
+to the actor's near-zero initial output), is judged on a few fixed practice scores of
+the practised moves (not the held-out ones): the Beat Alignment Score of the performed
+motion, counted 0 for a fall. The best one is kept in `best/` and exported, so a
+short run never ships a policy that validated worse than where it started.
+
 A finished policy is exported as one small torch file: the actor's weights, the
 observation normaliser, the moves it practised and held out, the vocabulary key and
 the control settings; `perform_with_policy` needs neither SB3 nor the checkpoint.
@@ -51,9 +57,11 @@ class TrainConfig:
     gamma: float = 0.95
     gae_lambda: float = 0.95
     net: tuple[int, ...] = (64, 64)
-    log_std_init: float = -1.5  # small exploration around the open-loop clock
+    log_std_init: float = -2.0  # small exploration around the open-loop clock
     promote_after: int = 20  # episodes judged for a curriculum step
     promote_share: float = 0.9
+    validation_episodes: int = 2  # practice scores each checkpoint is judged on
+    validation_level: int = 2
     control: ControlConfig = field(default_factory=ControlConfig)
 
 
@@ -91,7 +99,7 @@ def _vec_env(fns: list, ray: str | None):
     return SubprocVecEnv(fns, start_method="forkserver")
 
 
-def _callbacks(folder: Path, config: TrainConfig, state: dict, total: int, progress):
+def _callbacks(folder: Path, config: TrainConfig, state: dict, total: int, progress, judge):
     from stable_baselines3.common.callbacks import BaseCallback
 
     class Curriculum(BaseCallback):
@@ -116,12 +124,53 @@ def _callbacks(folder: Path, config: TrainConfig, state: dict, total: int, progr
             if progress:
                 progress(self.num_timesteps, total)
             if self.num_timesteps >= self.next_checkpoint:
-                save_checkpoint(folder, self.model, state)
+                checkpoint(folder, self.model, state, judge)
                 while self.next_checkpoint <= self.num_timesteps:
                     self.next_checkpoint += config.checkpoint_every
             return True
 
     return Curriculum()
+
+
+def checkpoint(folder: Path, model, state: dict, judge) -> None:
+    """Judge the model, write the checkpoint, and copy it to `best/` when it judged best so far."""
+    steps = int(model.num_timesteps)
+    result = judge(model)
+    state.setdefault("validations", []).append({"steps": steps, **result})
+    better = result["value"] > state.get("best", {}).get("value", -1.0)
+    if better:
+        state["best"] = {"steps": steps, **result}
+    target = save_checkpoint(folder, model, state)
+    if better:
+        tmp = folder / ".best.tmp"
+        shutil.rmtree(tmp, ignore_errors=True)
+        shutil.copytree(target, tmp)
+        shutil.rmtree(folder / "best", ignore_errors=True)
+        os.replace(tmp, folder / "best")
+
+
+def validation(character: Character, moves: np.ndarray, lead: float, config: TrainConfig):
+    """A judge of policies: mean Beat Alignment Score (0 for a fall) on fixed practice scores."""
+    from service.dance_env import practice_score
+    from service.performance import beat_alignment_score, kinematic_beats
+
+    scores = [practice_score(np.random.default_rng(77_000 + i), moves, config.validation_level, config.control)
+              for i in range(config.validation_episodes)]
+
+    def judge(model) -> dict:
+        policy = policy_from_model(model, model.get_vec_normalize_env(), {"control": asdict(config.control)})
+        bas, fell, reward = [], [], []
+        for score in scores:
+            log = []
+            perf = perform_with_policy(character, score, policy, lead=lead, log=log)
+            danced = score.beats[score.count_beats[0, 0]:score.count_beats[-1, 1] + 1]
+            bas.append(beat_alignment_score(danced, kinematic_beats(perf.speed_times, perf.body_speed)))
+            fell.append(perf.fell)
+            reward.append(float(np.mean([r for _, r, _ in log])))
+        value = float(np.mean([0.0 if f else b for b, f in zip(bas, fell)]))
+        return {"value": value, "bas": float(np.mean(bas)), "falls": int(np.sum(fell)), "reward": float(np.mean(reward))}
+
+    return judge
 
 
 def save_checkpoint(folder: Path, model, state: dict) -> Path:
@@ -190,19 +239,29 @@ def train(character: Character, moves: np.ndarray, lead: float, folder: Path, co
                     policy_kwargs={"net_arch": list(config.net), "log_std_init": config.log_std_init},
                     seed=config.seed, device="cpu", verbose=0)
     venv.seed(config.seed + state["steps"])
-    remaining = config.steps - state["steps"]
+    judge = validation(character, moves[train_idx], lead, config)
     started = time.perf_counter()
     base_wall = float(state.get("wall_seconds", 0.0))
-    callback = _callbacks(folder, config, state, config.steps, progress)
     try:
+        if found is None:
+            checkpoint(folder, model, state, judge)
+        remaining = config.steps - state["steps"]
+        callback = _callbacks(folder, config, state, config.steps, progress, judge)
         if remaining > 0:
             model.learn(remaining, callback=callback, reset_num_timesteps=False)
         state["steps"] = int(model.num_timesteps)
         state["wall_seconds"] = base_wall + time.perf_counter() - started
-        save_checkpoint(folder, model, state)
+        if state["validations"][-1]["steps"] != state["steps"]:
+            checkpoint(folder, model, state, judge)
+        else:
+            save_checkpoint(folder, model, state)
     finally:
         venv.close()
-    state.update(model=model, normalizer=venv, train_moves=train_idx, held_out_moves=held_idx)
+    best = PPO.load(folder / "best" / "model.zip", device="cpu")
+    with open(folder / "best" / "vecnormalize.pkl", "rb") as f:
+        normalizer = pickle.load(f)
+    state.update(model=model, normalizer=venv, best_model=best, best_normalizer=normalizer,
+                 train_moves=train_idx, held_out_moves=held_idx)
     return state
 
 
@@ -237,16 +296,26 @@ class DancePolicy:
         return np.array(self.meta["moves"], dtype=float)
 
 
+def _actor(model) -> list:
+    """The actor's (weight, bias) tensors, input layer first, the action layer last."""
+    sd = model.policy.state_dict()
+    linear = sorted({k.rsplit(".", 1)[0] for k in sd if k.startswith("mlp_extractor.policy_net.")},
+                    key=lambda k: int(k.split(".")[-1]))
+    return [[sd[f"{n}.weight"].float().clone(), sd[f"{n}.bias"].float().clone()] for n in linear + ["action_net"]]
+
+
+def policy_from_model(model, normalizer, meta: dict) -> DancePolicy:
+    layers = [(w.numpy().astype(np.float64), b.numpy().astype(np.float64)) for w, b in _actor(model)]
+    return DancePolicy(layers, np.array(normalizer.obs_rms.mean), np.array(normalizer.obs_rms.var),
+                       float(normalizer.clip_obs), {"control": asdict(ControlConfig()), **meta})
+
+
 def export_policy(path: Path, model, normalizer, meta: dict) -> Path:
     """Write the actor and normaliser of a trained model, with `meta`, atomically to one small torch file."""
     import torch
 
-    sd = model.policy.state_dict()
-    linear = sorted({k.rsplit(".", 1)[0] for k in sd if k.startswith("mlp_extractor.policy_net.")},
-                    key=lambda k: int(k.split(".")[-1]))
-    names = linear + ["action_net"]
     blob = {
-        "layers": [[sd[f"{n}.weight"].float().clone(), sd[f"{n}.bias"].float().clone()] for n in names],
+        "layers": _actor(model),
         "obs_mean": torch.tensor(normalizer.obs_rms.mean, dtype=torch.float64),
         "obs_var": torch.tensor(normalizer.obs_rms.var, dtype=torch.float64),
         "clip_obs": float(normalizer.clip_obs),
@@ -321,10 +390,11 @@ def choose_controller(character: Character, vocabulary_key: str, mode: str = "au
 
 def perform_with_policy(character: Character, score: Score, policy: DancePolicy | None, lead: float = 0.0,
                         fps: float = 30.0, speed_hz: float = 120.0, min_up: float = 0.3,
-                        progress: Callable[[float], None] | None = None) -> Performance:
+                        progress: Callable[[float], None] | None = None, log: list | None = None) -> Performance:
     """Simulate the score from rest under the policy and record it like `performance.perform` does.
 
-    With `policy=None` the clocks take action 0, the open-loop beat clock itself.
+    With `policy=None` the clocks take action 0, the open-loop beat clock itself. A
+    `log` list gets (time, imitation reward, joint angles) of every control step.
     """
     control = policy.control if policy is not None else ControlConfig()
     stage = Stage(character, control, lead)
@@ -364,6 +434,8 @@ def perform_with_policy(character: Character, score: Score, policy: DancePolicy 
         while count[0] < steps:
             action = policy.act(stage.observation()) if policy is not None else zero
             stage.advance(action, on_substep)
+            if log is not None:
+                log.append((stage.t, stage.reward()[0], stage.sensed["angles"]))
             if progress:
                 progress(stage.dt)
         return Performance(

@@ -45,8 +45,9 @@ def test_bounded_actions_never_run_a_clock_backward_nor_jerk_it_forward(env):
         action = rng.choice([-5.0, -1.0, 0.0, 1.0, 5.0], size=env.action_space.shape)  # beyond the box too
         env.step(action)
         step = st.clocks - before
-        assert (step >= (1 - env.config.rate_bound) * st.dt - 1e-9).all()
-        assert (step <= (1 + env.config.rate_bound) * st.dt + 1e-9).all()
+        slack = env.config.rate_bound + env.config.max_offset
+        assert (step >= (1 - slack) * st.dt - 1e-9).all() and (step > 0).all()
+        assert (step <= (1 + slack) * st.dt + 1e-9).all()
         assert (np.abs(st.clocks - (st.t + LEAD)) <= span + 1e-9).all()
 
 

@@ -16,7 +16,8 @@ from service.dance_policy import (POLICIES, TrainConfig, TrainingError, choose_c
 from service.performance import perform
 
 LEAD = 0.033
-TINY = TrainConfig(steps=192, workers=1, n_steps=32, batch_size=32, epochs=1, checkpoint_every=64, promote_after=2)
+TINY = TrainConfig(steps=192, workers=1, n_steps=32, batch_size=32, epochs=1, checkpoint_every=64, promote_after=2,
+                   validation_episodes=1, validation_level=0)
 
 KILLED_RUN = textwrap.dedent("""
     import os, signal, sys
@@ -31,7 +32,7 @@ KILLED_RUN = textwrap.dedent("""
             os.kill(os.getpid(), signal.SIGKILL)
 
     config = TrainConfig(steps=192, workers=1, n_steps=32, batch_size=32, epochs=1, checkpoint_every=64,
-                         promote_after=2)
+                         promote_after=2, validation_episodes=1, validation_level=0)
     train(load("salamander"), moves, 0.033, folder, config, progress=kill_after)
 """)
 
@@ -59,6 +60,10 @@ def test_resume_after_a_kill_continues_from_the_last_checkpoint(trained):
     assert seen[0] == 65 and seen[-1] == TINY.steps
     assert state["steps"] == TINY.steps and state["model"].num_timesteps == TINY.steps
     assert latest_checkpoint(folder / "run")[1]["steps"] == TINY.steps
+    judged = [v["steps"] for v in state["validations"]]
+    assert judged == [0, 64, 128, 192]  # the checkpoint the kill lost was judged again after the resume
+    assert state["best"]["value"] == max(v["value"] for v in state["validations"])
+    assert (folder / "run" / "best" / "model.zip").exists()
 
 
 def test_resume_without_a_checkpoint_says_so(tmp_path, salamander, salamander_moves):

@@ -78,10 +78,14 @@ def run(args) -> int:
         "train_moves": state["train_moves"], "held_out_moves": state["held_out_moves"], "lead": vocab.lag,
         "control": _control_dict(config), "steps": state["steps"], "level": state["level"], "seed": args.seed,
         "workers": args.workers, "wall_seconds": round(state["wall_seconds"], 1),
+        "exported_steps": state["best"]["steps"], "validation": state["validations"],
         "command": "coactive " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:2] == ["train-dance"]
         else f"coactive train-dance {args.character} --steps {args.steps} --workers {args.workers} --seed {args.seed}",
     }
-    export_policy(out, state["model"], state["normalizer"], meta)
+    export_policy(out, state["best_model"], state["best_normalizer"], meta)
+    best, first = state["best"], state["validations"][0]
+    print(f"{ch.name}: exported the checkpoint of step {best['steps']}, validation BAS {best['bas']:.3f} with "
+          f"{best['falls']} falls (step 0, the clock: {first['bas']:.3f}, {first['falls']} falls)")
     print(f"{ch.name}: {state['steps']} steps, curriculum level {state['level']}, "
           f"{time.perf_counter() - started:.0f} s this run ({state['wall_seconds']:.0f} s in all); "
           f"wrote {out}; checkpoints in {folder}")
