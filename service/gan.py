@@ -162,7 +162,7 @@ def train_discriminator(state: GanState) -> float:
         state.d_optimizer.zero_grad()
         loss.backward()
         state.d_optimizer.step()
-    return float(loss)
+    return float(loss.detach())
 
 
 def train_generator(state: GanState) -> float:
@@ -176,7 +176,7 @@ def train_generator(state: GanState) -> float:
         state.g_optimizer.zero_grad()
         loss.backward()
         state.g_optimizer.step()
-    return float(loss)
+    return float(loss.detach())
 
 
 def propose(state: GanState, size: int, tries: int = 8) -> list[np.ndarray]:
@@ -273,11 +273,14 @@ def load_checkpoint(path: Path, character: Character) -> GanState:
 
 def agreement(discriminator: Discriminator, character: Character, moves: list[np.ndarray],
               labels: list[bool]) -> dict[str, float]:
-    """How often the discriminator (logit > 0) agrees with the oracle's labels, and its balanced accuracy."""
+    """How the discriminator agrees with the oracle's labels: at logit 0 (plain and balanced accuracy)
+    and as a ranking (AUC: how often a valid move scores above an invalid one, ties half)."""
     limits = amplitude_limits(character)
     with torch.no_grad():
-        said = (discriminator(encode_moves(moves, limits)) > 0).numpy()
-    truth = np.asarray(labels, dtype=bool)
+        logits = discriminator(encode_moves(moves, limits)).numpy()
+    said, truth = logits > 0, np.asarray(labels, dtype=bool)
     rates = [float((said[truth == k] == k).mean()) for k in (True, False) if (truth == k).any()]
-    return {"agreement": float((said == truth).mean()), "balanced": float(np.mean(rates)),
+    pos, neg = logits[truth], logits[~truth]
+    auc = float(((pos[:, None] > neg[None]) + 0.5 * (pos[:, None] == neg[None])).mean()) if len(pos) and len(neg) else 0.5
+    return {"agreement": float((said == truth).mean()), "balanced": float(np.mean(rates)), "auc": auc,
             "valid_share": float(truth.mean())}
