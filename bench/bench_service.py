@@ -76,6 +76,7 @@ def load_client(address, song_id, stop_at, latencies, failures, lock, recommend:
 
 
 def main() -> None:
+    load_before = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         song = synthesize(SongSpec(bpm=122.0, duration=180.0, style="rock", syncopation=0.2), seed=11)
@@ -105,6 +106,7 @@ def main() -> None:
             latencies, failures, elapsed = run_load(server.address, uploaded.id, SECONDS, recommend=True)
             edits_only, edit_failures, edit_elapsed = run_load(server.address, uploaded.id, EDIT_SECONDS,
                                                                recommend=False)
+            load_after = os.getloadavg()[0]
             client.channel.close()
         finally:
             server.stop()
@@ -130,8 +132,10 @@ recommend and {EDITS_PER_ROUND} edits (set move, on the version the last answer 
 Mixed: {calls / elapsed:.0f} calls/s, {sum(failures)} failed calls (goal 0). Then {CLIENTS} clients for
 {edit_elapsed:.0f} s doing only edits (each on its own choreography): {len(e) / edit_elapsed:.0f} edits/s,
 {sum(edit_failures)} failed. Edit p99 goal: 100 ms. The clients have no think time, so the server runs
-saturated and every call also waits for the calls queued before it (one Python process, GIL-bound);
-the client threads run on the same cores as the server.
+saturated and every call also waits for the calls queued before it; the client threads run on the
+same cores as the server. Recommend's beam search runs on the executor's worker processes, edits and
+everything else in the server process. Load average (1 min) {load_before:.1f} before the run and
+{load_after:.1f} after the load phases, on {os.cpu_count()} cores: above {os.cpu_count()}, other work shared them.
 
 Service layer cost, one client on an idle server: recommend through gRPC {median(grpc_times) * 1000:.1f} ms (median of 30)
 against {median(local_times) * 1000:.1f} ms for the same search in process: ratio {ratio:.2f}.

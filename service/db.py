@@ -5,9 +5,9 @@ transaction, so a committed row survives a `kill -9` of the server. With sync "N
 (the default) the WAL is flushed to the disk at checkpoints: a power cut may lose the
 last few commits; "FULL" flushes every commit (about 3 ms more per edit here). Artifact
 files are written to a temporary name and renamed into place before the row that
-names them is committed, so a row never points at half a file. An edit reads the
-current session, checks its version and writes the new one in the same IMMEDIATE
-transaction: two edits of the same version cannot both be accepted.
+names them is committed, so a row never points at half a file. An edit's UPDATE is
+guarded by the version it applies to (`commit_edit`), or reads, checks and writes in
+one IMMEDIATE transaction (`edit`): two edits of the same version cannot both be accepted.
 """
 
 from __future__ import annotations
@@ -137,6 +137,10 @@ class Store:
         with self.transaction() as db:
             db.execute("INSERT OR REPLACE INTO analyses VALUES (?, ?, ?)", (song_id, str(path), time.time()))
 
+    def analysis_path(self, song_id: str) -> str | None:
+        row = self._one("SELECT path FROM analyses WHERE song_id = ?", song_id)
+        return row["path"] if row else None
+
     def analysis(self, song_id: str) -> dict | None:
         row = self._one("SELECT path FROM analyses WHERE song_id = ?", song_id)
         return store.read_json(row["path"]) if row else None
@@ -216,6 +220,21 @@ class Store:
             db.execute("INSERT INTO edits VALUES (?, ?, ?, ?, ?)", (chor_id, new["version"], op, json.dumps(args), now))
         return {**dict(row), "options": json.loads(row["options"]), "session": new, "version": new["version"],
                 "updated": now}
+
+    def commit_edit(self, chor_id: str, op: str, args: dict, version: int, session: dict) -> bool:
+        """Store `session` as the edit of `version`, only if the choreography is still at `version`.
+
+        One UPDATE guarded by the version and the edit's row, in one transaction: of two
+        edits of the same version exactly one is committed; the other gets False.
+        """
+        now = time.time()
+        with self.transaction() as db:
+            cur = db.execute("UPDATE choreographies SET session = ?, version = ?, updated = ? WHERE id = ? AND version = ?",
+                             (json.dumps(session), session["version"], now, chor_id, version))
+            if cur.rowcount == 0:
+                return False
+            db.execute("INSERT INTO edits VALUES (?, ?, ?, ?, ?)", (chor_id, session["version"], op, json.dumps(args), now))
+        return True
 
     def edits(self, chor_id: str) -> list[dict]:
         with self._lock:

@@ -71,24 +71,39 @@ class Session:
     state: State
     undo: tuple[State, ...] = field(default=())
     redo: tuple[State, ...] = field(default=())
+    # the undo and redo stacks as `to_dict` writes them, carried from edit to edit so that
+    # an edit computes one difference instead of the whole history
+    diffs: tuple[tuple[dict, ...], tuple[dict, ...]] | None = field(default=None, compare=False, repr=False)
+
+    def chains(self) -> tuple[tuple[dict, ...], tuple[dict, ...]]:
+        if self.diffs is not None:
+            return self.diffs
+        return tuple(_chain(self.undo, self.state)), tuple(_chain(self.redo, self.state))
 
     def to_dict(self) -> dict:
         """JSON-ready; each undo and redo step is stored as the counts it changes, so edits stay cheap."""
+        undo, redo = self.chains()
         return {"version": self.version, "state": {"moves": list(self.state.moves), "locked": list(self.state.locked)},
-                "undo": _chain(self.undo, self.state), "redo": _chain(self.redo, self.state)}
+                "undo": list(undo), "redo": list(redo)}
 
     @classmethod
     def from_dict(cls, d: dict) -> "Session":
         state = State(tuple(d["state"]["moves"]), tuple(d["state"]["locked"]))
-        return cls(int(d["version"]), state, _unchain(d["undo"], state), _unchain(d["redo"], state))
+        return cls(int(d["version"]), state, _unchain(d["undo"], state), _unchain(d["redo"], state),
+                   (tuple(d["undo"]), tuple(d["redo"])))
+
+
+def _diff(state: State, above: State) -> dict:
+    """The entry that turns `above` into `state`."""
+    return {"moves": [[i, m] for i, (m, n) in enumerate(zip(state.moves, above.moves)) if m != n],
+            "locked": list(state.locked)}
 
 
 def _chain(stack: tuple[State, ...], top: State) -> list[dict]:
     """A stack of states as differences: each entry turns the state above it (the last: `top`) into it."""
     out, above = [], top
     for state in reversed(stack):
-        out.append({"moves": [[i, m] for i, (m, n) in enumerate(zip(state.moves, above.moves)) if m != n],
-                    "locked": list(state.locked)})
+        out.append(_diff(state, above))
         above = state
     return out[::-1]
 
@@ -129,7 +144,10 @@ def _check_count(ctx: Context, count: int) -> int:
 
 
 def _commit(session: Session, new: State) -> Session:
-    return Session(session.version + 1, new, (session.undo + (session.state,))[-HISTORY:], ())
+    """Push the current state on the undo stack (its entry: the one new difference) and clear redo."""
+    undo = session.chains()[0] + (_diff(session.state, new),)
+    return Session(session.version + 1, new, (session.undo + (session.state,))[-HISTORY:], (),
+                   (undo[-HISTORY:], ()))
 
 
 def set_move(session: Session, ctx: Context, version: int, count: int, move: int) -> Session:
@@ -174,14 +192,18 @@ def undo(session: Session, version: int) -> Session:
     check_version(session, version)
     if not session.undo:
         raise NothingToUndo("nothing to undo: the choreography is as recommended")
-    return Session(session.version + 1, session.undo[-1], session.undo[:-1], session.redo + (session.state,))
+    undo, redo = session.chains()
+    return Session(session.version + 1, session.undo[-1], session.undo[:-1], session.redo + (session.state,),
+                   (undo[:-1], redo + (_diff(session.state, session.undo[-1]),)))
 
 
 def redo(session: Session, version: int) -> Session:
     check_version(session, version)
     if not session.redo:
         raise NothingToUndo("nothing to redo: no edit was undone since the last edit")
-    return Session(session.version + 1, session.redo[-1], session.undo + (session.state,), session.redo[:-1])
+    undo, redo = session.chains()
+    return Session(session.version + 1, session.redo[-1], session.undo + (session.state,), session.redo[:-1],
+                   (undo + (_diff(session.state, session.redo[-1]),), redo[:-1]))
 
 
 def scored(session: Session, ctx: Context) -> Choreography:

@@ -23,6 +23,7 @@ import shutil
 import signal
 import threading
 import time
+from collections import OrderedDict
 from concurrent import futures
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -48,6 +49,7 @@ SERVICES = ("Characters", "Songs", "Choreographies", "Performances", "Jobs")
 JOB_STATES = {"queued": pb.JOB_STATE_QUEUED, "running": pb.JOB_STATE_RUNNING, "succeeded": pb.JOB_STATE_SUCCEEDED,
               "failed": pb.JOB_STATE_FAILED, "cancelled": pb.JOB_STATE_CANCELLED,
               "interrupted": pb.JOB_STATE_INTERRUPTED}
+SESSIONS = 4096  # parsed sessions kept in memory, the least recently used dropped first
 ENDED = ("succeeded", "failed", "cancelled", "interrupted")
 RESUMABLE = ("failed", "cancelled", "interrupted")
 
@@ -462,8 +464,32 @@ class Songs(rpc.SongsServicer):
 
 
 class Choreographies(rpc.ChoreographiesServicer):
+    """Edits read the session parsed once and kept per choreography, and write it back guarded by its version."""
+
     def __init__(self, engine: Engine):
         self.engine = engine
+        self._sessions: OrderedDict[str, editing.Session] = OrderedDict()  # the latest session of each choreography
+        self._sessions_lock = threading.Lock()
+
+    def _session(self, chor_id: str, version: int) -> editing.Session:
+        """The session at `version` from the cache, or parsed from the store (then of whatever version it holds)."""
+        with self._sessions_lock:
+            cached = self._sessions.get(chor_id)
+            if cached is not None and cached.version == version:
+                self._sessions.move_to_end(chor_id)
+                return cached
+        session = editing.Session.from_dict(self._load(chor_id)["session"])
+        self._remember(chor_id, session)
+        return session
+
+    def _remember(self, chor_id: str, session: editing.Session) -> None:
+        with self._sessions_lock:
+            cached = self._sessions.get(chor_id)
+            if cached is None or cached.version <= session.version:
+                self._sessions[chor_id] = session
+                self._sessions.move_to_end(chor_id)
+            while len(self._sessions) > SESSIONS:
+                self._sessions.popitem(last=False)
 
     def _load(self, chor_id: str, session: bool = True) -> dict:
         chor = self.engine.db.choreography(chor_id, session) if chor_id else None
@@ -475,28 +501,31 @@ class Choreographies(rpc.ChoreographiesServicer):
         o = chor["options"]
         return self.engine.context(chor["song_id"], chor["character"], o["beam_width"], o["seed"])
 
-    def _message(self, chor: dict, ctx: editing.Context, session: editing.Session | None = None) -> pb.Choreography:
-        session = session or editing.Session.from_dict(chor["session"])
+    def _message(self, chor: dict, ctx: editing.Context, session: editing.Session) -> pb.Choreography:
         scored = editing.scored(session, ctx)
-        return pb.Choreography(
+        message = pb.Choreography(
             id=chor["id"], song_id=chor["song_id"], character=chor["character"], version=session.version,
             moves=session.state.moves, locked=session.state.locked,
-            choices=[pb.Choice(move=c.move, score=c.score, terms=c.terms) for c in scored.choices],
             total_score=scored.total_score, vocabulary_size=len(ctx.features),
             can_undo=bool(session.undo), can_redo=bool(session.redo))
+        for c in scored.choices:  # add() and item writes: half the time of Choice(terms=...) per count
+            terms = message.choices.add(move=c.move, score=c.score).terms
+            for k, v in c.terms.items():
+                terms[k] = v
+        return message
 
     def _edit(self, request, op: str, args: dict, change):
         chor = self._load(request.choreography_id, session=False)
         editing.require_version(chor["version"], request.version)  # cheap refusal; the transaction checks again
         ctx = self._ctx(chor)
-        new = []
-
-        def apply(stored: dict) -> dict:
-            new.append(change(editing.Session.from_dict(stored), ctx))
-            return new[-1].to_dict()
-
-        done = self.engine.db.edit(chor["id"], op, {"version": request.version, **args}, apply)
-        return self._message(done, ctx, new[-1])
+        new = change(self._session(chor["id"], chor["version"]), ctx)
+        if not self.engine.db.commit_edit(chor["id"], op, {"version": request.version, **args}, request.version,
+                                          new.to_dict()):  # another edit of this version was committed first
+            editing.require_version(self._load(chor["id"], session=False)["version"], request.version)
+            raise editing.StaleVersion(f"another edit of version {request.version} was accepted first; fetch the "
+                                       "choreography again and reapply the edit")
+        self._remember(chor["id"], new)
+        return self._message(chor, ctx, new)
 
     @handled
     def Recommend(self, request, context):
@@ -507,15 +536,19 @@ class Choreographies(rpc.ChoreographiesServicer):
         if beam < 1 or beam > 256:
             raise ValueError(f"beam_width must be 1 to 256 (0 for the server's {engine.options.beam_width}), got {beam}")
         ctx = engine.context(song["id"], name, beam, request.seed)
-        session = editing.start(ctx)
+        search = (engine.db.analysis_path(song["id"]), str(worker.vocabulary_folder(engine.character(name), engine.options)),
+                  beam, request.seed)
+        moves = engine.executor.map(worker.recommend_moves, [search])[0]  # the beam search holds another GIL
+        session = editing.Session(1, editing.State(tuple(moves)))
         chor = engine.db.add_choreography(song["id"], name, {"beam_width": beam, "seed": request.seed},
                                           session.to_dict())
-        return self._message(chor, ctx)
+        self._remember(chor["id"], session)
+        return self._message(chor, ctx, session)
 
     @handled
     def GetChoreography(self, request, context):
-        chor = self._load(request.choreography_id)
-        return self._message(chor, self._ctx(chor))
+        chor = self._load(request.choreography_id, session=False)
+        return self._message(chor, self._ctx(chor), self._session(chor["id"], chor["version"]))
 
     @handled
     def SetMove(self, request, context):
@@ -547,8 +580,8 @@ class Choreographies(rpc.ChoreographiesServicer):
 
     @handled
     def Alternatives(self, request, context):
-        chor = self._load(request.choreography_id)
-        session = editing.Session.from_dict(chor["session"])
+        chor = self._load(request.choreography_id, session=False)
+        session = self._session(chor["id"], chor["version"])
         alts = editing.ranked_alternatives(session, self._ctx(chor), request.count, request.top or 5)
         return pb.AlternativesResponse(version=session.version, alternatives=[
             pb.Choice(move=a.move, score=a.score, terms=a.terms) for a in alts])
@@ -565,8 +598,8 @@ class Performances(rpc.PerformancesServicer):
         if request.version and request.version != head["version"]:
             raise editing.StaleVersion(f"asked to perform version {request.version} but the choreography is at "
                                        f"version {head['version']}; fetch it again (or send version 0 for the latest)")
-        chor = self.choreographies._load(request.choreography_id)
-        session = editing.Session.from_dict(chor["session"])
+        chor = head
+        session = self.choreographies._session(chor["id"], head["version"])
         if request.version and request.version != session.version:  # an edit landed between the two reads
             raise editing.StaleVersion(f"asked to perform version {request.version} but the choreography is now at "
                                        f"version {session.version}; fetch it again")

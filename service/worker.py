@@ -182,6 +182,46 @@ def _load_episodes(path: Path) -> list:
     return out
 
 
+_SEARCHES: dict[tuple, tuple] = {}  # per worker process: (analysis, vocabulary) -> what the beam search needs
+SEARCH_NICE = 5  # a process that searches yields the cores to the server's request threads (edits) when both want them
+
+
+_niced = False
+
+
+def _yield_to_the_server() -> None:
+    """Lower this process's priority once, if it is a worker process (never the server itself)."""
+    import multiprocessing
+
+    global _niced
+    if multiprocessing.parent_process() is not None and not _niced:
+        os.nice(SEARCH_NICE)
+        _niced = True
+
+
+def recommend_moves(search: tuple) -> list[int]:
+    """The beam search of a recommend: (analysis file, vocabulary folder, beam width, seed) -> one move per count.
+
+    Runs on the executor's long-lived processes (`Executor.map`), so the search holds their
+    GIL and not the server's; each process loads a song's analysis and a vocabulary once.
+    """
+    from service.choreography import choreograph
+    from service.vocabulary import Vocabulary
+
+    analysis_path, vocabulary, beam_width, seed = search
+    key = (analysis_path, vocabulary)
+    if key not in _SEARCHES:
+        _yield_to_the_server()
+        if len(_SEARCHES) >= 32:
+            _SEARCHES.clear()
+        analysis, vocab = store.read_json(analysis_path), Vocabulary.load(Path(vocabulary))
+        _SEARCHES[key] = (np.asarray(analysis["count_melody"]), np.asarray(analysis["count_segments"]),
+                          vocab.features, vocab.graph)
+    melody, segments, features, graph = _SEARCHES[key]
+    chor = choreograph(melody, segments, features, graph, beam_width=beam_width, seed=seed)
+    return [int(m) for m in chor.moves]
+
+
 def perform_dance(character: str, options: ServiceOptions, song_path: str, analysis: dict, moves: list[int],
                   out: str, progress: Progress = _noop) -> dict:
     """Play the dance in physics, write the USD clip to `out` and return the report."""

@@ -298,6 +298,30 @@ def test_edits_locks_alternatives_undo_redo_and_their_errors(client, song, vocab
     assert code == grpc.StatusCode.FAILED_PRECONDITION
 
 
+def test_of_edits_racing_on_one_version_exactly_one_is_accepted(server, chor):
+    base = Client(server.channel(), retries=0).choreographies.Recommend(
+        pb.RecommendRequest(song_id=chor.song_id, character="salamander", seed=3), timeout=60)
+    start = threading.Barrier(8)
+
+    def edit(i):
+        with server.channel() as channel:
+            c = Client(channel, retries=0)
+            start.wait()
+            try:
+                return c.choreographies.SetMove(pb.SetMoveRequest(choreography_id=base.id, version=1, count=i % 4,
+                                                                  move=1 - base.moves[i % 4]), timeout=30).version
+            except grpc.RpcError as e:
+                return e.code()
+
+    with ThreadPoolExecutor(8) as pool:
+        results = list(pool.map(edit, range(8)))
+    assert results.count(2) == 1 and results.count(grpc.StatusCode.ABORTED) == 7, results
+    with server.channel() as channel:
+        got = Client(channel).choreographies.GetChoreography(pb.GetChoreographyRequest(choreography_id=base.id),
+                                                            timeout=30)
+    assert got.version == 2 and sum(a != b for a, b in zip(got.moves, base.moves)) == 1
+
+
 # ---------------------------------------------------------------- performances
 
 
