@@ -379,6 +379,21 @@ def test_the_batch_client_turns_a_folder_of_songs_into_clips(server, songs, tmp_
     assert again.returncode == 0 and again.stdout.count("skipped") == 2
 
 
+def test_the_batch_client_uploads_a_character_file_first(server, songs, tmp_path, quad):
+    folder = tmp_path / "quad"
+    folder.mkdir()
+    (folder / "robot.urdf").write_text(QUADRUPED)
+    (folder / "robot.coactive.json").write_text(json.dumps(SIDECAR))
+    cmd = [sys.executable, "-m", "service.cli", "batch", "--server", server.address, "-q", str(songs[0]),
+           "-o", str(tmp_path / "clips"), "--character"]
+    run = subprocess.run(cmd + [str(folder / "robot.urdf")], capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stderr + run.stdout
+    assert json.loads((tmp_path / "clips" / "song0.json").read_text())["character"] == "quad"
+    (folder / "evil.urdf").write_text(HOSTILE["xxe"][0])
+    run = subprocess.run(cmd + [str(folder / "evil.urdf")], capture_output=True, text=True, timeout=600)
+    assert run.returncode != 0 and "external entity 'xxe'" in run.stderr and len(run.stderr.strip().splitlines()) == 1
+
+
 def test_batch_retries_then_reports_an_unreachable_server(tmp_path, songs):
     from client_plugin.batch import connect
 
