@@ -179,13 +179,22 @@ def unlock(session: Session, ctx: Context, version: int, count: int) -> Session:
     return _commit(session, replace(session.state, locked=tuple(c for c in session.state.locked if c != count)))
 
 
-def rerecommend(session: Session, ctx: Context, version: int) -> Session:
-    """Search again for the unlocked counts; the locked ones keep their moves."""
+def rerecommend(session: Session, ctx: Context, version: int, search=None) -> Session:
+    """Search again for the unlocked counts; the locked ones keep their moves.
+
+    `search(locked)` (count -> move) returns one move per count; by default the beam search
+    runs here, the server hands it to a worker process instead.
+    """
     check_version(session, version)
     locked = {c: session.state.moves[c] for c in session.state.locked}
-    chor = choreograph(ctx.count_melody, ctx.count_segment, ctx.features, ctx.graph,
-                       beam_width=ctx.beam_width, locked=locked, seed=ctx.seed)
-    return _commit(session, replace(session.state, moves=tuple(chor.moves)))
+    if search is None:
+        moves = choreograph(ctx.count_melody, ctx.count_segment, ctx.features, ctx.graph,
+                            beam_width=ctx.beam_width, locked=locked, seed=ctx.seed).moves
+    else:
+        moves = search(locked)
+        if any(moves[c] != m for c, m in locked.items()):
+            raise RuntimeError("the search moved a locked eight-count")
+    return _commit(session, replace(session.state, moves=tuple(int(m) for m in moves)))
 
 
 def undo(session: Session, version: int) -> Session:

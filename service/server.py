@@ -527,6 +527,14 @@ class Choreographies(rpc.ChoreographiesServicer):
         self._remember(chor["id"], new)
         return self._message(chor, ctx, new)
 
+    def _search(self, chor: dict, beam: int, seed: int, locked: dict[int, int] | None = None) -> list[int]:
+        """The beam search on one of the executor's long-lived processes, so it holds their GIL, not the server's."""
+        engine = self.engine
+        search = (engine.db.analysis_path(chor["song_id"]),
+                  str(worker.vocabulary_folder(engine.character(chor["character"]), engine.options)), beam, seed,
+                  locked or {})
+        return engine.executor.map(worker.recommend_moves, [search])[0]
+
     @handled
     def Recommend(self, request, context):
         engine = self.engine
@@ -536,9 +544,7 @@ class Choreographies(rpc.ChoreographiesServicer):
         if beam < 1 or beam > 256:
             raise ValueError(f"beam_width must be 1 to 256 (0 for the server's {engine.options.beam_width}), got {beam}")
         ctx = engine.context(song["id"], name, beam, request.seed)
-        search = (engine.db.analysis_path(song["id"]), str(worker.vocabulary_folder(engine.character(name), engine.options)),
-                  beam, request.seed)
-        moves = engine.executor.map(worker.recommend_moves, [search])[0]  # the beam search holds another GIL
+        moves = self._search({"song_id": song["id"], "character": name}, beam, request.seed)
         session = editing.Session(1, editing.State(tuple(moves)))
         chor = engine.db.add_choreography(song["id"], name, {"beam_width": beam, "seed": request.seed},
                                           session.to_dict())
@@ -567,8 +573,12 @@ class Choreographies(rpc.ChoreographiesServicer):
 
     @handled
     def Rerecommend(self, request, context):
-        return self._edit(request, "rerecommend", {},
-                          lambda s, ctx: editing.rerecommend(s, ctx, request.version))
+        def change(session, ctx):
+            chor = self._load(request.choreography_id, session=False)
+            return editing.rerecommend(session, ctx, request.version,
+                                       lambda locked: self._search(chor, ctx.beam_width, ctx.seed, locked))
+
+        return self._edit(request, "rerecommend", {}, change)
 
     @handled
     def Undo(self, request, context):

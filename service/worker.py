@@ -200,7 +200,8 @@ def _yield_to_the_server() -> None:
 
 
 def recommend_moves(search: tuple) -> list[int]:
-    """The beam search of a recommend: (analysis file, vocabulary folder, beam width, seed) -> one move per count.
+    """The beam search of a recommend: (analysis file, vocabulary folder, beam width, seed, locked counts) -> one
+    move per count, the locked counts (count -> move) kept.
 
     Runs on the executor's long-lived processes (`Executor.map`), so the search holds their
     GIL and not the server's; each process loads a song's analysis and a vocabulary once.
@@ -208,7 +209,7 @@ def recommend_moves(search: tuple) -> list[int]:
     from service.choreography import choreograph
     from service.vocabulary import Vocabulary
 
-    analysis_path, vocabulary, beam_width, seed = search
+    analysis_path, vocabulary, beam_width, seed, locked = search
     key = (analysis_path, vocabulary)
     if key not in _SEARCHES:
         _yield_to_the_server()
@@ -218,7 +219,7 @@ def recommend_moves(search: tuple) -> list[int]:
         _SEARCHES[key] = (np.asarray(analysis["count_melody"]), np.asarray(analysis["count_segments"]),
                           vocab.features, vocab.graph)
     melody, segments, features, graph = _SEARCHES[key]
-    chor = choreograph(melody, segments, features, graph, beam_width=beam_width, seed=seed)
+    chor = choreograph(melody, segments, features, graph, beam_width=beam_width, locked=locked, seed=seed)
     return [int(m) for m in chor.moves]
 
 
