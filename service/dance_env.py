@@ -49,7 +49,7 @@ import numpy as np
 
 from service.character import Character
 from service.performance import Score, beat_position
-from service.physics import World, quat_from_euler, rotate
+from service.physics import World, quat_from_euler
 
 BEATS_PER_COUNT = 8
 
@@ -72,6 +72,20 @@ class ControlConfig:
 def yaw_of(q: np.ndarray) -> float:
     x, y, z, w = q
     return float(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    a1, a2, a3 = a[..., 0], a[..., 1], a[..., 2]
+    b1, b2, b3 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a2 * b3 - a3 * b2, a3 * b1 - a1 * b3, a1 * b2 - a2 * b1], axis=-1)
+
+
+def rotate(q, v) -> np.ndarray:
+    """`physics.rotate` (vectors v by quaternions q) without np.cross, which costs a fifth of a step here."""
+    q, v = np.asarray(q, dtype=float), np.asarray(v, dtype=float)
+    u, w = q[..., :3], q[..., 3:4]
+    t = 2 * _cross(u, v)
+    return v + w * t + _cross(u, t)
 
 
 def quat_angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -202,7 +216,8 @@ class Stage:
         for p in self.world.client.getContactPoints(self.world.body, self.world.plane):
             contacts[index[p[3]]] = 1.0
         self.sensed = dict(pos=pos, orn=orn, vel=vel, angles=angles, ang_vel=ang_vel, yaw=yaw, target=target,
-                           target_vel=target_vel, kpos=kpos, korn=korn, kvel=kvel, contacts=contacts)
+                           target_vel=target_vel, kpos=kpos, korn=korn, kvel=kvel, contacts=contacts,
+                           com=self.com(pos, orn), kcom=self.com(kpos, korn))
 
     def com(self, pos: np.ndarray, orn: np.ndarray) -> np.ndarray:
         centres = pos + rotate(orn, self._offset)
@@ -227,11 +242,7 @@ class Stage:
         q_yaw = quat_from_euler(0.0, 0.0, -z["yaw"])
         root = z["pos"][0]
 
-        def local(v):
-            return rotate(np.broadcast_to(q_yaw, (*v.shape[:-1], 4)), v)
-
-        pos, kpos = local(z["pos"] - root), local(z["kpos"] - root)
-        vel, kvel = local(z["vel"]), local(z["kvel"])
+        pos, kpos, vel, kvel = rotate(q_yaw, np.stack([z["pos"] - root, z["kpos"] - root, z["vel"], z["kvel"]]))
         up = rotate(z["orn"][0], np.array([0.0, 0.0, 1.0]))
         moves = self.score.moves
         parts = [
@@ -262,7 +273,7 @@ class Stage:
             "velocity": float(np.exp(-0.05 * np.mean((z["target_vel"] - z["ang_vel"]) ** 2))),
             "root": float(np.exp(-8.0 * quat_angle(z["orn"][0], z["korn"][0]) ** 2)),
             "end_effectors": float(np.exp(-80.0 * np.mean(((z["kpos"] - z["pos"])[self._ends] ** 2).sum(-1)))),
-            "com": float(np.exp(-40.0 * np.sum((self.com(z["kpos"], z["korn"]) - self.com(z["pos"], z["orn"])) ** 2))),
+            "com": float(np.exp(-40.0 * np.sum((z["kcom"] - z["com"]) ** 2))),
         }
         w_vel = 0.05 + 0.2 * self.beat_state()["fraction"] ** 2
         weights = {"pose": 0.45, "velocity": w_vel, "root": 0.1, "end_effectors": 0.15, "com": 0.1}
@@ -276,7 +287,7 @@ class Stage:
             return "a forbidden link touched the ground"
         if rotate(z["orn"][0], np.array([0.0, 0.0, 1.0]))[2] < self.config.min_up:
             return "the body flipped over"
-        if np.linalg.norm(self.com(z["kpos"], z["korn"]) - self.com(z["pos"], z["orn"])) > self.config.com_limit:
+        if np.linalg.norm(z["kcom"] - z["com"]) > self.config.com_limit:
             return "the centre of mass is over 0.5 m from the target's"
         if self.t > 1.5 * self._interval and self.total_reward < self.config.rho * self.steps:
             return "the reward summed so far is under rho * R_max"

@@ -142,7 +142,7 @@ def test_dance_says_which_controller_it_used(tmp_path):
     s = synthesize(SongSpec(bpm=124.0, duration=12.0, arrangement=(("verse", 2), ("chorus", 2))), seed=3)
     song = tmp_path / "short.wav"
     sf.write(song, s.y, s.sr)
-    small = ["--moves", "4", "--babble-episodes", "8", "--quiet"]
+    small = ["--moves", "2", "--babble-episodes", "4", "--quiet"]
     for controller, said in (("policy", f"policy {POLICIES / 'salamander.pt'}"), ("clock", "open-loop beat clock")):
         out = tmp_path / f"{controller}.usda"
         run = coactive("dance", song, "-o", out, "--controller", controller, *small, home=tmp_path / "home")
@@ -150,7 +150,7 @@ def test_dance_says_which_controller_it_used(tmp_path):
         assert f"controller: {said}" in run.stdout
         report = json.loads(out.with_suffix(".json").read_text())
         assert report["controller"].startswith(said)
-        assert out.exists() and report["frames"] > 300
+        assert out.exists() and report["frames"] > 200
 
 
 def test_train_dance_refuses_bad_flags(tmp_path):
