@@ -208,12 +208,18 @@ def refresh(state: GanState) -> None:
 
 def gan_discovery(character: Character, count: int, budget: int, executor, config: GanConfig = GanConfig(),
                   validity: ValidityConfig = ValidityConfig(), progress: Progress | None = None,
-                  checkpoint: Path | None = None, max_stall: int = 8) -> GanState:
-    """Algorithm 2 until V+ holds `count` moves or `budget` validations are spent; returns the trained state."""
-    state = new_state(character, config)
-    seeded = search(character, "random", count, min(config.seed_validations, budget), config.seed, executor,
-                    validity, batch=config.batch, progress=progress)
-    state.corpora = seeded
+                  checkpoint: Path | None = None, max_stall: int = 8, state: GanState | None = None) -> GanState:
+    """Algorithm 2 until V+ holds `count` moves or `budget` validations are spent; returns the trained state.
+
+    Given `state` (a `load_checkpoint`, its V+ runs simulated again) it goes on from there
+    instead of seeding new corpora, with the state's own config.
+    """
+    if state is None:
+        state = new_state(character, config)
+        state.corpora = search(character, "random", count, min(config.seed_validations, budget), config.seed,
+                               executor, validity, batch=config.batch, progress=progress)
+    else:
+        config = state.config
     c = state.corpora
     stall = 0
     while len(c.valid) < count and c.validations < budget and stall < max_stall:
@@ -246,7 +252,7 @@ def save_checkpoint(path: Path, state: GanState, character: Character) -> None:
     with atomic_path(Path(path)) as tmp:
         torch.save({
             "character": character.name, "source_hash": character.source_hash, "config": asdict(state.config),
-            "step": state.step, "validations": c.validations,
+            "step": state.step, "validations": c.validations, "noise": state.noise.get_state(),
             "generator": state.generator.state_dict(), "discriminator": state.discriminator.state_dict(),
             "g_optimizer": state.g_optimizer.state_dict(), "d_optimizer": state.d_optimizer.state_dict(),
             "valid": torch.as_tensor(np.reshape(c.valid, (-1, d, 2))),
@@ -266,6 +272,8 @@ def load_checkpoint(path: Path, character: Character) -> GanState:
     state.g_optimizer.load_state_dict(data["g_optimizer"])
     state.d_optimizer.load_state_dict(data["d_optimizer"])
     state.step = int(data["step"])
+    if "noise" in data:
+        state.noise.set_state(data["noise"])
     state.corpora = Corpora(valid=list(data["valid"].numpy()), invalid=list(data["invalid"].numpy()),
                             validations=int(data["validations"]))
     return state
