@@ -1,0 +1,222 @@
+"""The dance controller: each trained policy against the open-loop beat clock, and env throughput.
+
+For every character with a committed policy (policies/NAME.pt), on 32-beat practice
+episodes with the moves the policy never practised and tempos drawn with seeds it
+never saw, and on whole generated songs choreographed by the pipeline: survival
+(the episode or song ends without a fall: a flip or a forbidden link on the ground),
+mean imitation reward, share of beats at an extreme pose (joint angles at least 70%
+of the way to the move's beat pose, projected on it), and the Beat Alignment Score
+(σ = 50 ms, kinematic beats as local minima of the body's speed). Throughput:
+environment steps per second on one process and on two worker processes, and what
+the kinematic target costs as a second client against a second body in the same one.
+
+`python -m bench.bench_control [--episodes N] [--songs N] [CHARACTER ...]`
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from bench.report import write_section
+from service.character import load
+from service.choreography import choreograph_song
+from service.dance_env import ControlConfig, DanceEnv, practice_score
+from service.dance_policy import POLICIES, load_policy, perform_with_policy
+from service.performance import Score, beat_alignment_score, kinematic_beats
+from service.pipeline import DanceOptions, artifact_folder, prepare
+
+GOAL = 0.98
+SONGS = [(96.0, 40.0, 21), (138.0, 40.0, 22), (116.0, 60.0, 23)]
+
+
+def judge(score: Score, perf, log, danced: np.ndarray) -> dict:
+    times = np.array([t for t, _, _ in log])
+    rewards = np.array([r for _, r, _ in log])
+    angles = np.array([a for _, _, a in log])
+    extremes = []
+    for b in danced:
+        target = score.target(b, 0.0)
+        norm = float(target @ target)
+        if norm < 1e-6:
+            continue
+        i = int(np.argmin(np.abs(times - b)))
+        extremes.append(float(angles[i] @ target) / norm >= 0.7)
+    bas = beat_alignment_score(danced, kinematic_beats(perf.speed_times, perf.body_speed), sigma=0.05)
+    return {"survived": not perf.fell, "reward": float(rewards.mean()), "extreme": float(np.mean(extremes)),
+            "bas": bas}
+
+
+def run_both(character, score, policy, lead, danced):
+    out = {}
+    for name, p in (("policy", policy), ("clock", None)):
+        log = []
+        perf = perform_with_policy(character, score, p, lead=lead, log=log)
+        out[name] = judge(score, perf, log, danced)
+    return out
+
+
+def held_out(character, policy, moves, lead, episodes: int) -> list[dict]:
+    held = np.array(policy.meta["held_out_moves"], dtype=int)
+    pool = moves[held] if len(held) else moves
+    results = []
+    for e in range(episodes):
+        score = practice_score(np.random.default_rng(50_000 + e), pool, 2, policy.control)
+        danced = score.beats[score.count_beats[0, 0]:score.count_beats[-1, 1] + 1]
+        results.append(run_both(character, score, policy, lead, danced))
+    return results
+
+
+def songs(character, policy, vocab, count: int) -> list[dict]:
+    import tempfile
+    from pathlib import Path
+
+    import soundfile as sf
+
+    from service.music import analyze
+    from service.songgen import SongSpec, synthesize
+
+    results = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for bpm, seconds, seed in SONGS[:count]:
+            song = synthesize(SongSpec(bpm=bpm, duration=seconds), seed=seed)
+            path = Path(tmp) / f"song{seed}.wav"
+            sf.write(path, song.y, song.sr)
+            music = analyze(path)
+            chor = choreograph_song(music, vocab.features, vocab.graph, seed=0)
+            score = Score(beats=music.beats, count_beats=music.count_beats, moves=[vocab.moves[m] for m in chor.moves],
+                          duration=music.duration)
+            danced = music.beats[(music.beats >= music.eight_counts[0, 0]) & (music.beats <= music.eight_counts[-1, 1])]
+            results.append(run_both(character, score, policy, vocab.lag, danced))
+    return results
+
+
+def steps_per_second(character, moves, lead, workers: int, steps: int = 600) -> float:
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    fns = [lambda i=i: DanceEnv(character, moves, lead=lead, level=2, seed=i) for i in range(workers)]
+    venv = DummyVecEnv(fns) if workers == 1 else SubprocVecEnv(fns, start_method="forkserver")
+    try:
+        venv.reset()
+        rng = np.random.default_rng(0)
+        act = lambda: rng.uniform(-1, 1, (workers, *venv.action_space.shape))  # noqa: E731
+        for _ in range(20):
+            venv.step(act())
+        t = time.perf_counter()
+        for _ in range(steps // workers):
+            venv.step(act())
+        return (steps // workers) * workers / (time.perf_counter() - t)
+    finally:
+        venv.close()
+
+
+def kinematic_cost(character, moves, reps: int = 200) -> tuple[float, float]:
+    """ms per control step for the kinematic target: a second client posed by reset, or a second body stepped too."""
+    import pybullet
+
+    env = DanceEnv(character, moves, level=2, seed=0)
+    st = env.stage
+    try:
+        t = time.perf_counter()
+        for _ in range(reps):
+            st._pose_kinematic(st.score.target(st.t), np.zeros(2), 0.0)
+            st._links(st.kinematic)
+        separate = (time.perf_counter() - t) / reps * 1000
+        w = st.world
+        t = time.perf_counter()
+        for _ in range(reps // 4):
+            w.step(st.substeps)
+        alone = (time.perf_counter() - t) / (reps // 4)
+        ghost = w.client.loadURDF(_urdf(character), [2, 0, 1], useFixedBase=True)
+        for link in range(-1, w.client.getNumJoints(ghost)):
+            w.client.setCollisionFilterGroupMask(ghost, link, 0, 0)
+        t = time.perf_counter()
+        for _ in range(reps // 4):
+            w.step(st.substeps)
+        with_ghost = (time.perf_counter() - t) / (reps // 4)
+        w.client.removeBody(ghost)
+        del pybullet
+        return separate, (with_ghost - alone) * 1000
+    finally:
+        env.close()
+
+
+def _urdf(character) -> str:
+    import tempfile
+
+    from service.character import to_urdf
+
+    f = tempfile.NamedTemporaryFile("w", suffix=".urdf", delete=False)
+    f.write(to_urdf(character))
+    f.close()
+    return f.name
+
+
+def mean_of(rows: list[dict], who: str, key: str) -> float:
+    return float(np.mean([r[who][key] for r in rows]))
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("characters", nargs="*")
+    ap.add_argument("--episodes", type=int, default=10)
+    ap.add_argument("--songs", type=int, default=2)
+    args = ap.parse_args()
+    names = args.characters or sorted(p.stem for p in POLICIES.glob("*.pt"))
+    table = ["| character | set | survival policy | survival clock | reward policy | reward clock | "
+             "extreme beats policy | extreme beats clock | BAS policy | BAS clock |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    speed = ["| character | env steps/s, 1 process | env steps/s, 2 workers | kinematic target, 2nd client (ms/step) | "
+             "2nd body stepped in the same client (ms/step) | training steps | training wall (s) | "
+             "held-out survival at step 0 (clock) |", "|---|---|---|---|---|---|---|---|"]
+    verdicts = []
+    for name in names:
+        ch = load(name)
+        policy = load_policy(POLICIES / f"{name}.pt")
+        vocab = prepare(ch, DanceOptions()).vocabulary
+        if policy.meta.get("vocabulary") != artifact_folder(ch, DanceOptions()).name:
+            print(f"{name}: the policy practised another vocabulary; judged on this one anyway")
+        t = time.perf_counter()
+        h = held_out(ch, policy, vocab.moves, vocab.lag, args.episodes)
+        s = songs(ch, policy, vocab, args.songs)
+        print(f"{name}: judged in {time.perf_counter() - t:.0f} s", flush=True)
+        for label, rows in (("held-out moves, 32 beats", h), ("full songs", s)):
+            cells = [f"{mean_of(rows, w, k):.3f}" if k != "survived" else f"{100 * mean_of(rows, w, k):.0f}%"
+                     for k in ("survived", "reward", "extreme", "bas") for w in ("policy", "clock")]
+            table.append(f"| {name} | {label} ({len(rows)}) | " + " | ".join(cells) + " |")
+        both = h + s
+        verdicts.append(
+            f"- {name}: survives {'at least as often as' if mean_of(both, 'policy', 'survived') >= mean_of(both, 'clock', 'survived') else 'LESS often than'} "
+            f"the clock; BAS {mean_of(both, 'policy', 'bas'):.3f} against {mean_of(both, 'clock', 'bas'):.3f} "
+            f"({'beats' if mean_of(both, 'policy', 'bas') > mean_of(both, 'clock', 'bas') else 'does NOT beat'} it)")
+        train_moves = vocab.moves[np.array(policy.meta["train_moves"], dtype=int)]
+        one = steps_per_second(ch, train_moves, vocab.lag, 1)
+        two = steps_per_second(ch, train_moves, vocab.lag, 2)
+        separate, ghost = kinematic_cost(ch, train_moves)
+        clock_survival = mean_of(h, "clock", "survived")
+        speed.append(f"| {name} | {one:.0f} | {two:.0f} | {separate:.2f} | {ghost:.2f} | {policy.meta.get('steps')} | "
+                     f"{policy.meta.get('wall_seconds')} | {100 * clock_survival:.0f}% "
+                     f"({'goal met before training: 0 s' if clock_survival >= GOAL else 'goal not met by the clock'}) |")
+    body = (
+        "Each policy against the open-loop beat clock it corrects (action 0), on 32-beat practice episodes with the "
+        "vocabulary moves the policy never practised (every fourth) at tempos drawn with unseen seeds (80-160 BPM), "
+        "and on whole generated songs choreographed by the pipeline. Survival: no flip and no forbidden link on the "
+        "ground (goal >= 98%). Reward: the environment's imitation reward per control step, in [0, 1]. Extreme beats: "
+        "share of beats on which the joint angles, projected on the move's beat pose, reach 70% of it. BAS: Beat "
+        "Alignment Score, sigma 50 ms, kinematic beats as local minima of the body's speed.\n\n"
+        + "\n".join(table) + "\n\n" + "\n".join(verdicts) + "\n\n"
+        "Throughput: environment steps per second (30 Hz control, 8 physics substeps) with random actions, one "
+        "process, and two SubprocVecEnv workers; the machine was shared with other engineers' jobs, so these are "
+        "lower bounds. The kinematic target as a second pybullet client posed by resetting its joints costs the "
+        "first figure per control step; a second body in the same client costs the second for its extra stepping "
+        "alone (its own pose reset not counted).\n\n" + "\n".join(speed)
+    )
+    write_section("control", "Dance controller: trained policy against the open-loop beat clock", body)
+    print(body)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
