@@ -1,12 +1,12 @@
 """The headless gRPC service: a thin layer over the pipeline, the editing session and the store.
 
 Every RPC checks its input, reads or writes the embedded store (service/db.py) and hands
-heavy work (analysis, babble and move discovery, performance) to the executor, waiting
-for it no longer than the call's deadline. Errors become status codes whose message
-says what to fix: INVALID_ARGUMENT for bad input, NOT_FOUND for an unknown id,
-FAILED_PRECONDITION for a step out of order (a lock conflict, a missing vocabulary),
-ABORTED for a stale version, RESOURCE_EXHAUSTED for an over-size upload or a full
-queue, DEADLINE_EXCEEDED, UNAUTHENTICATED. Any bind beyond loopback requires a token.
+heavy work (analysis, babble and move discovery, dance-policy training, performance) to
+the executor, waiting for it no longer than the call's deadline. Errors become status
+codes whose message says what to fix: INVALID_ARGUMENT for bad input, NOT_FOUND for an
+unknown id, FAILED_PRECONDITION for a step out of order (a lock conflict, a missing
+vocabulary), ABORTED for a stale version, RESOURCE_EXHAUSTED for an over-size upload or
+a full queue, DEADLINE_EXCEEDED, UNAUTHENTICATED. Any bind beyond loopback requires a token.
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ import numpy as np
 from grpc_health.v1 import health, health_pb2, health_pb2_grpc
 from grpc_reflection.v1alpha import reflection
 
-from service import editing, worker
+from service import editing, store, worker
 from service.api import coactive_pb2 as pb
 from service.api import coactive_pb2_grpc as rpc
 from service.character import MAX_FILE_BYTES
@@ -601,6 +601,26 @@ class Performances(rpc.PerformancesServicer):
     def __init__(self, engine: Engine, choreographies: Choreographies):
         self.engine, self.choreographies = engine, choreographies
 
+    def _controller(self, name: str, mode: str) -> tuple[str, str]:
+        """The server's policy file for the character's vocabulary ("" for none) and a tag of what may dance:
+        the clock, or the policy file (the server's or the committed one) by its digest."""
+        from service.dance_policy import CONTROLLERS, POLICIES
+
+        if mode not in CONTROLLERS:
+            raise ValueError(f"controller must be one of {', '.join(CONTROLLERS)} (empty for auto), got {mode!r}")
+        if mode == "clock":
+            return "", "clock"
+        ch = self.engine.character(name)
+        stored = worker.policy_path(self.engine.db.artifact(), ch, self.engine.options)
+        file = stored if stored.is_file() else POLICIES / f"{ch.name}.pt"
+        if not file.is_file():
+            if mode == "policy":
+                raise Precondition(f"{name} has no trained dance policy; start a JOB_KIND_DANCE_POLICY job for it "
+                                   "(Jobs.StartJob), or perform with controller 'auto' or 'clock'")
+            return "", "clock"
+        digest = hashlib.sha256(file.read_bytes()).hexdigest()[:12]
+        return (str(stored) if stored.is_file() else ""), f"{mode}-{digest}"
+
     @handled
     def Perform(self, request, context):
         engine = self.engine
@@ -619,7 +639,8 @@ class Performances(rpc.PerformancesServicer):
         song = engine.song(chor["song_id"])
         analysis = engine.db.analysis(song["id"])
         engine.vocabulary(chor["character"])
-        folder = engine.db.artifact("performances", f"{chor['id']}-v{session.version}-{fps:g}")
+        policy, controller = self._controller(chor["character"], request.controller or "auto")
+        folder = engine.db.artifact("performances", f"{chor['id']}-v{session.version}-{fps:g}-{controller}")
         usd = folder / f"{Path(song['filename']).stem}.usda"
         report_path = folder / "report.json"
         if not report_path.exists():
@@ -632,7 +653,7 @@ class Performances(rpc.PerformancesServicer):
                 shutil.copyfile(song["path"], audio)
             options = ServiceOptions(**{**engine.options.__dict__, "fps": fps})
             task = engine.submit(context, worker.perform_dance, engine.resolve(chor["character"])[1], options, str(audio), analysis,
-                                 list(session.state.moves), str(work / usd.name))
+                                 list(session.state.moves), str(work / usd.name), policy, request.controller or "auto")
             try:
                 report = engine.wait(task, context, "the performance")
                 report.update(song=song["filename"], choreography_id=chor["id"], version=session.version)
@@ -650,14 +671,67 @@ class Performances(rpc.PerformancesServicer):
         yield pb.PerformResponse(report_json=report_path.read_text())
 
 
-def _job_message(job: dict) -> pb.Job:
-    return pb.Job(id=job["id"], kind=pb.JOB_KIND_VOCABULARY, character=job["character"], state=JOB_STATES[job["state"]],
-                  stage=job["stage"], done=job["done"], total=job["total"], message=job["message"],
-                  created=job["created"], updated=job["updated"])
+KINDS = {"vocabulary": pb.JOB_KIND_VOCABULARY, "discovery": pb.JOB_KIND_DISCOVERY,
+         "dance-policy": pb.JOB_KIND_DANCE_POLICY}
+METHODS = {pb.DISCOVERY_METHOD_UNSPECIFIED: "gan", pb.DISCOVERY_METHOD_GAN: "gan",
+           pb.DISCOVERY_METHOD_RANDOM: "random"}
+MAX_MOVES = 256
+TRAIN_DEFAULTS = {"steps": 50_000, "checkpoint_every": 10_000, "validation_episodes": 2, "validation_beats": 32}
+
+
+def job_request(request, options: ServiceOptions) -> tuple[str, dict]:
+    """The job kind and its parameters, the server's defaults filled in; bad ones are INVALID_ARGUMENT."""
+    kinds = {v: k for k, v in KINDS.items()}
+    if request.kind not in kinds:
+        raise ValueError(f"unknown job kind {request.kind}; use JOB_KIND_VOCABULARY (babble and move discovery), "
+                         "JOB_KIND_DISCOVERY (move discovery by the GAN or random exploration) or "
+                         "JOB_KIND_DANCE_POLICY (training the dance controller)")
+    kind = kinds[request.kind]
+    if kind == "vocabulary":
+        return kind, {}
+    if kind == "discovery":
+        if request.method not in METHODS:
+            raise ValueError(f"unknown discovery method {request.method}; use DISCOVERY_METHOD_GAN or "
+                             "DISCOVERY_METHOD_RANDOM")
+        count = request.count or options.moves
+        if not 1 <= count <= MAX_MOVES:
+            raise ValueError(f"count must be 1 to {MAX_MOVES} moves (0 for the server's {options.moves}), got {count}")
+        budget = request.budget or 20 * count
+        if budget < 1:
+            raise ValueError(f"budget must be a positive number of physics validations (0 for 20 per move), "
+                             f"got {budget}")
+        return kind, {"method": METHODS[request.method], "count": count, "budget": budget, "seed": request.seed}
+    params = {k: getattr(request, k) or v for k, v in TRAIN_DEFAULTS.items()}
+    for k in ("steps", "checkpoint_every", "validation_episodes"):
+        if params[k] < 1:
+            raise ValueError(f"{k} must be at least 1 (0 for {TRAIN_DEFAULTS[k]}), got {params[k]}")
+    if params["validation_beats"] not in worker.VALIDATION_LEVELS:
+        raise ValueError(f"validation_beats must be 8, 16 or 32 (0 for 32), got {params['validation_beats']}")
+    return kind, {**params, "seed": request.seed}
+
+
+def _job_message(job: dict, record: dict) -> pb.Job:
+    request = dict(record.get("request", {}))
+    if "method" in request:
+        request["method"] = pb.DISCOVERY_METHOD_GAN if request["method"] == "gan" else pb.DISCOVERY_METHOD_RANDOM
+    result = record.get("result")
+    message = pb.Job(id=job["id"], kind=KINDS[job["kind"]], character=job["character"],
+                     state=JOB_STATES[job["state"]], stage=job["stage"], done=job["done"], total=job["total"],
+                     message=job["message"], created=job["created"], updated=job["updated"],
+                     request=pb.StartJobRequest(kind=KINDS[job["kind"]], character=job["character"], **request))
+    if result and job["state"] == "succeeded":
+        fields = {k: result[k] for k in ("artifact", "moves", "validations", "steps", "exported_steps",
+                                         "validation_bas", "resumed_from") if k in result}
+        message.result.CopyFrom(pb.JobResult(**fields, json=json.dumps(result)))
+    return message
 
 
 class Jobs(rpc.JobsServicer):
-    """Long jobs run in the executor whatever happens to the call that started them."""
+    """Long jobs run in the executor whatever happens to the call that started them.
+
+    Each job's parameters and result are kept in artifacts/jobs/JOB_ID.json beside its
+    checkpoint folder artifacts/jobs/JOB_ID/.
+    """
 
     def __init__(self, engine: Engine):
         self.engine = engine
@@ -669,21 +743,39 @@ class Jobs(rpc.JobsServicer):
             raise NotFound(f"no job {job_id!r}; list them with Jobs.ListJobs")
         return job
 
+    def _record_path(self, job_id: str) -> Path:
+        return self.engine.db.artifact("jobs", f"{job_id}.json")
+
+    def _record(self, job_id: str) -> dict:
+        path = self._record_path(job_id)
+        return store.read_json(path) if path.exists() else {}
+
+    def _message(self, job_id: str) -> pb.Job:
+        return _job_message(self.engine.db.job(job_id), self._record(job_id))
+
+    def _running(self, name: str, kind: str) -> list[dict]:
+        return [j for j in self.engine.db.jobs()
+                if j["character"] == name and j["kind"] == kind and j["state"] in ("queued", "running")]
+
     @handled
     def StartJob(self, request, context):
         engine = self.engine
-        if request.kind != pb.JOB_KIND_VOCABULARY:
-            raise ValueError(f"unknown job kind {request.kind}; this server runs JOB_KIND_VOCABULARY "
-                             "(babble and move discovery)")
+        kind, params = job_request(request, engine.options)
         name, _ = engine.resolve(request.character)
-        engine.character(name)
+        ch = engine.character(name)
+        if kind == "dance-policy" and not worker.vocabulary_ready(ch, engine.options):
+            raise Precondition(f"{name} has no move vocabulary yet, and a dance policy trains on it; start a "
+                               "JOB_KIND_VOCABULARY job for it (Jobs.StartJob) and wait for it to succeed")
         with self._lock:
-            for job in engine.db.jobs():
-                if job["character"] == name and job["state"] in ("queued", "running"):
-                    return _job_message(job)
-            job = engine.db.add_job("vocabulary", name)
+            for job in self._running(name, kind):
+                if self._record(job["id"]).get("request", {}) == params:
+                    return _job_message(job, self._record(job["id"]))
+                raise Precondition(f"job {job['id']} ({kind}) of {name} is {job['state']} with other parameters; "
+                                   "watch it (Jobs.WatchJob) or cancel it (Jobs.CancelJob) first")
+            job = engine.db.add_job(kind, name)
+            store.write_json(self._record_path(job["id"]), {"request": params})
             self._run(job)
-        return _job_message(engine.db.job(job["id"]))
+        return self._message(job["id"])
 
     @handled
     def ResumeJob(self, request, context):
@@ -693,18 +785,29 @@ class Jobs(rpc.JobsServicer):
             if job["state"] not in RESUMABLE:
                 raise Precondition(f"job {job['id']} is {job['state']}; only an interrupted, cancelled or failed "
                                    "job can be resumed")
-            for other in engine.db.jobs():
-                if other["character"] == job["character"] and other["state"] in ("queued", "running"):
-                    raise Precondition(f"job {other['id']} of {job['character']} is {other['state']}; watch it "
-                                       "instead (Jobs.WatchJob)")
+            for other in self._running(job["character"], job["kind"]):
+                raise Precondition(f"job {other['id']} ({job['kind']}) of {job['character']} is {other['state']}; "
+                                   "watch it instead (Jobs.WatchJob)")
             saved = worker.checkpoint_summary(str(self._checkpoints(job["id"])))
             engine.db.update_job(job["id"], state="queued",
                                  message=f"resumed from the checkpoint: {saved}" if saved else "resumed from the start")
             self._run(job)
-        return _job_message(engine.db.job(job["id"]))
+        return self._message(job["id"])
 
     def _checkpoints(self, job_id: str) -> Path:
         return self.engine.db.artifact("jobs", job_id)
+
+    def _work(self, job: dict) -> tuple:
+        """The worker function and its arguments for a job of this kind."""
+        engine, folder = self.engine, str(self._checkpoints(job["id"]))
+        source = engine.resolve(job["character"])[1]
+        params = self._record(job["id"]).get("request", {})
+        if job["kind"] == "discovery":
+            return (worker.discover_vocabulary, source, params["method"], params["count"], params["budget"],
+                    params["seed"], folder)
+        if job["kind"] == "dance-policy":
+            return worker.train_dance_policy, source, engine.options, params, folder, str(Path(folder) / "policy.pt")
+        return worker.build_vocabulary, source, engine.options, folder
 
     def _run(self, job: dict) -> None:
         """Hand the job to the executor; progress goes to the store, at most five writes a second."""
@@ -717,29 +820,59 @@ class Jobs(rpc.JobsServicer):
                 engine.db.update_job(job["id"], state="running", stage=stage, done=done, total=total)
 
         try:
-            task = engine.submit(None, worker.build_vocabulary, engine.resolve(job["character"])[1], engine.options,
-                                 str(self._checkpoints(job["id"])), on_progress=progress)
+            task = engine.submit(None, *self._work(job), on_progress=progress)
         except Busy:
             engine.db.update_job(job["id"], state="failed", message="the server was busy; resume it later")
             raise
         engine.tasks[job["id"]] = task
-        task.future.add_done_callback(lambda f: self._finished(job["id"], f))
+        task.future.add_done_callback(lambda f: self._finished(job, f))
 
-    def _finished(self, job_id: str, future) -> None:
+    def _finished(self, job: dict, future) -> None:
+        job_id = job["id"]
         self.engine.tasks.pop(job_id, None)
         error = future.exception()
         if error is None:
-            result, resumed = future.result(), future.result()["resumed"]
-            message = f"{result['vocabulary_size']} moves{' (cached)' if result['cached'] else ''}"
-            if resumed:
-                message += (f"; resumed: {resumed['babble_episodes']} babble episodes from the checkpoint, "
-                            f"{resumed['babble_run']} run{', coactivations from the checkpoint' if resumed.get('coactivations') else ''}")
+            try:
+                result, message = self._result(job, future.result())
+            except Exception as e:  # noqa: BLE001  (the job must not stay "running")
+                self.engine.db.update_job(job_id, state="failed", message=f"{type(e).__name__}: {e}")
+                return
+            record = self._record(job_id)
+            store.write_json(self._record_path(job_id), {**record, "result": result})
             self.engine.db.update_job(job_id, state="succeeded", message=message)
         elif isinstance(error, Cancelled):
             self.engine.db.update_job(job_id, state="cancelled", message="cancelled; Jobs.ResumeJob goes on from its "
                                                                          "last checkpoint")
         else:
             self.engine.db.update_job(job_id, state="failed", message=f"{type(error).__name__}: {error}")
+
+    def _result(self, job: dict, out: dict) -> tuple[dict, str]:
+        """The stored result and the job's message; a trained policy becomes the character's policy here."""
+        if job["kind"] == "discovery":
+            message = f"{out['found']} moves by {out['method']} in {out['validations']} physics validations"
+            if out["found"] < out["count"]:
+                message += f" (of {out['count']} asked; raise the budget for more)"
+            if out["resumed_validations"]:
+                message += f"; resumed: {out['resumed_validations']} validations from the checkpoint"
+            return {**out, "artifact": str(self._checkpoints(job["id"])), "moves": out["found"],
+                    "resumed_from": out["resumed_validations"]}, message
+        if job["kind"] == "dance-policy":
+            ch = self.engine.character(job["character"])
+            target = worker.policy_path(self.engine.db.artifact(), ch, self.engine.options)
+            with store.atomic_path(target) as tmp:
+                shutil.copyfile(out["policy"], tmp)
+            message = (f"{out['steps']} steps; exported the checkpoint of step {out['exported_steps']} (validation "
+                       f"BAS {out['validation_bas']:.3f}, {out['validation_falls']} falls); Perform dances "
+                       f"{job['character']} with it")
+            if out["resumed_steps"]:
+                message += f"; resumed from the checkpoint of step {out['resumed_steps']}"
+            return {**out, "artifact": out["policy"], "resumed_from": out["resumed_steps"]}, message
+        message = f"{out['vocabulary_size']} moves{' (cached)' if out['cached'] else ''}"
+        resumed = out["resumed"]
+        if resumed:
+            message += (f"; resumed: {resumed['babble_episodes']} babble episodes from the checkpoint, "
+                        f"{resumed['babble_run']} run{', coactivations from the checkpoint' if resumed.get('coactivations') else ''}")
+        return {"moves": out["vocabulary_size"], "cached": out["cached"], "resumed": resumed}, message
 
     @handled
     def WatchJob(self, request, context):
@@ -749,7 +882,7 @@ class Jobs(rpc.JobsServicer):
             key = (job["state"], job["stage"], job["done"], job["updated"])
             if key != last:
                 last = key
-                yield _job_message(job)
+                yield _job_message(job, self._record(job["id"]))
             if job["state"] in ENDED:
                 return
             time.sleep(0.1)
@@ -769,15 +902,15 @@ class Jobs(rpc.JobsServicer):
         deadline = time.monotonic() + 2
         while self.engine.db.job(job["id"])["state"] not in ENDED and time.monotonic() < deadline:
             time.sleep(0.02)
-        return _job_message(self.engine.db.job(job["id"]))
+        return self._message(job["id"])
 
     @handled
     def ListJobs(self, request, context):
-        return pb.ListJobsResponse(jobs=[_job_message(j) for j in self.engine.db.jobs()])
+        return pb.ListJobsResponse(jobs=[_job_message(j, self._record(j["id"])) for j in self.engine.db.jobs()])
 
     @handled
     def GetJob(self, request, context):
-        return _job_message(self._job(request.job_id))
+        return self._message(self._job(request.job_id)["id"])
 
 
 # ---------------------------------------------------------------- the server

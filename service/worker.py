@@ -1,4 +1,5 @@
-"""The heavy work the service hands to its executor: analysis, babble and move discovery, performance.
+"""The heavy work the service hands to its executor: analysis, babble and move discovery, dance-policy
+training, performance.
 
 Each function is module-level (so it pickles for a worker process), takes plain data and
 returns plain data, and reports progress through `progress(stage, done, total)`.
@@ -120,6 +121,10 @@ def _checkpoint_folder(cp: Path, artifacts: Path) -> Path:
 def checkpoint_summary(checkpoints: str) -> str:
     """What a job's checkpoint folder holds, in words ("" when nothing)."""
     cp = Path(checkpoints)
+    if (cp / "train" / "latest.json").exists():
+        return f"training step {store.read_json(cp / 'train' / 'latest.json')['steps']}"
+    if (cp / "gan.pt").exists():
+        return "the GAN's networks and corpora (gan.pt)"
     if (cp / "coactivations.npz").exists():
         return "babble and coactivations"
     if (cp / "babble.npz").exists():
@@ -182,6 +187,110 @@ def _load_episodes(path: Path) -> list:
     return out
 
 
+def resumed_gan(ch, checkpoint: Path, executor, validity):
+    """The GAN's saved state with the runs of V+ simulated again (the checkpoint keeps moves, not runs)."""
+    from service.discovery import validate
+    from service.gan import load_checkpoint
+
+    state = load_checkpoint(checkpoint, ch)
+    c = state.corpora
+    runs = executor.map(validate, [(ch, m, validity) for m in c.valid])
+    kept = [(m, t) for m, t in zip(c.valid, runs) if t.valid]
+    c.valid, c.trajectories = [m for m, _ in kept], [t for _, t in kept]
+    return state
+
+
+def discover_vocabulary(character: str, method: str, count: int, budget: int, seed: int, folder: str,
+                        progress: Progress = _noop) -> dict:
+    """Move discovery alone (`coactive moves`), saved in `folder`: moves.npy, vocabulary.json, discovery.json.
+
+    Validation runs in this process (a worker process cannot start a pool of its own). The
+    GAN checkpoints to FOLDER/gan.pt every `refresh` steps; run again with the same folder
+    it goes on from there, the runs of its valid moves simulated again for their features
+    (its noise state is saved, so its proposals go on as an uninterrupted run's would).
+    """
+    from service import character as characters
+    from service.discovery import InProcess, search, vocabulary_from
+    from service.gan import GanConfig, gan_discovery
+    from service.moves import ValidityConfig
+
+    ch = characters.load(character)
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    executor, validity = InProcess(), ValidityConfig()
+    tick = lambda found, spent: progress("moves", found, count)  # noqa: E731
+    started, resumed, replayed = time.perf_counter(), 0, 0
+    if method == "gan":
+        checkpoint, state = folder / "gan.pt", None
+        if checkpoint.exists():
+            state = resumed_gan(ch, checkpoint, executor, validity)
+            resumed, replayed = state.corpora.validations, len(state.corpora.valid)
+            tick(len(state.corpora.valid), state.corpora.validations)
+        corpora = gan_discovery(ch, count, budget, executor, GanConfig(seed=seed), validity, progress=tick,
+                                checkpoint=checkpoint, state=state).corpora
+    else:
+        corpora = search(ch, method, count, budget, seed, executor, validity, progress=tick)
+    vocab = vocabulary_from(ch, corpora)
+    vocab.save(folder)
+    result = {"character": ch.name, "source_hash": ch.source_hash, "method": method, "count": count,
+              "budget": budget, "found": len(vocab), "validations": corpora.validations, "seed": seed,
+              "resumed_validations": resumed, "replayed_runs": replayed,
+              "seconds": round(time.perf_counter() - started, 2)}
+    store.write_json(folder / "discovery.json", result)
+    return result
+
+
+VALIDATION_LEVELS = {8: 0, 16: 1, 32: 2}  # beats of a practice score -> the curriculum level that has them
+
+
+def policy_path(artifacts: Path, character, options: ServiceOptions) -> Path:
+    """Where the server keeps the dance policy trained on this character's vocabulary."""
+    return Path(artifacts) / "policies" / f"{vocabulary_folder(character, options).name}.pt"
+
+
+def train_dance_policy(character: str, options: ServiceOptions, request: dict, folder: str, policy_out: str,
+                       progress: Progress = _noop) -> dict:
+    """PPO on the vocabulary the service dances (`coactive train-dance`), checkpoints in FOLDER/train.
+
+    One environment stepped in this process (DummyVecEnv: a worker process cannot start
+    others). Run again with the same folder it resumes from the latest checkpoint. The
+    best checkpoint is exported to `policy_out`, atomically.
+    """
+    from dataclasses import asdict
+
+    from service import character as characters
+    from service.dance_policy import TrainConfig, export_policy, latest_checkpoint, train
+    from service.vocabulary import Vocabulary
+
+    ch = characters.load(character)
+    vfolder = vocabulary_folder(ch, options)
+    if not (vfolder / "complete").exists():
+        raise RuntimeError(f"the vocabulary of {ch.name} is not built; run a vocabulary job first")
+    vocab = Vocabulary.load(vfolder)
+    cp = Path(folder) / "train"
+    found = latest_checkpoint(cp)
+    config = TrainConfig(steps=request["steps"], workers=1, seed=request["seed"],
+                         checkpoint_every=request["checkpoint_every"],
+                         validation_episodes=request["validation_episodes"],
+                         validation_level=VALIDATION_LEVELS[request["validation_beats"]])
+    state = train(ch, vocab.moves, vocab.lag, cp, config, resume=found is not None, vocabulary_key=vfolder.name,
+                  progress=lambda done, total: progress("training", done, total))
+    best = state["best"]
+    meta = {
+        "character": ch.name, "source_hash": ch.source_hash, "vocabulary": vfolder.name, "moves": vocab.moves,
+        "train_moves": state["train_moves"], "held_out_moves": state["held_out_moves"], "lead": vocab.lag,
+        "control": asdict(config.control), "steps": state["steps"], "level": state["level"], "seed": config.seed,
+        "workers": 1, "wall_seconds": round(state["wall_seconds"], 1), "exported_steps": best["steps"],
+        "validation": state["validations"], "job": Path(folder).name,
+        "command": "coactive serve, Jobs.StartJob JOB_KIND_DANCE_POLICY " + " ".join(f"{k}={v}" for k, v in request.items()),
+    }
+    export_policy(Path(policy_out), state["best_model"], state["best_normalizer"], meta)
+    return {"steps": state["steps"], "level": state["level"], "exported_steps": best["steps"],
+            "validation_bas": best["bas"], "validation_falls": best["falls"],
+            "resumed_steps": found[1]["steps"] if found else 0, "policy": str(policy_out),
+            "wall_seconds": round(state["wall_seconds"], 1)}
+
+
 _SEARCHES: dict[tuple, tuple] = {}  # per worker process: (analysis, vocabulary) -> what the beam search needs
 SEARCH_NICE = 5  # a process that searches yields the cores to the server's request threads (edits) when both want them
 
@@ -224,10 +333,16 @@ def recommend_moves(search: tuple) -> list[int]:
 
 
 def perform_dance(character: str, options: ServiceOptions, song_path: str, analysis: dict, moves: list[int],
-                  out: str, progress: Progress = _noop) -> dict:
-    """Play the dance in physics, write the USD clip to `out` and return the report."""
+                  out: str, policy: str = "", controller: str = "auto", progress: Progress = _noop) -> dict:
+    """Play the dance in physics, write the USD clip to `out` and return the report.
+
+    `policy` is the server's trained policy file for this vocabulary ("" for none: `auto`
+    then looks for the committed one); `controller` is "auto", "policy" or "clock", as
+    `coactive dance --controller` takes it.
+    """
     from exporters.usd import Clip, write_clip
     from service import character as characters
+    from service.dance_policy import choose_controller, perform_with_policy
     from service.performance import Score, beat_alignment_score, kinematic_beats, perform
     from service.vocabulary import Vocabulary
 
@@ -241,8 +356,12 @@ def perform_dance(character: str, options: ServiceOptions, song_path: str, analy
     duration = float(analysis["duration"])
     score = Score(beats=beats, count_beats=np.asarray(analysis["count_beats"]),
                   moves=[vocab.moves[m] for m in moves], duration=duration)
-    perf = perform(ch, score, lead=vocab.lag, fps=options.fps,
-                   progress=lambda dt: progress("performance", dt, duration))
+    name, chosen = choose_controller(ch, folder.name, controller, path=Path(policy) if policy else None)
+    play = lambda dt: progress("performance", dt, duration)  # noqa: E731
+    if chosen is None:
+        perf = perform(ch, score, lead=vocab.lag, fps=options.fps, progress=play)
+    else:
+        perf = perform_with_policy(ch, score, chosen, lead=vocab.lag, fps=options.fps, progress=play)
     danced = beats[(beats >= eight_counts[0, 0]) & (beats <= eight_counts[-1, 1])]
     bas = beat_alignment_score(danced, kinematic_beats(perf.speed_times, perf.body_speed), sigma=0.05)
     counts = [{"index": i, "start": float(s), "end": float(e), "move": int(m)}
@@ -256,5 +375,7 @@ def perform_dance(character: str, options: ServiceOptions, song_path: str, analy
         "beats": [float(b) for b in beats], "eight_counts": counts, "fell": perf.fell,
         "fall_time": perf.fall_time, "fall_reason": perf.fall_reason, "beat_alignment_score": bas,
         "beat_alignment_sigma": 0.05, "lag_compensation": vocab.lag, "vocabulary_size": len(vocab),
+        "controller": name, "policy": {k: chosen.meta.get(k) for k in ("job", "steps", "exported_steps", "vocabulary")}
+        if chosen is not None else None,
         "frames": len(perf.frame_times), "fps": perf.fps, "audio": os.path.basename(song_path),
     }

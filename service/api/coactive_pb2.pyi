@@ -11,6 +11,14 @@ class JobKind(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     __slots__ = ()
     JOB_KIND_UNSPECIFIED: _ClassVar[JobKind]
     JOB_KIND_VOCABULARY: _ClassVar[JobKind]
+    JOB_KIND_DISCOVERY: _ClassVar[JobKind]
+    JOB_KIND_DANCE_POLICY: _ClassVar[JobKind]
+
+class DiscoveryMethod(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
+    __slots__ = ()
+    DISCOVERY_METHOD_UNSPECIFIED: _ClassVar[DiscoveryMethod]
+    DISCOVERY_METHOD_GAN: _ClassVar[DiscoveryMethod]
+    DISCOVERY_METHOD_RANDOM: _ClassVar[DiscoveryMethod]
 
 class JobState(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     __slots__ = ()
@@ -23,6 +31,11 @@ class JobState(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     JOB_STATE_INTERRUPTED: _ClassVar[JobState]
 JOB_KIND_UNSPECIFIED: JobKind
 JOB_KIND_VOCABULARY: JobKind
+JOB_KIND_DISCOVERY: JobKind
+JOB_KIND_DANCE_POLICY: JobKind
+DISCOVERY_METHOD_UNSPECIFIED: DiscoveryMethod
+DISCOVERY_METHOD_GAN: DiscoveryMethod
+DISCOVERY_METHOD_RANDOM: DiscoveryMethod
 JOB_STATE_UNSPECIFIED: JobState
 JOB_STATE_QUEUED: JobState
 JOB_STATE_RUNNING: JobState
@@ -277,14 +290,16 @@ class Choreography(_message.Message):
     def __init__(self, id: _Optional[str] = ..., song_id: _Optional[str] = ..., character: _Optional[str] = ..., version: _Optional[int] = ..., moves: _Optional[_Iterable[int]] = ..., locked: _Optional[_Iterable[int]] = ..., choices: _Optional[_Iterable[_Union[Choice, _Mapping]]] = ..., total_score: _Optional[float] = ..., vocabulary_size: _Optional[int] = ..., can_undo: _Optional[bool] = ..., can_redo: _Optional[bool] = ...) -> None: ...
 
 class PerformRequest(_message.Message):
-    __slots__ = ("choreography_id", "version", "fps")
+    __slots__ = ("choreography_id", "version", "fps", "controller")
     CHOREOGRAPHY_ID_FIELD_NUMBER: _ClassVar[int]
     VERSION_FIELD_NUMBER: _ClassVar[int]
     FPS_FIELD_NUMBER: _ClassVar[int]
+    CONTROLLER_FIELD_NUMBER: _ClassVar[int]
     choreography_id: str
     version: int
     fps: float
-    def __init__(self, choreography_id: _Optional[str] = ..., version: _Optional[int] = ..., fps: _Optional[float] = ...) -> None: ...
+    controller: str
+    def __init__(self, choreography_id: _Optional[str] = ..., version: _Optional[int] = ..., fps: _Optional[float] = ..., controller: _Optional[str] = ...) -> None: ...
 
 class PerformResponse(_message.Message):
     __slots__ = ("usda_chunk", "report_json")
@@ -295,12 +310,28 @@ class PerformResponse(_message.Message):
     def __init__(self, usda_chunk: _Optional[bytes] = ..., report_json: _Optional[str] = ...) -> None: ...
 
 class StartJobRequest(_message.Message):
-    __slots__ = ("kind", "character")
+    __slots__ = ("kind", "character", "method", "count", "budget", "seed", "steps", "checkpoint_every", "validation_episodes", "validation_beats")
     KIND_FIELD_NUMBER: _ClassVar[int]
     CHARACTER_FIELD_NUMBER: _ClassVar[int]
+    METHOD_FIELD_NUMBER: _ClassVar[int]
+    COUNT_FIELD_NUMBER: _ClassVar[int]
+    BUDGET_FIELD_NUMBER: _ClassVar[int]
+    SEED_FIELD_NUMBER: _ClassVar[int]
+    STEPS_FIELD_NUMBER: _ClassVar[int]
+    CHECKPOINT_EVERY_FIELD_NUMBER: _ClassVar[int]
+    VALIDATION_EPISODES_FIELD_NUMBER: _ClassVar[int]
+    VALIDATION_BEATS_FIELD_NUMBER: _ClassVar[int]
     kind: JobKind
     character: str
-    def __init__(self, kind: _Optional[_Union[JobKind, str]] = ..., character: _Optional[str] = ...) -> None: ...
+    method: DiscoveryMethod
+    count: int
+    budget: int
+    seed: int
+    steps: int
+    checkpoint_every: int
+    validation_episodes: int
+    validation_beats: int
+    def __init__(self, kind: _Optional[_Union[JobKind, str]] = ..., character: _Optional[str] = ..., method: _Optional[_Union[DiscoveryMethod, str]] = ..., count: _Optional[int] = ..., budget: _Optional[int] = ..., seed: _Optional[int] = ..., steps: _Optional[int] = ..., checkpoint_every: _Optional[int] = ..., validation_episodes: _Optional[int] = ..., validation_beats: _Optional[int] = ...) -> None: ...
 
 class GetJobRequest(_message.Message):
     __slots__ = ("job_id",)
@@ -318,8 +349,28 @@ class ListJobsResponse(_message.Message):
     jobs: _containers.RepeatedCompositeFieldContainer[Job]
     def __init__(self, jobs: _Optional[_Iterable[_Union[Job, _Mapping]]] = ...) -> None: ...
 
+class JobResult(_message.Message):
+    __slots__ = ("artifact", "moves", "validations", "steps", "exported_steps", "validation_bas", "resumed_from", "json")
+    ARTIFACT_FIELD_NUMBER: _ClassVar[int]
+    MOVES_FIELD_NUMBER: _ClassVar[int]
+    VALIDATIONS_FIELD_NUMBER: _ClassVar[int]
+    STEPS_FIELD_NUMBER: _ClassVar[int]
+    EXPORTED_STEPS_FIELD_NUMBER: _ClassVar[int]
+    VALIDATION_BAS_FIELD_NUMBER: _ClassVar[int]
+    RESUMED_FROM_FIELD_NUMBER: _ClassVar[int]
+    JSON_FIELD_NUMBER: _ClassVar[int]
+    artifact: str
+    moves: int
+    validations: int
+    steps: int
+    exported_steps: int
+    validation_bas: float
+    resumed_from: int
+    json: str
+    def __init__(self, artifact: _Optional[str] = ..., moves: _Optional[int] = ..., validations: _Optional[int] = ..., steps: _Optional[int] = ..., exported_steps: _Optional[int] = ..., validation_bas: _Optional[float] = ..., resumed_from: _Optional[int] = ..., json: _Optional[str] = ...) -> None: ...
+
 class Job(_message.Message):
-    __slots__ = ("id", "kind", "character", "state", "stage", "done", "total", "message", "created", "updated")
+    __slots__ = ("id", "kind", "character", "state", "stage", "done", "total", "message", "created", "updated", "request", "result")
     ID_FIELD_NUMBER: _ClassVar[int]
     KIND_FIELD_NUMBER: _ClassVar[int]
     CHARACTER_FIELD_NUMBER: _ClassVar[int]
@@ -330,6 +381,8 @@ class Job(_message.Message):
     MESSAGE_FIELD_NUMBER: _ClassVar[int]
     CREATED_FIELD_NUMBER: _ClassVar[int]
     UPDATED_FIELD_NUMBER: _ClassVar[int]
+    REQUEST_FIELD_NUMBER: _ClassVar[int]
+    RESULT_FIELD_NUMBER: _ClassVar[int]
     id: str
     kind: JobKind
     character: str
@@ -340,4 +393,6 @@ class Job(_message.Message):
     message: str
     created: float
     updated: float
-    def __init__(self, id: _Optional[str] = ..., kind: _Optional[_Union[JobKind, str]] = ..., character: _Optional[str] = ..., state: _Optional[_Union[JobState, str]] = ..., stage: _Optional[str] = ..., done: _Optional[float] = ..., total: _Optional[float] = ..., message: _Optional[str] = ..., created: _Optional[float] = ..., updated: _Optional[float] = ...) -> None: ...
+    request: StartJobRequest
+    result: JobResult
+    def __init__(self, id: _Optional[str] = ..., kind: _Optional[_Union[JobKind, str]] = ..., character: _Optional[str] = ..., state: _Optional[_Union[JobState, str]] = ..., stage: _Optional[str] = ..., done: _Optional[float] = ..., total: _Optional[float] = ..., message: _Optional[str] = ..., created: _Optional[float] = ..., updated: _Optional[float] = ..., request: _Optional[_Union[StartJobRequest, _Mapping]] = ..., result: _Optional[_Union[JobResult, _Mapping]] = ...) -> None: ...

@@ -868,7 +868,9 @@ class JobsServicer:
     """
 
     def StartJob(self, request, context):
-        """Missing associated documentation comment in .proto file."""
+        """Start a job, or return the character's queued or running job of the same kind and request.
+        A job of the same kind and character with another request running is FAILED_PRECONDITION.
+        """
         context.set_code(grpc.StatusCode.UNIMPLEMENTED)
         context.set_details('Method not implemented!')
         raise NotImplementedError('Method not implemented!')
@@ -899,10 +901,15 @@ class JobsServicer:
         raise NotImplementedError('Method not implemented!')
 
     def ResumeJob(self, request, context):
-        """Run an interrupted, cancelled or failed job again under its id, from its last
-        checkpoint: a vocabulary job saves its babble every 16 episodes and each finished
-        stage (babble, coactivations) in the store, and skips them when resumed. Move
-        discovery is not checkpointed within itself: resumed in it, it starts that stage over.
+        """Run an interrupted, cancelled or failed job again under its id, from its last checkpoint
+        (kept in the store's artifacts/jobs/JOB_ID/):
+        - JOB_KIND_VOCABULARY saves its babble every 16 episodes and each finished stage (babble,
+        coactivations) and skips them when resumed; move discovery within it starts over.
+        - JOB_KIND_DISCOVERY by the GAN saves the GAN (networks, optimisers, noise state, V+ and V-)
+        every `refresh` steps to gan.pt and goes on from it; the runs of V+ are simulated again
+        for the move features (not counted as validations). Random exploration starts over.
+        - JOB_KIND_DANCE_POLICY saves PPO's model, normaliser and curriculum every checkpoint_every
+        steps under train/ and goes on from the latest: it loses at most one checkpoint interval.
         """
         context.set_code(grpc.StatusCode.UNIMPLEMENTED)
         context.set_details('Method not implemented!')
