@@ -133,6 +133,8 @@ def _status(e: BaseException) -> grpc.StatusCode:
         return grpc.StatusCode.CANCELLED
     if isinstance(e, ExportError):
         return grpc.StatusCode.INTERNAL
+    if type(e).__name__ == "TrainingError" and type(e).__module__ == "service.dance_policy":
+        return grpc.StatusCode.FAILED_PRECONDITION  # e.g. a policy asked for that is not this character file's
     if isinstance(e, ValueError):  # EditError, AudioError, CharacterError
         return grpc.StatusCode.INVALID_ARGUMENT
     return grpc.StatusCode.INTERNAL
