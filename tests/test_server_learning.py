@@ -32,6 +32,17 @@ def server(home):
     s.stop()
 
 
+@pytest.fixture(scope="module")
+def vocabulary(server):
+    """The snake's vocabulary, which dance-policy training needs, built by a vocabulary job."""
+    with server.channel() as channel:
+        client = Client(channel, retries=0)
+        job = client.jobs.StartJob(pb.StartJobRequest(kind=pb.JOB_KIND_VOCABULARY, character="snake"), timeout=30)
+        end = watch(client, job.id)[-1]
+    assert end.state == pb.JOB_STATE_SUCCEEDED and end.result.moves == 2, end.message
+    return end
+
+
 @pytest.fixture()
 def client(server):
     c = Client(server.channel(), retries=0)
@@ -84,9 +95,7 @@ def test_a_gan_discovery_job_streams_progress_and_stores_a_usable_vocabulary(cli
     assert listed[job.id].kind == pb.JOB_KIND_DISCOVERY and listed[job.id].result.validations == result.validations
 
 
-def test_a_trained_policy_is_what_perform_dances_with(client, tmp_path):
-    vocabulary = client.jobs.StartJob(pb.StartJobRequest(kind=pb.JOB_KIND_VOCABULARY, character="snake"), timeout=30)
-    assert watch(client, vocabulary.id)[-1].state == pb.JOB_STATE_SUCCEEDED
+def test_a_trained_policy_is_what_perform_dances_with(client, vocabulary, tmp_path):
     job = client.jobs.StartJob(pb.StartJobRequest(kind=pb.JOB_KIND_DANCE_POLICY, character="snake", steps=200,
                                                   **TINY_TRAINING), timeout=30)
     seen = watch(client, job.id)
@@ -117,20 +126,26 @@ def test_a_trained_policy_is_what_perform_dances_with(client, tmp_path):
     assert code == grpc.StatusCode.INVALID_ARGUMENT and "auto, policy, clock" in message
 
 
-def test_a_training_job_is_cancelled(client):
+def test_a_training_job_is_cancelled(client, vocabulary):
     job = client.jobs.StartJob(pb.StartJobRequest(kind=pb.JOB_KIND_DANCE_POLICY, character="snake", steps=100_000,
                                                   seed=2, **TINY_TRAINING), timeout=30)
     deadline = time.monotonic() + 120
     while (got := client.jobs.GetJob(pb.GetJobRequest(job_id=job.id), timeout=30)).done == 0:
         assert time.monotonic() < deadline and got.state in (pb.JOB_STATE_QUEUED, pb.JOB_STATE_RUNNING), got.message
         time.sleep(0.1)
+    same = client.jobs.StartJob(pb.StartJobRequest(kind=pb.JOB_KIND_DANCE_POLICY, character="snake", steps=100_000,
+                                                   seed=2, **TINY_TRAINING), timeout=30)
+    assert same.id == job.id  # the running job, not a second one
+    code, message = code_of(client.jobs.StartJob, pb.StartJobRequest(kind=pb.JOB_KIND_DANCE_POLICY, character="snake",
+                                                                     steps=5, **TINY_TRAINING))
+    assert code == grpc.StatusCode.FAILED_PRECONDITION and job.id in message and "other parameters" in message
     cancelled = client.jobs.CancelJob(pb.GetJobRequest(job_id=job.id), timeout=60)
     assert cancelled.state == pb.JOB_STATE_CANCELLED and "ResumeJob" in cancelled.message
     time.sleep(0.5)
     assert client.jobs.GetJob(pb.GetJobRequest(job_id=job.id), timeout=30).state == pb.JOB_STATE_CANCELLED
 
 
-def test_kill_9_during_training_then_resume_goes_on_from_the_last_checkpoint(server, home):
+def test_kill_9_during_training_then_resume_goes_on_from_the_last_checkpoint(server, home, vocabulary):
     client = Client(server.channel(), retries=0)
     job = client.jobs.StartJob(pb.StartJobRequest(kind=pb.JOB_KIND_DANCE_POLICY, character="snake", steps=300,
                                                   seed=1, **TINY_TRAINING), timeout=30)
