@@ -769,7 +769,9 @@ class Jobs(rpc.JobsServicer):
             raise Precondition(f"{name} has no move vocabulary yet, and a dance policy trains on it; start a "
                                "JOB_KIND_VOCABULARY job for it (Jobs.StartJob) and wait for it to succeed")
         with self._lock:
-            for job in self._running(name, kind):
+            running = self._running(name, kind)
+            if running:
+                job = running[0]
                 if self._record(job["id"]).get("request", {}) == params:
                     return _job_message(job, self._record(job["id"]))
                 raise Precondition(f"job {job['id']} ({kind}) of {name} is {job['state']} with other parameters; "
@@ -787,9 +789,10 @@ class Jobs(rpc.JobsServicer):
             if job["state"] not in RESUMABLE:
                 raise Precondition(f"job {job['id']} is {job['state']}; only an interrupted, cancelled or failed "
                                    "job can be resumed")
-            for other in self._running(job["character"], job["kind"]):
-                raise Precondition(f"job {other['id']} ({job['kind']}) of {job['character']} is {other['state']}; "
-                                   "watch it instead (Jobs.WatchJob)")
+            running = self._running(job["character"], job["kind"])
+            if running:
+                raise Precondition(f"job {running[0]['id']} ({job['kind']}) of {job['character']} is "
+                                   f"{running[0]['state']}; watch it instead (Jobs.WatchJob)")
             saved = worker.checkpoint_summary(str(self._checkpoints(job["id"])))
             engine.db.update_job(job["id"], state="queued",
                                  message=f"resumed from the checkpoint: {saved}" if saved else "resumed from the start")
@@ -836,7 +839,7 @@ class Jobs(rpc.JobsServicer):
         if error is None:
             try:
                 result, message = self._result(job, future.result())
-            except Exception as e:  # noqa: BLE001  (the job must not stay "running")
+            except Exception as e:  # the job must not stay "running"
                 self.engine.db.update_job(job_id, state="failed", message=f"{type(e).__name__}: {e}")
                 return
             record = self._record(job_id)
