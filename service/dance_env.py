@@ -324,7 +324,6 @@ class DanceEnv(gym.Env):
         self.stage.begin(practice_score(np.random.default_rng(0), moves, 0, config))
         size = len(self.stage.observation())
         self.observation_space = gym.spaces.Box(-100.0, 100.0, (size,), dtype=np.float32)
-        self.survived: list[bool] = []
         if seed is not None:
             self.reset(seed=seed)
 
@@ -348,7 +347,6 @@ class DanceEnv(gym.Env):
         truncated = not terminated and st.t >= st.score.duration - 1e-9
         info = {"terms": terms, "failure": why, "beat": st.beat_state()["beat"]}
         if terminated or truncated:
-            self.survived.append(not terminated)
             info["survived"] = not terminated
         return st.observation(), r, terminated, truncated, info
 
