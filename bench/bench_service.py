@@ -1,7 +1,8 @@
 """The gRPC service under load: recommend and edit latency with 16 clients on loopback.
 
 A real `coactive serve` process with the default options (salamander, 24-move vocabulary)
-gets a generated 3-minute song. Then 16 client threads, each on its own channel, loop
+gets a generated 3-minute song. Then 16 client processes (as 16 animators' sessions would be,
+so no client waits on another's interpreter lock), each on its own channel, loop
 for a bounded time and count: recommend a choreography, then edit it four times (set
 move, each on the version the last answer gave); then the same clients only edit.
 Reported: p50 and p99 latency of each
@@ -15,7 +16,7 @@ from __future__ import annotations
 import os
 import sys
 import tempfile
-import threading
+import multiprocessing
 import time
 from pathlib import Path
 
@@ -41,7 +42,7 @@ def percentile(xs, q) -> float:
     return float(np.percentile(xs, q)) * 1000 if xs else float("nan")
 
 
-def load_client(address, song_id, stop_at, latencies, failures, lock, recommend: bool = True) -> None:
+def load_client(address, song_id, stop_at, recommend: bool = True) -> tuple[dict, int]:
     """Rounds of one recommend and four edits (or, without `recommend`, edits of one choreography)."""
     import grpc
 
@@ -69,10 +70,7 @@ def load_client(address, song_id, stop_at, latencies, failures, lock, recommend:
         except grpc.RpcError:
             errors += 1
     client.channel.close()
-    with lock:
-        for k, v in mine.items():
-            latencies[k] += v
-        failures.append(errors)
+    return mine, errors
 
 
 def main() -> None:
@@ -122,7 +120,7 @@ Salamander, default vocabulary ({chor.vocabulary_size} moves), a generated 3-min
 ({len(chor.moves)} eight-counts). Server: `coactive serve` on 127.0.0.1, the embedded SQLite store
 (WAL, sync NORMAL: an accepted edit survives a kill -9 of the server).
 
-{CLIENTS} clients, each on its own channel, for {elapsed:.0f} s (at most {MAX_ROUNDS} rounds each); a round is one
+{CLIENTS} client processes, each on its own channel, for {elapsed:.0f} s (at most {MAX_ROUNDS} rounds each); a round is one
 recommend and {EDITS_PER_ROUND} edits (set move, on the version the last answer gave).
 
 | call | count | p50 ms | p99 ms |
@@ -132,10 +130,10 @@ recommend and {EDITS_PER_ROUND} edits (set move, on the version the last answer 
 Mixed: {calls / elapsed:.0f} calls/s, {sum(failures)} failed calls (goal 0). Then {CLIENTS} clients for
 {edit_elapsed:.0f} s doing only edits (each on its own choreography): {len(e) / edit_elapsed:.0f} edits/s,
 {sum(edit_failures)} failed. Edit p99 goal: 100 ms. The clients have no think time, so the server runs
-saturated and every call also waits for the calls queued before it; the client threads run on the
+saturated and every call also waits for the calls queued before it; the client processes run on the
 same cores as the server. Recommend's beam search runs on the executor's worker processes, edits and
 everything else in the server process. Load average (1 min) {load_before:.1f} before the run and
-{load_after:.1f} after the load phases, on {os.cpu_count()} cores: above {os.cpu_count()}, other work shared them.
+{load_after:.1f} after the load phases, on {os.cpu_count()} cores (the figure after includes this benchmark's own client processes).
 
 Service layer cost, one client on an idle server: recommend through gRPC {median(grpc_times) * 1000:.1f} ms (median of 30)
 against {median(local_times) * 1000:.1f} ms for the same search in process: ratio {ratio:.2f}.
@@ -145,18 +143,21 @@ against {median(local_times) * 1000:.1f} ms for the same search in process: rati
 
 
 def run_load(address, song_id, seconds, recommend):
+    """CLIENTS client processes started together; CLOCK_MONOTONIC is shared, so one stop time bounds them all."""
     latencies = {"recommend": [], "edit": []}
     failures: list[int] = []
-    lock = threading.Lock()
-    stop_at = time.monotonic() + seconds
-    t0 = time.perf_counter()
-    threads = [threading.Thread(target=load_client, args=(address, song_id, stop_at, latencies, failures, lock,
-                                                          recommend)) for _ in range(CLIENTS)]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join()
-    return latencies, failures, time.perf_counter() - t0
+    ctx = multiprocessing.get_context("spawn")
+    with ctx.Pool(CLIENTS) as pool:
+        pool.map(time.sleep, [0.0] * CLIENTS)  # every client process is up before the clock starts
+        stop_at = time.monotonic() + seconds
+        t0 = time.perf_counter()
+        results = pool.starmap(load_client, [(address, song_id, stop_at, recommend)] * CLIENTS, chunksize=1)
+        elapsed = time.perf_counter() - t0
+    for mine, errors in results:
+        for k, v in mine.items():
+            latencies[k] += v
+        failures.append(errors)
+    return latencies, failures, elapsed
 
 
 def in_process_recommend(home: Path, song_id: str) -> list[float]:
