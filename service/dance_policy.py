@@ -369,12 +369,15 @@ def choose_controller(character: Character, vocabulary_key: str, mode: str = "au
     """The controller a dance uses and how the report names it: ("policy FILE", policy) or ("open-loop beat clock", None).
 
     `auto` takes the character's committed policy when it was trained on this very
-    vocabulary; `policy` takes it (or `path`) whatever vocabulary it practised on.
+    vocabulary and training improved on the clock (a committed policy exported at step 0
+    is the clock up to near-zero corrections, and costs the performance about 1.7x the
+    time); `policy` takes it (or `path`) whatever vocabulary it practised on.
     """
     if mode not in CONTROLLERS:
         raise TrainingError(f"unknown controller {mode!r}: choose one of {', '.join(CONTROLLERS)}")
     if mode == "clock":
         return "open-loop beat clock", None
+    committed = path is None
     path = Path(path) if path is not None else committed_policy(character)
     if path is None:
         if mode == "policy":
@@ -385,6 +388,8 @@ def choose_controller(character: Character, vocabulary_key: str, mode: str = "au
     same = policy.meta.get("vocabulary") == vocabulary_key
     if mode == "auto" and not same:
         return f"open-loop beat clock (policy {path} practised another vocabulary)", None
+    if mode == "auto" and committed and policy.meta.get("exported_steps") == 0:
+        return f"open-loop beat clock (policy {path} did not improve on it in training)", None
     return f"policy {path}" + ("" if same else " (practised another vocabulary)"), policy
 
 

@@ -13,6 +13,7 @@ import soundfile as sf
 from service.dance_env import ControlConfig, practice_score
 from service.dance_policy import (POLICIES, TrainConfig, TrainingError, choose_controller, export_policy,
                                   latest_checkpoint, load_policy, perform_with_policy, train)
+from service.character import load
 from service.performance import perform
 
 LEAD = 0.033
@@ -122,8 +123,16 @@ def test_choose_controller(salamander):
         choose_controller(salamander, "any", "fast")
     committed = POLICIES / "salamander.pt"
     key = load_policy(committed).meta["vocabulary"]
+    assert load_policy(committed).meta["exported_steps"] == 0  # training never beat the clock (policies/README.md)
     label, policy = choose_controller(salamander, key, "auto")
+    assert label == f"open-loop beat clock (policy {committed} did not improve on it in training)" and policy is None
+    label, policy = choose_controller(salamander, key, "policy")
     assert label == f"policy {committed}" and policy is not None
+    snake, snake_policy = load("snake"), POLICIES / "snake.pt"
+    improved = load_policy(snake_policy).meta
+    assert improved["exported_steps"] > 0
+    label, policy = choose_controller(snake, improved["vocabulary"], "auto")
+    assert label == f"policy {snake_policy}" and policy is not None
     label, policy = choose_controller(salamander, "salamander-other", "auto")
     assert label.startswith("open-loop beat clock") and policy is None
     label, policy = choose_controller(salamander, "salamander-other", "policy")
