@@ -16,11 +16,10 @@ from typing import Callable
 import numpy as np
 
 from service.character import Character, load
-from service.move_graph import build_move_graph, move_features
-from service.moves import (ExplorationConfig, Trajectory, ValidityConfig, active_dofs, amplitude_limits, is_unique,
+from service.moves import (ExplorationConfig, Trajectory, ValidityConfig, amplitude_limits, is_unique,
                            random_move, simulate_move, vary_move)
 from service.physics import World
-from service.vocabulary import Vocabulary
+from service.vocabulary import Vocabulary, vocabulary_of
 
 METHODS = ("gan", "random", "uniform")
 Progress = Callable[[int, int], None]  # (valid unique moves found, physics validations spent)
@@ -163,20 +162,12 @@ def search(character: Character, method: str, count: int, budget: int, seed: int
 
 def vocabulary_from(character: Character, corpora: Corpora) -> Vocabulary:
     """Features, move graph and PD lag of the valid moves, as `build_vocabulary` makes them."""
-    from service.performance import measure_lag
-
     if not corpora.valid:
         raise DiscoveryError(
             f"no valid dance move found for {character.name!r} in {corpora.validations} physics validations "
             f"({corpora.failures}); check its joint limits and forbidden links, or raise the budget"
         )
-    features = [
-        move_features(t.joint_velocities, t.link_positions, t.root_positions, t.forward, t.dt,
-                      active_dofs(m), joints=character.dof_slices)
-        for m, t in zip(corpora.valid, corpora.trajectories)
-    ]
-    return Vocabulary(moves=np.array(corpora.valid), features=features, graph=build_move_graph(features),
-                      lag=measure_lag(character, corpora.valid), attempts=corpora.validations)
+    return vocabulary_of(character, corpora.valid, corpora.trajectories, corpora.validations)
 
 
 def discover_moves(character: Character | str | os.PathLike, method: str = "gan", count: int = 24, seed: int = 0,

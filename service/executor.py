@@ -68,6 +68,23 @@ class Executor(Protocol):
     def shutdown(self) -> None: ...
 
 
+def _settle(executor, task: Task, work: Callable) -> None:
+    """Run a task's work (unless it was cancelled first), free its slot, then resolve its future."""
+    result, error = None, None
+    try:
+        if task.cancelled:
+            raise Cancelled("cancelled before it started")
+        result = work()
+    except BaseException as e:
+        error = e
+    with executor._lock:
+        executor._pending -= 1
+    if error is None:
+        task.future.set_result(result)
+    else:
+        task.future.set_exception(error)
+
+
 def _orphan_watch(parent_pid: int) -> None:
     """End this worker when the server that owns it is gone (even after a kill -9)."""
     import os
@@ -123,19 +140,7 @@ class LocalExecutor:
         return task
 
     def _run(self, task: Task, fn, args) -> None:
-        result, error = None, None
-        try:
-            if task.cancelled:
-                raise Cancelled("cancelled before it started")
-            result = self._in_process(task, fn, args)
-        except BaseException as e:
-            error = e
-        with self._lock:
-            self._pending -= 1
-        if error is None:
-            task.future.set_result(result)
-        else:
-            task.future.set_exception(error)
+        _settle(self, task, lambda: self._in_process(task, fn, args))
 
     def _in_process(self, task: Task, fn, args):
         parent, child = self._ctx.Pipe(duplex=False)
@@ -308,19 +313,7 @@ class RayExecutor:
         return task
 
     def _run(self, task: Task, key: str, fn, args) -> None:
-        result, error = None, None
-        try:
-            if task.cancelled:
-                raise Cancelled("cancelled before it started")
-            result = self._on_ray(task, key, fn, args)
-        except BaseException as e:
-            error = e
-        with self._lock:
-            self._pending -= 1
-        if error is None:
-            task.future.set_result(result)
-        else:
-            task.future.set_exception(error)
+        _settle(self, task, lambda: self._on_ray(task, key, fn, args))
 
     def _deliver(self, task: Task, key: str) -> None:
         for report in self._ray.get(self._board.take.remote(key)):

@@ -63,15 +63,20 @@ def build_vocabulary(character: Character, config: ExplorationConfig = Explorati
             f"no valid dance move found for {character.name!r} in {found.attempts} tries "
             f"({found.failures}); check its joint limits and forbidden links"
         )
+    return vocabulary_of(character, found.moves, found.trajectories, found.attempts)
+
+
+def vocabulary_of(character: Character, moves: list[np.ndarray], trajectories: list, attempts: int) -> Vocabulary:
+    """Features (from each move's validation run), move graph and PD lag of found moves."""
     features = [
         move_features(t.joint_velocities, t.link_positions, t.root_positions, t.forward, t.dt,
                       active_dofs(m), joints=character.dof_slices)
-        for m, t in zip(found.moves, found.trajectories)
+        for m, t in zip(moves, trajectories)
     ]
     return Vocabulary(
-        moves=np.array(found.moves),
+        moves=np.array(moves),
         features=features,
         graph=build_move_graph(features),
-        lag=measure_lag(character, found.moves),
-        attempts=found.attempts,
+        lag=measure_lag(character, moves),
+        attempts=attempts,
     )
