@@ -68,6 +68,14 @@ class Executor(Protocol):
     def shutdown(self) -> None: ...
 
 
+def _admit(executor) -> None:
+    """Take one of the executor's running-or-queued slots (its lock held), or raise Busy."""
+    if executor._pending >= executor.workers + executor.queue:
+        raise Busy(f"the server is busy: {executor._pending} heavy tasks are running or queued "
+                   f"(limit {executor.workers + executor.queue}); retry later")
+    executor._pending += 1
+
+
 def _settle(executor, task: Task, work: Callable) -> None:
     """Run a task's work (unless it was cancelled first), free its slot, then resolve its future."""
     result, error = None, None
@@ -130,10 +138,7 @@ class LocalExecutor:
 
     def submit(self, fn: Callable, *args, on_progress=None) -> Task:
         with self._lock:
-            if self._pending >= self.workers + self.queue:
-                raise Busy(f"the server is busy: {self._pending} heavy tasks are running or queued "
-                           f"(limit {self.workers + self.queue}); retry later")
-            self._pending += 1
+            _admit(self)
         task = Task()
         task.on_progress = on_progress
         self._threads.submit(self._run, task, fn, args)
@@ -301,10 +306,7 @@ class RayExecutor:
 
     def submit(self, fn: Callable, *args, on_progress=None) -> Task:
         with self._lock:
-            if self._pending >= self.workers + self.queue:
-                raise Busy(f"the server is busy: {self._pending} heavy tasks are running or queued "
-                           f"(limit {self.workers + self.queue}); retry later")
-            self._pending += 1
+            _admit(self)
             self._count += 1
             key = f"{id(self)}-{self._count}"
         task = Task()
