@@ -56,7 +56,13 @@ class Score:
         starts, ends = self.count_beats[:, 0], self.count_beats[:, 1]
         fade = 0.25
         out = np.zeros((len(b), self.moves[0].shape[0]))
-        for i, move in enumerate(self.moves):
+        if len(b) == 0:
+            return out
+        # only the counts whose faded span reaches these beats; a song has dozens of counts
+        first = max(0, int(np.searchsorted(ends, b.min() - fade, side="left")) - 1)
+        last = min(len(self.moves), int(np.searchsorted(starts, b.max() + fade, side="right")) + 1)
+        for i in range(first, last):
+            move = self.moves[i]
             # each move sounds in its own count, cross-fading over `fade` beats either side of a boundary
             lo = starts[i] - fade if i > 0 else -np.inf
             hi = ends[i] + fade if i + 1 < len(self.moves) else np.inf
@@ -130,7 +136,9 @@ def perform(
                 speed.append(world.link_speeds().mean())
             if i == steps:
                 break
-            world.drive(targets[i])
+            if i % 240 == 0:
+                drives = world.joint_targets(targets[i:i + 240])
+            world.drive_targets(drives[i % 240])
             world.step()
             if progress and i % report_every == 0:
                 progress(min(report_every, steps - i) * world.dt)

@@ -151,6 +151,10 @@ class World(OwnsClient):
         self._slices = character.dof_slices
         starts = np.array([s.start for s, sph in zip(self._slices, self._spherical) if sph], dtype=int)
         self._roll, self._yaw, self._pitch = starts, starts + 1, starts + 2
+        self._sph_joints = [i for i, sph in enumerate(self._spherical) if sph]
+        self._sph_dofs = np.stack([starts, starts + 1, starts + 2], axis=1) if len(starts) else starts
+        self._rev_joints = [i for i, sph in enumerate(self._spherical) if not sph]
+        self._rev_dofs = [self._slices[i].start for i in self._rev_joints]
         self.kp = [j.kp for j in character.joints]
         self.kd = [j.kd for j in character.joints]
         self.forces = [[j.max_torque] * j.dof_count for j in character.joints]
@@ -169,11 +173,22 @@ class World(OwnsClient):
 
     def _joint_targets(self, pose: np.ndarray) -> list:
         """Per-joint pybullet targets: a quaternion for a spherical joint, an angle for a revolute one."""
-        pose = np.clip(pose, self.lower, self.upper)
-        quats = quat_from_euler(pose[self._roll], pose[self._pitch], pose[self._yaw]).tolist()
-        out, q = [], iter(quats)
-        for s, sph in zip(self._slices, self._spherical):
-            out.append(next(q) if sph else [float(pose[s.start])])
+        return self.joint_targets(np.asarray(pose, dtype=float)[None, :])[0]
+
+    def joint_targets(self, poses: np.ndarray) -> list[list]:
+        """`_joint_targets` of each row of poses (K, d) at once: one quaternion conversion for all K."""
+        poses = np.clip(np.asarray(poses, dtype=float), self.lower, self.upper)
+        quats = quat_from_euler(poses[:, self._roll], poses[:, self._pitch], poses[:, self._yaw]).tolist()
+        angles = poses[:, self._rev_dofs].tolist()
+        sph, rev = self._sph_joints, self._rev_joints
+        out = []
+        for q, a in zip(quats, angles):
+            row = [None] * len(self._spherical)
+            for i, v in zip(sph, q):
+                row[i] = v
+            for i, v in zip(rev, a):
+                row[i] = [v]
+            out.append(row)
         return out
 
     def set_pose(self, pose: np.ndarray, velocity: np.ndarray | None = None, root_height: float | None = None) -> None:
@@ -197,9 +212,12 @@ class World(OwnsClient):
 
     def drive(self, pose: np.ndarray) -> None:
         """Set the PD targets (a DOF vector, clipped to the joint limits)."""
+        self.drive_targets(self._joint_targets(pose))
+
+    def drive_targets(self, targets: list) -> None:
+        """Set the PD targets from per-joint pybullet targets, a row of `joint_targets`."""
         self.client.setJointMotorControlMultiDofArray(
-            self.body, self.joint_ids, pybullet.POSITION_CONTROL,
-            targetPositions=self._joint_targets(pose),
+            self.body, self.joint_ids, pybullet.POSITION_CONTROL, targetPositions=targets,
             positionGains=self.kp, velocityGains=self.kd, forces=self.forces,
         )
 
@@ -211,16 +229,16 @@ class World(OwnsClient):
     def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
         """Joint angles and angular velocities as DOF vectors."""
         states = self.client.getJointStatesMultiDof(self.body, self.joint_ids)
-        angles, vels = [], []
-        for (pos, vel, *_), sph in zip(states, self._spherical):
-            if sph:
-                roll, pitch, yaw = euler_from_quat(pos)
-                angles += [roll, yaw, pitch]
-                vels += [vel[0], vel[2], vel[1]]
-            else:
-                angles.append(pos[0])
-                vels.append(vel[0])
-        return np.array(angles), np.array(vels)
+        angles = np.empty(self.character.dof_count)
+        vels = np.empty(self.character.dof_count)
+        if len(self._roll):
+            sph = [states[i] for i in self._sph_joints]
+            angles[self._sph_dofs] = euler_from_quat(np.array([st[0] for st in sph]))[:, [0, 2, 1]]
+            vels[self._sph_dofs] = np.array([st[1] for st in sph])[:, [0, 2, 1]]
+        for i, d in zip(self._rev_joints, self._rev_dofs):
+            angles[d] = states[i][0][0]
+            vels[d] = states[i][1][0]
+        return angles, vels
 
     def link_frames(self) -> tuple[np.ndarray, np.ndarray]:
         """World positions (L, 3) and quaternions (L, 4) of the link frames, in character link order."""
