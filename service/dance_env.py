@@ -35,7 +35,13 @@ the first at every substep (bench/bench_control.py measures both).
 Reward in [0, 1]: a weighted mean of exp(-k·error) for pose (quaternion distance per
 joint), joint velocity, root orientation, end effectors and centre of mass; the
 velocity weight grows as the next beat approaches and drops after it, asking for a
-slow extreme pose on the beat. Termination: the root flips, a forbidden link touches
+slow extreme pose on the beat. A beat-timing term asks for that directly: half a beat
+after each danced beat, the beat is scored as the Beat Alignment Score scores it, from
+the beat to the body's nearest slowest moment, and the term holds that score until
+the next beat is judged (0 before the first). The imitation terms alone did not lead
+PPO to the body's timing: the body trails its PD targets by an amount that depends on
+the move and tempo, and a clock held a tenth of a beat ahead raised one character's
+score from 0.57 to 0.90. Termination: the root flips, a forbidden link touches
 the ground, the centre of mass is over 0.5 m from the target's, or the reward summed
 so far is under ρ·R_max (R_max = one per step) after the first beat.
 """
@@ -67,6 +73,8 @@ class ControlConfig:
     com_limit: float = 0.5  # metres between the centres of mass of body and target
     min_up: float = 0.3  # the root's up axis must keep this much of world z
     max_level: int = 2  # curriculum levels: 8, 16, 32 beats
+    beat_weight: float = 0.5  # weight of the beat-timing term against the imitation terms' 0.85-1.05
+    beat_sigma: float = 0.05  # seconds: the Beat Alignment Score's sigma, used by the beat-timing term
 
 
 def yaw_of(q: np.ndarray) -> float:
@@ -112,6 +120,7 @@ class Stage:
         parents = {j.parent for j in character.joints}
         self._ends = np.array([i for i, l in enumerate(character.links) if l.name not in parents], dtype=int)
         self._mass = np.array([l.mass for l in character.links])
+        self._link_index = {lid: i for i, lid in enumerate(self.world.link_ids)}
         self._offset = np.array([l.offset for l in character.links], dtype=float)
         self.world.set_pose(np.zeros(character.dof_count))
         self.rest_height = float(self.world.link_frames()[0][0, 2])
@@ -136,6 +145,9 @@ class Stage:
         self.total_reward, self.steps = 0.0, 0
         self._interval = float(np.median(np.diff(score.beats)))
         self._prev_kin = None
+        self._speed_t, self._speed = [], []
+        self._next_judged = int(score.count_beats[0, 0])
+        self.beat_scores: list[float] = []
         self._sense()
 
     def advance(self, action: np.ndarray, on_substep=None) -> None:
@@ -150,8 +162,9 @@ class Stage:
         clock = (self._substep + k) * dt + self.lead
         times = clock + offsets
         targets = self._targets(times)
+        drives = self.world.joint_targets(targets)
         for i in range(self.substeps):
-            self.world.drive(targets[i])
+            self.world.drive_targets(drives[i])
             self.world.step()
             if on_substep is not None:
                 on_substep(self._substep + i + 1)
@@ -204,20 +217,47 @@ class Stage:
         pos, orn, vel = self._links(self.world)
         angles, ang_vel = self.world.joint_state()
         yaw = yaw_of(orn[0])
-        target = self.score.target(self.t, 0.0)
-        before = self.score.target(max(0.0, self.t - self.dt), 0.0)
+        before, target = self.score.targets([max(0.0, self.t - self.dt), self.t], 0.0)
         target_vel = (target - before) / self.dt
         self._pose_kinematic(target, pos[0, :2], yaw)
         kpos, korn, _ = self._links(self.kinematic)
         kvel = np.zeros_like(kpos) if self._prev_kin is None else (kpos - self._prev_kin) / self.dt
         self._prev_kin = kpos
         contacts = np.zeros(len(ch.links))
-        index = {lid: i for i, lid in enumerate(self.world.link_ids)}
         for p in self.world.client.getContactPoints(self.world.body, self.world.plane):
-            contacts[index[p[3]]] = 1.0
+            contacts[self._link_index[p[3]]] = 1.0
         self.sensed = dict(pos=pos, orn=orn, vel=vel, angles=angles, ang_vel=ang_vel, yaw=yaw, target=target,
                            target_vel=target_vel, kpos=kpos, korn=korn, kvel=kvel, contacts=contacts,
                            com=self.com(pos, orn), kcom=self.com(kpos, korn))
+        self._speed_t.append(self.t)
+        self._speed.append(float(np.sqrt((vel * vel).sum(axis=1)).mean()))
+        self._judge_beats()
+
+    def _judge_beats(self) -> None:
+        """Score each danced beat half a beat after it: exp(-d²/2σ²), d from the beat to the body's nearest slowest moment.
+
+        The body's speed (mean link speed, as the Beat Alignment Score takes it) is
+        sampled every control step; a local minimum's time is refined by the parabola
+        through it and its two neighbours, so it is resolved well below one step.
+        """
+        s = self.score
+        last = min(int(s.count_beats[-1, 1]), len(s.beats) - 1)
+        half = 0.5 * self._interval
+        while self._next_judged <= last and self.t >= s.beats[self._next_judged] + half:
+            b = float(s.beats[self._next_judged])
+            self._next_judged += 1
+            t, v = np.asarray(self._speed_t), np.asarray(self._speed)
+            lo, hi = np.searchsorted(t, b - half), np.searchsorted(t, b + half, side="right")
+            k = np.arange(max(lo, 1), min(hi, len(v) - 1))
+            k = k[(v[k] < v[k - 1]) & (v[k] <= v[k + 1])]
+            if len(k) == 0:
+                self.beat_scores.append(0.0)
+                continue
+            curve = v[k - 1] - 2 * v[k] + v[k + 1]
+            shift = np.where(curve > 1e-12, 0.5 * (v[k - 1] - v[k + 1]) / np.maximum(curve, 1e-12), 0.0)
+            minima = t[k] + np.clip(shift, -0.5, 0.5) * self.dt
+            d = float(np.min(np.abs(minima - b)))
+            self.beat_scores.append(float(np.exp(-d * d / (2 * self.config.beat_sigma**2))))
 
     def com(self, pos: np.ndarray, orn: np.ndarray) -> np.ndarray:
         centres = pos + rotate(orn, self._offset)
@@ -275,8 +315,10 @@ class Stage:
             "end_effectors": float(np.exp(-80.0 * np.mean(((z["kpos"] - z["pos"])[self._ends] ** 2).sum(-1)))),
             "com": float(np.exp(-40.0 * np.sum((z["kcom"] - z["com"]) ** 2))),
         }
+        terms["beat"] = self.beat_scores[-1] if self.beat_scores else 0.0
         w_vel = 0.05 + 0.2 * self.beat_state()["fraction"] ** 2
-        weights = {"pose": 0.45, "velocity": w_vel, "root": 0.1, "end_effectors": 0.15, "com": 0.1}
+        weights = {"pose": 0.45, "velocity": w_vel, "root": 0.1, "end_effectors": 0.15, "com": 0.1,
+                   "beat": self.config.beat_weight}
         r = sum(weights[k] * terms[k] for k in terms) / sum(weights.values())
         return float(r), terms
 

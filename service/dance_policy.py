@@ -54,13 +54,15 @@ class TrainConfig:
     batch_size: int = 128
     epochs: int = 5
     learning_rate: float = 3e-4
-    gamma: float = 0.95
+    gamma: float = 0.98  # the beat-timing term pays half a beat to a beat and a half after the actions that earned it
     gae_lambda: float = 0.95
     net: tuple[int, ...] = (64, 64)
-    log_std_init: float = -2.0  # small exploration around the open-loop clock
+    log_std_init: float = -3.0  # gSDE's exploration weights: action noise about 0.3 of the bound at the start
+    use_sde: bool = True  # state-dependent exploration, held for sde_sample_freq steps: a clock is led for a while
+    sde_sample_freq: int = 16  # about a beat of control steps, so that a lead lasts long enough to move a beat
     promote_after: int = 20  # episodes judged for a curriculum step
     promote_share: float = 0.9
-    validation_episodes: int = 2  # practice scores each checkpoint is judged on
+    validation_episodes: int = 4  # practice scores each checkpoint is judged on
     validation_level: int = 2
     control: ControlConfig = field(default_factory=ControlConfig)
 
@@ -236,6 +238,7 @@ def train(character: Character, moves: np.ndarray, lead: float, folder: Path, co
         venv = VecNormalize(venv, norm_obs=True, norm_reward=True, gamma=config.gamma)
         model = PPO("MlpPolicy", venv, n_steps=config.n_steps, batch_size=config.batch_size, n_epochs=config.epochs,
                     learning_rate=config.learning_rate, gamma=config.gamma, gae_lambda=config.gae_lambda,
+                    use_sde=config.use_sde, sde_sample_freq=config.sde_sample_freq,
                     policy_kwargs={"net_arch": list(config.net), "log_std_init": config.log_std_init},
                     seed=config.seed, device="cpu", verbose=0)
     venv.seed(config.seed + state["steps"])

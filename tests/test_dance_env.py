@@ -59,23 +59,55 @@ def test_zero_action_is_exactly_the_open_loop_beat_clock(env):
         np.testing.assert_allclose(st.last_targets, st.score.target(st.t, LEAD), atol=1e-9)
 
 
-def test_reward_is_in_unit_interval_and_prefers_the_clock_to_random_flailing(env):
-    def episode_reward(pick, seed):
+def test_reward_is_in_unit_interval_and_its_imitation_prefers_the_clock_to_random_flailing(env):
+    def episode(pick, seed):
         env.reset(seed=seed)
-        rewards = []
+        rewards, pose = [], []
         for _ in range(90):
             _, r, term, trunc, info = env.step(pick())
             assert 0.0 <= r <= 1.0 and all(0.0 <= v <= 1.0 for v in info["terms"].values())
             rewards.append(r)
+            pose.append(info["terms"]["pose"])
             if term or trunc:
                 break
-        return np.mean(rewards)
+        return np.mean(rewards), np.mean(pose)
 
     rng = np.random.default_rng(0)
-    clock = episode_reward(lambda: np.zeros(env.action_space.shape), 3)
-    flail = episode_reward(lambda: rng.choice([-1.0, 1.0], size=env.action_space.shape), 3)
+    clock, clock_pose = episode(lambda: np.zeros(env.action_space.shape), 3)
+    _, flail_pose = episode(lambda: rng.choice([-1.0, 1.0], size=env.action_space.shape), 3)
     assert clock > 0.5
-    assert clock > flail
+    assert clock_pose > flail_pose
+
+
+def test_beat_term_scores_each_danced_beat_by_the_bodys_nearest_slowest_moment(env):
+    """The body's speed is given a minimum 20 ms after every beat; the term must resolve it below one control step."""
+    env.reset(seed=7)
+    st = env.stage
+    beats = st.score.beats
+    t = np.arange(0.0, beats[-1], st.dt)
+    phase = np.interp(t - 0.02, beats, np.arange(len(beats)))
+    st._speed_t, st._speed, st.beat_scores = list(t[:-1]), list(1.0 - np.cos(2 * np.pi * phase[:-1])), []
+    st._next_judged, st.t = int(st.score.count_beats[0, 0]), float(t[-1])
+    st._judge_beats()
+    danced = st.score.count_beats[-1, 1] - st.score.count_beats[0, 0] + 1
+    assert len(st.beat_scores) == danced
+    expected = np.exp(-0.02**2 / (2 * env.config.beat_sigma**2))
+    np.testing.assert_allclose(st.beat_scores, expected, atol=0.03)
+
+
+def test_beat_term_rewards_a_clock_that_puts_the_body_on_the_beat(env):
+    """Held a tenth of a beat behind the clock, the salamander's slowest moments miss the beats."""
+    def beat_term(action, seed=8):
+        env.reset(seed=seed)
+        done, terms = False, []
+        while not done:
+            _, _, terminated, truncated, info = env.step(np.full(env.action_space.shape, action))
+            terms.append(info["terms"]["beat"])
+            done = terminated or truncated
+        assert terms[0] == 0.0  # nothing judged before the first beat
+        return float(np.mean(env.stage.beat_scores))
+
+    assert beat_term(0.0) > beat_term(-0.5) + 0.2
 
 
 def test_flipping_the_body_over_ends_the_episode(env):
