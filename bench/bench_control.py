@@ -16,6 +16,7 @@ the kinematic target costs as a second client against a second body in the same 
 from __future__ import annotations
 
 import argparse
+import os
 import time
 
 import numpy as np
@@ -154,6 +155,16 @@ def _urdf(character) -> str:
     return f.name
 
 
+def goal_wall(meta: dict, clock: float, policy: float) -> str:
+    """When training reached the survival goal on held-out moves: before it began, by the exported step, or not."""
+    if clock >= GOAL:
+        return "0 s (the clock, step 0, meets it)"
+    steps, wall, exported = meta.get("steps") or 0, meta.get("wall_seconds") or 0.0, meta.get("exported_steps") or 0
+    if policy >= GOAL and steps:
+        return f"about {wall * exported / steps:.0f} s (exported step {exported}, wall pro rata)"
+    return f"not reached in {wall:.0f} s of training"
+
+
 def mean_of(rows: list[dict], who: str, key: str) -> float:
     return float(np.mean([r[who][key] for r in rows]))
 
@@ -165,12 +176,14 @@ def main() -> int:
     ap.add_argument("--songs", type=int, default=2)
     args = ap.parse_args()
     names = args.characters or sorted(p.stem for p in POLICIES.glob("*.pt"))
+    load = os.getloadavg()[0]
     table = ["| character | set | survival policy | survival clock | reward policy | reward clock | "
              "extreme beats policy | extreme beats clock | BAS policy | BAS clock |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     speed = ["| character | env steps/s, 1 process | env steps/s, 2 workers | kinematic target, 2nd client (ms/step) | "
              "2nd body stepped in the same client (ms/step) | training steps | training wall (s) | "
-             "held-out survival at step 0 (clock) |", "|---|---|---|---|---|---|---|---|"]
+             "held-out survival, clock (step 0) | held-out survival, policy | wall time to the 98% survival goal |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     verdicts = []
     for name in names:
         ch = load(name)
@@ -195,21 +208,21 @@ def main() -> int:
         one = steps_per_second(ch, train_moves, vocab.lag, 1)
         two = steps_per_second(ch, train_moves, vocab.lag, 2)
         separate, ghost = kinematic_cost(ch, train_moves)
-        clock_survival = mean_of(h, "clock", "survived")
+        clock_survival, policy_survival = mean_of(h, "clock", "survived"), mean_of(h, "policy", "survived")
         speed.append(f"| {name} | {one:.0f} | {two:.0f} | {separate:.2f} | {ghost:.2f} | {policy.meta.get('steps')} | "
-                     f"{policy.meta.get('wall_seconds')} | {100 * clock_survival:.0f}% "
-                     f"({'goal met before training: 0 s' if clock_survival >= GOAL else 'goal not met by the clock'}) |")
+                     f"{policy.meta.get('wall_seconds')} | {100 * clock_survival:.0f}% | {100 * policy_survival:.0f}% | "
+                     f"{goal_wall(policy.meta, clock_survival, policy_survival)} |")
     body = (
         "Each policy against the open-loop beat clock it corrects (action 0), on 32-beat practice episodes with the "
         "vocabulary moves the policy never practised (every fourth) at tempos drawn with unseen seeds (80-160 BPM), "
         "and on whole generated songs choreographed by the pipeline. Survival: no flip and no forbidden link on the "
-        "ground (goal >= 98%). Reward: the environment's imitation reward per control step, in [0, 1]. Extreme beats: "
+        "ground (goal >= 98%). Reward: the environment's reward per control step (imitation and beat timing), "
+        "in [0, 1]. Extreme beats: "
         "share of beats on which the joint angles, projected on the move's beat pose, reach 70% of it. BAS: Beat "
         "Alignment Score, sigma 50 ms, kinematic beats as local minima of the body's speed.\n\n"
         + "\n".join(table) + "\n\n" + "\n".join(verdicts) + "\n\n"
         "Throughput: environment steps per second (30 Hz control, 8 physics substeps) with random actions, one "
-        "process, and two SubprocVecEnv workers; the machine was shared with other engineers' jobs, so these are "
-        "lower bounds. The kinematic target as a second pybullet client posed by resetting its joints costs the "
+        f"process, and two SubprocVecEnv workers (load average {load:.2f} when the benchmark started). The kinematic target as a second pybullet client posed by resetting its joints costs the "
         "first figure per control step; a second body in the same client costs the second for its extra stepping "
         "alone (its own pose reset not counted).\n\n" + "\n".join(speed)
     )

@@ -55,7 +55,7 @@ import numpy as np
 
 from service.character import Character
 from service.performance import Score, beat_position
-from service.physics import World, quat_from_euler
+from service.physics import World, quat_from_euler, rotate
 
 BEATS_PER_COUNT = 8
 
@@ -80,20 +80,6 @@ class ControlConfig:
 def yaw_of(q: np.ndarray) -> float:
     x, y, z, w = q
     return float(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
-
-
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    a1, a2, a3 = a[..., 0], a[..., 1], a[..., 2]
-    b1, b2, b3 = b[..., 0], b[..., 1], b[..., 2]
-    return np.stack([a2 * b3 - a3 * b2, a3 * b1 - a1 * b3, a1 * b2 - a2 * b1], axis=-1)
-
-
-def rotate(q, v) -> np.ndarray:
-    """`physics.rotate` (vectors v by quaternions q) without np.cross, which costs a fifth of a step here."""
-    q, v = np.asarray(q, dtype=float), np.asarray(v, dtype=float)
-    u, w = q[..., :3], q[..., 3:4]
-    t = 2 * _cross(u, v)
-    return v + w * t + _cross(u, t)
 
 
 def quat_angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:

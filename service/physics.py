@@ -82,12 +82,19 @@ def euler_from_quat(q) -> np.ndarray:
     return np.stack([roll, pitch, yaw], axis=-1)
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """np.cross for (…, 3) vectors without its axis handling, which cost a fifth of a dance step."""
+    a1, a2, a3 = a[..., 0], a[..., 1], a[..., 2]
+    b1, b2, b3 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a2 * b3 - a3 * b2, a3 * b1 - a1 * b3, a1 * b2 - a2 * b1], axis=-1)
+
+
 def rotate(q, v) -> np.ndarray:
     """Rotate vectors v (…, 3) by quaternions q (…, 4) (x, y, z, w)."""
-    q = np.asarray(q, dtype=float)
+    q, v = np.asarray(q, dtype=float), np.asarray(v, dtype=float)
     u, w = q[..., :3], q[..., 3:4]
-    t = 2 * np.cross(u, v)
-    return v + w * t + np.cross(u, t)
+    t = 2 * _cross(u, v)
+    return v + w * t + _cross(u, t)
 
 
 @dataclass
