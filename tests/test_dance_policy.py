@@ -117,26 +117,35 @@ def test_perform_with_a_trained_policy_gives_a_whole_performance(trained, salama
     assert perf.body_speed.max() > 0.01  # it moved
 
 
-def test_choose_controller(salamander):
+def test_choose_controller(salamander, tmp_path, monkeypatch):
+    import torch
+
+    from service import dance_policy
+
     assert choose_controller(salamander, "any", "clock") == ("open-loop beat clock", None)
     with pytest.raises(TrainingError, match="unknown controller"):
         choose_controller(salamander, "any", "fast")
     committed = POLICIES / "salamander.pt"
-    key = load_policy(committed).meta["vocabulary"]
-    assert load_policy(committed).meta["exported_steps"] == 0  # training never beat the clock (policies/README.md)
+    meta = load_policy(committed).meta
+    key = meta["vocabulary"]
+    assert meta["exported_steps"] > 0  # training improved on the clock (policies/README.md)
     label, policy = choose_controller(salamander, key, "auto")
-    assert label == f"open-loop beat clock (policy {committed} did not improve on it in training)" and policy is None
-    label, policy = choose_controller(salamander, key, "policy")
     assert label == f"policy {committed}" and policy is not None
-    snake, snake_policy = load("snake"), POLICIES / "snake.pt"
-    improved = load_policy(snake_policy).meta
-    assert improved["exported_steps"] > 0
-    label, policy = choose_controller(snake, improved["vocabulary"], "auto")
-    assert label == f"policy {snake_policy}" and policy is not None
     label, policy = choose_controller(salamander, "salamander-other", "auto")
     assert label.startswith("open-loop beat clock") and policy is None
     label, policy = choose_controller(salamander, "salamander-other", "policy")
     assert label.startswith(f"policy {committed}") and policy is not None
+
+    # a committed policy exported at step 0 is the clock with near-zero corrections: auto keeps the clock
+    blob = torch.load(committed, weights_only=True)
+    blob["meta"]["exported_steps"] = 0
+    torch.save(blob, tmp_path / "salamander.pt")
+    monkeypatch.setattr(dance_policy, "POLICIES", tmp_path)
+    label, policy = choose_controller(salamander, key, "auto")
+    assert label == f"open-loop beat clock (policy {tmp_path / 'salamander.pt'} did not improve on it in training)"
+    assert policy is None
+    label, policy = choose_controller(salamander, key, "policy")
+    assert label == f"policy {tmp_path / 'salamander.pt'}" and policy is not None
 
 
 def coactive(*args, home):
