@@ -34,6 +34,7 @@ import numpy as np
 
 from service.character import Character
 from service.dance_env import ControlConfig, DanceEnv, Stage
+from service.physics import rotate
 from service.performance import Performance, Score
 from service.store import atomic_path, read_json, write_json
 
@@ -416,18 +417,29 @@ def perform_with_policy(character: Character, score: Score, policy: DancePolicy 
         fall = {"fell": False, "time": None, "reason": ""}
         count = [0]
 
+        # at 30 fps a frame falls at the end of each control step, where the stage has just read the body
+        sensed_frames = frame_every == stage.substeps
+        forbidden = [stage._link_index[f] for f in world.forbidden]
+
+        def frame(t: float, p: np.ndarray, q: np.ndarray, touched: bool, up: float) -> None:
+            rec["ft"].append(t)
+            rec["pos"].append(p)
+            rec["orn"].append(q)
+            if not fall["fell"]:
+                if touched:
+                    fall.update(fell=True, time=t, reason="a forbidden link touched the ground")
+                elif up < min_up:
+                    fall.update(fell=True, time=t, reason="the body flipped over")
+
+        def sensed_frame() -> None:
+            z = stage.sensed
+            frame(stage.t, z["pos"], z["orn"], bool(z["contacts"][forbidden].any()),
+                  float(rotate(z["orn"][0], np.array([0.0, 0.0, 1.0]))[2]))
+
         def record(i: int) -> None:
             t = i * world.dt
-            if i % frame_every == 0:
-                p, q = world.link_frames()
-                rec["ft"].append(t)
-                rec["pos"].append(p)
-                rec["orn"].append(q)
-                if not fall["fell"]:
-                    if world.forbidden_contact():
-                        fall.update(fell=True, time=t, reason="a forbidden link touched the ground")
-                    elif world.root_up() < min_up:
-                        fall.update(fell=True, time=t, reason="the body flipped over")
+            if i % frame_every == 0 and not sensed_frames:
+                frame(t, *world.link_frames(), world.forbidden_contact(), world.root_up())
             if i % speed_every == 0:
                 rec["st"].append(t)
                 rec["speed"].append(world.link_speeds().mean())
@@ -438,10 +450,14 @@ def perform_with_policy(character: Character, score: Score, policy: DancePolicy 
                 record(i)
 
         record(0)
+        if sensed_frames:
+            sensed_frame()
         zero = np.zeros(stage.joints)
         while count[0] < steps:
             action = policy.act(stage.observation()) if policy is not None else zero
             stage.advance(action, on_substep)
+            if sensed_frames and count[0] <= steps:
+                sensed_frame()
             if log is not None:
                 log.append((stage.t, stage.reward()[0], stage.sensed["angles"]))
             if progress:
