@@ -174,5 +174,9 @@ def test_dance_says_which_controller_it_used(tmp_path):
 def test_train_dance_refuses_bad_flags(tmp_path):
     run = coactive("train-dance", "salamander", "--steps", "0", home=tmp_path)
     assert run.returncode == 3 and "--steps must be at least 1" in run.stderr
+    run = coactive("train-dance", "salamander", "--learning-rate", "0", home=tmp_path)
+    assert run.returncode == 3 and "--learning-rate must be above 0" in run.stderr
+    run = coactive("train-dance", "salamander", "--rollout", "0", home=tmp_path)
+    assert run.returncode == 3 and "--rollout must be at least 1" in run.stderr
     run = coactive("train-dance", "salamander", "--resume", "--checkpoints", tmp_path / "none", home=tmp_path)
     assert run.returncode == 3 and "nothing to resume" in run.stderr

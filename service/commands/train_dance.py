@@ -28,6 +28,10 @@ def register(sub) -> None:
     p.add_argument("--seed", type=int, default=d.seed, help="seed of PPO and the practice episodes (default: %(default)s)")
     p.add_argument("--checkpoint-every", type=int, default=d.checkpoint_every, metavar="K",
                    help="steps between checkpoints (default: %(default)s)")
+    p.add_argument("--learning-rate", type=float, default=d.learning_rate, metavar="LR",
+                   help="PPO's Adam step size; a resumed run keeps its own (default: %(default)s)")
+    p.add_argument("--rollout", type=int, default=d.n_steps, metavar="N",
+                   help="steps each worker collects per PPO update; a resumed run keeps its own (default: %(default)s)")
     p.add_argument("--resume", action="store_true", help="carry on from the last checkpoint in the checkpoint folder")
     p.add_argument("--checkpoints", type=Path, default=None, metavar="FOLDER",
                    help="checkpoint folder (default: $COACTIVE_HOME/train-dance/CHARACTER-VOCABULARY)")
@@ -49,9 +53,11 @@ def run(args) -> int:
     from service.pipeline import DanceOptions, artifact_folder, prepare
     from service.store import home
 
-    for flag in ("steps", "workers", "checkpoint_every"):
+    for flag in ("steps", "workers", "checkpoint_every", "rollout"):
         if getattr(args, flag) < 1:
             raise TrainingError(f"--{flag.replace('_', '-')} must be at least 1, got {getattr(args, flag)}")
+    if not args.learning_rate > 0:
+        raise TrainingError(f"--learning-rate must be above 0, got {args.learning_rate}")
     out = args.output or POLICIES / f"{Path(str(args.character)).stem}.pt"
     if out.suffix != ".pt":
         raise TrainingError(f"policy file {out} must end in .pt")
@@ -66,7 +72,8 @@ def run(args) -> int:
     if args.resume and latest_checkpoint(folder) is None:
         raise TrainingError(f"nothing to resume in {folder}: no checkpoint there yet (train without --resume)")
     vocab = prepare(ch, options, _progress_bar(args.quiet)).vocabulary
-    config = TrainConfig(steps=args.steps, workers=args.workers, seed=args.seed, checkpoint_every=args.checkpoint_every)
+    config = TrainConfig(steps=args.steps, workers=args.workers, seed=args.seed, checkpoint_every=args.checkpoint_every,
+                         learning_rate=args.learning_rate, n_steps=args.rollout)
     bar = _train_bar(args.quiet, args.steps)
     started = time.perf_counter()
     state = train(ch, vocab.moves, vocab.lag, folder, config, resume=args.resume, vocabulary_key=vocab_key,
