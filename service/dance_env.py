@@ -41,10 +41,7 @@ the beat to the body's nearest slowest moment, and the term holds that score unt
 the next beat is judged (0 before the first). The imitation terms alone did not lead
 PPO to the body's timing: the body trails its PD targets by an amount that depends on
 the move and tempo, and a clock held a tenth of a beat ahead raised one character's
-score from 0.57 to 0.90. A unison term keeps the joint clocks together unless spreading
-them pays: a move is a coordination of its DOFs, and a policy trained without it spread
-the snake's clocks over ±0.06 beat and danced worse than the clock on unseen moves and
-songs. Termination: the root flips, a forbidden link touches
+score from 0.57 to 0.90. Termination: the root flips, a forbidden link touches
 the ground, the centre of mass is over 0.5 m from the target's, or the reward summed
 so far is under ρ·R_max (R_max = one per step) after the first beat.
 """
@@ -78,8 +75,6 @@ class ControlConfig:
     max_level: int = 2  # curriculum levels: 8, 16, 32 beats
     beat_weight: float = 0.5  # weight of the beat-timing term against the imitation terms' 0.85-1.05
     beat_sigma: float = 0.05  # seconds: the Beat Alignment Score's sigma, used by the beat-timing term
-    unison_weight: float = 0.15  # weight of the term that keeps the joint clocks together
-    unison_scale: float = 0.02  # beats: spread of the joint clocks at which the unison term falls to 1/e
 
 
 def yaw_of(q: np.ndarray) -> float:
@@ -307,11 +302,9 @@ class Stage:
             "com": float(np.exp(-40.0 * np.sum((z["kcom"] - z["com"]) ** 2))),
         }
         terms["beat"] = self.beat_scores[-1] if self.beat_scores else 0.0
-        spread = float(np.std(self.offsets)) / self._interval
-        terms["unison"] = float(np.exp(-((spread / self.config.unison_scale) ** 2)))
         w_vel = 0.05 + 0.2 * self.beat_state()["fraction"] ** 2
         weights = {"pose": 0.45, "velocity": w_vel, "root": 0.1, "end_effectors": 0.15, "com": 0.1,
-                   "beat": self.config.beat_weight, "unison": self.config.unison_weight}
+                   "beat": self.config.beat_weight}
         r = sum(weights[k] * terms[k] for k in terms) / sum(weights.values())
         return float(r), terms
 

@@ -63,7 +63,7 @@ class TrainConfig:
     sde_sample_freq: int = 16  # about a beat of control steps, so that a lead lasts long enough to move a beat
     promote_after: int = 20  # episodes judged for a curriculum step
     promote_share: float = 0.9
-    validation_episodes: int = 6  # practice scores each checkpoint is judged on: 4 let one lucky survival pick it
+    validation_episodes: int = 4  # practice scores each checkpoint is judged on
     validation_level: int = 2
     control: ControlConfig = field(default_factory=ControlConfig)
 

@@ -110,22 +110,6 @@ def test_beat_term_rewards_a_clock_that_puts_the_body_on_the_beat(env):
     assert beat_term(0.0) > beat_term(-0.5) + 0.2
 
 
-def test_unison_term_is_whole_on_the_clock_and_falls_as_joint_clocks_spread(env):
-    env.reset(seed=9)
-    for _ in range(5):
-        _, _, _, _, info = env.step(np.zeros(env.action_space.shape))
-        assert info["terms"]["unison"] == 1.0
-    apart = np.where(np.arange(env.action_space.shape[0]) % 2 == 0, 1.0, -1.0)
-    for _ in range(5):
-        _, _, _, _, info = env.step(apart)
-    assert info["terms"]["unison"] < 0.5
-    together = np.ones(env.action_space.shape)
-    env.reset(seed=9)
-    for _ in range(5):
-        _, _, _, _, info = env.step(together)
-    assert info["terms"]["unison"] > 0.999  # a common lead is not a spread
-
-
 def test_flipping_the_body_over_ends_the_episode(env):
     env.reset(seed=4)
     w = env.stage.world
