@@ -180,3 +180,21 @@ def test_train_dance_refuses_bad_flags(tmp_path):
     assert run.returncode == 3 and "--rollout must be at least 1" in run.stderr
     run = coactive("train-dance", "salamander", "--resume", "--checkpoints", tmp_path / "none", home=tmp_path)
     assert run.returncode == 3 and "nothing to resume" in run.stderr
+
+
+@pytest.mark.parametrize("name", __import__("service.character", fromlist=["builtin_names"]).builtin_names())
+def test_every_builtin_character_has_a_policy_for_its_file_vocabulary_and_controls(name):
+    """A committed policy must come from this character file, the default vocabulary and today's ControlConfig."""
+    from dataclasses import asdict
+
+    from service.dance_policy import committed_policy
+    from service.pipeline import DanceOptions, artifact_folder
+
+    ch = load(name)
+    path = committed_policy(ch)
+    assert path is not None, f"policies/{name}.pt is missing or of another {name} file: retrain (policies/README.md)"
+    policy = load_policy(path)
+    assert policy.meta["vocabulary"] == artifact_folder(ch, DanceOptions()).name
+    control = json.loads(json.dumps(asdict(ControlConfig())))
+    assert policy.meta["control"] == control, "the control settings changed since this policy was trained: retrain it"
+    assert len(policy.layers[-1][1]) == len(ch.joints) and policy.moves.shape[1:] == (ch.dof_count, 2)
