@@ -176,7 +176,7 @@ def main() -> int:
     ap.add_argument("--songs", type=int, default=2)
     args = ap.parse_args()
     names = args.characters or sorted(p.stem for p in POLICIES.glob("*.pt"))
-    load = os.getloadavg()[0]
+    load_average = os.getloadavg()[0]
     table = ["| character | set | survival policy | survival clock | reward policy | reward clock | "
              "extreme beats policy | extreme beats clock | BAS policy | BAS clock |",
              "|---|---|---|---|---|---|---|---|---|---|"]
@@ -222,7 +222,8 @@ def main() -> int:
         "Alignment Score, sigma 50 ms, kinematic beats as local minima of the body's speed.\n\n"
         + "\n".join(table) + "\n\n" + "\n".join(verdicts) + "\n\n"
         "Throughput: environment steps per second (30 Hz control, 8 physics substeps) with random actions, one "
-        f"process, and two SubprocVecEnv workers (load average {load:.2f} when the benchmark started). The kinematic target as a second pybullet client posed by resetting its joints costs the "
+        f"process, and two SubprocVecEnv workers (load average {load_average:.2f} when the benchmark started). "
+        "The kinematic target as a second pybullet client posed by resetting its joints costs the "
         "first figure per control step; a second body in the same client costs the second for its extra stepping "
         "alone (its own pose reset not counted).\n\n" + "\n".join(speed)
     )
