@@ -403,7 +403,7 @@ def perform_with_policy(character: Character, score: Score, policy: DancePolicy 
     """Simulate the score from rest under the policy and record it like `performance.perform` does.
 
     With `policy=None` the clocks take action 0, the open-loop beat clock itself. A
-    `log` list gets (time, imitation reward, joint angles) of every control step.
+    `log` list gets (time, reward (imitation and beat timing), joint angles) of every control step.
     """
     control = policy.control if policy is not None else ControlConfig()
     stage = Stage(character, control, lead)
