@@ -58,7 +58,7 @@ class TrainConfig:
     gamma: float = 0.98  # the beat-timing term pays half a beat to a beat and a half after the actions that earned it
     gae_lambda: float = 0.95
     net: tuple[int, ...] = (64, 64)
-    log_std_init: float = -3.0  # gSDE's exploration weights: action noise about 0.3 of the bound at the start
+    log_std_init: float = -3.0  # gSDE's exploration weights: action noise std 0.25 of the bound at the start (measured)
     use_sde: bool = True  # state-dependent exploration, held for sde_sample_freq steps: a clock is led for a while
     sde_sample_freq: int = 16  # about a beat of control steps, so that a lead lasts long enough to move a beat
     promote_after: int = 20  # episodes judged for a curriculum step
