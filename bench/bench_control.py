@@ -123,7 +123,7 @@ def kinematic_cost(character, moves, reps: int = 200) -> tuple[float, float]:
         t = time.perf_counter()
         for _ in range(reps):
             st._pose_kinematic(st.score.target(st.t), np.zeros(2), 0.0)
-            st._links(st.kinematic)
+            st._links(st.kinematic, velocity=False)
         separate = (time.perf_counter() - t) / reps * 1000
         w = st.world
         t = time.perf_counter()

@@ -147,7 +147,8 @@ class Stage:
         offsets = np.clip(self.offsets[None, :] * relax + k * dt * change[None, :], -span, span)
         clock = (self._substep + k) * dt + self.lead
         times = clock + offsets
-        targets = self._targets(times)
+        t = (self._substep + self.substeps) * dt
+        targets, sensed_targets = self._targets(times, [max(0.0, t - self.dt), t])
         drives = self.world.joint_targets(targets)
         for i in range(self.substeps):
             self.world.drive_targets(drives[i])
@@ -159,32 +160,38 @@ class Stage:
         self._substep += self.substeps
         self.t = self._substep * dt
         self.steps += 1
-        self._sense()
+        self._sense(sensed_targets)
 
     @property
     def clocks(self) -> np.ndarray:
         """Each joint's clock, in song seconds."""
         return self.t + self.lead + self.offsets
 
-    def _targets(self, times: np.ndarray) -> np.ndarray:
-        """PD targets (K, d) for joint clock times (K, J): each DOF takes its joint's clock."""
-        flat = times.ravel()
+    def _targets(self, times: np.ndarray, also) -> tuple[np.ndarray, np.ndarray]:
+        """PD targets (K, d) for joint clock times (K, J), each DOF taking its joint's clock,
+        and the Score's poses (len(also), d) at the song times `also`, in one pass over the Score."""
+        flat = np.concatenate([times.ravel(), also])
         uniq, inverse = np.unique(flat, return_inverse=True)
-        poses = self.score.targets(uniq, 0.0)[inverse].reshape(*times.shape, -1)
-        return poses[:, self.dof_joint, np.arange(len(self.dof_joint))]
+        poses = self.score.targets(uniq, 0.0)[inverse]
+        clocked = poses[:times.size].reshape(*times.shape, -1)
+        return clocked[:, self.dof_joint, np.arange(len(self.dof_joint))], poses[times.size:]
 
     # --- sensing -----------------------------------------------------------------------------
-    def _links(self, world: World) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _links(self, world: World, velocity: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """Link frame positions and orientations, and centre-of-mass velocities when asked."""
         c = world.client
-        states = c.getLinkStates(world.body, world.joint_ids, computeLinkVelocity=1, computeForwardKinematics=1)
+        states = c.getLinkStates(world.body, world.joint_ids, computeLinkVelocity=int(velocity),
+                                 computeForwardKinematics=1)
         base_p, base_q = c.getBasePositionAndOrientation(world.body)
-        base_v = c.getBaseVelocity(world.body)[0]
         root = self.character.link(self.character.root)
-        by_id = {jid: (s[4], s[5], s[6]) for jid, s in zip(world.joint_ids, states)}
-        by_id[-1] = (np.array(base_p) - rotate(np.array(base_q), np.array(root.offset)), base_q, base_v)
-        pos = np.array([by_id[i][0] for i in world.link_ids], dtype=float)
-        orn = np.array([by_id[i][1] for i in world.link_ids], dtype=float)
-        vel = np.array([by_id[i][2] for i in world.link_ids], dtype=float)
+        by_id = {jid: s for jid, s in zip(world.joint_ids, states)}
+        base = (np.array(base_p) - rotate(np.array(base_q), np.array(root.offset)), base_q)
+        pos = np.array([by_id[i][4] if i >= 0 else base[0] for i in world.link_ids], dtype=float)
+        orn = np.array([by_id[i][5] if i >= 0 else base[1] for i in world.link_ids], dtype=float)
+        if not velocity:
+            return pos, orn, None
+        base_v = c.getBaseVelocity(world.body)[0]
+        vel = np.array([by_id[i][6] if i >= 0 else base_v for i in world.link_ids], dtype=float)
         return pos, orn, vel
 
     def _pose_kinematic(self, pose: np.ndarray, xy: np.ndarray, yaw: float) -> None:
@@ -197,16 +204,18 @@ class Stage:
         targets = k._joint_targets(pose)
         k.client.resetJointStatesMultiDof(k.body, k.joint_ids, targets)
 
-    def _sense(self) -> None:
-        """Read the body and pose the kinematic target at song time t."""
+    def _sense(self, targets: np.ndarray | None = None) -> None:
+        """Read the body and pose the kinematic target at song time t; `targets` are the Score's poses at t - dt and t."""
         ch = self.character
         pos, orn, vel = self._links(self.world)
         angles, ang_vel = self.world.joint_state()
         yaw = yaw_of(orn[0])
-        before, target = self.score.targets([max(0.0, self.t - self.dt), self.t], 0.0)
+        if targets is None:
+            targets = self.score.targets([max(0.0, self.t - self.dt), self.t], 0.0)
+        before, target = targets
         target_vel = (target - before) / self.dt
         self._pose_kinematic(target, pos[0, :2], yaw)
-        kpos, korn, _ = self._links(self.kinematic)
+        kpos, korn, _ = self._links(self.kinematic, velocity=False)
         kvel = np.zeros_like(kpos) if self._prev_kin is None else (kpos - self._prev_kin) / self.dt
         self._prev_kin = kpos
         contacts = np.zeros(len(ch.links))
