@@ -248,12 +248,19 @@ def train(character: Character, moves: np.ndarray, lead: float, folder: Path, co
         if state["character"] != character.name or state["source_hash"] != character.source_hash:
             raise TrainingError(f"checkpoint {ck} is of another character file ({state['character']}); "
                                 f"use another folder or train without --resume")
+        trained = state.get("control", asdict(config.control))
+        changed = {k: v for k, v in trained.items() if json.dumps(v) != json.dumps(asdict(config.control)[k])}
+        if changed:
+            raise TrainingError(f"checkpoint {ck} was trained with other control settings ("
+                                + ", ".join(f"{k}={v}" for k, v in changed.items())
+                                + "); resume with the same ones (e.g. --beat-weight) or train without --resume")
     else:
         if folder.exists() and any(folder.glob("checkpoint-*")):
             shutil.rmtree(folder)
         folder.mkdir(parents=True, exist_ok=True)
         state = {"character": character.name, "source_hash": character.source_hash, "steps": 0, "level": 0,
-                 "seed": config.seed, "wall_seconds": 0.0, "vocabulary": vocabulary_key}
+                 "seed": config.seed, "wall_seconds": 0.0, "vocabulary": vocabulary_key,
+                 "control": asdict(config.control)}
     fns = [_make_env(character, moves[train_idx], lead, state["level"], config.control, config.seed + 1000 * i)
            for i in range(config.workers)]
     venv = _vec_env(fns, ray)
@@ -273,11 +280,11 @@ def train(character: Character, moves: np.ndarray, lead: float, folder: Path, co
     model.set_logger(Logger(folder=None, output_formats=[]))  # SB3's default leaves an empty folder in /tmp per run
     venv.seed(config.seed + state["steps"])
     judge = validation(character, moves[train_idx], lead, config)
-    if found is None and config.calibrate:
-        state["calibration"] = calibrate(model, judge, config.calibrate)
     started = time.perf_counter()
     base_wall = float(state.get("wall_seconds", 0.0))
     try:
+        if found is None and config.calibrate:
+            state["calibration"] = calibrate(model, judge, config.calibrate)
         if found is None:
             checkpoint(folder, model, state, judge)
         remaining = config.steps - state["steps"]

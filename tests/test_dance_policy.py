@@ -17,6 +17,7 @@ from service.character import load
 from service.performance import perform
 
 LEAD = 0.033
+TRAINABLE_CONTROLS = ("beat_weight",)
 TINY = TrainConfig(steps=192, workers=1, n_steps=32, batch_size=32, epochs=1, checkpoint_every=64, promote_after=2,
                    validation_episodes=1, validation_level=0)
 
@@ -65,6 +66,16 @@ def test_resume_after_a_kill_continues_from_the_last_checkpoint(trained):
     assert judged == [0, 64, 128, 192]  # the checkpoint the kill lost was judged again after the resume
     assert state["best"]["value"] == max(v["value"] for v in state["validations"])
     assert (folder / "run" / "best" / "model.zip").exists()
+
+
+def test_resume_with_other_control_settings_is_refused(trained, salamander):
+    from dataclasses import replace
+
+    folder, moves, _, _, state = trained
+    other = replace(TINY, control=ControlConfig(beat_weight=2.0))
+    with pytest.raises(TrainingError, match=r"other control settings \(beat_weight=0.5\); resume with the same"):
+        train(salamander, moves, LEAD, folder / "run", other, resume=True)
+    assert latest_checkpoint(folder / "run")[1]["steps"] == TINY.steps  # nothing was touched
 
 
 def test_resume_without_a_checkpoint_says_so(tmp_path, salamander, salamander_moves):
@@ -217,6 +228,8 @@ def test_train_dance_refuses_bad_flags(tmp_path):
     assert run.returncode == 3 and "--rollout must be at least 1" in run.stderr
     run = coactive("train-dance", "salamander", "--resume", "--checkpoints", tmp_path / "none", home=tmp_path)
     assert run.returncode == 3 and "nothing to resume" in run.stderr
+    run = coactive("train-dance", "salamander", "--beat-weight", "-1", home=tmp_path)
+    assert run.returncode == 3 and "--beat-weight must be 0 or more" in run.stderr
     run = coactive("train-dance", "salamander", "--validation-episodes", "0", home=tmp_path)
     assert run.returncode == 3 and "--validation-episodes must be at least 1" in run.stderr
     run = coactive("train-dance", "salamander", "--calibrate=0,lead", home=tmp_path)
@@ -238,6 +251,10 @@ def test_every_builtin_character_has_a_policy_for_its_file_vocabulary_and_contro
     assert path is not None, f"policies/{name}.pt is missing or of another {name} file: retrain (policies/README.md)"
     policy = load_policy(path)
     assert policy.meta["vocabulary"] == artifact_folder(ch, DanceOptions()).name
-    control = json.loads(json.dumps(asdict(ControlConfig())))
+    # train-dance --beat-weight may set the reward's beat weight per character; everything else is today's default
+    chosen = {k: policy.meta["control"][k] for k in TRAINABLE_CONTROLS}
+    control = json.loads(json.dumps(asdict(ControlConfig(**chosen))))
     assert policy.meta["control"] == control, "the control settings changed since this policy was trained: retrain it"
+    assert f"--beat-weight {chosen['beat_weight']:g}" in policy.meta["command"] or \
+        chosen["beat_weight"] == ControlConfig().beat_weight
     assert len(policy.layers[-1][1]) == len(ch.joints) and policy.moves.shape[1:] == (ch.dof_count, 2)

@@ -13,6 +13,7 @@ CALIBRATION = (-0.1, 0.0, 0.1, 0.2, 0.3)
 
 
 def register(sub) -> None:
+    from service.dance_env import ControlConfig
     from service.dance_policy import TrainConfig
 
     d = TrainConfig()
@@ -36,6 +37,9 @@ def register(sub) -> None:
     p.add_argument("--calibrate", nargs="?", const=CALIBRATION, default=(), type=_actions, metavar="A,B,...",
                    help="before PPO, judge these constant actions in [-1, 1] (every joint clock led or lagged alike; "
                         "default " + ",".join(f"{a:g}" for a in CALIBRATION) + ") and start from the best")
+    p.add_argument("--beat-weight", type=float, default=ControlConfig().beat_weight, metavar="W",
+                   help="weight of the beat-timing reward term against the imitation terms' 0.85-1.05; the policy "
+                        "keeps it (default: %(default)s)")
     p.add_argument("--validation-episodes", type=int, default=d.validation_episodes, metavar="N",
                    help="fixed practice scores each checkpoint is judged on (default: %(default)s)")
     p.add_argument("--resume", action="store_true", help="carry on from the last checkpoint in the checkpoint folder")
@@ -55,6 +59,7 @@ def run(args) -> int:
 
     from service import character as characters
     from service.cli import _progress_bar
+    from service.dance_env import ControlConfig
     from service.dance_policy import POLICIES, TrainConfig, export_policy, latest_checkpoint, train
     from service.pipeline import DanceOptions, artifact_folder, prepare
     from service.store import home
@@ -62,6 +67,8 @@ def run(args) -> int:
     for flag in ("steps", "workers", "checkpoint_every", "rollout", "validation_episodes"):
         if getattr(args, flag) < 1:
             raise TrainingError(f"--{flag.replace('_', '-')} must be at least 1, got {getattr(args, flag)}")
+    if not args.beat_weight >= 0:
+        raise TrainingError(f"--beat-weight must be 0 or more, got {args.beat_weight}")
     if not args.learning_rate > 0:
         raise TrainingError(f"--learning-rate must be above 0, got {args.learning_rate}")
     out = args.output or POLICIES / f"{Path(str(args.character)).stem}.pt"
@@ -80,7 +87,8 @@ def run(args) -> int:
     vocab = prepare(ch, options, _progress_bar(args.quiet)).vocabulary
     config = TrainConfig(steps=args.steps, workers=args.workers, seed=args.seed, checkpoint_every=args.checkpoint_every,
                          learning_rate=args.learning_rate, n_steps=args.rollout,
-                         validation_episodes=args.validation_episodes, calibrate=tuple(args.calibrate))
+                         validation_episodes=args.validation_episodes, calibrate=tuple(args.calibrate),
+                         control=ControlConfig(beat_weight=args.beat_weight))
     bar = _train_bar(args.quiet, args.steps)
     started = time.perf_counter()
     state = train(ch, vocab.moves, vocab.lag, folder, config, resume=args.resume, vocabulary_key=vocab_key,
