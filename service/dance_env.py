@@ -222,8 +222,8 @@ class Stage:
         for p in self.world.client.getContactPoints(self.world.body, self.world.plane):
             contacts[self._link_index[p[3]]] = 1.0
         self.sensed = dict(pos=pos, orn=orn, vel=vel, angles=angles, ang_vel=ang_vel, yaw=yaw, target=target,
-                           target_vel=target_vel, kpos=kpos, korn=korn, kvel=kvel, contacts=contacts,
-                           com=self.com(pos, orn), kcom=self.com(kpos, korn))
+                           target_vel=target_vel, kpos=kpos, korn=korn, kvel=kvel, contacts=contacts)
+        self._coms = self._beat = None
         self._speed_t.append(self.t)
         self._speed.append(float(np.sqrt((vel * vel).sum(axis=1)).mean()))
         self._judge_beats()
@@ -258,8 +258,20 @@ class Stage:
         centres = pos + rotate(orn, self._offset)
         return (self._mass[:, None] * centres).sum(axis=0) / self._mass.sum()
 
+    def coms(self) -> tuple[np.ndarray, np.ndarray]:
+        """Centres of mass of the body and of the kinematic target now; only reward and failure need them."""
+        if self._coms is None:
+            z = self.sensed
+            self._coms = self.com(z["pos"], z["orn"]), self.com(z["kpos"], z["korn"])
+        return self._coms
+
     def beat_state(self) -> dict:
         """Where song time t sits on the beat grid: counts, moves, beat fraction, time to the next beat."""
+        if self._beat is None:
+            self._beat = self._beat_state()
+        return self._beat
+
+    def _beat_state(self) -> dict:
         s = self.score
         b = float(beat_position(s.beats, self.t))
         starts = s.count_beats[:, 0]
@@ -303,12 +315,13 @@ class Stage:
         if len(self._rev):
             d.append(np.abs(err[self._rev]))
         joint_err = np.concatenate(d)
+        com, kcom = self.coms()
         terms = {
             "pose": float(np.exp(-8.0 * np.mean(joint_err**2))),
             "velocity": float(np.exp(-0.05 * np.mean((z["target_vel"] - z["ang_vel"]) ** 2))),
             "root": float(np.exp(-8.0 * quat_angle(z["orn"][0], z["korn"][0]) ** 2)),
             "end_effectors": float(np.exp(-80.0 * np.mean(((z["kpos"] - z["pos"])[self._ends] ** 2).sum(-1)))),
-            "com": float(np.exp(-40.0 * np.sum((z["kcom"] - z["com"]) ** 2))),
+            "com": float(np.exp(-40.0 * np.sum((kcom - com) ** 2))),
         }
         terms["beat"] = self.beat_scores[-1] if self.beat_scores else 0.0
         w_vel = 0.05 + 0.2 * self.beat_state()["fraction"] ** 2
@@ -324,7 +337,8 @@ class Stage:
             return "a forbidden link touched the ground"
         if rotate(z["orn"][0], np.array([0.0, 0.0, 1.0]))[2] < self.config.min_up:
             return "the body flipped over"
-        if np.linalg.norm(z["kcom"] - z["com"]) > self.config.com_limit:
+        com, kcom = self.coms()
+        if np.linalg.norm(kcom - com) > self.config.com_limit:
             return "the centre of mass is over 0.5 m from the target's"
         if self.t > 1.5 * self._interval and self.total_reward < self.config.rho * self.steps:
             return "the reward summed so far is under rho * R_max"
