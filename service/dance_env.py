@@ -170,11 +170,10 @@ class Stage:
     def _targets(self, times: np.ndarray, also) -> tuple[np.ndarray, np.ndarray]:
         """PD targets (K, d) for joint clock times (K, J), each DOF taking its joint's clock,
         and the Score's poses (len(also), d) at the song times `also`, in one pass over the Score."""
-        flat = np.concatenate([times.ravel(), also])
-        uniq, inverse = np.unique(flat, return_inverse=True)
-        poses = self.score.targets(uniq, 0.0)[inverse]
-        clocked = poses[:times.size].reshape(*times.shape, -1)
-        return clocked[:, self.dof_joint, np.arange(len(self.dof_joint))], poses[times.size:]
+        d = len(self.dof_joint)
+        rows = np.concatenate([times[:, self.dof_joint], np.repeat(np.asarray(also, dtype=float)[:, None], d, axis=1)])
+        poses = self.score.dof_targets(rows, 0.0)
+        return poses[:len(times)], poses[len(times):]
 
     # --- sensing -----------------------------------------------------------------------------
     def _links(self, world: World, velocity: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:

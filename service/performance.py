@@ -16,7 +16,7 @@ from typing import Callable
 import numpy as np
 
 from service.character import Character
-from service.moves import move_pose, peak_frequency
+from service.moves import peak_frequency
 from service.physics import World
 
 
@@ -52,11 +52,20 @@ class Score:
 
     def targets(self, times, lead: float = 0.0) -> np.ndarray:
         """Target poses (T, d) at song times, with the clock running `lead` seconds ahead."""
-        b = beat_position(self.beats, np.atleast_1d(np.asarray(times, dtype=float)) + lead)
+        times = np.atleast_1d(np.asarray(times, dtype=float))
+        return self.dof_targets(np.broadcast_to(times[:, None], (len(times), self.moves[0].shape[0])), lead)
+
+    def dof_targets(self, times: np.ndarray, lead: float = 0.0) -> np.ndarray:
+        """Target angles (T, d) with a song time per DOF: DOF j of row i is taken at times[i, j].
+
+        Element by element the same as `targets`, so a stage whose joints run their own
+        clocks evaluates each DOF once rather than whole poses it would mostly discard.
+        """
+        b = beat_position(self.beats, np.asarray(times, dtype=float) + lead)
         starts, ends = self.count_beats[:, 0], self.count_beats[:, 1]
         fade = 0.25
-        out = np.zeros((len(b), self.moves[0].shape[0]))
-        if len(b) == 0:
+        out = np.zeros(b.shape)
+        if b.size == 0:
             return out
         # only the counts whose faded span reaches these beats; a song has dozens of counts
         first = max(0, int(np.searchsorted(ends, b.min() - fade, side="left")) - 1)
@@ -75,11 +84,13 @@ class Score:
                 w = np.minimum(w, _smoothstep((bi - lo) / (2 * fade)))
             if i + 1 < len(self.moves):
                 w = np.minimum(w, 1 - _smoothstep((bi - (ends[i] - fade)) / (2 * fade)))
-            out[near] += w[:, None] * move_pose(move, move_phase(bi, move))
+            dof = np.nonzero(near)[1]
+            amp, freq = move[dof, 0], move[dof, 1]
+            out[near] += w * (amp * np.sin(move_phase(bi, move) * freq))
         # ease in over the beat before the first count and out over the song's last beat
         end_b = float(beat_position(self.beats, self.duration))
         envelope = _smoothstep(b - (starts[0] - 1)) * _smoothstep(end_b - b)
-        return envelope[:, None] * out
+        return envelope * out
 
     def target(self, t: float, lead: float = 0.0) -> np.ndarray:
         return self.targets([t], lead)[0]
