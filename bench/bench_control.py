@@ -54,7 +54,7 @@ def run_both(character, score, policy, lead, danced):
     out = {}
     for name, p in (("policy", policy), ("clock", None)):
         log = []
-        perf = perform_with_policy(character, score, p, lead=lead, log=log)
+        perf = perform_with_policy(character, score, p, lead=lead, log=log, control=policy.control)
         out[name] = judge(score, perf, log, danced)
     return out
 
@@ -172,8 +172,8 @@ def mean_of(rows: list[dict], who: str, key: str) -> float:
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("characters", nargs="*")
-    ap.add_argument("--episodes", type=int, default=10)
-    ap.add_argument("--songs", type=int, default=2)
+    ap.add_argument("--episodes", type=int, default=30)
+    ap.add_argument("--songs", type=int, default=len(SONGS))
     args = ap.parse_args()
     names = args.characters or sorted(p.stem for p in POLICIES.glob("*.pt"))
     load_average = os.getloadavg()[0]
@@ -182,8 +182,9 @@ def main() -> int:
              "|---|---|---|---|---|---|---|---|---|---|"]
     speed = ["| character | env steps/s, 1 process | env steps/s, 2 workers | kinematic target, 2nd client (ms/step) | "
              "2nd body stepped in the same client (ms/step) | training steps | training wall (s) | "
-             "held-out survival, clock (step 0) | held-out survival, policy | wall time to the 98% survival goal |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "held-out survival, clock (step 0) | held-out survival, policy | wall time to the 98% survival goal | "
+             "beat weight |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     verdicts = []
     for name in names:
         ch = load(name)
@@ -200,10 +201,13 @@ def main() -> int:
                      for k in ("survived", "reward", "extreme", "bas") for w in ("policy", "clock")]
             table.append(f"| {name} | {label} ({len(rows)}) | " + " | ".join(cells) + " |")
         both = h + s
+        diff = np.array([r["policy"]["bas"] - r["clock"]["bas"] for r in both])
         verdicts.append(
             f"- {name}: survives {'at least as often as' if mean_of(both, 'policy', 'survived') >= mean_of(both, 'clock', 'survived') else 'LESS often than'} "
             f"the clock; BAS {mean_of(both, 'policy', 'bas'):.3f} against {mean_of(both, 'clock', 'bas'):.3f} "
-            f"({'beats' if mean_of(both, 'policy', 'bas') > mean_of(both, 'clock', 'bas') else 'does NOT beat'} it)")
+            f"({'beats' if mean_of(both, 'policy', 'bas') > mean_of(both, 'clock', 'bas') else 'does NOT beat'} it; "
+            f"paired difference {diff.mean():+.3f}, standard error {diff.std(ddof=1) / np.sqrt(len(diff)):.3f} "
+            f"over {len(diff)} performances)")
         train_moves = vocab.moves[np.array(policy.meta["train_moves"], dtype=int)]
         one = steps_per_second(ch, train_moves, vocab.lag, 1)
         two = steps_per_second(ch, train_moves, vocab.lag, 2)
@@ -211,15 +215,19 @@ def main() -> int:
         clock_survival, policy_survival = mean_of(h, "clock", "survived"), mean_of(h, "policy", "survived")
         speed.append(f"| {name} | {one:.0f} | {two:.0f} | {separate:.2f} | {ghost:.2f} | {policy.meta.get('steps')} | "
                      f"{policy.meta.get('wall_seconds')} | {100 * clock_survival:.0f}% | {100 * policy_survival:.0f}% | "
-                     f"{goal_wall(policy.meta, clock_survival, policy_survival)} |")
+                     f"{goal_wall(policy.meta, clock_survival, policy_survival)} | {policy.control.beat_weight:g} |")
     body = (
         "Each policy against the open-loop beat clock it corrects (action 0), on 32-beat practice episodes with the "
         "vocabulary moves the policy never practised (every fourth) at tempos drawn with unseen seeds (80-160 BPM), "
         "and on whole generated songs choreographed by the pipeline. Survival: no flip and no forbidden link on the "
         "ground (goal >= 98%). Reward: the environment's reward per control step (imitation and beat timing), "
-        "in [0, 1]. Extreme beats: "
+        "in [0, 1], both columns weighted as the policy was trained (its beat weight is in the table below). "
+        "Extreme beats: "
         "share of beats on which the joint angles, projected on the move's beat pose, reach 70% of it. BAS: Beat "
-        "Alignment Score, sigma 50 ms, kinematic beats as local minima of the body's speed.\n\n"
+        "Alignment Score, sigma 50 ms, kinematic beats as local minima of the body's speed. One performance's BAS "
+        "is chaotic in the controller: the clock nudged by a constant action of 0.002 (its clocks half a "
+        "millisecond ahead) moved single episodes' BAS by up to 0.12 on the kangaroo, so the verdicts give the "
+        "paired difference and its standard error.\n\n"
         + "\n".join(table) + "\n\n" + "\n".join(verdicts) + "\n\n"
         "Throughput: environment steps per second (30 Hz control, 8 physics substeps) with random actions, one "
         f"process, and two SubprocVecEnv workers (load average {load_average:.2f} when the benchmark started). "

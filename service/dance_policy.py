@@ -14,15 +14,6 @@ the practised moves (not the held-out ones): the Beat Alignment Score of the per
 motion, counted 0 for a fall. The best one is kept in `best/` and exported, so a
 short run never ships a policy that validated worse than where it started.
 
-Optionally (`calibrate`, `coactive train-dance --calibrate`) training begins with a
-search: the untrained actor's output bias is set in turn to each of a few constant
-actions (every joint clock led or lagged alike) and each is judged as above; PPO then
-starts from the best. The open-loop clock's lead is measured once at 120 BPM on three
-moves, and for some bodies a steadier lead suits the whole practice range better; PPO
-alone did not find it (a constant action is a small, slow signal in the reward next to
-falls). The search is recorded in the policy file, and the clock it started from is
-the first candidate judged (action 0).
-
 A finished policy is exported as one small torch file: the actor's weights, the
 observation normaliser, the moves it practised and held out, the vocabulary key and
 the control settings; `perform_with_policy` needs neither SB3 nor the checkpoint.
@@ -74,7 +65,6 @@ class TrainConfig:
     promote_share: float = 0.9
     validation_episodes: int = 4  # practice scores each checkpoint is judged on
     validation_level: int = 2
-    calibrate: tuple[float, ...] = ()  # constant actions tried at step 0; the best judged becomes the actor's bias
     control: ControlConfig = field(default_factory=ControlConfig)
 
 
@@ -186,22 +176,6 @@ def validation(character: Character, moves: np.ndarray, lead: float, config: Tra
     return judge
 
 
-def calibrate(model, judge, actions) -> dict:
-    """Set the untrained actor's output bias to the constant action that judges best; ties keep the smaller one."""
-    import torch
-
-    bias = model.policy.action_net.bias
-    tried = []
-    for a in sorted(set(float(a) for a in actions), key=lambda a: (abs(a), a)):
-        with torch.no_grad():
-            bias.fill_(a)
-        tried.append({"action": a, **judge(model)})
-    best = max(tried, key=lambda r: r["value"])  # max keeps the first of equals: the smallest |action|
-    with torch.no_grad():
-        bias.fill_(best["action"])
-    return {"action": best["action"], "tried": tried}
-
-
 def save_checkpoint(folder: Path, model, state: dict) -> Path:
     """Model, normaliser and state in a new folder, then `latest.json` pointed at it; older ones pruned."""
     steps = int(model.num_timesteps)
@@ -283,8 +257,6 @@ def train(character: Character, moves: np.ndarray, lead: float, folder: Path, co
     started = time.perf_counter()
     base_wall = float(state.get("wall_seconds", 0.0))
     try:
-        if found is None and config.calibrate:
-            state["calibration"] = calibrate(model, judge, config.calibrate)
         if found is None:
             checkpoint(folder, model, state, judge)
         remaining = config.steps - state["steps"]
@@ -412,8 +384,8 @@ def choose_controller(character: Character, vocabulary_key: str, mode: str = "au
 
     `auto` takes the character's committed policy when it was trained on this very
     vocabulary and training improved on the clock (a committed policy exported at step 0
-    without a calibrated lead is the clock up to near-zero corrections, and costs the
-    performance about 1.7x the time); `policy` takes it (or `path`) whatever vocabulary it practised on.
+    is the clock up to near-zero corrections, and costs the performance about 1.7x the
+    time); `policy` takes it (or `path`) whatever vocabulary it practised on.
     """
     if mode not in CONTROLLERS:
         raise TrainingError(f"unknown controller {mode!r}: choose one of {', '.join(CONTROLLERS)}")
@@ -430,21 +402,22 @@ def choose_controller(character: Character, vocabulary_key: str, mode: str = "au
     same = policy.meta.get("vocabulary") == vocabulary_key
     if mode == "auto" and not same:
         return f"open-loop beat clock (policy {path} practised another vocabulary)", None
-    calibrated = (policy.meta.get("calibration") or {}).get("action", 0.0) != 0.0
-    if mode == "auto" and committed and policy.meta.get("exported_steps") == 0 and not calibrated:
+    if mode == "auto" and committed and policy.meta.get("exported_steps") == 0:
         return f"open-loop beat clock (policy {path} did not improve on it in training)", None
     return f"policy {path}" + ("" if same else " (practised another vocabulary)"), policy
 
 
 def perform_with_policy(character: Character, score: Score, policy: DancePolicy | None, lead: float = 0.0,
                         fps: float = 30.0, speed_hz: float = 120.0, min_up: float = 0.3,
-                        progress: Callable[[float], None] | None = None, log: list | None = None) -> Performance:
+                        progress: Callable[[float], None] | None = None, log: list | None = None,
+                        control: ControlConfig | None = None) -> Performance:
     """Simulate the score from rest under the policy and record it like `performance.perform` does.
 
     With `policy=None` the clocks take action 0, the open-loop beat clock itself. A
-    `log` list gets (time, reward (imitation and beat timing), joint angles) of every control step.
+    `log` list gets (time, reward (imitation and beat timing), joint angles) of every control step,
+    the reward weighted as the policy's `control` (or `control`, or today's defaults) weighs it.
     """
-    control = policy.control if policy is not None else ControlConfig()
+    control = policy.control if policy is not None else (control or ControlConfig())
     stage = Stage(character, control, lead)
     try:
         stage.begin(score)

@@ -97,37 +97,6 @@ def test_exported_policy_acts_like_the_trained_model(trained, tmp_path):
     np.testing.assert_allclose(policy.moves, moves)
 
 
-def test_calibration_starts_ppo_from_the_best_judged_constant_action(tmp_path, salamander, salamander_moves,
-                                                                     monkeypatch):
-    from service import dance_policy
-
-    moves = np.array(salamander_moves.moves)
-    judged = []
-    real = dance_policy.validation
-
-    def recording(character, moves, lead, config):
-        judge = real(character, moves, lead, config)
-
-        def wrapped(model):
-            result = judge(model)
-            judged.append((float(model.policy.action_net.bias.detach().mean()), result["value"]))
-            return result
-        return wrapped
-
-    config = TrainConfig(**{**TINY.__dict__, "steps": 32, "checkpoint_every": 32, "calibrate": (0.6, 0.0, -0.6)})
-    monkeypatch.setattr(dance_policy, "validation", recording)
-    state = train(salamander, moves, LEAD, tmp_path / "run", config)
-    cal = state["calibration"]
-    assert [r["action"] for r in cal["tried"]] == [0.0, -0.6, 0.6]  # the clock first, then by size
-    values = {r["action"]: r["value"] for r in cal["tried"]}
-    assert cal["action"] == max(values, key=lambda a: (values[a], -abs(a)))
-    # the step-0 checkpoint is judged with the chosen bias in place, and scores what the search measured
-    assert judged[3][0] == pytest.approx(cal["action"])
-    assert state["validations"][0]["value"] == pytest.approx(values[cal["action"]])
-    resumed = latest_checkpoint(tmp_path / "run")[1]
-    assert resumed["calibration"]["action"] == cal["action"]
-
-
 def test_a_corrupt_policy_file_is_refused(tmp_path):
     bad = tmp_path / "bad.pt"
     bad.write_bytes(b"not a policy")
@@ -189,12 +158,6 @@ def test_choose_controller(salamander, tmp_path, monkeypatch):
     label, policy = choose_controller(salamander, key, "policy")
     assert label == f"policy {tmp_path / 'salamander.pt'}" and policy is not None
 
-    # ... unless training started from a calibrated lead: step 0 is then not the clock
-    blob["meta"]["calibration"] = {"action": 0.1, "tried": []}
-    torch.save(blob, tmp_path / "salamander.pt")
-    label, policy = choose_controller(salamander, key, "auto")
-    assert label == f"policy {tmp_path / 'salamander.pt'}" and policy is not None
-
 
 def coactive(*args, home):
     env = dict(os.environ, COACTIVE_HOME=str(home))
@@ -232,10 +195,6 @@ def test_train_dance_refuses_bad_flags(tmp_path):
     assert run.returncode == 3 and "--beat-weight must be 0 or more" in run.stderr
     run = coactive("train-dance", "salamander", "--validation-episodes", "0", home=tmp_path)
     assert run.returncode == 3 and "--validation-episodes must be at least 1" in run.stderr
-    run = coactive("train-dance", "salamander", "--calibrate=0,lead", home=tmp_path)
-    assert run.returncode == 2 and "not a comma-separated list of numbers" in run.stderr
-    run = coactive("train-dance", "salamander", "--calibrate=0,1.5", home=tmp_path)
-    assert run.returncode == 2 and "must lie in [-1, 1]" in run.stderr
 
 
 @pytest.mark.parametrize("name", __import__("service.character", fromlist=["builtin_names"]).builtin_names())

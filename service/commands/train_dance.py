@@ -9,7 +9,6 @@ from pathlib import Path
 from service.dance_policy import TrainingError
 
 ERRORS = (TrainingError,)
-CALIBRATION = (-0.1, 0.0, 0.1, 0.2, 0.3)
 
 
 def register(sub) -> None:
@@ -34,9 +33,6 @@ def register(sub) -> None:
                    help="PPO's Adam step size; a resumed run keeps its own (default: %(default)s)")
     p.add_argument("--rollout", type=int, default=d.n_steps, metavar="N",
                    help="steps each worker collects per PPO update; a resumed run keeps its own (default: %(default)s)")
-    p.add_argument("--calibrate", nargs="?", const=CALIBRATION, default=(), type=_actions, metavar="A,B,...",
-                   help="before PPO, judge these constant actions in [-1, 1] (every joint clock led or lagged alike; "
-                        "default " + ",".join(f"{a:g}" for a in CALIBRATION) + ") and start from the best")
     p.add_argument("--beat-weight", type=float, default=ControlConfig().beat_weight, metavar="W",
                    help="weight of the beat-timing reward term against the imitation terms' 0.85-1.05; the policy "
                         "keeps it (default: %(default)s)")
@@ -87,7 +83,7 @@ def run(args) -> int:
     vocab = prepare(ch, options, _progress_bar(args.quiet)).vocabulary
     config = TrainConfig(steps=args.steps, workers=args.workers, seed=args.seed, checkpoint_every=args.checkpoint_every,
                          learning_rate=args.learning_rate, n_steps=args.rollout,
-                         validation_episodes=args.validation_episodes, calibrate=tuple(args.calibrate),
+                         validation_episodes=args.validation_episodes,
                          control=ControlConfig(beat_weight=args.beat_weight))
     bar = _train_bar(args.quiet, args.steps)
     started = time.perf_counter()
@@ -101,33 +97,17 @@ def run(args) -> int:
         "control": _control_dict(config), "steps": state["steps"], "level": state["level"], "seed": args.seed,
         "workers": args.workers, "wall_seconds": round(state["wall_seconds"], 1),
         "exported_steps": state["best"]["steps"], "validation": state["validations"],
-        "calibration": state.get("calibration"),
         "command": "coactive " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:2] == ["train-dance"]
         else f"coactive train-dance {args.character} --steps {args.steps} --workers {args.workers} --seed {args.seed}",
     }
     export_policy(out, state["best_model"], state["best_normalizer"], meta)
     best, first = state["best"], state["validations"][0]
-    clock = next((r for r in (state.get("calibration") or {}).get("tried", []) if r["action"] == 0.0), None)
-    if clock is not None:
-        print(f"{ch.name}: calibration started PPO from constant action {state['calibration']['action']:g} "
-              f"(validation BAS {first['bas']:.3f} with {first['falls']} falls)")
-        first = clock
     print(f"{ch.name}: exported the checkpoint of step {best['steps']}, validation BAS {best['bas']:.3f} with "
           f"{best['falls']} falls (step 0, the clock: {first['bas']:.3f}, {first['falls']} falls)")
     print(f"{ch.name}: {state['steps']} steps, curriculum level {state['level']}, "
           f"{time.perf_counter() - started:.0f} s this run ({state['wall_seconds']:.0f} s in all); "
           f"wrote {out}; checkpoints in {folder}")
     return 0
-
-
-def _actions(text: str) -> tuple[float, ...]:
-    try:
-        actions = tuple(float(a) for a in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a comma-separated list of numbers, e.g. -0.1,0,0.1") from None
-    if not all(-1.0 <= a <= 1.0 for a in actions):
-        raise argparse.ArgumentTypeError(f"calibration actions must lie in [-1, 1], got {text}")
-    return actions
 
 
 def _control_dict(config) -> dict:
