@@ -56,6 +56,20 @@ def test_targets_switch_only_at_eight_count_boundaries(salamander_moves):
     assert np.allclose(score.target(0.0), 0.0, atol=1e-9)  # at rest before the first count's ease-in
 
 
+def test_dof_targets_take_each_dof_at_its_own_time_exactly_as_targets_would(salamander_moves):
+    """The stage drives each joint from its own clock through dof_targets; it must agree with whole-pose targets."""
+    score = _score(salamander_moves.moves[:3])
+    d = salamander_moves.moves[0].shape[0]
+    rng = np.random.default_rng(4)
+    times = rng.uniform(-0.5, score.duration + 0.5, (40, d))
+    times[:5] = score.beats[4]  # whole rows on one time, and boundaries where moves cross-fade
+    times[5:8, ::2] = score.beats[5] + 0.01
+    per_dof = score.dof_targets(times, lead=0.02)
+    whole = np.stack([score.targets(times[:, j], lead=0.02)[:, j] for j in range(d)], axis=1)
+    assert np.array_equal(per_dof, whole)
+    assert np.abs(per_dof).max() > 0.1  # the moves do move
+
+
 def test_performance_stays_up_and_leading_the_clock_moves_the_body_onto_the_beat(salamander, salamander_moves):
     moves = salamander_moves.moves
     lag = measure_lag(salamander, moves)
