@@ -222,8 +222,8 @@ def train(character: Character, moves: np.ndarray, lead: float, folder: Path, co
         if state["character"] != character.name or state["source_hash"] != character.source_hash:
             raise TrainingError(f"checkpoint {ck} is of another character file ({state['character']}); "
                                 f"use another folder or train without --resume")
-        trained = state.get("control", asdict(config.control))
-        changed = {k: v for k, v in trained.items() if json.dumps(v) != json.dumps(asdict(config.control)[k])}
+        asked = asdict(config.control)
+        changed = {k: v for k, v in state.get("control", asked).items() if json.dumps(v) != json.dumps(asked.get(k))}
         if changed:
             raise TrainingError(f"checkpoint {ck} was trained with other control settings ("
                                 + ", ".join(f"{k}={v}" for k, v in changed.items())
