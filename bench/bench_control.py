@@ -202,12 +202,13 @@ def main() -> int:
             table.append(f"| {name} | {label} ({len(rows)}) | " + " | ".join(cells) + " |")
         both = h + s
         diff = np.array([r["policy"]["bas"] - r["clock"]["bas"] for r in both])
+        se = diff.std(ddof=1) / np.sqrt(len(diff))
+        beats = ("beats it" if diff.mean() > 2 * se else
+                 "ahead of it by less than two standard errors, within the noise" if diff.mean() > 0 else "does NOT beat it")
         verdicts.append(
             f"- {name}: survives {'at least as often as' if mean_of(both, 'policy', 'survived') >= mean_of(both, 'clock', 'survived') else 'LESS often than'} "
             f"the clock; BAS {mean_of(both, 'policy', 'bas'):.3f} against {mean_of(both, 'clock', 'bas'):.3f} "
-            f"({'beats' if mean_of(both, 'policy', 'bas') > mean_of(both, 'clock', 'bas') else 'does NOT beat'} it; "
-            f"paired difference {diff.mean():+.3f}, standard error {diff.std(ddof=1) / np.sqrt(len(diff)):.3f} "
-            f"over {len(diff)} performances)")
+            f"({beats}; paired difference {diff.mean():+.3f}, standard error {se:.3f} over {len(diff)} performances)")
         train_moves = vocab.moves[np.array(policy.meta["train_moves"], dtype=int)]
         one = steps_per_second(ch, train_moves, vocab.lag, 1)
         two = steps_per_second(ch, train_moves, vocab.lag, 2)
