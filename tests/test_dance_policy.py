@@ -199,7 +199,8 @@ def test_train_dance_refuses_bad_flags(tmp_path):
 
 @pytest.mark.parametrize("name", __import__("service.character", fromlist=["builtin_names"]).builtin_names())
 def test_every_builtin_character_has_a_policy_for_its_file_vocabulary_and_controls(name):
-    """A committed policy must come from this character file, the default vocabulary and today's ControlConfig."""
+    """A committed policy must come from this character file, the default vocabulary and today's ControlConfig
+    (but for the beat weight its train-dance command chose)."""
     from dataclasses import asdict
 
     from service.dance_policy import committed_policy
