@@ -105,7 +105,8 @@ def run(args) -> int:
     print(f"{ch.name}: exported the checkpoint of step {best['steps']}, validation BAS {best['bas']:.3f} with "
           f"{best['falls']} falls (step 0, the clock: {first['bas']:.3f}, {first['falls']} falls)")
     print(f"{ch.name}: {state['steps']} steps, curriculum level {state['level']}, "
-          f"{time.perf_counter() - started:.0f} s this run ({state['wall_seconds']:.0f} s in all); "
+          f"{state['wall_seconds']:.0f} s of PPO over all runs (resumed ones too), this command "
+          f"{time.perf_counter() - started:.0f} s with set-up and validation; "
           f"wrote {out}; checkpoints in {folder}")
     return 0
 
