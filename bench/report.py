@@ -40,8 +40,12 @@ def median(xs) -> float:
 
 def write_section(name: str, title: str, body: str, command: str | None = None) -> None:
     if command is None:
+        spec = getattr(sys.modules.get("__main__"), "__spec__", None)
         script = Path(sys.argv[0]).resolve()
-        shown = script.relative_to(ROOT).as_posix() if script.is_relative_to(ROOT) else sys.argv[0]
+        if spec is not None and spec.name:  # run as `python -m bench.NAME`, the form that always works
+            shown = f"-m {spec.name}"
+        else:
+            shown = script.relative_to(ROOT).as_posix() if script.is_relative_to(ROOT) else sys.argv[0]
         command = " ".join(["python", shown, *sys.argv[1:]])
     stamp = _dt.date.today().isoformat()
     block = (
