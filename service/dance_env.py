@@ -7,7 +7,8 @@ against a kinematic target character; `DanceEnv` makes seeded practice episodes 
 Episodes: the character starts at its rest pose; a beat grid is drawn with a random
 tempo and slightly uneven beat intervals; at curriculum level 0 one random move plays
 for one eight-count, each level doubles the beats and draws a random move per count,
-switching at count boundaries (the Score's quarter-beat cross-fade).
+switching at count boundaries (the Score fades each move into the next over the last
+beat of its count).
 
 Action, a residual phase progression: joint j has its own clock τ_j in song seconds,
 and its DOFs are driven to the Score's target at τ_j. The clock is the open-loop

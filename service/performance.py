@@ -2,10 +2,13 @@
 
 Each eight-count plays one move. The global phase ψ advances π/f_max per beat (f_max
 the move's highest frequency), so the move's fastest DOFs are at an extreme, and the
-body near its slowest, on each beat. Moves switch only at eight-count boundaries, cross-faded
-over a quarter beat either side. PD-driven joints lag their targets, so the clock runs
-ahead by the character's measured lag: the body, not the target, hits the extreme on
-the beat. A fall is detected, timed and reported; the simulation carries on.
+body near its slowest, on each beat. Moves switch only at eight-count boundaries: the next
+move fades in over the last beat of the count, settling exactly on the boundary beat, so
+that the count's first beat is an extreme pose like any other (a fade centred on the
+boundary left the body mid-blend, and moving, on every "one"). PD-driven joints lag their
+targets, so the clock runs ahead by the character's measured lag: the body, not the
+target, hits the extreme on the beat. A fall is detected, timed and reported; the
+simulation carries on.
 """
 
 from __future__ import annotations
@@ -36,6 +39,9 @@ def move_phase(beat_pos, move: np.ndarray) -> np.ndarray:
     return np.pi / peak_frequency(move) * (np.asarray(beat_pos) + 0.5)
 
 
+SWITCH_BEATS = 1.0  # a move fades into the next over the last beat of its count
+
+
 def _smoothstep(x):
     x = np.clip(x, 0.0, 1.0)
     return x * x * (3 - 2 * x)
@@ -63,27 +69,27 @@ class Score:
         """
         b = beat_position(self.beats, np.asarray(times, dtype=float) + lead)
         starts, ends = self.count_beats[:, 0], self.count_beats[:, 1]
-        fade = 0.25
         out = np.zeros(b.shape)
         if b.size == 0:
             return out
         # only the counts whose faded span reaches these beats; a song has dozens of counts
-        first = max(0, int(np.searchsorted(ends, b.min() - fade, side="left")) - 1)
-        last = min(len(self.moves), int(np.searchsorted(starts, b.max() + fade, side="right")) + 1)
+        first = max(0, int(np.searchsorted(ends, b.min(), side="left")) - 1)
+        last = min(len(self.moves), int(np.searchsorted(starts, b.max() + SWITCH_BEATS, side="right")) + 1)
         for i in range(first, last):
             move = self.moves[i]
-            # each move sounds in its own count, cross-fading over `fade` beats either side of a boundary
-            lo = starts[i] - fade if i > 0 else -np.inf
-            hi = ends[i] + fade if i + 1 < len(self.moves) else np.inf
+            # each move sounds in its own count and fades in over the beat before it, so a
+            # switch lands on the count's first beat with the blend settled: no blend speed there
+            lo = starts[i] - SWITCH_BEATS if i > 0 else -np.inf
+            hi = ends[i] if i + 1 < len(self.moves) else np.inf
             near = (b > lo) & (b < hi)
             if not near.any():
                 continue
             w = np.ones(near.sum())
             bi = b[near]
             if i > 0:
-                w = np.minimum(w, _smoothstep((bi - lo) / (2 * fade)))
+                w = np.minimum(w, _smoothstep((bi - lo) / SWITCH_BEATS))
             if i + 1 < len(self.moves):
-                w = np.minimum(w, 1 - _smoothstep((bi - (ends[i] - fade)) / (2 * fade)))
+                w = np.minimum(w, 1 - _smoothstep((bi - (ends[i] - SWITCH_BEATS)) / SWITCH_BEATS))
             dof = np.nonzero(near)[1]
             amp, freq = move[dof, 0], move[dof, 1]
             out[near] += w * (amp * np.sin(move_phase(bi, move) * freq))
@@ -160,21 +166,30 @@ def perform(
         )
 
 
-def measure_lag(character: Character, moves: list[np.ndarray], tempo: float = 120.0, seconds: float = 12.0) -> float:
+def measure_lag(character: Character, moves: list[np.ndarray], tempo: float = 120.0, beats_per_move: int = 4,
+                max_moves: int = 24) -> float:
     """Seconds by which the body's slowest moments trail the beats when the clock is not led.
 
-    A few moves play in turn at `tempo` with no lead; the lag is the median delay from
-    each beat to the nearest local minimum of the body's speed, the quantity the Beat
-    Alignment Score judges, so leading the clock by it puts the body's extremes on the beat.
+    Every move (or `max_moves` of them, evenly picked, so that a large vocabulary costs no
+    more) plays in turn for `beats_per_move` beats at `tempo` with no lead; the lag
+    is the median delay from each beat after the first move's to the nearest local
+    minimum of the body's speed, the quantity the Beat Alignment Score judges, so leading
+    the clock by it puts the body's extremes on the beat. All the moves, not a few: the
+    delays spread by tens of milliseconds from move to move, and a median over three
+    moves' beats moved by 25 ms when the moves changed.
     """
     interval = 60.0 / tempo
-    beats = np.arange(interval, seconds, interval)
-    counts = max(1, (len(beats) - 1) // 4)
-    score = Score(beats=beats, count_beats=np.array([[4 * i, 4 * i + 4] for i in range(counts)]),
-                  moves=[moves[i % min(3, len(moves))] for i in range(counts)], duration=seconds)
+    moves = list(moves)
+    moves = [moves[i] for i in np.unique(np.linspace(0, len(moves) - 1, min(len(moves), max_moves)).round().astype(int))]
+    moves = [moves[i % len(moves)] for i in range(max(len(moves), 4))]  # a few beats to judge even for one move
+    counts = len(moves)
+    beats = interval * np.arange(1, beats_per_move * counts + 3)
+    score = Score(beats=beats,
+                  count_beats=np.array([[beats_per_move * i, beats_per_move * (i + 1)] for i in range(counts)]),
+                  moves=moves, duration=float(beats[-1] + interval / 2))
     perf = perform(character, score, lead=0.0)
     motion = kinematic_beats(perf.speed_times, perf.body_speed)
-    judged = beats[(beats > beats[4]) & (beats < beats[min(len(beats), 4 * counts) - 1])]
+    judged = beats[beats_per_move:beats_per_move * counts + 1]
     if len(motion) == 0 or len(judged) == 0:
         return 0.0
     delays = []

@@ -15,7 +15,7 @@ import tempfile
 from contextlib import contextmanager
 from pathlib import Path
 
-ARTIFACT_VERSION = 1
+ARTIFACT_VERSION = 2  # 2: moves switch on a count's first beat, and the lag is measured over every move
 
 
 def home() -> Path:

@@ -137,26 +137,29 @@ def test_choose_controller(salamander, tmp_path, monkeypatch):
     with pytest.raises(TrainingError, match="unknown controller"):
         choose_controller(salamander, "any", "fast")
     committed = POLICIES / "salamander.pt"
-    meta = load_policy(committed).meta
-    key = meta["vocabulary"]
-    assert meta["exported_steps"] > 0  # training improved on the clock (policies/README.md)
+    key = load_policy(committed).meta["vocabulary"]
+    blob = torch.load(committed, weights_only=True)
+    monkeypatch.setattr(dance_policy, "POLICIES", tmp_path)
+    mine = tmp_path / "salamander.pt"
+
+    # a committed policy that training improved (exported after step 0) is the default on its own vocabulary
+    blob["meta"]["exported_steps"] = 10000
+    torch.save(blob, mine)
     label, policy = choose_controller(salamander, key, "auto")
-    assert label == f"policy {committed}" and policy is not None
+    assert label == f"policy {mine}" and policy is not None
     label, policy = choose_controller(salamander, "salamander-other", "auto")
     assert label.startswith("open-loop beat clock") and policy is None
     label, policy = choose_controller(salamander, "salamander-other", "policy")
-    assert label.startswith(f"policy {committed}") and policy is not None
+    assert label.startswith(f"policy {mine}") and policy is not None
 
-    # a committed policy exported at step 0 is the clock with near-zero corrections: auto keeps the clock
-    blob = torch.load(committed, weights_only=True)
+    # one exported at step 0 is the clock with near-zero corrections: auto keeps the clock
     blob["meta"]["exported_steps"] = 0
-    torch.save(blob, tmp_path / "salamander.pt")
-    monkeypatch.setattr(dance_policy, "POLICIES", tmp_path)
+    torch.save(blob, mine)
     label, policy = choose_controller(salamander, key, "auto")
-    assert label == f"open-loop beat clock (policy {tmp_path / 'salamander.pt'} did not improve on it in training)"
+    assert label == f"open-loop beat clock (policy {mine} did not improve on it in training)"
     assert policy is None
     label, policy = choose_controller(salamander, key, "policy")
-    assert label == f"policy {tmp_path / 'salamander.pt'}" and policy is not None
+    assert label == f"policy {mine}" and policy is not None
 
 
 def coactive(*args, home):

@@ -56,6 +56,27 @@ def test_targets_switch_only_at_eight_count_boundaries(salamander_moves):
     assert np.allclose(score.target(0.0), 0.0, atol=1e-9)  # at rest before the first count's ease-in
 
 
+def test_a_switch_lands_on_the_counts_first_beat_at_rest_in_the_new_moves_extreme(salamander_moves):
+    """The "one" of each count is an extreme pose like any other beat: the fade into the new
+    move is over by then, so the target is the new move's beat pose and momentarily still."""
+    score = _score(salamander_moves.moves[:2])
+    h = 1e-4
+    mid_swing = []
+    for c in range(1, len(score.moves)):
+        t = score.beats[score.count_beats[c, 0]]
+        move = score.moves[c]
+        np.testing.assert_allclose(score.target(t), move_pose(move, move_phase(beat_position(score.beats, t), move)),
+                                   atol=1e-9)
+        speed = np.abs(score.target(t + h) - score.target(t - h)) / (2 * h)
+        half = t - 0.5 * (score.beats[1] - score.beats[0])  # halfway through the fade: blending and swinging
+        mid_swing.append(np.abs(score.target(half + h) - score.target(half - h)).max() / (2 * h))
+        assert speed.max() < 1e-3 * mid_swing[-1]
+    # the blend itself is smooth: no jump anywhere across a boundary
+    t = np.linspace(score.beats[3], score.beats[5], 2001)
+    steps = np.abs(np.diff(score.targets(t), axis=0)).max()
+    assert steps < 2 * max(mid_swing) * (t[1] - t[0])
+
+
 def test_dof_targets_take_each_dof_at_its_own_time_exactly_as_targets_would(salamander_moves):
     """The stage drives each joint from its own clock through dof_targets; it must agree with whole-pose targets."""
     score = _score(salamander_moves.moves[:3])
