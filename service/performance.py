@@ -175,8 +175,8 @@ def measure_lag(character: Character, moves: list[np.ndarray], tempo: float = 12
     is the median delay from each beat after the first move's to the nearest local
     minimum of the body's speed, the quantity the Beat Alignment Score judges, so leading
     the clock by it puts the body's extremes on the beat. All the moves, not a few: the
-    delays spread by tens of milliseconds from move to move, and a median over three
-    moves' beats moved by 25 ms when the moves changed.
+    delays spread by tens of milliseconds from move to move, and the median over three
+    moves' beats moved the kangaroo's lag by 25 ms when only the switch between moves changed.
     """
     interval = 60.0 / tempo
     moves = list(moves)
