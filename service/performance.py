@@ -179,8 +179,8 @@ def measure_lag(character: Character, moves: list[np.ndarray], tempo: float = 12
     moves' beats moved the kangaroo's lag by 25 ms when only the switch between moves changed.
     """
     interval = 60.0 / tempo
-    moves = list(moves)
-    moves = [moves[i] for i in np.unique(np.linspace(0, len(moves) - 1, min(len(moves), max_moves)).round().astype(int))]
+    picked = np.unique(np.linspace(0, len(moves) - 1, min(len(moves), max_moves)).round().astype(int))
+    moves = [moves[i] for i in picked]
     moves = [moves[i % len(moves)] for i in range(max(len(moves), 4))]  # a few beats to judge even for one move
     counts = len(moves)
     beats = interval * np.arange(1, beats_per_move * counts + 3)
