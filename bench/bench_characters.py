@@ -22,7 +22,7 @@ from bench.report import median, write_section  # noqa: E402
 from characters.build import BUILTINS  # noqa: E402
 from service.babble import BabbleConfig, babble, babble_ranges, episode_rng, sample_target  # noqa: E402
 from service.character import load  # noqa: E402
-from service.moves import ExplorationConfig, random_exploration  # noqa: E402
+from service.moves import ExplorationConfig, ValidityConfig, random_exploration  # noqa: E402
 from service.physics import DEFAULT_DT, World  # noqa: E402
 
 EPISODES = 96
@@ -78,6 +78,8 @@ def main() -> None:
         f"| {n} | {m} | {a} | {r:.2f} | {s:.0f} | {', '.join(f'{k}: {v}' for k, v in sorted(f.items())) or '-'} |"
         for n, m, a, r, s, f in vocab_rows
     )
+    v = ValidityConfig()
+    validation_seconds = v.periods * v.period
     body = f"""
 Babble: {EPISODES} episodes of 0.5 s (seed 0), median of {REPEATS} runs; poses are recorded (unmirrored)
 poses per wall-clock second, corpus size counts the mirrored poses too. The overhead is babble's wall time
@@ -92,7 +94,7 @@ what was left over, not what two free cores give.
 {babble_table}
 
 Vocabulary: random exploration (Algorithm 1) with the pipeline's defaults (24 moves wanted, give up after 40
-failures in a row); every attempt is one 2 s validation in physics.
+failures in a row); every attempt is one {validation_seconds:g} s validation in physics.
 
 | character | moves | validation attempts | moves per attempt | seconds | failures |
 |---|---|---|---|---|---|

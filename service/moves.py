@@ -46,7 +46,7 @@ def mirror_move(character: Character, move: np.ndarray) -> np.ndarray:
 @dataclass(frozen=True)
 class ValidityConfig:
     period: float = 1.0  # seconds per move period while validating (the seed's 1 s)
-    periods: int = 2
+    periods: int = 4  # a whole eight-count: some moves flip the body only in its second half
     settle: float = 0.25  # seconds at rest before the move starts
     min_up: float = 0.3  # the root's up axis must keep this much of world z
     clearance: float = 0.006  # metres forbidden links must keep from the ground, a margin for transitions

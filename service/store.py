@@ -15,7 +15,8 @@ import tempfile
 from contextlib import contextmanager
 from pathlib import Path
 
-ARTIFACT_VERSION = 2  # 2: moves switch on a count's first beat, and the lag is measured over every move
+ARTIFACT_VERSION = 3  # 2: moves switch on a count's first beat, and the lag is measured over every move;
+# 3: a move is validated for a whole eight-count (four periods), not two periods
 
 
 def home() -> Path:

@@ -46,6 +46,25 @@ def test_a_gentle_move_is_valid_and_a_violent_roll_is_not(salamander):
     assert len(near.root_positions) <= len(fall.root_positions)  # the margin trips first
 
 
+
+def test_a_move_that_flips_the_body_late_in_its_count_is_invalid():
+    """A move plays for a whole eight-count (four periods); this kangaroo move was kept
+    when validation ran two, and the kangaroo fell in practice dances with it."""
+    from service.character import load
+
+    kangaroo = load("kangaroo")
+    move = np.zeros((kangaroo.dof_count, 2))
+    for dof, amplitude in {2: 0.2773, 4: -0.1077, 7: 0.0096, 9: -0.0412, 11: -0.0012, 12: -0.0375, 14: 0.2027,
+                           20: 0.0281, 23: -0.0068, 25: 0.0924}.items():
+        move[dof] = [amplitude, 1.0]
+    with World(kangaroo) as w:
+        two = simulate_move(w, move, ValidityConfig(periods=2))
+        whole = simulate_move(w, move)
+    assert ValidityConfig().periods * ValidityConfig().period == 4.0
+    assert two.valid
+    assert not whole.valid and whole.reason == "root flipped"
+    assert len(whole.root_positions) * whole.dt > 2.0  # it flips after the two periods the old check ran
+
 def test_mirrored_move_swaps_limbs(salamander):
     move = np.zeros((48, 2))
     fl = salamander.dof_names.index("fl_limb.yaw")
