@@ -46,7 +46,6 @@ def test_a_gentle_move_is_valid_and_a_violent_roll_is_not(salamander):
     assert len(near.root_positions) <= len(fall.root_positions)  # the margin trips first
 
 
-
 def test_a_move_that_flips_the_body_late_in_its_count_is_invalid():
     """A move plays for a whole eight-count (four periods); this kangaroo move was kept
     when validation ran two, and the kangaroo fell in practice dances with it."""
@@ -64,6 +63,7 @@ def test_a_move_that_flips_the_body_late_in_its_count_is_invalid():
     assert two.valid
     assert not whole.valid and whole.reason == "root flipped"
     assert len(whole.root_positions) * whole.dt > 2.0  # it flips after the two periods the old check ran
+
 
 def test_mirrored_move_swaps_limbs(salamander):
     move = np.zeros((48, 2))
