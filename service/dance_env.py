@@ -56,7 +56,7 @@ import numpy as np
 
 from service.character import Character
 from service.performance import Score, beat_position
-from service.physics import World, quat_from_euler, rotate
+from service.physics import World, quat_from_euler, rotate, rotate_by_yaw, yaw_quat
 
 BEATS_PER_COUNT = 8
 
@@ -109,6 +109,12 @@ class Stage:
         self._mass = np.array([l.mass for l in character.links])
         self._link_index = {lid: i for i, lid in enumerate(self.world.link_ids)}
         self._offset = np.array([l.offset for l in character.links], dtype=float)
+        self._root_offset = np.array(character.link(character.root).offset, dtype=float)
+        # each link's row in getLinkStates (joint order), -1 for the root, which pybullet reports as the base
+        row_of = {jid: k for k, jid in enumerate(self.world.joint_ids)}
+        self._state_row = [row_of[i] if i >= 0 else -1 for i in self.world.link_ids]
+        link_of = {jid: k for k, jid in enumerate(self.world.link_ids)}
+        self._speed_order = [link_of[-1]] + [link_of[jid] for jid in self.world.joint_ids]
         self.world.set_pose(np.zeros(character.dof_count))
         self.rest_height = float(self.world.link_frames()[0][0, 2])
         self._rest = self.world.save()
@@ -150,7 +156,8 @@ class Stage:
         times = clock + offsets
         t = (self._substep + self.substeps) * dt
         targets, sensed_targets = self._targets(times, [max(0.0, t - self.dt), t])
-        drives = self.world.joint_targets(targets)
+        # the kinematic target's joint targets (the Score's pose at t) converted with the PD targets, in one pass
+        drives = self.world.joint_targets(np.concatenate([targets, sensed_targets[1:]]))
         for i in range(self.substeps):
             self.world.drive_targets(drives[i])
             self.world.step()
@@ -161,7 +168,7 @@ class Stage:
         self._substep += self.substeps
         self.t = self._substep * dt
         self.steps += 1
-        self._sense(sensed_targets)
+        self._sense(sensed_targets, drives[-1])
 
     @property
     def clocks(self) -> np.ndarray:
@@ -183,29 +190,31 @@ class Stage:
         states = c.getLinkStates(world.body, world.joint_ids, computeLinkVelocity=int(velocity),
                                  computeForwardKinematics=1)
         base_p, base_q = c.getBasePositionAndOrientation(world.body)
-        root = self.character.link(self.character.root)
-        by_id = {jid: s for jid, s in zip(world.joint_ids, states)}
-        base = (np.array(base_p) - rotate(np.array(base_q), np.array(root.offset)), base_q)
-        pos = np.array([by_id[i][4] if i >= 0 else base[0] for i in world.link_ids], dtype=float)
-        orn = np.array([by_id[i][5] if i >= 0 else base[1] for i in world.link_ids], dtype=float)
+        rows = [states[k] if k >= 0 else None for k in self._state_row]
+        base_p = np.array(base_p) - rotate(np.array(base_q), self._root_offset)
+        pos = np.array([r[4] if r is not None else base_p for r in rows], dtype=float)
+        orn = np.array([r[5] if r is not None else base_q for r in rows], dtype=float)
         if not velocity:
             return pos, orn, None
         base_v = c.getBaseVelocity(world.body)[0]
-        vel = np.array([by_id[i][6] if i >= 0 else base_v for i in world.link_ids], dtype=float)
+        vel = np.array([r[6] if r is not None else base_v for r in rows], dtype=float)
         return pos, orn, vel
 
-    def _pose_kinematic(self, pose: np.ndarray, xy: np.ndarray, yaw: float) -> None:
-        """Put the kinematic character at `pose`, its root on the body's ground position and heading."""
+    def _pose_kinematic(self, pose: np.ndarray, xy: np.ndarray, yaw: float, joint_targets: list | None = None) -> None:
+        """Put the kinematic character at `pose` (or at its `World.joint_targets` row, when given),
+        its root on the body's ground position and heading."""
         k = self.kinematic
-        q = quat_from_euler(0.0, 0.0, yaw)
+        q = yaw_quat(yaw)
         root = np.array([xy[0], xy[1], self.rest_height])
-        com = root + rotate(q, np.array(self.character.link(self.character.root).offset))
+        com = root + rotate(q, self._root_offset)
         k.client.resetBasePositionAndOrientation(k.body, com.tolist(), q.tolist())
-        targets = k._joint_targets(pose)
-        k.client.resetJointStatesMultiDof(k.body, k.joint_ids, targets)
+        if joint_targets is None:
+            joint_targets = k._joint_targets(pose)
+        k.client.resetJointStatesMultiDof(k.body, k.joint_ids, joint_targets)
 
-    def _sense(self, targets: np.ndarray | None = None) -> None:
-        """Read the body and pose the kinematic target at song time t; `targets` are the Score's poses at t - dt and t."""
+    def _sense(self, targets: np.ndarray | None = None, joint_targets: list | None = None) -> None:
+        """Read the body and pose the kinematic target at song time t; `targets` are the Score's poses at t - dt
+        and t, `joint_targets` the second as `World.joint_targets` gives it."""
         ch = self.character
         pos, orn, vel = self._links(self.world)
         angles, ang_vel = self.world.joint_state()
@@ -214,7 +223,7 @@ class Stage:
             targets = self.score.targets([max(0.0, self.t - self.dt), self.t], 0.0)
         before, target = targets
         target_vel = (target - before) / self.dt
-        self._pose_kinematic(target, pos[0, :2], yaw)
+        self._pose_kinematic(target, pos[0, :2], yaw, joint_targets)
         kpos, korn, _ = self._links(self.kinematic, velocity=False)
         kvel = np.zeros_like(kpos) if self._prev_kin is None else (kpos - self._prev_kin) / self.dt
         self._prev_kin = kpos
@@ -254,6 +263,12 @@ class Stage:
             d = float(np.min(np.abs(minima - b)))
             self.beat_scores.append(float(np.exp(-d * d / (2 * self.config.beat_sigma**2))))
 
+    def link_speeds(self) -> np.ndarray:
+        """`World.link_speeds` from the stage's last reading of the body (the root first, then joint order):
+        the same speeds to rounding (pybullet's forward-kinematics pass moves them by 1e-17), without asking again."""
+        v = self.sensed["vel"][self._speed_order]
+        return np.sqrt((v * v).sum(axis=1))
+
     def com(self, pos: np.ndarray, orn: np.ndarray) -> np.ndarray:
         centres = pos + rotate(orn, self._offset)
         return (self._mass[:, None] * centres).sum(axis=0) / self._mass.sum()
@@ -275,21 +290,22 @@ class Stage:
         s = self.score
         b = float(beat_position(s.beats, self.t))
         starts = s.count_beats[:, 0]
-        now = int(np.clip(np.searchsorted(starts, b, side="right") - 1, 0, len(s.moves) - 1))
-        after = int(np.clip(np.searchsorted(starts, np.floor(b) + 1, side="right") - 1, 0, len(s.moves) - 1))
+        last = len(s.moves) - 1
+        now = min(max(int(np.searchsorted(starts, b, side="right")) - 1, 0), last)
+        after = min(max(int(np.searchsorted(starts, np.floor(b) + 1, side="right")) - 1, 0), last)
         nxt = np.searchsorted(s.beats, self.t, side="right")
         to_next = float(s.beats[nxt] - self.t) if nxt < len(s.beats) else self._interval
-        i = int(np.clip(np.floor(b), 0, len(s.beats) - 2))
+        i = min(max(int(np.floor(b)), 0), len(s.beats) - 2)
         return dict(beat=b, now=now, after=after, fraction=b - np.floor(b), to_next=to_next,
                     tempo=60.0 / float(s.beats[i + 1] - s.beats[i]))
 
     def observation(self) -> np.ndarray:
         z = self.sensed
         beat = self.beat_state()
-        q_yaw = quat_from_euler(0.0, 0.0, -z["yaw"])
+        q_yaw = yaw_quat(-z["yaw"])
         root = z["pos"][0]
 
-        pos, kpos, vel, kvel = rotate(q_yaw, np.stack([z["pos"] - root, z["kpos"] - root, z["vel"], z["kvel"]]))
+        pos, kpos, vel, kvel = rotate_by_yaw(q_yaw, np.stack([z["pos"] - root, z["kpos"] - root, z["vel"], z["kvel"]]))
         up = rotate(z["orn"][0], np.array([0.0, 0.0, 1.0]))
         moves = self.score.moves
         parts = [

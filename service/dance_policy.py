@@ -291,8 +291,11 @@ class DancePolicy:
     clip_obs: float
     meta: dict
 
+    def __post_init__(self):
+        self._obs_std = np.sqrt(self.obs_var + 1e-8)
+
     def act(self, obs: np.ndarray) -> np.ndarray:
-        x = np.clip((obs - self.obs_mean) / np.sqrt(self.obs_var + 1e-8), -self.clip_obs, self.clip_obs)
+        x = np.clip((obs - self.obs_mean) / self._obs_std, -self.clip_obs, self.clip_obs)
         for i, (w, b) in enumerate(self.layers):
             x = x @ w.T + b
             if i + 1 < len(self.layers):
@@ -448,13 +451,20 @@ def perform_with_policy(character: Character, score: Score, policy: DancePolicy 
             frame(stage.t, z["pos"], z["orn"], bool(z["contacts"][forbidden].any()),
                   float(rotate(z["orn"][0], np.array([0.0, 0.0, 1.0]))[2]))
 
+        # a speed sample at the end of a control step is taken from the stage's own reading of the body
+        sensed_speeds = stage.substeps % speed_every == 0
+
         def record(i: int) -> None:
             t = i * world.dt
             if i % frame_every == 0 and not sensed_frames:
                 frame(t, *world.link_frames(), world.forbidden_contact(), world.root_up())
-            if i % speed_every == 0:
+            if i % speed_every == 0 and not (sensed_speeds and i > 0 and i % stage.substeps == 0):
                 rec["st"].append(t)
                 rec["speed"].append(world.link_speeds().mean())
+
+        def sensed_speed() -> None:
+            rec["st"].append(stage.t)
+            rec["speed"].append(stage.link_speeds().mean())
 
         def on_substep(i: int) -> None:
             count[0] = i
@@ -468,6 +478,8 @@ def perform_with_policy(character: Character, score: Score, policy: DancePolicy 
         while count[0] < steps:
             action = policy.act(stage.observation()) if policy is not None else zero
             stage.advance(action, on_substep)
+            if sensed_speeds and count[0] <= steps:
+                sensed_speed()
             if sensed_frames and count[0] <= steps:
                 sensed_frame()
             if log is not None:

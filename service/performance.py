@@ -14,6 +14,7 @@ simulation carries on.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Callable
 
 import numpy as np
@@ -72,34 +73,52 @@ class Score:
         out = np.zeros(b.shape)
         if b.size == 0:
             return out
+        b_min, b_max = float(b.min()), float(b.max())
         # only the counts whose faded span reaches these beats; a song has dozens of counts
-        first = max(0, int(np.searchsorted(ends, b.min(), side="left")) - 1)
-        last = min(len(self.moves), int(np.searchsorted(starts, b.max() + SWITCH_BEATS, side="right")) + 1)
+        first = max(0, int(np.searchsorted(ends, b_min, side="left")) - 1)
+        last = min(len(self.moves), int(np.searchsorted(starts, b_max + SWITCH_BEATS, side="right")) + 1)
         for i in range(first, last):
             move = self.moves[i]
             # each move sounds in its own count and fades in over the beat before it, so a
             # switch lands on the count's first beat with the blend settled: no blend speed there
             lo = starts[i] - SWITCH_BEATS if i > 0 else -np.inf
             hi = ends[i] if i + 1 < len(self.moves) else np.inf
-            near = (b > lo) & (b < hi)
-            if not near.any():
+            if b_max <= lo or b_min >= hi:
                 continue
-            w = np.ones(near.sum())
-            bi = b[near]
-            if i > 0:
+            # a control step's few rows usually lie inside one count: then every element plays it
+            whole = b_min > lo and b_max < hi
+            near = None if whole else (b > lo) & (b < hi)
+            bi = b if whole else b[near]
+            # the fades' weights are exactly 1 outside their beat, so they are only computed inside it
+            w = np.ones(bi.shape)
+            if i > 0 and b_min < lo + SWITCH_BEATS:
                 w = np.minimum(w, _smoothstep((bi - lo) / SWITCH_BEATS))
-            if i + 1 < len(self.moves):
+            if i + 1 < len(self.moves) and b_max > ends[i] - SWITCH_BEATS:
                 w = np.minimum(w, 1 - _smoothstep((bi - (ends[i] - SWITCH_BEATS)) / SWITCH_BEATS))
+            phase = np.pi / self._peak_frequencies[i] * (bi + 0.5)
+            if whole:
+                out += w * (move[:, 0] * np.sin(phase * move[:, 1]))
+                continue
             dof = np.nonzero(near)[1]
-            amp, freq = move[dof, 0], move[dof, 1]
-            out[near] += w * (amp * np.sin(move_phase(bi, move) * freq))
+            out[near] += w * (move[dof, 0] * np.sin(phase * move[dof, 1]))
         # ease in over the beat before the first count and out over the song's last beat
-        end_b = float(beat_position(self.beats, self.duration))
+        end_b = self._end_beat
+        if b_min >= starts[0] and b_max <= end_b - 1:
+            return out
         envelope = _smoothstep(b - (starts[0] - 1)) * _smoothstep(end_b - b)
         return envelope * out
 
     def target(self, t: float, lead: float = 0.0) -> np.ndarray:
         return self.targets([t], lead)[0]
+
+    @cached_property
+    def _peak_frequencies(self) -> list[float]:
+        return [peak_frequency(m) for m in self.moves]
+
+    @cached_property
+    def _end_beat(self) -> float:
+        """Beat position of the song's end, where the envelope eases out; every target evaluation needs it."""
+        return float(beat_position(self.beats, self.duration))
 
 
 @dataclass

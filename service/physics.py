@@ -72,6 +72,25 @@ def quat_from_euler(roll, pitch, yaw) -> np.ndarray:
     )
 
 
+def yaw_quat(yaw: float) -> np.ndarray:
+    """`quat_from_euler(0, 0, yaw)` for one heading, without its general path."""
+    half = np.float64(yaw) / 2
+    return np.array([0.0, 0.0, np.sin(half), np.cos(half)])
+
+
+def rotate_by_yaw(yaw_q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """`rotate(yaw_q, v)` for a heading quaternion (0, 0, sin, cos): its zero terms left out, the
+    remaining operations in the same order (the same floats, up to the sign of a zero)."""
+    s, w = float(yaw_q[2]), float(yaw_q[3])
+    x, y = v[..., 0], v[..., 1]
+    t1, t2 = -2 * (s * y), 2 * (s * x)
+    out = np.empty(np.shape(v))
+    out[..., 0] = x + w * t1 - s * t2
+    out[..., 1] = y + w * t2 + s * t1
+    out[..., 2] = v[..., 2]
+    return out
+
+
 def euler_from_quat(q) -> np.ndarray:
     """(…, 3) roll, pitch, yaw of quaternions (x, y, z, w); inverse of `quat_from_euler`."""
     q = np.asarray(q, dtype=float)
@@ -92,9 +111,19 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def rotate(q, v) -> np.ndarray:
     """Rotate vectors v (…, 3) by quaternions q (…, 4) (x, y, z, w)."""
     q, v = np.asarray(q, dtype=float), np.asarray(v, dtype=float)
+    if q.shape == (4,) and v.shape == (3,):
+        return np.array(_rotate_one(*q.tolist(), *v.tolist()))
     u, w = q[..., :3], q[..., 3:4]
     t = 2 * _cross(u, v)
     return v + w * t + _cross(u, t)
+
+
+def _rotate_one(x, y, z, w, vx, vy, vz) -> tuple[float, float, float]:
+    """`rotate` of one vector by one quaternion in plain floats, operation for operation the same
+    (so bit for bit): a dance step rotates a handful of single vectors, where numpy's per-call
+    overhead outweighs the arithmetic."""
+    t1, t2, t3 = 2 * (y * vz - z * vy), 2 * (z * vx - x * vz), 2 * (x * vy - y * vx)
+    return (vx + w * t1 + (y * t3 - z * t2), vy + w * t2 + (z * t1 - x * t3), vz + w * t3 + (x * t2 - y * t1))
 
 
 @dataclass
@@ -162,6 +191,9 @@ class World(OwnsClient):
         self._sph_dofs = np.stack([starts, starts + 1, starts + 2], axis=1) if len(starts) else starts
         self._rev_joints = [i for i, sph in enumerate(self._spherical) if not sph]
         self._rev_dofs = [self._slices[i].start for i in self._rev_joints]
+        # joint i's target in a row of spherical quaternions followed by revolute angles
+        place = {j: k for k, j in enumerate(self._sph_joints + self._rev_joints)}
+        self._target_order = [place[i] for i in range(len(self._spherical))]
         self.kp = [j.kp for j in character.joints]
         self.kd = [j.kd for j in character.joints]
         self.forces = [[j.max_torque] * j.dof_count for j in character.joints]
@@ -177,6 +209,11 @@ class World(OwnsClient):
                 c.setJointMotorControl2(self.body, jid, pybullet.VELOCITY_CONTROL, force=0)
         self.forbidden = {self.link_index[n] for n in character.forbidden_ground_links}
         self.time = 0.0
+        # bound once: BulletClient looks each method up and wraps it anew on every call
+        self._step_simulation = c.stepSimulation
+        self._motor_array = c.setJointMotorControlMultiDofArray
+        self._link_states = c.getLinkStates
+        self._base_velocity = c.getBaseVelocity
 
     def _joint_targets(self, pose: np.ndarray) -> list:
         """Per-joint pybullet targets: a quaternion for a spherical joint, an angle for a revolute one."""
@@ -187,16 +224,8 @@ class World(OwnsClient):
         poses = np.clip(np.asarray(poses, dtype=float), self.lower, self.upper)
         quats = quat_from_euler(poses[:, self._roll], poses[:, self._pitch], poses[:, self._yaw]).tolist()
         angles = poses[:, self._rev_dofs].tolist()
-        sph, rev = self._sph_joints, self._rev_joints
-        out = []
-        for q, a in zip(quats, angles):
-            row = [None] * len(self._spherical)
-            for i, v in zip(sph, q):
-                row[i] = v
-            for i, v in zip(rev, a):
-                row[i] = [v]
-            out.append(row)
-        return out
+        order = self._target_order
+        return [[items[k] for k in order] for items in (q + [[v] for v in a] for q, a in zip(quats, angles))]
 
     def set_pose(self, pose: np.ndarray, velocity: np.ndarray | None = None, root_height: float | None = None) -> None:
         """Teleport the character to a pose at rest above the origin, lifted clear of the ground."""
@@ -223,14 +252,14 @@ class World(OwnsClient):
 
     def drive_targets(self, targets: list) -> None:
         """Set the PD targets from per-joint pybullet targets, a row of `joint_targets`."""
-        self.client.setJointMotorControlMultiDofArray(
+        self._motor_array(
             self.body, self.joint_ids, pybullet.POSITION_CONTROL, targetPositions=targets,
             positionGains=self.kp, velocityGains=self.kd, forces=self.forces,
         )
 
     def step(self, n: int = 1) -> None:
         for _ in range(n):
-            self.client.stepSimulation()
+            self._step_simulation()
         self.time += n * self.dt
 
     def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
@@ -263,9 +292,8 @@ class World(OwnsClient):
 
     def link_speeds(self) -> np.ndarray:
         """Linear speed (L,) of every link's centre of mass, the root first."""
-        c = self.client
-        states = c.getLinkStates(self.body, self.joint_ids, computeLinkVelocity=1)
-        v = np.array([c.getBaseVelocity(self.body)[0]] + [s[6] for s in states])
+        states = self._link_states(self.body, self.joint_ids, computeLinkVelocity=1)
+        v = np.array([self._base_velocity(self.body)[0]] + [s[6] for s in states])
         return np.sqrt((v * v).sum(axis=1))
 
     def root_pose(self) -> tuple[np.ndarray, np.ndarray]:

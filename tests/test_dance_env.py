@@ -59,6 +59,20 @@ def test_zero_action_is_exactly_the_open_loop_beat_clock(env):
         np.testing.assert_allclose(st.last_targets, st.score.target(st.t, LEAD), atol=1e-9)
 
 
+def test_the_stages_readings_are_the_worlds_own(env):
+    """The stage senses both bodies once per control step and hands its readings on (the kinematic
+    target's joint targets, the body's link speeds) instead of asking pybullet again."""
+    env.reset(seed=3)
+    st = env.stage
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        env.step(rng.uniform(-1, 1, env.action_space.shape))
+        np.testing.assert_allclose(st.link_speeds(), st.world.link_speeds(), rtol=1e-12, atol=1e-12)
+        angles, _ = st.kinematic.joint_state()
+        np.testing.assert_allclose(angles, np.clip(st.score.target(st.t), st.character.lower, st.character.upper),
+                                   atol=1e-6)
+
+
 def test_reward_is_in_unit_interval_and_its_imitation_prefers_the_clock_to_random_flailing(env):
     def episode(pick, seed):
         env.reset(seed=seed)

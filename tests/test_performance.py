@@ -91,6 +91,20 @@ def test_dof_targets_take_each_dof_at_its_own_time_exactly_as_targets_would(sala
     assert np.abs(per_dof).max() > 0.1  # the moves do move
 
 
+def test_a_control_steps_few_rows_get_the_floats_of_one_pass_over_the_whole_song(salamander_moves):
+    """A stage asks for ten rows at a time, mostly inside one count, where dof_targets leaves out the
+    fades and the envelope; through counts, fades, the ease-in and the ease-out those rows must be
+    exactly what one evaluation over the whole song (every term computed) gives."""
+    score = _score(salamander_moves.moves[:3])
+    d = salamander_moves.moves[0].shape[0]
+    rng = np.random.default_rng(5)
+    starts = np.arange(-0.3, score.duration + 0.3, 0.011)
+    blocks = starts[:, None, None] + rng.uniform(0, 1 / 30, (len(starts), 10, d))
+    one_pass = score.dof_targets(blocks.reshape(-1, d), lead=0.02).reshape(blocks.shape)
+    assert np.array_equal(np.stack([score.dof_targets(b, lead=0.02) for b in blocks]), one_pass)
+    assert np.abs(one_pass).max() > 0.1
+
+
 def test_performance_stays_up_and_leading_the_clock_moves_the_body_onto_the_beat(salamander, salamander_moves):
     moves = salamander_moves.moves
     lag = measure_lag(salamander, moves)

@@ -2,7 +2,7 @@ import numpy as np
 import pybullet
 import pytest
 
-from service.physics import World, euler_from_quat, quat_from_euler, rotate
+from service.physics import World, euler_from_quat, quat_from_euler, rotate, rotate_by_yaw, yaw_quat
 
 
 def test_quaternions_follow_pybullets_convention():
@@ -13,6 +13,20 @@ def test_quaternions_follow_pybullets_convention():
         np.testing.assert_allclose(euler_from_quat(q), [roll, pitch, yaw], atol=1e-9)
         m = np.array(pybullet.getMatrixFromQuaternion(q)).reshape(3, 3)
         np.testing.assert_allclose(rotate(q, np.array([0.3, -0.2, 0.5])), m @ [0.3, -0.2, 0.5], atol=1e-12)
+
+
+def test_the_fast_rotations_give_the_general_rotations_floats():
+    """A dance step rotates single vectors, and whole bodies by a heading, through shortcuts of `rotate`;
+    the policy's observation must not change by a bit."""
+    rng = np.random.default_rng(1)
+    q = rng.normal(size=(200, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    v = rng.normal(size=(200, 3)) * rng.choice([1e-3, 1.0, 100.0], (200, 1))
+    assert np.array_equal(np.array([rotate(a, b) for a, b in zip(q, v)]), rotate(q, v))
+    for yaw in rng.uniform(-4, 4, 50):
+        assert np.array_equal(yaw_quat(yaw), quat_from_euler(0.0, 0.0, yaw))
+        body = rng.normal(size=(4, 17, 3))
+        assert np.array_equal(rotate_by_yaw(yaw_quat(yaw), body), rotate(yaw_quat(yaw), body))
 
 
 def test_salamander_stands_still_at_rest(salamander):
@@ -69,3 +83,15 @@ def test_restore_state_replays_exactly(salamander):
                 w.step()
             runs.append(w.joint_state()[0])
     np.testing.assert_array_equal(runs[0], runs[1])
+
+
+def test_a_pose_set_on_a_body_of_both_joint_kinds_reads_back():
+    """Spherical and revolute joints interleave in the cheetah; each joint must get its own kind of target."""
+    from service.character import load
+
+    cheetah = load("cheetah")
+    pose = np.random.default_rng(2).uniform(cheetah.lower, cheetah.upper) * 0.5
+    with World(cheetah) as w:
+        assert {len(t) for t in w._joint_targets(pose)} == {1, 4}
+        w.set_pose(pose)
+        np.testing.assert_allclose(w.joint_state()[0], pose, atol=1e-6)
