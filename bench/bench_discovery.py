@@ -56,7 +56,7 @@ def main() -> None:
     parser.add_argument("--others", action="store_true",
                         help="the other built-in characters, one seed each, in a section of their own")
     parser.add_argument("--budget", type=int, default=64)
-    parser.add_argument("--seeds", type=int, default=3)
+    parser.add_argument("--seeds", type=int, default=5)
     args = parser.parse_args()
     names = ["snake", "caterpillar", "cheetah", "kangaroo"] if args.others else ["salamander"]
     rows, notes = [], []
@@ -82,10 +82,12 @@ def main() -> None:
             f"{y['gan'] / y['uniform']:.2f}x per validation, {c['gan'] / c['uniform']:.2f}x per CPU-minute. "
             f"Discriminator vs oracle on {HELD_OUT} held-out uniform moves: agreement "
             f"{median(a['agreement'] for a in agree):.2f}, balanced accuracy {median(a['balanced'] for a in agree):.2f}, "
-            f"AUC {median(a['auc'] for a in agree):.2f} (chance 0.50 for both; valid share {median(a['valid_share'] for a in agree):.2f}). The 3x goal is "
+            f"AUC {median(a['auc'] for a in agree):.2f} (chance 0.50 for both; valid share {median(a['valid_share'] for a in agree):.2f}). "
+            f"Ceiling (every validation a new valid move): {1000 / y['uniform']:.2f}x uniform's yield. The 3x goal is "
             f"{'met' if y['gan'] >= 3 * y['uniform'] else 'NOT met'} against (b) and "
             f"{'met' if y['gan'] >= 3 * y['random'] else 'NOT met'} against (a)."
         )
+    g = GanConfig()
     body = (
         "Valid unique moves per 1000 physics validations and per CPU-minute (this process's CPU time: "
         "validation, proposals and, for the GAN, training), medians over seeds; every run has the same "
@@ -95,8 +97,10 @@ def main() -> None:
         "0.7 x budget moves (it stops at that count, so its validations only approximate the budget). "
         "Baselines: (a) random exploration as the project tunes it (`random` and `exploration` below), "
         "(b) uniform random moves over the generator's space (every DOF muted with probability 0.5, amplitude "
-        "uniform within the limits). GanConfig defaults: batch 8, 16 seed validations, c 2, refresh 4, "
-        "8 gradient steps per update, no screening.\n\n"
+        f"uniform within the limits). GanConfig defaults: batch {g.batch}, {g.seed_validations} seed validations, "
+        f"c {g.c}, refresh {g.refresh}, {g.updates} gradient steps per update, "
+        + (f"screening (the discriminator's likeliest-valid {g.batch} of {g.batch * g.screen} candidates go to the "
+           "oracle)" if g.screen > 1 else "no screening") + ".\n\n"
         "| character | method | seeds | budget | found per seed | per 1000 validations | per CPU-minute |\n"
         "|---|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n\n" + "\n".join(notes) + "\n\n"
         "Goal (issue 5): at least 3x the yield of random exploration. Against the tuned exploration (a) it is "

@@ -35,7 +35,10 @@ class GanConfig:
     refresh: int = 4  # r: de-duplicate V+ and V-, crop V-, every this many steps
     invalid_limit: int = 256
     updates: int = 8  # gradient steps per discriminator (and generator) update
-    screen: int = 1  # candidates per proposal; above 1 the discriminator's likeliest-valid ones go to the oracle
+    # candidates per proposal; above 1 the discriminator's likeliest-valid ones go to the oracle. With
+    # the eight-count oracle, 4 found a median 52 valid moves in 64 validations against 49 for 1
+    # (salamander, 9 seeds, paired difference +4.0 ± 1.9); 8 did no better than 4 (6 seeds)
+    screen: int = 4
     noise: int = 16
     hidden: int = 128
     lr: float = 1e-3

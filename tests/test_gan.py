@@ -7,8 +7,8 @@ import torch
 from service.character import load
 from service.discovery import InProcess, discover_moves, search, uniform_moves
 from service.executor import LocalExecutor
-from service.gan import (GanConfig, Generator, agreement, gan_discovery, load_checkpoint, new_state, refresh,
-                         to_moves)
+from service.gan import (GanConfig, Generator, agreement, encode_generated, encode_moves, gan_discovery,
+                         load_checkpoint, new_state, propose, refresh, to_moves)
 from service.moves import amplitude_limits, is_unique, is_valid_move
 from service.physics import World
 
@@ -110,6 +110,24 @@ def test_discriminator_learns_the_oracles_labels(salamander, discovered):
     trained = agreement(state.discriminator, salamander, c.valid + c.invalid, labels)
     untrained = agreement(fresh, salamander, c.valid + c.invalid, labels)
     assert trained["auc"] > 0.6 and trained["auc"] > untrained["auc"], (trained, untrained)
+
+
+def test_screening_sends_the_discriminators_likeliest_valid_candidates_to_the_oracle(salamander, discovered):
+    """With `screen` = 4 the generator draws four candidates per proposed move and the
+    discriminator's top-ranked unique ones are proposed: they outrank the draw they came from."""
+    state, _ = discovered
+    assert state.config.screen == 4
+    noise = state.noise.get_state()
+    proposed = propose(state, state.config.batch)
+    state.noise.set_state(noise)
+    limits = amplitude_limits(salamander)
+    with torch.no_grad():
+        drawn = state.generator(torch.randn(state.config.batch * 4, state.config.noise, generator=state.noise))
+        logits = state.discriminator(encode_generated(drawn, state.generator.limits)).numpy()
+        chosen = state.discriminator(encode_moves(proposed, limits)).numpy()
+    assert len(proposed) == state.config.batch
+    assert chosen.mean() > logits.mean() + 0.1 * logits.std()
+    assert chosen.min() >= np.sort(logits)[len(logits) // 2] - 1e-5, "every proposal from the better half"
 
 
 def test_discover_moves_checks_its_input(salamander):
