@@ -35,9 +35,10 @@ def beat_position(beats: np.ndarray, t) -> np.ndarray:
     return np.where(t > beats[-1], len(beats) - 1 + (t - beats[-1]) / last, pos)
 
 
-def move_phase(beat_pos, move: np.ndarray) -> np.ndarray:
-    """Global phase ψ that puts the move's highest-frequency DOFs at an extreme on each whole beat."""
-    return np.pi / peak_frequency(move) * (np.asarray(beat_pos) + 0.5)
+def move_phase(beat_pos, move: np.ndarray, peak: float | None = None) -> np.ndarray:
+    """Global phase ψ that puts the move's highest-frequency DOFs at an extreme on each whole beat
+    (`peak`, that frequency, when the caller already knows it)."""
+    return np.pi / (peak_frequency(move) if peak is None else peak) * (np.asarray(beat_pos) + 0.5)
 
 
 SWITCH_BEATS = 1.0  # a move fades into the next over the last beat of its count
@@ -95,7 +96,7 @@ class Score:
                 w = np.minimum(w, _smoothstep((bi - lo) / SWITCH_BEATS))
             if i + 1 < len(self.moves) and b_max > ends[i] - SWITCH_BEATS:
                 w = np.minimum(w, 1 - _smoothstep((bi - (ends[i] - SWITCH_BEATS)) / SWITCH_BEATS))
-            phase = np.pi / self._peak_frequencies[i] * (bi + 0.5)
+            phase = move_phase(bi, move, self._peak_frequencies[i])
             if whole:
                 out += w * (move[:, 0] * np.sin(phase * move[:, 1]))
                 continue
