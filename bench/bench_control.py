@@ -39,7 +39,7 @@ def judge(score: Score, perf, log, danced: np.ndarray) -> dict:
     angles = np.array([a for _, _, a in log])
     extremes = []
     for b in danced:
-        target = score.target(b, 0.0)
+        target = score.targets([b], 0.0, led=False)[0]
         norm = float(target @ target)
         if norm < 1e-6:
             continue
@@ -59,12 +59,13 @@ def run_both(character, score, policy, lead, danced):
     return out
 
 
-def held_out(character, policy, moves, lead, episodes: int) -> list[dict]:
+def held_out(character, policy, moves, lead, episodes: int, move_leads=None) -> list[dict]:
     held = np.array(policy.meta["held_out_moves"], dtype=int)
-    pool = moves[held] if len(held) else moves
+    pool = held if len(held) else np.arange(len(moves))
+    leads = None if move_leads is None else np.asarray(move_leads)[pool]
     results = []
     for e in range(episodes):
-        score = practice_score(np.random.default_rng(50_000 + e), pool, 2, policy.control)
+        score = practice_score(np.random.default_rng(50_000 + e), moves[pool], 2, policy.control, leads)
         danced = score.beats[score.count_beats[0, 0]:score.count_beats[-1, 1] + 1]
         results.append(run_both(character, score, policy, lead, danced))
     return results
@@ -87,17 +88,17 @@ def songs(character, policy, vocab, count: int) -> list[dict]:
             sf.write(path, song.y, song.sr)
             music = analyze(path)
             chor = choreograph_song(music, vocab.features, vocab.graph, seed=0)
-            score = Score(beats=music.beats, count_beats=music.count_beats, moves=[vocab.moves[m] for m in chor.moves],
-                          duration=music.duration)
+            score = vocab.score(music.beats, music.count_beats, chor.moves, music.duration)
             danced = music.beats[(music.beats >= music.eight_counts[0, 0]) & (music.beats <= music.eight_counts[-1, 1])]
             results.append(run_both(character, score, policy, vocab.lag, danced))
     return results
 
 
-def steps_per_second(character, moves, lead, workers: int, steps: int = 600) -> float:
+def steps_per_second(character, moves, lead, workers: int, move_leads=None, steps: int = 600) -> float:
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-    fns = [lambda i=i: DanceEnv(character, moves, lead=lead, level=2, seed=i) for i in range(workers)]
+    fns = [lambda i=i: DanceEnv(character, moves, lead=lead, level=2, seed=i, move_leads=move_leads)
+           for i in range(workers)]
     venv = DummyVecEnv(fns) if workers == 1 else SubprocVecEnv(fns, start_method="forkserver")
     try:
         venv.reset()
@@ -122,7 +123,7 @@ def kinematic_cost(character, moves, reps: int = 200) -> tuple[float, float]:
     try:
         t = time.perf_counter()
         for _ in range(reps):
-            st._pose_kinematic(st.score.target(st.t), np.zeros(2), 0.0)
+            st._pose_kinematic(st.score.targets([st.t], 0.0, led=False)[0], np.zeros(2), 0.0)
             st._links(st.kinematic, velocity=False)
         separate = (time.perf_counter() - t) / reps * 1000
         w = st.world
@@ -193,7 +194,7 @@ def main() -> int:
         if policy.meta.get("vocabulary") != artifact_folder(ch, DanceOptions()).name:
             print(f"{name}: the policy practised another vocabulary; judged on this one anyway")
         t = time.perf_counter()
-        h = held_out(ch, policy, vocab.moves, vocab.lag, args.episodes)
+        h = held_out(ch, policy, vocab.moves, vocab.lag, args.episodes, vocab.move_leads)
         s = songs(ch, policy, vocab, args.songs)
         print(f"{name}: judged in {time.perf_counter() - t:.0f} s", flush=True)
         for label, rows in (("held-out moves, 32 beats", h), ("full songs", s)):
@@ -209,16 +210,17 @@ def main() -> int:
             f"- {name}: survives {'at least as often as' if mean_of(both, 'policy', 'survived') >= mean_of(both, 'clock', 'survived') else 'LESS often than'} "
             f"the clock; BAS {mean_of(both, 'policy', 'bas'):.3f} against {mean_of(both, 'clock', 'bas'):.3f} "
             f"({beats}; paired difference {diff.mean():+.3f}, standard error {se:.3f} over {len(diff)} performances)")
-        train_moves = vocab.moves[np.array(policy.meta["train_moves"], dtype=int)]
-        one = steps_per_second(ch, train_moves, vocab.lag, 1)
-        two = steps_per_second(ch, train_moves, vocab.lag, 2)
+        train_idx = np.array(policy.meta["train_moves"], dtype=int)
+        train_moves, train_leads = vocab.moves[train_idx], vocab.move_leads[train_idx]
+        one = steps_per_second(ch, train_moves, vocab.lag, 1, train_leads)
+        two = steps_per_second(ch, train_moves, vocab.lag, 2, train_leads)
         separate, ghost = kinematic_cost(ch, train_moves)
         clock_survival, policy_survival = mean_of(h, "clock", "survived"), mean_of(h, "policy", "survived")
         speed.append(f"| {name} | {one:.0f} | {two:.0f} | {separate:.2f} | {ghost:.2f} | {policy.meta.get('steps')} | "
                      f"{policy.meta.get('wall_seconds')} | {100 * clock_survival:.0f}% | {100 * policy_survival:.0f}% | "
                      f"{goal_wall(policy.meta, clock_survival, policy_survival)} | {policy.control.beat_weight:g} |")
     body = (
-        "Each policy against the open-loop beat clock it corrects (action 0), on 32-beat practice episodes with the "
+        "Each policy against the open-loop beat clock it corrects (action 0; each move led by its own measured lag), on 32-beat practice episodes with the "
         "vocabulary moves the policy never practised (every fourth) at tempos drawn with unseen seeds (80-160 BPM), "
         "and on whole generated songs choreographed by the pipeline. Survival: no flip and no forbidden link on the "
         "ground (goal >= 98%). Reward: the environment's reward per control step (imitation and beat timing), "

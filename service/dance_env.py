@@ -12,13 +12,14 @@ beat of its count).
 
 Action, a residual phase progression: joint j has its own clock τ_j in song seconds,
 and its DOFs are driven to the Score's target at τ_j. The clock is the open-loop
-clock t + lead plus an offset o_j; per physics substep of δt the offset gains
+clock t + lead (each count's move led by its own lag, the Score's `leads`) plus an
+offset o_j; per physics substep of δt the offset gains
 δt·β·a_j (a_j ∈ [-1, 1], β = `rate_bound` = 0.5), relaxes toward 0 with a time
 constant of one beat, and is kept within `max_offset` = 0.1 beat. So a clock advances
 by between (1 - β - 0.1)δt and (1 + β + 0.1)δt per substep, 0.4 to 1.6 times the beat
 clock: it never runs backward nor jerks forward, the seed's bound of the local phase
 progression to (0, c/(t_tempo·f_sim)) read as (0, 2δt). Action 0 is exactly the
-open-loop beat clock of `service.performance` with its measured lead: an untrained
+open-loop beat clock of `service.performance` with its measured leads: an untrained
 policy performs the baseline, and PPO learns corrections to it; the relaxation keeps
 exploration noise from piling up into joints that drift apart.
 
@@ -180,7 +181,8 @@ class Stage:
         and the Score's poses (len(also), d) at the song times `also`, in one pass over the Score."""
         d = len(self.dof_joint)
         rows = np.concatenate([times[:, self.dof_joint], np.repeat(np.asarray(also, dtype=float)[:, None], d, axis=1)])
-        poses = self.score.dof_targets(rows, 0.0)
+        led = np.arange(len(rows)) < len(times)  # the moves' own leads drive the body, not the target it is judged by
+        poses = self.score.dof_targets(rows, 0.0, led)
         return poses[:len(times)], poses[len(times):]
 
     # --- sensing -----------------------------------------------------------------------------
@@ -220,7 +222,7 @@ class Stage:
         angles, ang_vel = self.world.joint_state()
         yaw = yaw_of(orn[0])
         if targets is None:
-            targets = self.score.targets([max(0.0, self.t - self.dt), self.t], 0.0)
+            targets = self.score.targets([max(0.0, self.t - self.dt), self.t], 0.0, led=False)
         before, target = targets
         target_vel = (target - before) / self.dt
         self._pose_kinematic(target, pos[0, :2], yaw, joint_targets)
@@ -361,8 +363,10 @@ class Stage:
         return ""
 
 
-def practice_score(rng: np.random.Generator, moves: np.ndarray, level: int, config: ControlConfig) -> Score:
-    """A practice choreography: random tempo, uneven beats, 8·2^level beats, one random move per count."""
+def practice_score(rng: np.random.Generator, moves: np.ndarray, level: int, config: ControlConfig,
+                   move_leads: np.ndarray | None = None) -> Score:
+    """A practice choreography: random tempo, uneven beats, 8·2^level beats, one random move per count
+    (each led by its `move_leads` entry, the excess of its own lag over the clock's lead, when given)."""
     counts = 2**level
     interval = 60.0 / rng.uniform(*config.tempo_range)
     gaps = interval * (1 + rng.uniform(-config.beat_jitter, config.beat_jitter, BEATS_PER_COUNT * counts + 2))
@@ -370,7 +374,7 @@ def practice_score(rng: np.random.Generator, moves: np.ndarray, level: int, conf
     picks = rng.integers(0, len(moves), counts) if level > 0 else np.full(1, rng.integers(0, len(moves)))
     count_beats = np.array([[1 + BEATS_PER_COUNT * i, 1 + BEATS_PER_COUNT * (i + 1)] for i in range(counts)])
     return Score(beats=beats, count_beats=count_beats, moves=[np.asarray(moves[i]) for i in picks],
-                 duration=float(beats[-1]))
+                 duration=float(beats[-1]), leads=None if move_leads is None else np.asarray(move_leads)[picks])
 
 
 class DanceEnv(gym.Env):
@@ -379,12 +383,16 @@ class DanceEnv(gym.Env):
     metadata = {"render_modes": []}
 
     def __init__(self, character: Character, moves, lead: float = 0.0, level: int = 0,
-                 config: ControlConfig = ControlConfig(), seed: int | None = None):
+                 config: ControlConfig = ControlConfig(), seed: int | None = None,
+                 move_leads: np.ndarray | None = None):
         moves = np.asarray(moves, dtype=float)
         if moves.ndim != 3 or moves.shape[1:] != (character.dof_count, 2) or len(moves) == 0:
             raise ValueError(f"moves must be an (n, {character.dof_count}, 2) array of {character.name} moves, "
                              f"got shape {moves.shape}")
+        if move_leads is not None and np.shape(move_leads) != (len(moves),):
+            raise ValueError(f"move_leads must hold one lead per move ({len(moves)}), got shape {np.shape(move_leads)}")
         self.character, self.moves, self.config = character, moves, config
+        self.move_leads = None if move_leads is None else np.asarray(move_leads, dtype=float)
         self.level = int(np.clip(level, 0, config.max_level))
         self.stage = Stage(character, config, lead)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (self.stage.joints,), dtype=np.float32)
@@ -400,7 +408,7 @@ class DanceEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         level = (options or {}).get("level", self.level)
-        score = practice_score(self.np_random, self.moves, int(level), self.config)
+        score = practice_score(self.np_random, self.moves, int(level), self.config, self.move_leads)
         self.stage.begin(score)
         return self.stage.observation(), {"level": int(level)}
 

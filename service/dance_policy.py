@@ -75,11 +75,13 @@ def split_moves(moves: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.setdiff1d(idx, held), held
 
 
-def _make_env(character: Character, moves: np.ndarray, lead: float, level: int, control: ControlConfig, seed: int):
+def _make_env(character: Character, moves: np.ndarray, lead: float, level: int, control: ControlConfig, seed: int,
+              move_leads: np.ndarray | None = None):
     def make():
         from stable_baselines3.common.monitor import Monitor
 
-        return Monitor(DanceEnv(character, moves, lead=lead, level=level, config=control, seed=seed),
+        return Monitor(DanceEnv(character, moves, lead=lead, level=level, config=control, seed=seed,
+                                move_leads=move_leads),
                        info_keywords=("survived",))
 
     return make
@@ -152,12 +154,14 @@ def checkpoint(folder: Path, model, state: dict, judge) -> None:
         os.replace(tmp, folder / "best")
 
 
-def validation(character: Character, moves: np.ndarray, lead: float, config: TrainConfig):
+def validation(character: Character, moves: np.ndarray, lead: float, config: TrainConfig,
+               move_leads: np.ndarray | None = None):
     """A judge of policies: mean Beat Alignment Score (0 for a fall) on fixed practice scores."""
     from service.dance_env import practice_score
     from service.performance import beat_alignment_score, kinematic_beats
 
-    scores = [practice_score(np.random.default_rng(77_000 + i), moves, config.validation_level, config.control)
+    scores = [practice_score(np.random.default_rng(77_000 + i), moves, config.validation_level, config.control,
+                             move_leads)
               for i in range(config.validation_episodes)]
 
     def judge(model) -> dict:
@@ -205,8 +209,9 @@ def latest_checkpoint(folder: Path) -> tuple[Path, dict] | None:
 
 def train(character: Character, moves: np.ndarray, lead: float, folder: Path, config: TrainConfig = TrainConfig(),
           resume: bool = False, vocabulary_key: str = "", ray: str | None = None,
-          progress: Callable[[int, int], None] | None = None) -> dict:
-    """Train (or resume) a policy for `character` on the practice moves; returns the final state."""
+          progress: Callable[[int, int], None] | None = None, move_leads: np.ndarray | None = None) -> dict:
+    """Train (or resume) a policy for `character` on the practice moves (`move_leads`: each move's
+    lead beyond `lead`, as `Vocabulary.move_leads` gives them); returns the final state."""
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecNormalize
@@ -235,7 +240,9 @@ def train(character: Character, moves: np.ndarray, lead: float, folder: Path, co
         state = {"character": character.name, "source_hash": character.source_hash, "steps": 0, "level": 0,
                  "seed": config.seed, "wall_seconds": 0.0, "vocabulary": vocabulary_key,
                  "control": asdict(config.control)}
-    fns = [_make_env(character, moves[train_idx], lead, state["level"], config.control, config.seed + 1000 * i)
+    train_leads = None if move_leads is None else np.asarray(move_leads)[train_idx]
+    fns = [_make_env(character, moves[train_idx], lead, state["level"], config.control, config.seed + 1000 * i,
+                     train_leads)
            for i in range(config.workers)]
     venv = _vec_env(fns, ray)
     if found is not None:
@@ -253,7 +260,7 @@ def train(character: Character, moves: np.ndarray, lead: float, folder: Path, co
 
     model.set_logger(Logger(folder=None, output_formats=[]))  # SB3's default leaves an empty folder in /tmp per run
     venv.seed(config.seed + state["steps"])
-    judge = validation(character, moves[train_idx], lead, config)
+    judge = validation(character, moves[train_idx], lead, config, train_leads)
     started = time.perf_counter()
     base_wall = float(state.get("wall_seconds", 0.0))
     try:

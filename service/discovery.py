@@ -161,7 +161,7 @@ def search(character: Character, method: str, count: int, budget: int, seed: int
 
 
 def vocabulary_from(character: Character, corpora: Corpora) -> Vocabulary:
-    """Features, move graph and PD lag of the valid moves, as `build_vocabulary` makes them."""
+    """Features, move graph and PD lags of the valid moves, as `build_vocabulary` makes them."""
     if not corpora.valid:
         raise DiscoveryError(
             f"no valid dance move found for {character.name!r} in {corpora.validations} physics validations "

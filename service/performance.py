@@ -7,8 +7,10 @@ move fades in over the last beat of the count, settling exactly on the boundary 
 that the count's first beat is an extreme pose like any other (a fade centred on the
 boundary left the body mid-blend, and moving, on every "one"). PD-driven joints lag their
 targets, so the clock runs ahead by the character's measured lag: the body, not the
-target, hits the extreme on the beat. A fall is detected, timed and reported; the
-simulation carries on.
+target, hits the extreme on the beat. That lag depends on the move (0 to 100 ms between
+one character's moves), so each count's move runs ahead by its own measured lag, the
+Score's `leads` holding its excess over the clock's. A fall is detected, timed and
+reported; the simulation carries on.
 """
 
 from __future__ import annotations
@@ -57,19 +59,26 @@ class Score:
     count_beats: np.ndarray  # (P, 2) beat index range of each eight-count
     moves: list[np.ndarray]  # one (d, 2) move per eight-count
     duration: float
+    leads: np.ndarray | None = None  # (P,) seconds each count's move runs ahead of the clock's lead, its own lag's excess
 
-    def targets(self, times, lead: float = 0.0) -> np.ndarray:
-        """Target poses (T, d) at song times, with the clock running `lead` seconds ahead."""
+    def targets(self, times, lead: float = 0.0, led=True) -> np.ndarray:
+        """Target poses (T, d) at song times, with the clock running `lead` seconds ahead and, where
+        `led`, each count's move its own `leads` more: the PD targets. `led=False` gives the pose
+        the body should have at those times."""
         times = np.atleast_1d(np.asarray(times, dtype=float))
-        return self.dof_targets(np.broadcast_to(times[:, None], (len(times), self.moves[0].shape[0])), lead)
+        return self.dof_targets(np.broadcast_to(times[:, None], (len(times), self.moves[0].shape[0])), lead, led)
 
-    def dof_targets(self, times: np.ndarray, lead: float = 0.0) -> np.ndarray:
+    def dof_targets(self, times: np.ndarray, lead: float = 0.0, led=True) -> np.ndarray:
         """Target angles (T, d) with a song time per DOF: DOF j of row i is taken at times[i, j].
 
         Element by element the same as `targets`, so a stage whose joints run their own
         clocks evaluates each DOF once rather than whole poses it would mostly discard.
+        `led` is a bool, or one per row, so that PD targets and poses come in one pass.
         """
-        b = beat_position(self.beats, np.asarray(times, dtype=float) + lead)
+        times = np.asarray(times, dtype=float)
+        b = beat_position(self.beats, times + lead)
+        led = np.asarray(led, dtype=bool)
+        leads = self.leads if self.leads is not None and led.any() else None
         starts, ends = self.count_beats[:, 0], self.count_beats[:, 1]
         out = np.zeros(b.shape)
         if b.size == 0:
@@ -96,6 +105,13 @@ class Score:
                 w = np.minimum(w, _smoothstep((bi - lo) / SWITCH_BEATS))
             if i + 1 < len(self.moves) and b_max > ends[i] - SWITCH_BEATS:
                 w = np.minimum(w, 1 - _smoothstep((bi - (ends[i] - SWITCH_BEATS)) / SWITCH_BEATS))
+            # windows and fades keep the common clock, so that a blend's weights still sum to
+            # one; the phase takes the move's own lead
+            if leads is not None and leads[i] != 0.0:
+                own = beat_position(self.beats, times + (lead + float(leads[i])))
+                if led.ndim:
+                    own = np.where(led[:, None], own, b)
+                bi = own if whole else own[near]
             phase = move_phase(bi, move, self._peak_frequencies[i])
             if whole:
                 out += w * (move[:, 0] * np.sin(phase * move[:, 1]))
@@ -186,39 +202,45 @@ def perform(
         )
 
 
-def measure_lag(character: Character, moves: list[np.ndarray], tempo: float = 120.0, beats_per_move: int = 4,
-                max_moves: int = 24) -> float:
-    """Seconds by which the body's slowest moments trail the beats when the clock is not led.
+def measure_lags(character: Character, moves: list[np.ndarray], tempos: tuple[float, ...] = (100.0, 140.0),
+                 beats_per_move: int = 8) -> tuple[float, np.ndarray]:
+    """Seconds by which the body's slowest moments trail the beats when the clock is not led:
+    over all the moves, and for each move.
 
-    Every move (or `max_moves` of them, evenly picked, so that a large vocabulary costs no
-    more) plays in turn for `beats_per_move` beats at `tempo` with no lead; the lag
-    is the median delay from each beat after the first move's to the nearest local
-    minimum of the body's speed, the quantity the Beat Alignment Score judges, so leading
-    the clock by it puts the body's extremes on the beat. All the moves, not a few: the
-    delays spread by tens of milliseconds from move to move, and the median over three
-    moves' beats moved the kangaroo's lag by 25 ms when only the switch between moves changed.
+    Every move plays in turn for a count of `beats_per_move` beats at each of `tempos` with no lead;
+    a beat's delay is from the beat to the nearest local minimum of the body's speed, the
+    quantity the Beat Alignment Score judges, so leading the clock by it puts the body's
+    extremes on the beat. The last move plays first, unjudged, so that every move is measured
+    on a dancing body, and a count's first beat is not judged (the previous move has only
+    just faded out). The overall lag is the median delay over every judged beat; a move's
+    is the median over its own, or the overall one where fewer than three are found. Per
+    move, because one character's moves trail by 0 to 100 ms, and at two tempos, because a
+    move's delays at one tempo spread by tens of milliseconds. On 15 held-out practice
+    episodes (80-160 BPM), against the clock led by the overall lag: salamander +0.073 ± 0.008
+    BAS with each move led by its own (+0.066 measured at 120 BPM alone), kangaroo
+    +0.020 ± 0.012 (-0.011 at 120 BPM alone). Lags are never negative.
     """
-    interval = 60.0 / tempo
-    picked = np.unique(np.linspace(0, len(moves) - 1, min(len(moves), max_moves)).round().astype(int))
-    moves = [moves[i] for i in picked]
-    moves = [moves[i % len(moves)] for i in range(max(len(moves), 4))]  # a few beats to judge even for one move
-    counts = len(moves)
-    beats = interval * np.arange(1, beats_per_move * counts + 3)
-    score = Score(beats=beats,
-                  count_beats=np.array([[beats_per_move * i, beats_per_move * (i + 1)] for i in range(counts)]),
-                  moves=moves, duration=float(beats[-1] + interval / 2))
-    perf = perform(character, score, lead=0.0)
-    motion = kinematic_beats(perf.speed_times, perf.body_speed)
-    judged = beats[beats_per_move:beats_per_move * counts + 1]
-    if len(motion) == 0 or len(judged) == 0:
-        return 0.0
-    delays = []
-    for b in judged:
-        d = motion - b
-        near = d[np.abs(d) < interval / 2]
-        if len(near):
-            delays.append(near[np.argmin(np.abs(near))])
-    return float(max(0.0, np.median(delays))) if delays else 0.0
+    played = [moves[-1], *moves]  # a count to set the body dancing first: from rest the first beats come late
+    counts = len(played)
+    per_move: list[list[float]] = [[] for _ in moves]
+    for tempo in tempos:
+        interval = 60.0 / tempo
+        beats = interval * np.arange(1, beats_per_move * counts + 3)
+        score = Score(beats=beats,
+                      count_beats=np.array([[beats_per_move * i, beats_per_move * (i + 1)] for i in range(counts)]),
+                      moves=played, duration=float(beats[-1] + interval / 2))
+        perf = perform(character, score, lead=0.0)
+        motion = kinematic_beats(perf.speed_times, perf.body_speed)
+        for c in range(1, counts):
+            for b in beats[beats_per_move * c + 1:beats_per_move * (c + 1)]:
+                d = motion - b
+                near = d[np.abs(d) < interval / 2]
+                if len(near):
+                    per_move[c - 1].append(float(near[np.argmin(np.abs(near))]))
+    every = [d for ds in per_move for d in ds]
+    lag = float(max(0.0, np.median(every))) if every else 0.0
+    lags = np.array([max(0.0, float(np.median(ds))) if len(ds) >= 3 else lag for ds in per_move])
+    return lag, lags
 
 
 def kinematic_beats(times: np.ndarray, speed: np.ndarray, smooth: float = 0.03) -> np.ndarray:

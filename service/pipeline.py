@@ -23,7 +23,7 @@ from service.character import Character
 from service.choreography import choreograph_song
 from service.coactivation import Coactivations, coactivations
 from service.moves import ExplorationConfig
-from service.performance import Score, beat_alignment_score, kinematic_beats, perform
+from service.performance import beat_alignment_score, kinematic_beats, perform
 from service.report import plot_profile
 from service.store import entry, key, write_json
 from service.vocabulary import Vocabulary, build_vocabulary
@@ -178,8 +178,7 @@ def dance(song: str | os.PathLike, character: str | os.PathLike = "salamander", 
         vocab, vocab_key, cached = saved, Path(vocabulary).resolve().name, True
     with timings.stage("choreography"):
         chor = choreograph_song(music, vocab.features, vocab.graph, beam_width=options.beam_width, seed=options.seed)
-    score = Score(beats=music.beats, count_beats=music.count_beats,
-                  moves=[vocab.moves[m] for m in chor.moves], duration=music.duration)
+    score = vocab.score(music.beats, music.count_beats, chor.moves, music.duration)
     from service.dance_policy import TrainingError, choose_controller, perform_with_policy
 
     try:

@@ -1,4 +1,4 @@
-"""A character's move vocabulary: moves, their features, the move graph and the PD lag.
+"""A character's move vocabulary: moves, their features, the move graph and the PD lags.
 
 Everything the choreographer and the performer need about a character's moves, built
 once (random exploration, features from each move's validation run) and cached.
@@ -16,7 +16,7 @@ import numpy as np
 from service.character import Character
 from service.move_graph import MoveFeatures, MoveGraph, build_move_graph, move_features
 from service.moves import ExplorationConfig, ValidityConfig, active_dofs, random_exploration
-from service.performance import measure_lag
+from service.performance import Score, measure_lags
 from service.store import atomic_path, write_json
 
 
@@ -25,11 +25,23 @@ class Vocabulary:
     moves: np.ndarray  # (n, d, 2)
     features: list[MoveFeatures]
     graph: MoveGraph
-    lag: float  # seconds the body trails its PD targets
+    lag: float  # seconds the body trails its PD targets, over all the moves: the clock's lead
     attempts: int  # physics validations spent finding the moves
+    lags: np.ndarray | None = None  # (n,) seconds the body trails each move's targets
 
     def __len__(self) -> int:
         return len(self.moves)
+
+    @property
+    def move_leads(self) -> np.ndarray:
+        """Seconds each move runs ahead of the clock's lead `lag`: its own lag's excess."""
+        return np.zeros(len(self.moves)) if self.lags is None else np.asarray(self.lags) - self.lag
+
+    def score(self, beats: np.ndarray, count_beats: np.ndarray, move_ids, duration: float) -> Score:
+        """The Score that plays these moves, one per eight-count, each led by its own lag."""
+        ids = np.asarray(move_ids, dtype=int)
+        return Score(beats=np.asarray(beats), count_beats=np.asarray(count_beats), moves=[self.moves[i] for i in ids],
+                     duration=float(duration), leads=self.move_leads[ids])
 
     def save(self, folder: Path) -> None:
         folder.mkdir(parents=True, exist_ok=True)
@@ -39,6 +51,7 @@ class Vocabulary:
             "features": [f.to_dict() for f in self.features],
             "graph": self.graph.to_dict(),
             "lag": self.lag,
+            "lags": None if self.lags is None else [float(x) for x in self.lags],
             "attempts": self.attempts,
         })
 
@@ -51,6 +64,7 @@ class Vocabulary:
             graph=MoveGraph.from_dict(meta["graph"]),
             lag=float(meta["lag"]),
             attempts=int(meta["attempts"]),
+            lags=None if meta.get("lags") is None else np.array(meta["lags"], dtype=float),
         )
 
 
@@ -67,16 +81,18 @@ def build_vocabulary(character: Character, config: ExplorationConfig = Explorati
 
 
 def vocabulary_of(character: Character, moves: list[np.ndarray], trajectories: list, attempts: int) -> Vocabulary:
-    """Features (from each move's validation run), move graph and PD lag of found moves."""
+    """Features (from each move's validation run), move graph and PD lags of found moves."""
     features = [
         move_features(t.joint_velocities, t.link_positions, t.root_positions, t.forward, t.dt,
                       active_dofs(m), joints=character.dof_slices)
         for m, t in zip(moves, trajectories)
     ]
+    lag, lags = measure_lags(character, moves)
     return Vocabulary(
         moves=np.array(moves),
         features=features,
         graph=build_move_graph(features),
-        lag=measure_lag(character, moves),
+        lag=lag,
         attempts=attempts,
+        lags=lags,
     )

@@ -274,7 +274,7 @@ def train_dance_policy(character: str, options: ServiceOptions, request: dict, f
                          validation_episodes=request["validation_episodes"],
                          validation_level=VALIDATION_LEVELS[request["validation_beats"]])
     state = train(ch, vocab.moves, vocab.lag, cp, config, resume=found is not None, vocabulary_key=vfolder.name,
-                  progress=lambda done, total: progress("training", done, total))
+                  progress=lambda done, total: progress("training", done, total), move_leads=vocab.move_leads)
     best = state["best"]
     meta = {
         "character": ch.name, "source_hash": ch.source_hash, "vocabulary": vfolder.name, "moves": vocab.moves,
@@ -343,7 +343,7 @@ def perform_dance(character: str, options: ServiceOptions, song_path: str, analy
     from exporters.usd import Clip, write_clip
     from service import character as characters
     from service.dance_policy import choose_controller, perform_with_policy
-    from service.performance import Score, beat_alignment_score, kinematic_beats, perform
+    from service.performance import beat_alignment_score, kinematic_beats, perform
     from service.vocabulary import Vocabulary
 
     ch = characters.load(character)
@@ -354,8 +354,7 @@ def perform_dance(character: str, options: ServiceOptions, song_path: str, analy
     beats = np.asarray(analysis["beats"])
     eight_counts = np.asarray(analysis["eight_counts"])
     duration = float(analysis["duration"])
-    score = Score(beats=beats, count_beats=np.asarray(analysis["count_beats"]),
-                  moves=[vocab.moves[m] for m in moves], duration=duration)
+    score = vocab.score(beats, analysis["count_beats"], moves, duration)
     name, chosen = choose_controller(ch, folder.name, controller, path=Path(policy) if policy else None)
     play = lambda dt: progress("performance", dt, duration)  # noqa: E731
     if chosen is None:

@@ -10,9 +10,12 @@ from service.performance import beat_position
 LEAD = 0.033
 
 
+MOVE_LEADS = np.array([0.02, -0.015, 0.0, 0.03])  # each move's own lag beyond LEAD
+
+
 @pytest.fixture()
 def env(salamander, salamander_moves):
-    e = DanceEnv(salamander, np.array(salamander_moves.moves), lead=LEAD, seed=0)
+    e = DanceEnv(salamander, np.array(salamander_moves.moves), lead=LEAD, seed=0, move_leads=MOVE_LEADS)
     yield e
     e.close()
 
@@ -33,6 +36,10 @@ def test_practice_episodes_follow_the_curriculum(salamander_moves):
     tempi = [60 / np.median(np.diff(practice_score(np.random.default_rng(s), moves, 0, cfg).beats)) for s in range(20)]
     assert min(tempi) >= cfg.tempo_range[0] * 0.97 and max(tempi) <= cfg.tempo_range[1] * 1.03
     assert np.ptp(tempi) > 30  # tempo is drawn, not fixed
+    leads = np.array([0.01, 0.02, 0.03, 0.04])
+    led = practice_score(np.random.default_rng(0), moves, 2, cfg, leads)
+    picked = [next(i for i, m in enumerate(moves) if np.array_equal(m, move)) for move in led.moves]
+    np.testing.assert_array_equal(led.leads, leads[picked])
 
 
 def test_bounded_actions_never_run_a_clock_backward_nor_jerk_it_forward(env):
@@ -54,9 +61,13 @@ def test_bounded_actions_never_run_a_clock_backward_nor_jerk_it_forward(env):
 def test_zero_action_is_exactly_the_open_loop_beat_clock(env):
     env.reset(seed=2)
     st = env.stage
+    assert st.score.leads is not None and (st.score.leads != 0).all()
+    moved = []
     for _ in range(40):
         env.step(np.zeros(env.action_space.shape))
         np.testing.assert_allclose(st.last_targets, st.score.target(st.t, LEAD), atol=1e-9)
+        moved.append(np.abs(st.last_targets - st.score.targets([st.t], LEAD, led=False)[0]).max())
+    assert max(moved) > 1e-3  # the move's own lead is in the PD targets
 
 
 def test_the_stages_readings_are_the_worlds_own(env):
@@ -69,8 +80,9 @@ def test_the_stages_readings_are_the_worlds_own(env):
         env.step(rng.uniform(-1, 1, env.action_space.shape))
         np.testing.assert_allclose(st.link_speeds(), st.world.link_speeds(), rtol=1e-12, atol=1e-12)
         angles, _ = st.kinematic.joint_state()
-        np.testing.assert_allclose(angles, np.clip(st.score.target(st.t), st.character.lower, st.character.upper),
-                                   atol=1e-6)
+        # the target is the Score's pose at song time t: no lead, neither the clock's nor the move's own
+        pose = st.score.targets([st.t], 0.0, led=False)[0]
+        np.testing.assert_allclose(angles, np.clip(pose, st.character.lower, st.character.upper), atol=1e-6)
 
 
 def test_reward_is_in_unit_interval_and_its_imitation_prefers_the_clock_to_random_flailing(env):
@@ -192,3 +204,5 @@ def test_same_seed_same_episode(salamander, salamander_moves):
 def test_moves_of_another_character_are_refused(salamander):
     with pytest.raises(ValueError, match="moves must be"):
         DanceEnv(salamander, np.zeros((2, 3, 2)))
+    with pytest.raises(ValueError, match="one lead per move"):
+        DanceEnv(salamander, np.zeros((2, salamander.dof_count, 2)), move_leads=np.zeros(3))

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from service.moves import move_pose
-from service.performance import (Score, beat_alignment_score, beat_position, kinematic_beats, measure_lag,
+from service.performance import (Score, beat_alignment_score, beat_position, kinematic_beats, measure_lags,
                                  move_phase, perform)
 
 
@@ -107,18 +107,60 @@ def test_a_control_steps_few_rows_get_the_floats_of_one_pass_over_the_whole_song
 
 def test_performance_stays_up_and_leading_the_clock_moves_the_body_onto_the_beat(salamander, salamander_moves):
     moves = salamander_moves.moves
-    lag = measure_lag(salamander, moves)
+    lag, lags = measure_lags(salamander, moves)
     assert 0.0 < lag < 0.3
+    assert lags.shape == (len(moves),) and (lags >= 0).all() and (lags < 0.3).all()
+    assert lags.min() <= lag <= lags.max()
     score = _score(moves, tempo=120, seconds=12.0)
     scores = {}
-    for lead in (0.0, lag):
-        perf = perform(salamander, score, lead=lead)
+    for name, sc, lead in (("unled", score, 0.0), ("one lag", score, lag)):
+        perf = perform(salamander, sc, lead=lead)
         assert not perf.fell, perf.fall_reason
         assert perf.link_positions.shape == (len(perf.frame_times), 17, 3)
         assert perf.frame_times[-1] == pytest.approx(12.0, abs=1 / 30)
         inside = score.beats[(score.beats > score.beats[4]) & (score.beats < score.beats[score.count_beats[-1, 1] - 1])]
-        scores[lead] = beat_alignment_score(inside, kinematic_beats(perf.speed_times, perf.body_speed))
-    assert scores[lag] > scores[0.0]
+        scores[name] = beat_alignment_score(inside, kinematic_beats(perf.speed_times, perf.body_speed))
+    assert scores["one lag"] > scores["unled"]
+
+
+def test_a_moves_own_lag_is_its_own_whatever_plays_before_it(salamander):
+    """Two moves that trail their targets by different amounts, measured in either order."""
+    slow = np.zeros((salamander.dof_count, 2))
+    quick = np.zeros((salamander.dof_count, 2))
+    for k in range(1, 13):
+        slow[salamander.dof_names.index(f"spine_{k}.yaw")] = [0.12, 1.0]
+        quick[salamander.dof_names.index(f"spine_{k}.yaw")] = [0.05, 2.0]
+    lag, lags = measure_lags(salamander, [slow, quick])
+    again, swapped = measure_lags(salamander, [quick, slow])
+    np.testing.assert_allclose(swapped[::-1], lags, atol=1 / 120 + 1e-9)  # one speed sample
+    assert abs(lags[0] - lags[1]) > 0.02
+
+
+def test_each_counts_move_runs_ahead_by_its_own_lead_and_the_fades_keep_the_common_clock(salamander_moves):
+    moves = salamander_moves.moves[:2]
+    plain = _score(moves)
+    leads = np.array([0.03 if i % 2 else -0.02 for i in range(len(plain.moves))])
+    led = Score(plain.beats, plain.count_beats, plain.moves, plain.duration, leads=leads)
+    t_mid = plain.beats[2] + 0.01  # inside the first count, a move 0 count led by -20 ms
+    b = beat_position(plain.beats, t_mid + 0.05 - 0.02)
+    np.testing.assert_allclose(led.target(t_mid, 0.05), move_pose(moves[0], move_phase(b, moves[0])))
+    np.testing.assert_allclose(led.targets([t_mid], 0.05, led=False)[0], plain.target(t_mid, 0.05))
+    # on a count's first beat the fade has settled: the new move alone, at its own lead
+    t_one = plain.beats[4]
+    b = beat_position(plain.beats, t_one + 0.03)
+    np.testing.assert_allclose(led.target(t_one), move_pose(moves[1], move_phase(b, moves[1])), atol=1e-12)
+    # mid-fade each move takes its own phase under the weights of the common clock
+    t_fade = plain.beats[3] + 0.25
+    w = plain.target(t_fade)
+    assert not np.allclose(led.target(t_fade), w)
+    # per-row leads: PD target rows and pose rows in one pass are what separate calls give
+    d = moves[0].shape[0]
+    rows = np.stack([np.full(d, t) for t in (t_mid, t_one, t_fade, t_mid, t_fade)])
+    mask = np.array([True, True, True, False, False])
+    one_pass = led.dof_targets(rows, 0.01, mask)
+    np.testing.assert_array_equal(one_pass[mask], led.dof_targets(rows[mask], 0.01))
+    np.testing.assert_array_equal(one_pass[~mask], led.dof_targets(rows[~mask], 0.01, False))
+    np.testing.assert_array_equal(led.dof_targets(rows[~mask], 0.01, False), plain.dof_targets(rows[~mask], 0.01))
 
 
 def test_a_fall_is_detected_and_timed(salamander):

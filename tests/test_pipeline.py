@@ -20,6 +20,7 @@ def test_artifacts_are_cached_and_invalidated_by_the_character_or_the_parameters
     np.testing.assert_array_equal(again.corpus.poses, first.corpus.poses)
     np.testing.assert_array_equal(again.vocabulary.moves, first.vocabulary.moves)
     assert again.vocabulary.lag == first.vocabulary.lag
+    np.testing.assert_array_equal(again.vocabulary.lags, first.vocabulary.lags)
 
     other_seed = prepare(ch, DanceOptions(babble=BabbleConfig(episodes=4, seed=2), exploration=TINY.exploration))
     assert not other_seed.cached and other_seed.folder != first.folder

@@ -88,7 +88,7 @@ def run(args) -> int:
     bar = _train_bar(args.quiet, args.steps)
     started = time.perf_counter()
     state = train(ch, vocab.moves, vocab.lag, folder, config, resume=args.resume, vocabulary_key=vocab_key,
-                  ray=args.ray, progress=bar)
+                  ray=args.ray, progress=bar, move_leads=vocab.move_leads)
     if not args.quiet:
         bar.close()
     meta = {
