@@ -51,7 +51,9 @@ def _summary(report: dict) -> str:
     else:
         lines.append("  stayed on its feet for the whole song")
     lines.append(f"  beat alignment score {report['beat_alignment_score']:.3f} (sigma 50 ms), "
-                 f"lag compensation {report['lag_compensation'] * 1000:.0f} ms")
+                 f"lag compensation {report['lag_compensation'] * 1000:.0f} ms"
+                 + (f" (each move its own: {1000 * min(leads):.0f}-{1000 * max(leads):.0f} ms)"
+                    if (leads := [c["lead"] for c in report["eight_counts"] if "lead" in c]) else ""))
     lines.append(f"  controller: {report.get('controller', 'open-loop beat clock')}")
     lines.append("  timings: " + ", ".join(f"{k} {v:.2f} s" for k, v in report["timings"].items()))
     lines.append("  wrote " + ", ".join(report["outputs"].values()))

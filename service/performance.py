@@ -32,6 +32,8 @@ def beat_position(beats: np.ndarray, t) -> np.ndarray:
     t = np.asarray(t, dtype=float)
     idx = np.arange(len(beats), dtype=float)
     pos = np.interp(t, beats, idx)
+    if t.size and beats[0] <= t.min() and t.max() <= beats[-1]:
+        return pos  # inside the grid, as a dance's every control step but the first and last is
     first, last = beats[1] - beats[0], beats[-1] - beats[-2]
     pos = np.where(t < beats[0], (t - beats[0]) / first, pos)
     return np.where(t > beats[-1], len(beats) - 1 + (t - beats[-1]) / last, pos)

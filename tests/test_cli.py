@@ -77,6 +77,10 @@ def test_report_says_what_happened(danced, song):
         assert stage in report["timings"]
     assert out.with_suffix(".png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "stayed on its feet" in run.stdout and "eight-counts" in run.stdout
+    # each count's move led by its own measured lag, which the report and the summary give
+    leads = [c["lead"] for c in report["eight_counts"]]
+    assert all(0.0 <= x < 0.3 for x in leads) and len(set(leads)) > 1
+    assert f"each move its own: {1000 * min(leads):.0f}-{1000 * max(leads):.0f} ms" in run.stdout
 
 
 def test_second_dance_reuses_the_cached_artifacts(danced, song, tmp_path):
