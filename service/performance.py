@@ -110,10 +110,11 @@ class Score:
             # windows and fades keep the common clock, so that a blend's weights still sum to
             # one; the phase takes the move's own lead
             if leads is not None and leads[i] != 0.0:
-                own = beat_position(self.beats, times + (lead + float(leads[i])))
+                own = beat_position(self.beats, (times if whole else times[near]) + (lead + float(leads[i])))
                 if led.ndim:
-                    own = np.where(led[:, None], own, b)
-                bi = own if whole else own[near]
+                    rows = np.broadcast_to(led[:, None], b.shape)
+                    own = np.where(rows if whole else rows[near], own, bi)
+                bi = own
             phase = move_phase(bi, move, self._peak_frequencies[i])
             if whole:
                 out += w * (move[:, 0] * np.sin(phase * move[:, 1]))
