@@ -388,14 +388,29 @@ def committed_policy(character: Character) -> Path | None:
 CONTROLLERS = ("auto", "policy", "clock")
 
 
+MIN_GAIN = 0.01  # validation BAS a committed policy must gain over the clock before `auto` dances with it
+
+
+def training_gain(meta: dict) -> float:
+    """Validation score of the exported checkpoint minus that of step 0 (the clock), 0 when step 0 was exported."""
+    judged = {int(v["steps"]): float(v["value"]) for v in meta.get("validation", [])}
+    exported = int(meta.get("exported_steps", 0))
+    if exported == 0 or exported not in judged or 0 not in judged:
+        return 0.0
+    return judged[exported] - judged[0]
+
+
 def choose_controller(character: Character, vocabulary_key: str, mode: str = "auto",
                       path: Path | None = None) -> tuple[str, DancePolicy | None]:
     """The controller a dance uses and how the report names it: ("policy FILE", policy) or ("open-loop beat clock", None).
 
     `auto` takes the character's committed policy when it was trained on this very
-    vocabulary and training improved on the clock (a committed policy exported at step 0
-    is the clock up to near-zero corrections, and costs the performance about 1.7x the
-    time); `policy` takes it (or `path`) whatever vocabulary it practised on.
+    vocabulary and training improved on the clock by at least `MIN_GAIN` (a committed
+    policy exported at step 0 is the clock up to near-zero corrections, and costs the
+    performance about 1.7x the time; one judged less than 0.01 better, on eight practice
+    scores, is within their noise: the salamander's, +0.003 there, lost 0.004 ± 0.002 BAS
+    to the clock on held-out moves and songs); `policy` takes it (or `path`) whatever
+    vocabulary it practised on.
     """
     if mode not in CONTROLLERS:
         raise TrainingError(f"unknown controller {mode!r}: choose one of {', '.join(CONTROLLERS)}")
@@ -414,6 +429,9 @@ def choose_controller(character: Character, vocabulary_key: str, mode: str = "au
         return f"open-loop beat clock (policy {path} practised another vocabulary)", None
     if mode == "auto" and committed and policy.meta.get("exported_steps") == 0:
         return f"open-loop beat clock (policy {path} did not improve on it in training)", None
+    if mode == "auto" and committed and training_gain(policy.meta) < MIN_GAIN:
+        return (f"open-loop beat clock (policy {path} improved on it by only {training_gain(policy.meta):+.3f} "
+                f"validation BAS in training, under {MIN_GAIN})"), None
     return f"policy {path}" + ("" if same else " (practised another vocabulary)"), policy
 
 

@@ -144,6 +144,7 @@ def test_choose_controller(salamander, tmp_path, monkeypatch):
 
     # a committed policy that training improved (exported after step 0) is the default on its own vocabulary
     blob["meta"]["exported_steps"] = 10000
+    blob["meta"]["validation"] = [{"steps": 0, "value": 0.80}, {"steps": 10000, "value": 0.83}]
     torch.save(blob, mine)
     label, policy = choose_controller(salamander, key, "auto")
     assert label == f"policy {mine}" and policy is not None
@@ -151,6 +152,14 @@ def test_choose_controller(salamander, tmp_path, monkeypatch):
     assert label.startswith("open-loop beat clock") and policy is None
     label, policy = choose_controller(salamander, "salamander-other", "policy")
     assert label.startswith(f"policy {mine}") and policy is not None
+
+    # one that improved on the clock by less than the validation's noise: auto keeps the clock
+    blob["meta"]["validation"][1]["value"] = 0.805
+    torch.save(blob, mine)
+    label, policy = choose_controller(salamander, key, "auto")
+    assert label == f"open-loop beat clock (policy {mine} improved on it by only +0.005 validation BAS in training, " \
+        "under 0.01)" and policy is None
+    assert choose_controller(salamander, key, "policy")[1] is not None
 
     # one exported at step 0 is the clock with near-zero corrections: auto keeps the clock
     blob["meta"]["exported_steps"] = 0
