@@ -2,8 +2,9 @@
 
 Baselines: bare `stepSimulation` on the same character (the physics cost no controller
 can avoid) and real time (the song's length). The default controller (`auto`: the
-committed policy when it improved on the clock in training) and the open-loop beat
-clock are both timed, since the policy's sensing and actor cost time the clock does not.
+committed policy when it improved on the clock in training), the open-loop beat clock
+and the committed policy (`--controller policy`) are all timed, since the policy's
+sensing and actor cost time the clock does not.
 """
 
 from __future__ import annotations
@@ -50,14 +51,13 @@ def main() -> None:
         t = time.perf_counter()
         first = dance(path, "salamander", tmp / "first.usda", options)
         first_total = time.perf_counter() - t
-        runs, totals, clock_runs, clock_totals = [], [], [], []
+        runs, totals, clock_runs, clock_totals, policy_runs, policy_totals = [], [], [], [], [], []
         for i in range(RUNS):
-            t = time.perf_counter()
-            runs.append(dance(path, "salamander", tmp / f"run{i}.usda", options))
-            totals.append(time.perf_counter() - t)
-            t = time.perf_counter()
-            clock_runs.append(dance(path, "salamander", tmp / f"clock{i}.usda", options, controller="clock"))
-            clock_totals.append(time.perf_counter() - t)
+            for controller, got, took in (("auto", runs, totals), ("clock", clock_runs, clock_totals),
+                                          ("policy", policy_runs, policy_totals)):
+                t = time.perf_counter()
+                got.append(dance(path, "salamander", tmp / f"{controller}{i}.usda", options, controller=controller))
+                took.append(time.perf_counter() - t)
     bare = median([bare_steps_per_second(character) for _ in range(3)])
     stage = {k: median([r["timings"][k] for r in runs]) for k in runs[0]["timings"]}
     perf_rt = song.duration / stage["performance"]
@@ -65,6 +65,8 @@ def main() -> None:
     perf_sps = steps / stage["performance"]
     clock_perf = median([r["timings"]["performance"] for r in clock_runs])
     clock_sps = steps / clock_perf
+    policy_perf = median([r["timings"]["performance"] for r in policy_runs])
+    policy_sps = steps / policy_perf
     vocab = first["vocabulary_size"]
     body = f"""
 Salamander, a generated 3-minute song (122 BPM), default options (babble
@@ -81,18 +83,21 @@ artifacts cached after the first run. Median of {RUNS} cached runs. Default cont
 | USD export + PNG | {stage['export']:.2f} | < 2 |
 | `dance --controller clock` end to end (cached) | {median(clock_totals):.2f} | < 60 |
 | physics performance, open-loop beat clock | {clock_perf:.2f} ({song.duration / clock_perf:.2f}x real time) | >= 5x real time |
+| `dance --controller policy` end to end (cached) | {median(policy_totals):.2f} | < 60 |
+| physics performance, committed policy | {policy_perf:.2f} ({song.duration / policy_perf:.2f}x real time) | >= 5x real time |
 
 First run (no cache): {first_total:.1f} s in all, of which babble {first['timings']['babble']:.1f} s and
 the vocabulary ({vocab} moves, found by random exploration, features and lag) {first['timings']['vocabulary']:.1f} s.
-The character stayed on its feet: {not runs[0]['fell']} (clock: {not clock_runs[0]['fell']}); Beat Alignment
-Score {runs[0]['beat_alignment_score']:.3f} (clock: {clock_runs[0]['beat_alignment_score']:.3f}; σ = 50 ms).
+The character stayed on its feet: {not runs[0]['fell']} (clock: {not clock_runs[0]['fell']}, policy:
+{not policy_runs[0]['fell']}); Beat Alignment Score {runs[0]['beat_alignment_score']:.3f} (clock:
+{clock_runs[0]['beat_alignment_score']:.3f}, policy: {policy_runs[0]['beat_alignment_score']:.3f}; σ = 50 ms).
 
 Physics overhead: bare `stepSimulation` on the salamander steps {bare:.0f} times a second;
 the performance (PD targets every step, link frames at 30 Hz, body speed at 120 Hz,
 contact checks) steps {perf_sps:.0f} times a second with the default controller, a ratio of {bare / perf_sps:.2f}
-against bare stepping, and {clock_sps:.0f} times a second with the clock, a ratio of {bare / clock_sps:.2f}. The
-policy's extra cost per 30 Hz control step is the stage's sensing of body and kinematic target, the
-observation and the actor.
+against bare stepping, {clock_sps:.0f} times a second with the clock, a ratio of {bare / clock_sps:.2f}, and
+{policy_sps:.0f} times a second with the policy, a ratio of {bare / policy_sps:.2f}. The policy's extra cost per
+30 Hz control step is the stage's sensing of body and kinematic target, the observation and the actor.
 """
     write_section("pipeline", "The main job (dance)", body, command="python -m bench.bench_pipeline")
     print(body)
