@@ -2,7 +2,7 @@
 
 Baselines: bare `stepSimulation` on the same character (the physics cost no controller
 can avoid) and real time (the song's length). The default controller (`auto`: the
-committed policy when it improved on the clock in training), the open-loop beat clock
+committed policy when it improved on the clock in training by 0.01 validation BAS), the open-loop beat clock
 and the committed policy (`--controller policy`) are all timed, since the policy's
 sensing and actor cost time the clock does not.
 """
