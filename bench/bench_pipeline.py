@@ -87,7 +87,7 @@ artifacts cached after the first run. Median of {RUNS} cached runs. Default cont
 | physics performance, committed policy | {policy_perf:.2f} ({song.duration / policy_perf:.2f}x real time) | >= 5x real time |
 
 First run (no cache): {first_total:.1f} s in all, of which babble {first['timings']['babble']:.1f} s and
-the vocabulary ({vocab} moves, found by random exploration, features and lag) {first['timings']['vocabulary']:.1f} s.
+the vocabulary ({vocab} moves, found by random exploration, features and lags) {first['timings']['vocabulary']:.1f} s.
 The character stayed on its feet: {not runs[0]['fell']} (clock: {not clock_runs[0]['fell']}, policy:
 {not policy_runs[0]['fell']}); Beat Alignment Score {runs[0]['beat_alignment_score']:.3f} (clock:
 {clock_runs[0]['beat_alignment_score']:.3f}, policy: {policy_runs[0]['beat_alignment_score']:.3f}; σ = 50 ms).

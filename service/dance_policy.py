@@ -429,8 +429,9 @@ def choose_controller(character: Character, vocabulary_key: str, mode: str = "au
         return f"open-loop beat clock (policy {path} practised another vocabulary)", None
     if mode == "auto" and committed and policy.meta.get("exported_steps") == 0:
         return f"open-loop beat clock (policy {path} did not improve on it in training)", None
-    if mode == "auto" and committed and training_gain(policy.meta) < MIN_GAIN:
-        return (f"open-loop beat clock (policy {path} improved on it by only {training_gain(policy.meta):+.3f} "
+    gain = training_gain(policy.meta)
+    if mode == "auto" and committed and gain < MIN_GAIN:
+        return (f"open-loop beat clock (policy {path} improved on it by only {gain:+.3f} "
                 f"validation BAS in training, under {MIN_GAIN})"), None
     return f"policy {path}" + ("" if same else " (practised another vocabulary)"), policy
 
