@@ -12,10 +12,13 @@ its last move, and each candidate is scored R = Rv + Rrep + Re:
   asks for a move with more (or less) energy and space than the previous move, or
   for a move alike in energy and active body parts when it stays level; the first
   count asks for energy near the melody's level;
-- variety: a cost for dancing the previous count's move again where no repeated
-  section asks for it. The seed's terms alone favour the self-loop whenever the melody
-  stays level (nothing is more alike than the same move), and the demo song's chorus
-  then held one move for eleven counts.
+- variety: a cost for dancing a move again soon where no repeated section asks for
+  it: the whole weight for the previous count's move, 0.7 of it for the move two
+  counts back, 0.49 for three, 0.34 for four (`VARIETY_WINDOW`, `VARIETY_DECAY`). The seed's terms
+  alone favour the self-loop whenever the melody stays level (nothing is more alike
+  than the same move), and the demo song's chorus then held one move for eleven
+  counts; a cost on the previous move alone let the search swing between two alike
+  moves instead, 21 10 21 10 ... for 128 counts of a 4-minute song.
 
 The B best partial dances survive each count. The animator may lock counts to moves;
 locked counts keep their move, and the search steers towards them through the graph.
@@ -30,6 +33,8 @@ import numpy as np
 from service.move_graph import MoveFeatures, MoveGraph, body_distance, space_usage
 
 TERMS = ("profile", "repetition", "energy", "variety")
+VARIETY_WINDOW = 4  # counts back a move's last use still costs variety
+VARIETY_DECAY = 0.7  # each count further back costs this much of the one after it
 
 
 @dataclass
@@ -101,17 +106,25 @@ def echo_counts(count_segment: np.ndarray) -> np.ndarray:
 
 
 def count_profiles(features: list[MoveFeatures], half_beats: int) -> np.ndarray:
-    """(Q, K) each move's velocity profile stretched over a count and averaged into K half-beats."""
+    """(Q, K) each move's velocity profile as danced, stretched over a count and averaged into K half-beats.
+
+    A move's profile records its validation run, which starts from rest and spans two
+    counts (`ValidityConfig`: four periods of two beats); only the second half, the
+    move as a dance plays it, is stretched. The first half's start-up, the same slow
+    rise for nearly every move, had made the profile term prefer the two moves whose
+    rise came earliest: in five generated songs the salamander danced those two in
+    turn for most counts (21 10 21 10 ... for 128 counts of a 4-minute song).
+    """
     out = np.empty((len(features), half_beats))
     by_length: dict[int, list[int]] = {}
     for i, f in enumerate(features):
-        by_length.setdefault(len(f.velocity_profile), []).append(i)
+        by_length.setdefault(len(f.velocity_profile) - len(f.velocity_profile) // 2, []).append(i)
     for length, rows in by_length.items():
         per_bin = max(1, -(-length // half_beats))
         fine = np.linspace(0, 1, half_beats * per_bin)
         coarse = np.linspace(0, 1, length)
         interp = np.stack([np.interp(fine, coarse, e) for e in np.eye(length)], axis=1)
-        profiles = np.stack([features[i].velocity_profile for i in rows])
+        profiles = np.stack([features[i].velocity_profile[-length:] for i in rows])
         out[rows] = (profiles @ interp.T).reshape(len(rows), half_beats, per_bin).mean(axis=2)
     return out
 
@@ -159,7 +172,7 @@ def _adjacency(graph: MoveGraph | None, q: int) -> np.ndarray:
 
 
 def _tables(melody, segment, features, weights, similar_tol, energy_scale) -> _Tables:
-    w = {"profile": 1.0, "repetition": 1.0, "energy": 1.0, "variety": 0.75, **(weights or {})}
+    w = {"profile": 1.0, "repetition": 1.0, "energy": 1.0, "variety": 1.0, **(weights or {})}
     if set(w) != set(TERMS):
         raise ValueError(f"weights are keyed by {TERMS}, got {sorted(w)}")
     level = melody.mean(axis=1)
@@ -181,19 +194,35 @@ def _tables(melody, segment, features, weights, similar_tol, energy_scale) -> _T
     )
 
 
-def _terms(t: _Tables, count, prev, echo_move, cand) -> tuple[np.ndarray, ...]:
+def _terms(t: _Tables, count, history, echo_move, cand) -> tuple[np.ndarray, ...]:
     """Weighted profile, repetition, energy and variety terms of moving to `cand` at `count`.
 
-    The arguments are integers or integer arrays that broadcast together: prev is the
-    move danced at the count before (-1 at the first count), echo_move the move danced at
-    the count this one echoes (-1 for none).
+    count, echo_move and cand are integers or integer arrays that broadcast together;
+    history (..., VARIETY_WINDOW) holds the moves of the counts before, the latest last
+    (-1 before the first count), its leading axes broadcasting with them too. echo_move
+    is the move danced at the count this one echoes (-1 for none).
     """
-    count, prev, echo_move, cand = (np.asarray(x) for x in (count, prev, echo_move, cand))
+    count, history, echo_move, cand = (np.asarray(x) for x in (count, history, echo_move, cand))
+    prev = history[..., -1]
     energy = np.where(prev < 0, t.opening[cand], t.transition[t.trend[count] + 1, np.maximum(prev, 0), cand])
     echoed = (echo_move >= 0) & (cand == echo_move)
     repetition = t.repetition * echoed
-    variety = -t.variety * ((prev >= 0) & (cand == prev) & ~echoed)
-    return t.profile[count, cand], repetition, energy, variety
+    return t.profile[count, cand], repetition, energy, -t.variety * _recency(history, cand) * ~echoed
+
+
+def _recency(history: np.ndarray, cand: np.ndarray) -> np.ndarray:
+    """VARIETY_DECAY ** (age - 1), age the counts since `cand` was last danced in `history`, 0 if it was not."""
+    w = history.shape[-1]
+    used = history[..., :] == cand[..., None]
+    last = np.where(used, np.arange(w), -1).max(axis=-1)
+    return np.where(last >= 0, VARIETY_DECAY ** (w - 1 - np.maximum(last, 0)), 0.0)
+
+
+def _histories(moves: np.ndarray) -> np.ndarray:
+    """(..., P, VARIETY_WINDOW) the moves before each count of dances (..., P), -1 before the first."""
+    pad = np.full((*moves.shape[:-1], VARIETY_WINDOW), -1, dtype=int)
+    padded = np.concatenate([pad, moves], axis=-1)
+    return np.stack([padded[..., k:k + VARIETY_WINDOW] for k in range(moves.shape[-1])], axis=-2)
 
 
 def _stacked(terms) -> np.ndarray:
@@ -267,10 +296,12 @@ def choreograph(count_melody, count_segment, features: list[MoveFeatures], graph
     total = np.zeros(1)
     for count in range(p):
         none = np.full((len(total), 1), -1)
-        prev = paths[:, count - 1 : count] if count > 0 else none
+        history = np.full((len(total), VARIETY_WINDOW), -1)
+        recent = paths[:, max(0, count - VARIETY_WINDOW):count]
+        history[:, VARIETY_WINDOW - recent.shape[1]:] = recent
         echo = paths[:, t.echo[count], None] if t.echo[count] >= 0 else none
-        scores = total[:, None] + sum(_terms(t, count, prev, echo, cand))
-        allowed = reach[count] if count == 0 or jump[count] else adjacency[prev[:, 0]] & reach[count]
+        scores = total[:, None] + sum(_terms(t, count, history[:, None, :], echo, cand))
+        allowed = reach[count] if count == 0 or jump[count] else adjacency[history[:, -1]] & reach[count]
         scores = np.where(allowed, scores, -np.inf).ravel()
         n_keep = min(beam_width, int(np.isfinite(scores).sum()))
         cut = np.partition(scores, scores.size - n_keep)[scores.size - n_keep]
@@ -311,9 +342,8 @@ def _score(t: _Tables, moves) -> Choreography:
         raise ValueError(f"{moves.size} moves for {t.counts} eight-counts")
     if moves.dtype.kind not in "iu" or moves.min() < 0 or moves.max() >= t.moves:
         raise ValueError(f"a move is outside the vocabulary of {t.moves} moves")
-    prev = np.concatenate([[-1], moves[:-1]])
     echo = np.where(t.echo >= 0, moves[np.maximum(t.echo, 0)], -1)
-    terms = _stacked(_terms(t, np.arange(len(moves)), prev, echo, moves))
+    terms = _stacked(_terms(t, np.arange(len(moves)), _histories(moves), echo, moves))
     choices = [CountChoice(int(m), float(s), {k: float(v) for k, v in zip(TERMS, col)})
                for m, s, col in zip(moves, terms.sum(axis=0), terms.T)]
     return Choreography([c.move for c in choices], choices, float(terms.sum()))
@@ -328,9 +358,10 @@ def alternatives(count_index: int, choreography: Choreography, count_melody, cou
     Candidates neighbour both the previous and the next move in the graph (falling back to
     the previous move's neighbours, then to the whole vocabulary, where none do). An
     alternative's score is the part of the dance's total that depends on this count: its
-    own terms, the next count's energy term (which compares with it) and the repetition
-    bonus of later counts that echo it. So swapping in an alternative changes the total
-    by the difference of their scores, and the terms sum to the score.
+    own terms, the next count's energy term (which compares with it), the variety terms
+    of the next VARIETY_WINDOW counts (which look back at it) and the repetition bonus
+    of later counts that echo it. So swapping in an alternative changes the total by the
+    difference of their scores, and the terms sum to the score.
     """
     melody, segment = _validate(count_melody, count_segment, features, graph)
     p, q = melody.shape[0], len(features)
@@ -353,14 +384,16 @@ def alternatives(count_index: int, choreography: Choreography, count_melody, cou
             break
     if cand.size == 0:
         return []
-    prev = moves[l - 1] if l > 0 else -1
+    dances = np.tile(np.array(moves, dtype=int), (cand.size, 1))
+    dances[:, l] = cand
+    histories = _histories(dances)
     echo = moves[t.echo[l]] if t.echo[l] >= 0 else -1
-    own = _stacked(_terms(t, l, prev, echo, cand))
-    if l + 1 < p:
-        nxt = t.echo[l + 1]
-        echo_next = cand if nxt == l else (moves[nxt] if nxt >= 0 else -1)
-        following = _terms(t, l + 1, cand, echo_next, moves[l + 1])
-        own[2] += following[2]
+    own = _stacked(_terms(t, l, histories[:, l], echo, cand))
+    for k in range(l + 1, min(p, l + 1 + VARIETY_WINDOW)):
+        echo_k = dances[:, t.echo[k]] if t.echo[k] >= 0 else -1
+        following = _terms(t, k, histories[:, k], echo_k, dances[:, k])
+        if k == l + 1:
+            own[2] += following[2]
         own[3] += following[3]
     echoes = np.array([moves[k] for k in np.flatnonzero(t.echo == l)], dtype=int)
     own[1] += t.repetition * (cand[:, None] == echoes[None, :]).sum(axis=1)

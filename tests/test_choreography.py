@@ -5,10 +5,12 @@ import numpy as np
 import pytest
 
 from service.choreography import (
+    VARIETY_WINDOW,
     Choreography,
     alternatives,
     choreograph,
     choreograph_song,
+    count_profiles,
     echo_counts,
     score_choreography,
 )
@@ -67,6 +69,32 @@ def test_variety_moves_on_from_a_move_no_repeated_section_asks_for():
     adjacency = graph.adjacency()
     assert all(adjacency[a, b] for a, b in zip(varied.moves, varied.moves[1:]))
     assert all(ch.terms["variety"] == 0.0 for ch in varied.choices)
+
+
+def test_variety_does_not_swing_between_two_alike_moves():
+    """A cost on the previous move alone let the search alternate A B A B; a move danced within the window costs too."""
+    d = 12
+    flat = np.ones(32)
+    feats = [MoveFeatures(flat, 5.0 + 0.02 * i, 0.1, 0.0, "still", np.ones(d, bool)) for i in range(8)]
+    full = MoveGraph(8, [np.arange(8)] * 8)
+    melody = np.full((12, 8), 0.5)
+    c = choreograph(melody, np.arange(12), feats, full)
+    for k in range(len(c.moves) - VARIETY_WINDOW + 1):
+        assert len(set(c.moves[k:k + VARIETY_WINDOW])) == VARIETY_WINDOW, c.moves
+    assert all(ch.terms["variety"] == 0.0 for ch in c.choices)
+    swing = [0, 1] * 6
+    assert score_choreography(swing, melody, np.arange(12), feats).choices[2].terms["variety"] < 0
+
+
+def test_a_moves_profile_is_its_second_half_as_danced():
+    """The first half of a validation run is the start-up from rest; only the move as danced is matched to the melody."""
+    steady = 1 + np.abs(np.sin(np.linspace(0, 4 * np.pi, 16)))
+    starts = [np.linspace(0, 1, 16), np.linspace(1, 0, 16), np.zeros(16)]
+    feats = [MoveFeatures(np.r_[s, steady], 1.0, 0.1, 0.0, "still", np.ones(4, bool)) for s in starts]
+    other = MoveFeatures(np.r_[starts[0], steady[::-1] ** 2], 1.0, 0.1, 0.0, "still", np.ones(4, bool))
+    rows = count_profiles(feats + [other], 8)
+    assert np.allclose(rows[0], rows[1]) and np.allclose(rows[0], rows[2])
+    assert not np.allclose(rows[0], rows[3])
 
 
 def test_profile_term_prefers_a_move_that_rises_with_the_melody():
