@@ -206,7 +206,7 @@ def perform(
 
 
 def measure_lags(character: Character, moves: list[np.ndarray], tempos: tuple[float, ...] = (100.0, 140.0),
-                 beats_per_move: int = 8) -> tuple[float, np.ndarray]:
+                 beats_per_move: int = 8, workers: int = 2) -> tuple[float, np.ndarray]:
     """Seconds by which the body's slowest moments trail the beats when the clock is not led:
     over all the moves, and for each move.
 
@@ -221,29 +221,44 @@ def measure_lags(character: Character, moves: list[np.ndarray], tempos: tuple[fl
     move's delays at one tempo spread by tens of milliseconds. On 15 held-out practice
     episodes (80-160 BPM), against the clock led by the overall lag: salamander +0.073 ± 0.008
     BAS with each move led by its own (+0.066 measured at 120 BPM alone), kangaroo
-    +0.020 ± 0.012 (-0.011 at 120 BPM alone). Lags are never negative.
+    +0.020 ± 0.012 (-0.011 at 120 BPM alone). Lags are never negative. The tempos play on
+    up to `workers` processes, with the same results as one.
     """
-    played = [moves[-1], *moves]  # a count to set the body dancing first: from rest the first beats come late
-    counts = len(played)
-    per_move: list[list[float]] = [[] for _ in moves]
-    for tempo in tempos:
-        interval = 60.0 / tempo
-        beats = interval * np.arange(1, beats_per_move * counts + 3)
-        score = Score(beats=beats,
-                      count_beats=np.array([[beats_per_move * i, beats_per_move * (i + 1)] for i in range(counts)]),
-                      moves=played, duration=float(beats[-1] + interval / 2))
-        perf = perform(character, score, lead=0.0)
-        motion = kinematic_beats(perf.speed_times, perf.body_speed)
-        for c in range(1, counts):
-            for b in beats[beats_per_move * c + 1:beats_per_move * (c + 1)]:
-                d = motion - b
-                near = d[np.abs(d) < interval / 2]
-                if len(near):
-                    per_move[c - 1].append(float(near[np.argmin(np.abs(near))]))
+    jobs = [(character, moves, tempo, beats_per_move) for tempo in tempos]
+    if workers > 1 and len(jobs) > 1:
+        import multiprocessing as mp
+
+        with mp.get_context("fork").Pool(min(workers, len(jobs))) as pool:
+            delays = pool.map(_delays_at, jobs)
+    else:
+        delays = [_delays_at(job) for job in jobs]
+    per_move = [[d for at_tempo in delays for d in at_tempo[m]] for m in range(len(moves))]
     every = [d for ds in per_move for d in ds]
     lag = float(max(0.0, np.median(every))) if every else 0.0
     lags = np.array([max(0.0, float(np.median(ds))) if len(ds) >= 3 else lag for ds in per_move])
     return lag, lags
+
+
+def _delays_at(job) -> list[list[float]]:
+    """Each move's judged delays at one tempo (see `measure_lags`)."""
+    character, moves, tempo, beats_per_move = job
+    played = [moves[-1], *moves]  # a count to set the body dancing first: from rest the first beats come late
+    counts = len(played)
+    interval = 60.0 / tempo
+    beats = interval * np.arange(1, beats_per_move * counts + 3)
+    score = Score(beats=beats,
+                  count_beats=np.array([[beats_per_move * i, beats_per_move * (i + 1)] for i in range(counts)]),
+                  moves=played, duration=float(beats[-1] + interval / 2))
+    perf = perform(character, score, lead=0.0)
+    motion = kinematic_beats(perf.speed_times, perf.body_speed)
+    per_move: list[list[float]] = [[] for _ in moves]
+    for c in range(1, counts):
+        for b in beats[beats_per_move * c + 1:beats_per_move * (c + 1)]:
+            d = motion - b
+            near = d[np.abs(d) < interval / 2]
+            if len(near):
+                per_move[c - 1].append(float(near[np.argmin(np.abs(near))]))
+    return per_move
 
 
 def kinematic_beats(times: np.ndarray, speed: np.ndarray, smooth: float = 0.03) -> np.ndarray:
