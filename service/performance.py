@@ -121,7 +121,7 @@ class Score:
                 continue
             dof = np.nonzero(near)[1]
             out[near] += w * (move[dof, 0] * np.sin(phase * move[dof, 1]))
-        # ease in over the beat before the first count and out over the song's last beat
+        # ease in over the beat before the first count and out over the song's last beat (or the last count's next)
         end_b = self._end_beat
         if b_min >= starts[0] and b_max <= end_b - 1:
             return out
@@ -137,8 +137,13 @@ class Score:
 
     @cached_property
     def _end_beat(self) -> float:
-        """Beat position of the song's end, where the envelope eases out; every target evaluation needs it."""
-        return float(beat_position(self.beats, self.duration))
+        """Beat position where the envelope has eased out: the song's end, or one beat after the last
+        count where the song goes on longer; every target evaluation needs it.
+
+        The last move used to dance on to the song's end, past the count it was chosen and
+        validated for: a kangaroo flipped 2 s after its last count, danced into a 3 s outro.
+        """
+        return float(min(beat_position(self.beats, self.duration), self.count_beats[-1, 1] + 1.0))
 
 
 @dataclass

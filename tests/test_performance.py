@@ -56,6 +56,21 @@ def test_targets_switch_only_at_eight_count_boundaries(salamander_moves):
     assert np.allclose(score.target(0.0), 0.0, atol=1e-9)  # at rest before the first count's ease-in
 
 
+def test_the_dance_comes_to_rest_a_beat_after_its_last_count_when_the_song_goes_on(salamander_moves):
+    """The last move is danced for its own count, not on through an outro it was never validated for."""
+    move = salamander_moves.moves[0]
+    beats = 0.5 * np.arange(1, 30)
+    count_beats = np.array([[1, 9], [9, 17]])
+    long = Score(beats=beats, count_beats=count_beats, moves=[move, move], duration=14.0)
+    short = Score(beats=beats, count_beats=count_beats, moves=[move, move], duration=float(beats[17]))
+    during = np.linspace(beats[10], beats[16], 50)
+    np.testing.assert_array_equal(long.targets(during), short.targets(during))
+    assert np.abs(long.targets(during)).max() > 0.1
+    after = np.linspace(beats[18] + 1e-6, 14.0, 50)  # a beat after the last count ends
+    assert np.abs(long.targets(after)).max() == 0.0
+    assert np.abs(long.targets([beats[17] + 0.25])).max() > 0.0  # easing out over that beat
+
+
 def test_a_switch_lands_on_the_counts_first_beat_at_rest_in_the_new_moves_extreme(salamander_moves):
     """The "one" of each count is an extreme pose like any other beat: the fade into the new
     move is over by then, so the target is the new move's beat pose and momentarily still."""
