@@ -23,6 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from bench.report import median, write_section  # noqa: E402
 from service.character import load  # noqa: E402
 from service.physics import World  # noqa: E402
+from service.babble import BabbleConfig  # noqa: E402
 from service.pipeline import DanceOptions, dance  # noqa: E402
 from service.songgen import SongSpec, synthesize  # noqa: E402
 
@@ -47,7 +48,8 @@ def main() -> None:
         song = synthesize(SongSpec(bpm=122.0, duration=180.0, style="rock", syncopation=0.2), seed=11)
         path = tmp / "song3min.wav"
         sf.write(path, song.y, song.sr)
-        options = DanceOptions()
+        workers = os.cpu_count() or 1  # as `coactive dance` runs by default (--workers)
+        options = DanceOptions(babble=BabbleConfig(workers=workers))
         t = time.perf_counter()
         first = dance(path, "salamander", tmp / "first.usda", options)
         first_total = time.perf_counter() - t
@@ -86,8 +88,8 @@ artifacts cached after the first run. Median of {RUNS} cached runs. Default cont
 | `dance --controller policy` end to end (cached) | {median(policy_totals):.2f} | < 60 |
 | physics performance, committed policy | {policy_perf:.2f} ({song.duration / policy_perf:.2f}x real time) | >= 5x real time |
 
-First run (no cache): {first_total:.1f} s in all, of which babble {first['timings']['babble']:.1f} s and
-the vocabulary ({vocab} moves, found by random exploration, features and lags) {first['timings']['vocabulary']:.1f} s.
+First run (no cache, {workers} worker processes as `coactive dance` uses by default): {first_total:.1f} s in all,
+of which babble {first['timings']['babble']:.1f} s and the vocabulary ({vocab} moves, found by random exploration, features and lags) {first['timings']['vocabulary']:.1f} s.
 The character stayed on its feet: {not runs[0]['fell']} (clock: {not clock_runs[0]['fell']}, policy:
 {not policy_runs[0]['fell']}); Beat Alignment Score {runs[0]['beat_alignment_score']:.3f} (clock:
 {clock_runs[0]['beat_alignment_score']:.3f}, policy: {policy_runs[0]['beat_alignment_score']:.3f}; σ = 50 ms).

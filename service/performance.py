@@ -211,7 +211,7 @@ def perform(
 
 
 def measure_lags(character: Character, moves: list[np.ndarray], tempos: tuple[float, ...] = (100.0, 140.0),
-                 beats_per_move: int = 8, workers: int = 2) -> tuple[float, np.ndarray]:
+                 beats_per_move: int = 8, workers: int = 1) -> tuple[float, np.ndarray]:
     """Seconds by which the body's slowest moments trail the beats when the clock is not led:
     over all the moves, and for each move.
 
@@ -227,12 +227,13 @@ def measure_lags(character: Character, moves: list[np.ndarray], tempos: tuple[fl
     episodes (80-160 BPM), against the clock led by the overall lag: salamander +0.073 ± 0.008
     BAS with each move led by its own (+0.066 measured at 120 BPM alone), kangaroo
     +0.020 ± 0.012 (-0.011 at 120 BPM alone). Lags are never negative. The tempos play on
-    up to `workers` processes, with the same results as one.
+    up to `workers` processes, with the same results as one (in turn inside a daemonic
+    process, such as a service worker, which may not start its own).
     """
-    jobs = [(character, moves, tempo, beats_per_move) for tempo in tempos]
-    if workers > 1 and len(jobs) > 1:
-        import multiprocessing as mp
+    import multiprocessing as mp
 
+    jobs = [(character, moves, tempo, beats_per_move) for tempo in tempos]
+    if workers > 1 and len(jobs) > 1 and not mp.current_process().daemon:
         with mp.get_context("fork").Pool(min(workers, len(jobs))) as pool:
             delays = pool.map(_delays_at, jobs)
     else:

@@ -105,7 +105,7 @@ def prepare(character: Character, options: DanceOptions = DanceOptions(), progre
             found[0] += n
             progress("moves", found[0], options.exploration.count)
 
-        vocab = build_vocabulary(character, options.exploration, progress=tick_moves)
+        vocab = build_vocabulary(character, options.exploration, progress=tick_moves, workers=options.babble.workers)
     save_artifacts(folder, character, options, corpus, coacts, vocab)
     return Artifacts(corpus, coacts, vocab, False, folder)
 

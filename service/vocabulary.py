@@ -70,24 +70,26 @@ class Vocabulary:
 
 def build_vocabulary(character: Character, config: ExplorationConfig = ExplorationConfig(),
                      validity: ValidityConfig = ValidityConfig(),
-                     progress: Callable[[int], None] | None = None) -> Vocabulary:
+                     progress: Callable[[int], None] | None = None, workers: int = 1) -> Vocabulary:
+    """Algorithm 1's moves, then their features, graph and lags (the lags on up to `workers` processes)."""
     found = random_exploration(character, config, validity, progress)
     if not found.moves:
         raise RuntimeError(
             f"no valid dance move found for {character.name!r} in {found.attempts} tries "
             f"({found.failures}); check its joint limits and forbidden links"
         )
-    return vocabulary_of(character, found.moves, found.trajectories, found.attempts)
+    return vocabulary_of(character, found.moves, found.trajectories, found.attempts, workers)
 
 
-def vocabulary_of(character: Character, moves: list[np.ndarray], trajectories: list, attempts: int) -> Vocabulary:
+def vocabulary_of(character: Character, moves: list[np.ndarray], trajectories: list, attempts: int,
+                  workers: int = 1) -> Vocabulary:
     """Features (from each move's validation run), move graph and PD lags of found moves."""
     features = [
         move_features(t.joint_velocities, t.link_positions, t.root_positions, t.forward, t.dt,
                       active_dofs(m), joints=character.dof_slices)
         for m, t in zip(moves, trajectories)
     ]
-    lag, lags = measure_lags(character, moves)
+    lag, lags = measure_lags(character, moves, workers=workers)
     return Vocabulary(
         moves=np.array(moves),
         features=features,

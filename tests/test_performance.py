@@ -149,9 +149,9 @@ def test_a_moves_own_lag_is_its_own_whatever_plays_before_it(salamander):
     again, swapped = measure_lags(salamander, [quick, slow])
     np.testing.assert_allclose(swapped[::-1], lags, atol=1 / 120 + 1e-9)  # one speed sample
     assert abs(lags[0] - lags[1]) > 0.02
-    one_process = measure_lags(salamander, [slow, quick], workers=1)  # the tempos in turn, not on two processes
-    assert one_process[0] == lag
-    np.testing.assert_array_equal(one_process[1], lags)
+    two_processes = measure_lags(salamander, [slow, quick], workers=2)  # a process per tempo
+    assert two_processes[0] == lag
+    np.testing.assert_array_equal(two_processes[1], lags)
 
 
 def test_each_counts_move_runs_ahead_by_its_own_lead_and_the_fades_keep_the_common_clock(salamander_moves):
