@@ -213,9 +213,8 @@ def _terms(t: _Tables, count, history, echo_move, cand) -> tuple[np.ndarray, ...
 def _recency(history: np.ndarray, cand: np.ndarray) -> np.ndarray:
     """VARIETY_DECAY ** (age - 1), age the counts since `cand` was last danced in `history`, 0 if it was not."""
     w = history.shape[-1]
-    used = history[..., :] == cand[..., None]
-    last = np.where(used, np.arange(w), -1).max(axis=-1)
-    return np.where(last >= 0, VARIETY_DECAY ** (w - 1 - np.maximum(last, 0)), 0.0)
+    last = np.where(history == cand[..., None], np.arange(w), -1).max(axis=-1)
+    return np.where(last >= 0, VARIETY_DECAY ** (w - 1 - last), 0.0)
 
 
 def _histories(moves: np.ndarray) -> np.ndarray:

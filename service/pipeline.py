@@ -73,7 +73,7 @@ def _noop(stage: str, done: float, total: float) -> None:
 def artifact_folder(character: Character, options: DanceOptions = DanceOptions()) -> Path:
     """Where a character's artifacts for these options live: a new folder whenever the file or options change.
 
-    The worker count is left out: babble gives the same corpus on any number of workers.
+    The worker count is left out: babble and the lags come out the same on any number of workers.
     """
     babble = {k: v for k, v in asdict(options.babble).items() if k != "workers"}
     return entry("characters", character.name, key(character.source_hash, babble, asdict(options.exploration)))
