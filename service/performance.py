@@ -258,12 +258,11 @@ def measure_lags(character: Character, moves: list[np.ndarray], tempos: tuple[fl
     A move keeps its pair only if, played again, it dances closer to the beats led by the pair
     than by its one lag at every tempo: the body does not always answer a clock that runs
     unevenly with the same delays, and where the two tempos disagree (most of the kangaroo's and
-    the cheetah's pairs) the difference is noise. Lags are never negative. The tempos play on up to `workers` processes, with the same
-    results as one (in turn inside a daemonic process, such as a service worker, which may
-    not start its own).
+    the cheetah's pairs) the difference is noise. Lags are never negative. The tempos play on
+    up to `workers` processes, with the same results as one (in turn inside a daemonic
+    process, such as a service worker, which may not start its own).
     """
-    # every other tempo plays the moves in reverse, so that each move is measured after two predecessors
-    order = [list(range(len(moves)))[::-1 if i % 2 else 1] for i in range(len(tempos))]
+    order = _orders(len(moves), len(tempos))
     jobs = [(character, [moves[m] for m in o], tempo, beats_per_move) for o, tempo in zip(order, tempos)]
     delays = [_in_order(d, o) for d, o in zip(_map(_delays_at, jobs, workers), order)]
     every = [d for at_tempo in delays for bds in at_tempo for _, d in bds]
@@ -274,15 +273,21 @@ def measure_lags(character: Character, moves: list[np.ndarray], tempos: tuple[fl
     split = np.nonzero(lags[:, 0] != lags[:, 1])[0]
     if len(split):
         # a pair is kept only where, at every tempo, the move it leads dances closer to the beats than with one lead
-        order = [list(split)[::-1 if i % 2 else 1] for i in range(len(tempos))]
-        jobs = [(character, [moves[m] for m in o], tempo, beats_per_move, leads[o])
+        order = _orders(len(split), len(tempos))
+        jobs = [(character, [moves[split[k]] for k in o], tempo, beats_per_move, leads[split][o])
                 for leads in (single, lags) for o, tempo in zip(order, tempos)]
         played = _map(_beat_scores_at, jobs, workers)
-        scores = np.array([_in_order(list(s), [list(split).index(m) for m in order[i % len(tempos)]])
+        scores = np.array([_in_order(list(s), order[i % len(tempos)])
                            for i, s in enumerate(played)]).reshape(2, len(tempos), len(split))
         kept_single = split[~(scores[1] > scores[0]).all(axis=0)]
         lags[kept_single] = single[kept_single, None]
     return lag, lags
+
+
+def _orders(n: int, tempos: int) -> list[list[int]]:
+    """The order the moves play in at each tempo: reversed at every other one, so that each move
+    is measured after two predecessors."""
+    return [list(range(n))[::-1 if i % 2 else 1] for i in range(tempos)]
 
 
 def _in_order(per_played: list, order: list[int]) -> list:
@@ -349,7 +354,7 @@ def _sequence(moves: list[np.ndarray], tempo: float, beats_per_move: int, leads=
 
 
 def _judged(score: Score, beats_per_move: int):
-    """Each played move's judged beats (the counts after the first, but their first beats) and indices."""
+    """(move, beat indices judged) for each move of a `_sequence`: its count but the count's first beat."""
     for c in range(1, len(score.moves)):
         ks = range(beats_per_move * c + 1, beats_per_move * (c + 1))
         yield c - 1, ks
