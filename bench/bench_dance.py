@@ -3,8 +3,7 @@
 Each song is generated with a seed the tuning never used, 30 s to 4 min, 80-160 BPM,
 several styles; the Beat Alignment Score (σ = 50 ms) is judged on the music beats of the
 danced eight-counts. Baseline: the same dance with the clock not led by the measured lag;
-between them, the clock led by the lag over all the moves, each move not led by its own, and
-each move led by one lag, the mean of its two beat poses' lags.
+between them, the clock led by the lag over all the moves, each move not led by its own.
 """
 
 from __future__ import annotations
@@ -49,37 +48,35 @@ def main() -> None:
             chor = choreograph_song(m, vocab.features, vocab.graph)
             led = vocab.score(m.beats, m.count_beats, chor.moves, m.duration)
             one_lag = Score(led.beats, led.count_beats, led.moves, led.duration)
-            one_each = Score(led.beats, led.count_beats, led.moves, led.duration, leads=led.leads.mean(axis=1))
             danced = m.beats[(m.beats >= m.eight_counts[0, 0]) & (m.beats <= m.eight_counts[-1, 1])]
             result = {}
             for setting, score, lead in (("unled", one_lag, 0.0), ("one lag", one_lag, vocab.lag),
-                                         ("own lag", one_each, vocab.lag), ("own lags", led, vocab.lag)):
+                                         ("own lags", led, vocab.lag)):
                 perf = perform(character, score, lead=lead)
                 bas = beat_alignment_score(danced, kinematic_beats(perf.speed_times, perf.body_speed))
                 result[setting] = (bas, perf)
             bas, perf = result["own lags"]
             rows.append((name, spec.duration, m.tempo, len(chor.moves), len(set(chor.moves)), perf.fell,
-                         result["unled"][0], result["one lag"][0], result["own lag"][0], bas))
+                         result["unled"][0], result["one lag"][0], bas))
     table = "\n".join(
-        f"| {n} | {d:.0f} | {t:.1f} | {c} | {u} | {'fell' if f else 'stayed up'} | {b0:.3f} | {b1:.3f} | {b2:.3f} "
-        f"| {b:.3f} | {b / b0:.2f}x |"
-        for n, d, t, c, u, f, b0, b1, b2, b in rows
+        f"| {n} | {d:.0f} | {t:.1f} | {c} | {u} | {'fell' if f else 'stayed up'} | {b0:.3f} | {b1:.3f} | {b:.3f} "
+        f"| {b / b0:.2f}x |"
+        for n, d, t, c, u, f, b0, b1, b in rows
     )
-    mean0, mean1, mean2, mean = (sum(r[k] for r in rows) / len(rows) for k in (6, 7, 8, 9))
+    mean0, mean1, mean = (sum(r[k] for r in rows) / len(rows) for k in (6, 7, 8))
     lags = vocab.lags * 1000
-    paired = int((vocab.lags[:, 0] != vocab.lags[:, 1]).sum())
     body = f"""
 Salamander, default vocabulary ({len(vocab)} moves; lag over all the moves {vocab.lag * 1000:.0f} ms, each
-move's own {lags.min():.0f}-{lags.max():.0f} ms, {paired} of them with a lag for each of their two beat poses).
-One performance per song and setting (physics is deterministic). "On its feet" is the dance as `coactive dance
---controller clock` plays it, each move led by its own lags.
+move's own {lags.min():.0f}-{lags.max():.0f} ms). One performance per song and setting (physics is
+deterministic). "On its feet" is the dance as `coactive dance --controller clock` plays it, each move led by its
+own lag.
 
-| song | seconds | tempo found | eight-counts | distinct moves | on its feet | BAS, clock not led | BAS, led by the lag over all moves | BAS, each move led by one lag | BAS, each move led by its own lags | ratio to not led |
-|---|---|---|---|---|---|---|---|---|---|---|
+| song | seconds | tempo found | eight-counts | distinct moves | on its feet | BAS, clock not led | BAS, led by the lag over all moves | BAS, each move led by its own lag | ratio to not led |
+|---|---|---|---|---|---|---|---|---|---|
 {table}
 
-Mean Beat Alignment Score: {mean:.3f} with each move led by its own lags, {mean2:.3f} led by one lag each (the mean
-of its two), {mean1:.3f} led by the lag over all the moves, against {mean0:.3f} unled (goal: 0.5 or more).
+Mean Beat Alignment Score: {mean:.3f} with each move led by its own lag, {mean1:.3f} led by the lag over all the
+moves, against {mean0:.3f} unled (goal: 0.5 or more).
 """
     write_section("dance", "Dance quality on unseen songs", body, command="python -m bench.bench_dance")
     print(body)

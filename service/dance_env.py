@@ -12,7 +12,7 @@ beat of its count).
 
 Action, a residual phase progression: joint j has its own clock τ_j in song seconds,
 and its DOFs are driven to the Score's target at τ_j. The clock is the open-loop
-clock t + lead (each count's move led by its own lags, the Score's `leads`) plus an
+clock t + lead (each count's move led by its own lag, the Score's `leads`) plus an
 offset o_j; per physics substep of δt the offset gains
 δt·β·a_j (a_j ∈ [-1, 1], β = `rate_bound` = 0.5), relaxes toward 0 with a time
 constant of one beat, and is kept within `max_offset` = 0.1 beat. So a clock advances
@@ -366,7 +366,7 @@ class Stage:
 def practice_score(rng: np.random.Generator, moves: np.ndarray, level: int, config: ControlConfig,
                    move_leads: np.ndarray | None = None) -> Score:
     """A practice choreography: random tempo, uneven beats, 8·2^level beats, one random move per count
-    (each led by its `move_leads` entry, the excess of its own lags over the clock's lead, when given)."""
+    (each led by its `move_leads` entry, the excess of its own lag over the clock's lead, when given)."""
     counts = 2**level
     interval = 60.0 / rng.uniform(*config.tempo_range)
     gaps = interval * (1 + rng.uniform(-config.beat_jitter, config.beat_jitter, BEATS_PER_COUNT * counts + 2))
@@ -389,9 +389,8 @@ class DanceEnv(gym.Env):
         if moves.ndim != 3 or moves.shape[1:] != (character.dof_count, 2) or len(moves) == 0:
             raise ValueError(f"moves must be an (n, {character.dof_count}, 2) array of {character.name} moves, "
                              f"got shape {moves.shape}")
-        if move_leads is not None and np.shape(move_leads) not in ((len(moves),), (len(moves), 2)):
-            raise ValueError(f"move_leads must hold one lead, or a pair (even beats, odd beats), per move "
-                             f"({len(moves)}), got shape {np.shape(move_leads)}")
+        if move_leads is not None and np.shape(move_leads) != (len(moves),):
+            raise ValueError(f"move_leads must hold one lead per move ({len(moves)}), got shape {np.shape(move_leads)}")
         self.character, self.moves, self.config = character, moves, config
         self.move_leads = None if move_leads is None else np.asarray(move_leads, dtype=float)
         self.level = int(np.clip(level, 0, config.max_level))

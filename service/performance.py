@@ -9,10 +9,8 @@ boundary left the body mid-blend, and moving, on every "one"). PD-driven joints 
 targets, so the clock runs ahead by the character's measured lag: the body, not the
 target, hits the extreme on the beat. That lag depends on the move (0 to 100 ms between
 one character's moves), so each count's move runs ahead by its own measured lag, the
-Score's `leads` holding its excess over the clock's. A move alternates between two beat
-poses, and the body may reach one later than the other: such a move is led by a lag for
-each, its clock running a little faster on the way to one and slower to the other. A fall
-is detected, timed and reported; the simulation carries on.
+Score's `leads` holding its excess over the clock's. A fall is detected, timed and
+reported; the simulation carries on.
 """
 
 from __future__ import annotations
@@ -63,9 +61,7 @@ class Score:
     count_beats: np.ndarray  # (P, 2) beat index range of each eight-count
     moves: list[np.ndarray]  # one (d, 2) move per eight-count
     duration: float
-    # (P,) or (P, 2) seconds each count's move runs ahead of the clock's lead, its own lag's excess:
-    # one lead, or one for its beat pose on even beats and one for the other on odd beats
-    leads: np.ndarray | None = None
+    leads: np.ndarray | None = None  # (P,) seconds each count's move runs ahead of the clock's lead, its own lag's excess
 
     def targets(self, times, lead: float = 0.0, led=True) -> np.ndarray:
         """Target poses (T, d) at song times, with the clock running `lead` seconds ahead and, where
@@ -113,8 +109,8 @@ class Score:
                 w = np.minimum(w, 1 - _smoothstep((bi - (ends[i] - SWITCH_BEATS)) / SWITCH_BEATS))
             # windows and fades keep the common clock, so that a blend's weights still sum to
             # one; the phase takes the move's own lead
-            if leads is not None and np.any(leads[i] != 0.0):
-                own = self._own_clock(times if whole else times[near], lead, leads[i])
+            if leads is not None and leads[i] != 0.0:
+                own = beat_position(self.beats, (times if whole else times[near]) + (lead + float(leads[i])))
                 if led.ndim:
                     rows = np.broadcast_to(led[:, None], b.shape)
                     own = np.where(rows if whole else rows[near], own, bi)
@@ -134,24 +130,6 @@ class Score:
 
     def target(self, t: float, lead: float = 0.0) -> np.ndarray:
         return self.targets([t], lead)[0]
-
-    def _own_clock(self, times: np.ndarray, lead: float, own) -> np.ndarray:
-        """Beat position of a move's clock: led by `own` more than `lead`, or, for a pair, by its first
-        entry on even beats and its second on odd ones (the move's two beat poses), varying as a cosine
-        of the beat in between so that the clock runs smoothly and never backward."""
-        own = np.atleast_1d(np.asarray(own, dtype=float))
-        centre = lead + float(own.mean())
-        pos = beat_position(self.beats, times + centre)
-        if len(own) == 1 or own[0] == own[1]:
-            return pos
-        swing = float(np.clip((own[0] - own[1]) / 2, -self._max_swing, self._max_swing))
-        return beat_position(self.beats, times + centre + swing * np.cos(np.pi * pos))
-
-    @cached_property
-    def _max_swing(self) -> float:
-        """Half the largest lead difference between a move's two beat poses: the clock's speed then
-        stays within 1 ± 0.47 of the beat's."""
-        return 0.15 * float(np.median(np.diff(self.beats))) if len(self.beats) > 1 else 0.0
 
     @cached_property
     def _peak_frequencies(self) -> list[float]:
@@ -235,160 +213,57 @@ def perform(
 def measure_lags(character: Character, moves: list[np.ndarray], tempos: tuple[float, ...] = (100.0, 140.0),
                  beats_per_move: int = 8, workers: int = 1) -> tuple[float, np.ndarray]:
     """Seconds by which the body's slowest moments trail the beats when the clock is not led:
-    over all the moves, and for each move at each of its two beat poses, (n, 2): on even
-    beats and on odd ones.
+    over all the moves, and for each move.
 
-    Every move plays in turn for a count of `beats_per_move` beats at each of `tempos` with no lead
-    (in reverse order at every other tempo);
+    Every move plays in turn for a count of `beats_per_move` beats at each of `tempos` with no lead;
     a beat's delay is from the beat to the nearest local minimum of the body's speed, the
     quantity the Beat Alignment Score judges, so leading the clock by it puts the body's
     extremes on the beat. The last move plays first, unjudged, so that every move is measured
     on a dancing body, and a count's first beat is not judged (the previous move has only
     just faded out). The overall lag is the median delay over every judged beat; a move's
-    lags at its two poses are set apart as `_pose_lags` says, or are both the overall one where
-    fewer than three of its beats are judged.
-
-    Per move, because one character's moves trail by 0 to 100 ms, and at two tempos, because a
+    is the median over its own, or the overall one where fewer than three are found. Per
+    move, because one character's moves trail by 0 to 100 ms, and at two tempos, because a
     move's delays at one tempo spread by tens of milliseconds. On 15 held-out practice
     episodes (80-160 BPM), against the clock led by the overall lag: salamander +0.073 ± 0.008
     BAS with each move led by its own (+0.066 measured at 120 BPM alone), kangaroo
-    +0.020 ± 0.012 (-0.011 at 120 BPM alone). Per pose, because a move alternates between its
-    two extremes beat by beat and the body reaches one later than the other, by the same
-    amount at both tempos (the salamander's move 2: 17-25 ms on odd beats, 75-88 ms on even).
-    A move keeps its pair only if, played again, it dances closer to the beats led by the pair
-    than by its one lag at every tempo: the body does not always answer a clock that runs
-    unevenly with the same delays, and where the two tempos disagree (most of the kangaroo's and
-    the cheetah's pairs) the difference is noise. Lags are never negative. The tempos play on
+    +0.020 ± 0.012 (-0.011 at 120 BPM alone). Lags are never negative. The tempos play on
     up to `workers` processes, with the same results as one (in turn inside a daemonic
     process, such as a service worker, which may not start its own).
     """
-    order = _orders(len(moves), len(tempos))
-    jobs = [(character, [moves[m] for m in o], tempo, beats_per_move) for o, tempo in zip(order, tempos)]
-    delays = [_in_order(d, o) for d, o in zip(_map(_delays_at, jobs, workers), order)]
-    every = [d for at_tempo in delays for bds in at_tempo for _, d in bds]
+    import multiprocessing as mp
+
+    jobs = [(character, moves, tempo, beats_per_move) for tempo in tempos]
+    if workers > 1 and len(jobs) > 1 and not mp.current_process().daemon:
+        with mp.get_context("fork").Pool(min(workers, len(jobs))) as pool:
+            delays = pool.map(_delays_at, jobs)
+    else:
+        delays = [_delays_at(job) for job in jobs]
+    per_move = [[d for at_tempo in delays for d in at_tempo[m]] for m in range(len(moves))]
+    every = [d for ds in per_move for d in ds]
     lag = float(max(0.0, np.median(every))) if every else 0.0
-    at_tempos = [[at_tempo[m] for at_tempo in delays] for m in range(len(moves))]
-    single = np.maximum([_own_lag([bd for ds in a for bd in ds], lag) for a in at_tempos], 0.0)
-    lags = np.maximum([_pose_lags(a, lag) for a in at_tempos], 0.0).reshape(len(moves), 2)
-    split = np.nonzero(lags[:, 0] != lags[:, 1])[0]
-    if len(split):
-        # a pair is kept only where, at every tempo, the move it leads dances closer to the beats than with one lead
-        order = _orders(len(split), len(tempos))
-        jobs = [(character, [moves[split[k]] for k in o], tempo, beats_per_move, leads[split][o])
-                for leads in (single, lags) for o, tempo in zip(order, tempos)]
-        played = _map(_beat_scores_at, jobs, workers)
-        scores = np.array([_in_order(list(s), order[i % len(tempos)])
-                           for i, s in enumerate(played)]).reshape(2, len(tempos), len(split))
-        kept_single = split[~(scores[1] > scores[0]).all(axis=0)]
-        lags[kept_single] = single[kept_single, None]
+    lags = np.array([max(0.0, float(np.median(ds))) if len(ds) >= 3 else lag for ds in per_move])
     return lag, lags
 
 
-def _orders(n: int, tempos: int) -> list[list[int]]:
-    """The order the moves play in at each tempo: reversed at every other one, so that each move
-    is measured after two predecessors."""
-    return [list(range(n))[::-1 if i % 2 else 1] for i in range(tempos)]
-
-
-def _in_order(per_played: list, order: list[int]) -> list:
-    """Results listed in playing order put back in the moves' order (`order[k]`: the move played k-th)."""
-    out = [None] * len(order)
-    for k, m in enumerate(order):
-        out[m] = per_played[k]
-    return out
-
-
-def _map(fn, jobs: list, workers: int) -> list:
-    """fn over jobs, on up to `workers` forked processes (in turn inside a daemonic process)."""
-    import multiprocessing as mp
-
-    if workers > 1 and len(jobs) > 1 and not mp.current_process().daemon:
-        with mp.get_context("fork").Pool(min(workers, len(jobs))) as pool:
-            return pool.map(fn, jobs)
-    return [fn(job) for job in jobs]
-
-
-def _own_lag(pairs: list[tuple[int, float]], lag: float) -> float:
-    return float(np.median([d for _, d in pairs])) if len(pairs) >= 3 else lag
-
-
-def _pose_lags(at_tempos: list[list[tuple[int, float]]], lag: float) -> tuple[float, float]:
-    """A move's lags on even and odd beats from its (beat index, delay) pairs at each tempo.
-
-    The two differ by the smallest difference any tempo measured, and only where every
-    tempo puts the same pose later: a difference that changes sign from one tempo to the
-    next is noise (the kangaroo has many), and leading by it would only add scatter.
-    """
-    pairs = [bd for at_tempo in at_tempos for bd in at_tempo]
-    own = _own_lag(pairs, lag)
-    if len(pairs) < 3:
-        return own, own
-    gaps = []
-    for at_tempo in at_tempos:
-        even = [d for b, d in at_tempo if b % 2 == 0]
-        odd = [d for b, d in at_tempo if b % 2 == 1]
-        gaps.append(float(np.median(even) - np.median(odd)) if len(even) >= 2 and len(odd) >= 2 else 0.0)
-    gaps = np.array(gaps)
-    if not (np.all(gaps > 0) or np.all(gaps < 0)):
-        return own, own
-    even = float(np.median([d for b, d in pairs if b % 2 == 0]))
-    odd = float(np.median([d for b, d in pairs if b % 2 == 1]))
-    swing = float(np.sign(gaps[0]) * np.abs(gaps).min() / 2)
-    centre = (even + odd) / 2
-    return centre + swing, centre - swing
-
-
-def _sequence(moves: list[np.ndarray], tempo: float, beats_per_move: int, leads=None) -> Score:
-    """Every move for a count in turn, the last one first to set the body dancing (from rest the first
-    beats come late), on a grid at `tempo`; `leads` (one per move, or a pair) in seconds."""
-    played = [moves[-1], *moves]
+def _delays_at(job) -> list[list[float]]:
+    """Each move's judged delays at one tempo (see `measure_lags`)."""
+    character, moves, tempo, beats_per_move = job
+    played = [moves[-1], *moves]  # a count to set the body dancing first: from rest the first beats come late
     counts = len(played)
     interval = 60.0 / tempo
     beats = interval * np.arange(1, beats_per_move * counts + 3)
-    if leads is not None:
-        leads = np.asarray(leads, dtype=float)
-        leads = np.concatenate([leads[-1:], leads])
-    return Score(beats=beats,
-                 count_beats=np.array([[beats_per_move * i, beats_per_move * (i + 1)] for i in range(counts)]),
-                 moves=played, duration=float(beats[-1] + interval / 2), leads=leads)
-
-
-def _judged(score: Score, beats_per_move: int):
-    """(move, beat indices judged) for each move of a `_sequence`: its count but the count's first beat."""
-    for c in range(1, len(score.moves)):
-        ks = range(beats_per_move * c + 1, beats_per_move * (c + 1))
-        yield c - 1, ks
-
-
-def _beat_scores_at(job) -> np.ndarray:
-    """Each move's judged beats, scored as the Beat Alignment Score scores them, summed (see `measure_lags`)."""
-    character, moves, tempo, beats_per_move, leads = job
-    score = _sequence(moves, tempo, beats_per_move, leads)
+    score = Score(beats=beats,
+                  count_beats=np.array([[beats_per_move * i, beats_per_move * (i + 1)] for i in range(counts)]),
+                  moves=played, duration=float(beats[-1] + interval / 2))
     perf = perform(character, score, lead=0.0)
     motion = kinematic_beats(perf.speed_times, perf.body_speed)
-    out = np.zeros(len(moves))
-    if len(motion) == 0:
-        return out
-    for m, ks in _judged(score, beats_per_move):
-        d = np.abs(motion[None, :] - score.beats[list(ks)][:, None]).min(axis=1)
-        out[m] = float(np.exp(-(d**2) / (2 * 0.05**2)).sum())
-    return out
-
-
-def _delays_at(job) -> list[list[tuple[int, float]]]:
-    """Each move's judged (beat index, delay) pairs at one tempo (see `measure_lags`)."""
-    character, moves, tempo, beats_per_move = job
-    score = _sequence(moves, tempo, beats_per_move)
-    interval = 60.0 / tempo
-    perf = perform(character, score, lead=0.0)
-    motion = kinematic_beats(perf.speed_times, perf.body_speed)
-    per_move: list[list[tuple[int, float]]] = [[] for _ in moves]
-    for m, ks in _judged(score, beats_per_move):
-        for k in ks:
-            d = motion - score.beats[k]
+    per_move: list[list[float]] = [[] for _ in moves]
+    for c in range(1, counts):
+        for b in beats[beats_per_move * c + 1:beats_per_move * (c + 1)]:
+            d = motion - b
             near = d[np.abs(d) < interval / 2]
             if len(near):
-                per_move[m].append((k, float(near[np.argmin(np.abs(near))])))
+                per_move[c - 1].append(float(near[np.argmin(np.abs(near))]))
     return per_move
 
 

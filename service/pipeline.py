@@ -195,7 +195,7 @@ def dance(song: str | os.PathLike, character: str | os.PathLike = "salamander", 
     motion_beats = kinematic_beats(perf.speed_times, perf.body_speed)
     bas = beat_alignment_score(danced, motion_beats, sigma=0.05)
     counts = [
-        {"index": i, "start": float(s), "end": float(e), "move": int(m), **vocab.count_leads(lead)}
+        {"index": i, "start": float(s), "end": float(e), "move": int(m), "lead": vocab.lag + float(lead)}
         for i, ((s, e), m, lead) in enumerate(zip(music.eight_counts, chor.moves, score.leads))
     ]
     report = {

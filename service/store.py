@@ -15,10 +15,9 @@ import tempfile
 from contextlib import contextmanager
 from pathlib import Path
 
-ARTIFACT_VERSION = 5  # 2: moves switch on a count's first beat, and the lag is measured over every move;
+ARTIFACT_VERSION = 4  # 2: moves switch on a count's first beat, and the lag is measured over every move;
 # 3: a move is validated for a whole eight-count (four periods), not two periods;
-# 4: the vocabulary holds each move's own lag, which leads it in a dance;
-# 5: a move's lag is measured at each of its two beat poses (even and odd beats)
+# 4: the vocabulary holds each move's own lag, which leads it in a dance
 
 
 def home() -> Path:

@@ -27,25 +27,18 @@ class Vocabulary:
     graph: MoveGraph
     lag: float  # seconds the body trails its PD targets, over all the moves: the clock's lead
     attempts: int  # physics validations spent finding the moves
-    # (n, 2) seconds the body trails each move's targets at its beat pose on even beats and on odd ones
-    lags: np.ndarray | None = None
+    lags: np.ndarray | None = None  # (n,) seconds the body trails each move's targets
 
     def __len__(self) -> int:
         return len(self.moves)
 
     @property
     def move_leads(self) -> np.ndarray:
-        """Seconds each move runs ahead of the clock's lead `lag`, (n, 2) on even and odd beats: its own lags' excess."""
+        """Seconds each move runs ahead of the clock's lead `lag`: its own lag's excess."""
         return np.zeros(len(self.moves)) if self.lags is None else np.asarray(self.lags) - self.lag
 
-    def count_leads(self, excess) -> dict:
-        """An eight-count's leads for a report, from its Score `leads` entry: seconds its move ran ahead
-        of the unled clock, on average and on even and odd beats."""
-        even, odd = (self.lag + float(x) for x in np.broadcast_to(np.asarray(excess, dtype=float), (2,)))
-        return {"lead": (even + odd) / 2, "pose_leads": [even, odd]}
-
     def score(self, beats: np.ndarray, count_beats: np.ndarray, move_ids, duration: float) -> Score:
-        """The Score that plays these moves, one per eight-count, each led by its own lags."""
+        """The Score that plays these moves, one per eight-count, each led by its own lag."""
         ids = np.asarray(move_ids, dtype=int)
         return Score(beats=np.asarray(beats), count_beats=np.asarray(count_beats), moves=[self.moves[i] for i in ids],
                      duration=float(duration), leads=self.move_leads[ids])
@@ -58,7 +51,7 @@ class Vocabulary:
             "features": [f.to_dict() for f in self.features],
             "graph": self.graph.to_dict(),
             "lag": self.lag,
-            "lags": None if self.lags is None else np.asarray(self.lags, dtype=float).tolist(),
+            "lags": None if self.lags is None else [float(x) for x in self.lags],
             "attempts": self.attempts,
         })
 

@@ -363,7 +363,7 @@ def perform_dance(character: str, options: ServiceOptions, song_path: str, analy
         perf = perform_with_policy(ch, score, chosen, lead=vocab.lag, fps=options.fps, progress=play)
     danced = beats[(beats >= eight_counts[0, 0]) & (beats <= eight_counts[-1, 1])]
     bas = beat_alignment_score(danced, kinematic_beats(perf.speed_times, perf.body_speed), sigma=0.05)
-    counts = [{"index": i, "start": float(s), "end": float(e), "move": int(m), **vocab.count_leads(lead)}
+    counts = [{"index": i, "start": float(s), "end": float(e), "move": int(m), "lead": vocab.lag + float(lead)}
               for i, ((s, e), m, lead) in enumerate(zip(eight_counts, moves, score.leads))]
     clip = Clip(fps=perf.fps, link_names=[l.name for l in ch.links], positions=perf.link_positions,
                 orientations=perf.link_orientations)

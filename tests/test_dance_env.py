@@ -204,5 +204,5 @@ def test_same_seed_same_episode(salamander, salamander_moves):
 def test_moves_of_another_character_are_refused(salamander):
     with pytest.raises(ValueError, match="moves must be"):
         DanceEnv(salamander, np.zeros((2, 3, 2)))
-    with pytest.raises(ValueError, match="one lead, or a pair"):
+    with pytest.raises(ValueError, match="one lead per move"):
         DanceEnv(salamander, np.zeros((2, salamander.dof_count, 2)), move_leads=np.zeros(3))

@@ -30,7 +30,7 @@ def test_moves_saves_a_vocabulary(saved, method, salamander):
     vocab = Vocabulary.load(folder)
     assert vocab.moves.shape == (2, salamander.dof_count, 2)
     assert len(vocab.features) == 2 and vocab.graph is not None and vocab.lag >= 0
-    assert vocab.lags.shape == (2, 2) and (vocab.lags >= 0).all()  # per move, on even and odd beats
+    assert vocab.lags.shape == (2,) and (vocab.lags >= 0).all()
     score = vocab.score(np.arange(1, 20) * 0.5, [[0, 8], [8, 16]], [1, 0], 10.0)
     np.testing.assert_array_equal(score.moves[0], vocab.moves[1])
     np.testing.assert_allclose(score.leads, [vocab.lags[1] - vocab.lag, vocab.lags[0] - vocab.lag])

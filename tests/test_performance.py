@@ -124,7 +124,7 @@ def test_performance_stays_up_and_leading_the_clock_moves_the_body_onto_the_beat
     moves = salamander_moves.moves
     lag, lags = measure_lags(salamander, moves)
     assert 0.0 < lag < 0.3
-    assert lags.shape == (len(moves), 2) and (lags >= 0).all() and (lags < 0.3).all()
+    assert lags.shape == (len(moves),) and (lags >= 0).all() and (lags < 0.3).all()
     assert lags.min() <= lag <= lags.max()
     score = _score(moves, tempo=120, seconds=12.0)
     scores = {}
@@ -147,10 +147,8 @@ def test_a_moves_own_lag_is_its_own_whatever_plays_before_it(salamander):
         quick[salamander.dof_names.index(f"spine_{k}.yaw")] = [0.05, 2.0]
     lag, lags = measure_lags(salamander, [slow, quick])
     again, swapped = measure_lags(salamander, [quick, slow])
-    # each move's lead, the mean of its two poses' lags, within a speed sample and a half: the pair itself may
-    # differ, since a move that leaves the legs still dances on the feet where the move before it left them
-    np.testing.assert_allclose(swapped[::-1].mean(axis=1), lags.mean(axis=1), atol=1.5 / 120)
-    assert min(lags[0].min(), swapped[1].min()) > max(lags[1].max(), swapped[0].max()) + 0.02
+    np.testing.assert_allclose(swapped[::-1], lags, atol=1 / 120 + 1e-9)  # one speed sample
+    assert abs(lags[0] - lags[1]) > 0.02
     two_processes = measure_lags(salamander, [slow, quick], workers=2)  # a process per tempo
     assert two_processes[0] == lag
     np.testing.assert_array_equal(two_processes[1], lags)
@@ -181,44 +179,6 @@ def test_each_counts_move_runs_ahead_by_its_own_lead_and_the_fades_keep_the_comm
     np.testing.assert_array_equal(one_pass[mask], led.dof_targets(rows[mask], 0.01))
     np.testing.assert_array_equal(one_pass[~mask], led.dof_targets(rows[~mask], 0.01, False))
     np.testing.assert_array_equal(led.dof_targets(rows[~mask], 0.01, False), plain.dof_targets(rows[~mask], 0.01))
-
-
-def test_a_move_led_by_a_pair_reaches_each_beat_pose_by_its_own_lead_on_a_clock_that_never_runs_back(
-        salamander_moves):
-    """Leads (a, b): the even beats' pose comes lead + a before the beat, the odd beats' lead + b."""
-    move = salamander_moves.moves[0]
-    plain = _score([move], tempo=100, seconds=12.0)
-    a, b, lead = 0.04, -0.01, 0.05
-    led = Score(plain.beats, plain.count_beats, plain.moves, plain.duration,
-                leads=np.full((len(plain.moves), 2), [a, b]))
-    j = int(np.argmax(np.abs(move[:, 0]) * (move[:, 1] == move[:, 1].max())))
-    times = np.arange(0.0, plain.duration, 1e-4)
-    curve = led.targets(times, lead)[:, j]
-    for n in range(6, 14):
-        near = np.abs(times - plain.beats[n]) < 0.2
-        at = times[near][np.argmax(np.abs(curve[near]))]
-        assert at == pytest.approx(plain.beats[n] - lead - (a if n % 2 == 0 else b), abs=1e-3)
-    clock = led._own_clock(times, lead, np.array([a, b]))
-    assert (np.diff(clock) > 0).all()
-    # a pair of equal leads is the single lead
-    same = Score(plain.beats, plain.count_beats, plain.moves, plain.duration, leads=np.full((len(plain.moves), 2), a))
-    one = Score(plain.beats, plain.count_beats, plain.moves, plain.duration, leads=np.full(len(plain.moves), a))
-    np.testing.assert_array_equal(same.targets(times[::50], lead), one.targets(times[::50], lead))
-
-
-def test_a_moves_two_poses_get_their_own_lags_only_where_every_tempo_agrees_which_comes_later():
-    from service.performance import _pose_lags
-
-    def beats(even, odd, start=9):
-        return [(start + i, even if i % 2 else odd) for i in range(7)]  # beats 9, 10, ... 15 of a count
-
-    even, odd = _pose_lags([beats(0.08, 0.02), beats(0.07, 0.03)], 0.05)
-    assert even > odd
-    assert even - odd == pytest.approx(0.04)  # the smaller of the two tempos' gaps
-    assert (even + odd) / 2 == pytest.approx(0.05)
-    noisy = _pose_lags([beats(0.08, 0.02), beats(0.02, 0.06)], 0.05)
-    assert noisy[0] == noisy[1] == pytest.approx(np.median([0.08, 0.02] * 3 + [0.02] + [0.02, 0.06] * 3 + [0.06]))
-    assert _pose_lags([[(9, 0.03)], []], 0.05) == (0.05, 0.05)  # too few beats: the overall lag
 
 
 def test_a_fall_is_detected_and_timed(salamander):
