@@ -23,10 +23,21 @@ open-loop beat clock of `service.performance` with its measured leads: an untrai
 policy performs the baseline, and PPO learns corrections to it; the relaxation keeps
 exploration noise from piling up into joints that drift apart.
 
+Beat feedback (`beat_feedback` g > 0; 0, the default, is open loop): a move alternates
+between two beat poses, and the body may reach one later than the other by an amount
+its measured lag cannot know (the salamander's move 2 trails by about 20 ms on odd beats
+and 80 ms on even ones). Each danced beat is judged half a beat after it with its signed
+timing error e (the body's nearest slowest moment minus the beat); the pose of that
+beat is then led by g·e more at the move's next beat of the same pose, two beats on,
+within `FEEDBACK_SPAN` of a beat and slewed at `FEEDBACK_RATE`, blended between the two
+poses by a cosine of the beat position; a new count's move starts again from 0. Every
+joint's clock takes the same feedback lead; the actor's offsets come on top.
+
 Observation: current and next moves (flattened), the switch flag, seconds to the next
 beat, the global phase (sin, cos), the tempo, ground contact per link, link positions
 and velocities and joint angles and velocities (in the root's heading frame), their
-differences to the kinematic target, and each clock's offset from the open-loop clock.
+differences to the kinematic target, and each clock's offset from the open-loop clock
+(the beat feedback's lead not included).
 
 The kinematic target is a second pybullet client whose character is set to the Score's
 pose at song time t (no lead: the body, not its PD targets, should be there) by
@@ -60,6 +71,8 @@ from service.performance import Score, beat_position
 from service.physics import World, quat_from_euler, rotate, rotate_by_yaw, yaw_quat
 
 BEATS_PER_COUNT = 8
+FEEDBACK_SPAN = 0.08  # beats the beat feedback may lead or hold back one pose
+FEEDBACK_RATE = 0.05  # seconds per second the beat feedback's lead may change
 
 
 @dataclass(frozen=True)
@@ -77,6 +90,7 @@ class ControlConfig:
     max_level: int = 2  # curriculum levels: 8, 16, 32 beats
     beat_weight: float = 0.5  # weight of the beat-timing term against the imitation terms' 0.85-1.05
     beat_sigma: float = 0.05  # seconds: the Beat Alignment Score's sigma, used by the beat-timing term
+    beat_feedback: float = 0.0  # share of a judged beat's timing error that leads the move's next beat of that pose
 
 
 def yaw_of(q: np.ndarray) -> float:
@@ -142,6 +156,10 @@ class Stage:
         self._speed_t, self._speed = [], []
         self._next_judged = int(score.count_beats[0, 0])
         self.beat_scores: list[float] = []
+        self.beat_errors: list[float] = []
+        self._pose_lead = np.zeros(2)
+        self._pose_lead_now = np.zeros(2)
+        self._count = 0
         self._sense()
 
     def advance(self, action: np.ndarray, on_substep=None) -> None:
@@ -154,7 +172,7 @@ class Stage:
         relax = np.exp(-k * dt / self._interval)
         offsets = np.clip(self.offsets[None, :] * relax + k * dt * change[None, :], -span, span)
         clock = (self._substep + k) * dt + self.lead
-        times = clock + offsets
+        times = clock + offsets + self._feedback_leads(clock[:, 0])[:, None]
         t = (self._substep + self.substeps) * dt
         targets, sensed_targets = self._targets(times, [max(0.0, t - self.dt), t])
         # the kinematic target's joint targets (the Score's pose at t) converted with the PD targets, in one pass
@@ -174,7 +192,42 @@ class Stage:
     @property
     def clocks(self) -> np.ndarray:
         """Each joint's clock, in song seconds."""
-        return self.t + self.lead + self.offsets
+        clock = self.t + self.lead
+        return clock + self.offsets + self._pose_weights(np.array([clock]))[0] @ self._pose_lead_now
+
+    # --- beat feedback -----------------------------------------------------------------------
+    def _pose_weights(self, clock: np.ndarray) -> np.ndarray:
+        """(K, 2): how much each of the two beat poses (even, odd beats) owns clock time, a cosine between them."""
+        c = np.cos(np.pi * beat_position(self.score.beats, clock))
+        return np.stack([1 + c, 1 - c], axis=1) / 2
+
+    def _feedback_leads(self, clock: np.ndarray) -> np.ndarray:
+        """Seconds the beat feedback leads every joint at the substeps' clock times; 0 with `beat_feedback` 0.
+
+        Each pose's lead slews toward its goal at `FEEDBACK_RATE`, and the two are blended by
+        `_pose_weights`, so that with the offsets' own bounds a clock still advances by at least
+        0.1 δt per substep: never backward.
+        """
+        if self.config.beat_feedback == 0.0:
+            return np.zeros(len(clock))
+        count = int(np.searchsorted(self.score.count_beats[:, 0], beat_position(self.score.beats, self.t),
+                                    side="right")) - 1
+        if count != self._count:
+            self._count = count
+            self._pose_lead[:] = 0.0  # another move: what the last one needed tells nothing
+        before = self._pose_lead_now
+        step = np.clip(self._pose_lead - before, -FEEDBACK_RATE * self.dt, FEEDBACK_RATE * self.dt)
+        self._pose_lead_now = before + step
+        share = np.arange(1, len(clock) + 1)[:, None] / len(clock)
+        return (self._pose_weights(clock) * (before + share * step)).sum(axis=1)
+
+    def _feed_back(self, beat: int, error: float) -> None:
+        """Lead the pose of `beat` by a share of its signed timing error (the body late: positive) at its next beat,
+        unless that beat belongs to the next count's move."""
+        if self.config.beat_feedback == 0.0 or beat + 2 in self.score.count_beats[:, 0]:
+            return
+        span = FEEDBACK_SPAN * self._interval
+        self._pose_lead[beat % 2] = np.clip(self._pose_lead[beat % 2] + self.config.beat_feedback * error, -span, span)
 
     def _targets(self, times: np.ndarray, also) -> tuple[np.ndarray, np.ndarray]:
         """PD targets (K, d) for joint clock times (K, J), each DOF taking its joint's clock,
@@ -240,7 +293,8 @@ class Stage:
         self._judge_beats()
 
     def _judge_beats(self) -> None:
-        """Score each danced beat half a beat after it: exp(-d²/2σ²), d from the beat to the body's nearest slowest moment.
+        """Score each danced beat half a beat after it: exp(-d²/2σ²), d from the beat to the body's nearest slowest moment
+        (kept signed in `beat_errors`, the body late: positive, and fed back when `beat_feedback` asks).
 
         The body's speed (mean link speed, as the Beat Alignment Score takes it) is
         sampled every control step; a local minimum's time is refined by the parabola
@@ -258,12 +312,15 @@ class Stage:
             k = k[(v[k] < v[k - 1]) & (v[k] <= v[k + 1])]
             if len(k) == 0:
                 self.beat_scores.append(0.0)
+                self.beat_errors.append(float("nan"))
                 continue
             curve = v[k - 1] - 2 * v[k] + v[k + 1]
             shift = np.where(curve > 1e-12, 0.5 * (v[k - 1] - v[k + 1]) / np.maximum(curve, 1e-12), 0.0)
             minima = t[k] + np.clip(shift, -0.5, 0.5) * self.dt
-            d = float(np.min(np.abs(minima - b)))
+            d = float(minima[np.argmin(np.abs(minima - b))] - b)
             self.beat_scores.append(float(np.exp(-d * d / (2 * self.config.beat_sigma**2))))
+            self.beat_errors.append(d)
+            self._feed_back(self._next_judged - 1, d)
 
     def link_speeds(self) -> np.ndarray:
         """`World.link_speeds` from the stage's last reading of the body (the root first, then joint order):

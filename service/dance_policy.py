@@ -26,7 +26,7 @@ import os
 import pickle
 import shutil
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
@@ -165,11 +165,13 @@ def validation(character: Character, moves: np.ndarray, lead: float, config: Tra
               for i in range(config.validation_episodes)]
 
     def judge(model) -> dict:
-        policy = policy_from_model(model, model.get_vec_normalize_env(), {"control": asdict(config.control)})
+        """`model` None judges the open-loop clock itself (no actor, no beat feedback)."""
+        policy = None if model is None else policy_from_model(model, model.get_vec_normalize_env(),
+                                                              {"control": asdict(config.control)})
         bas, fell, reward = [], [], []
         for score in scores:
             log = []
-            perf = perform_with_policy(character, score, policy, lead=lead, log=log)
+            perf = perform_with_policy(character, score, policy, lead=lead, log=log, control=config.control)
             danced = score.beats[score.count_beats[0, 0]:score.count_beats[-1, 1] + 1]
             bas.append(beat_alignment_score(danced, kinematic_beats(perf.speed_times, perf.body_speed)))
             fell.append(perf.fell)
@@ -265,6 +267,8 @@ def train(character: Character, moves: np.ndarray, lead: float, folder: Path, co
     base_wall = float(state.get("wall_seconds", 0.0))
     try:
         if found is None:
+            if config.control.beat_feedback:  # step 0 is then the clock with feedback: judge the bare clock too
+                state["clock_validation"] = judge(None)
             checkpoint(folder, model, state, judge)
         remaining = config.steps - state["steps"]
         callback = _callbacks(folder, config, state, config.steps, progress, judge)
@@ -392,9 +396,13 @@ MIN_GAIN = 0.01  # validation BAS a committed policy must gain over the clock be
 
 
 def training_gain(meta: dict) -> float:
-    """Validation score of the exported checkpoint minus that of step 0 (the clock), 0 when step 0 was exported."""
+    """Validation score of the exported checkpoint minus the open-loop clock's: step 0's, unless the policy's
+    beat feedback made step 0 more than the clock and the clock was judged on its own (`clock_validation`)."""
     judged = {int(v["steps"]): float(v["value"]) for v in meta.get("validation", [])}
     exported = int(meta.get("exported_steps", 0))
+    clock = meta.get("clock_validation")
+    if clock is not None and exported in judged:
+        return judged[exported] - float(clock["value"])
     if exported == 0 or exported not in judged or 0 not in judged:
         return 0.0
     return judged[exported] - judged[0]
@@ -427,7 +435,7 @@ def choose_controller(character: Character, vocabulary_key: str, mode: str = "au
     same = policy.meta.get("vocabulary") == vocabulary_key
     if mode == "auto" and not same:
         return f"open-loop beat clock (policy {path} practised another vocabulary)", None
-    if mode == "auto" and committed and policy.meta.get("exported_steps") == 0:
+    if mode == "auto" and committed and policy.meta.get("exported_steps") == 0 and not policy.control.beat_feedback:
         return f"open-loop beat clock (policy {path} did not improve on it in training)", None
     gain = training_gain(policy.meta)
     if mode == "auto" and committed and gain < MIN_GAIN:
@@ -442,11 +450,11 @@ def perform_with_policy(character: Character, score: Score, policy: DancePolicy 
                         control: ControlConfig | None = None) -> Performance:
     """Simulate the score from rest under the policy and record it like `performance.perform` does.
 
-    With `policy=None` the clocks take action 0, the open-loop beat clock itself. A
+    With `policy=None` the clocks take action 0 without beat feedback, the open-loop beat clock itself. A
     `log` list gets (time, reward (imitation and beat timing), joint angles) of every control step,
     the reward weighted as the policy's `control` (or `control`, or today's defaults) weighs it.
     """
-    control = policy.control if policy is not None else (control or ControlConfig())
+    control = policy.control if policy is not None else replace(control or ControlConfig(), beat_feedback=0.0)
     stage = Stage(character, control, lead)
     try:
         stage.begin(score)

@@ -58,6 +58,63 @@ def test_bounded_actions_never_run_a_clock_backward_nor_jerk_it_forward(env):
         assert (np.abs(st.clocks - (st.t + LEAD)) <= span + 1e-9).all()
 
 
+def test_beat_feedback_keeps_every_clock_running_forward_within_its_bounds(salamander, salamander_moves):
+    from service.dance_env import FEEDBACK_SPAN
+
+    env = DanceEnv(salamander, np.array(salamander_moves.moves), lead=LEAD, seed=0, move_leads=MOVE_LEADS,
+                   level=1, config=ControlConfig(beat_feedback=1.0))
+    try:
+        env.reset(seed=1)
+        st = env.stage
+        rng = np.random.default_rng(0)
+        cfg, span = env.config, (env.config.max_offset + FEEDBACK_SPAN) * st._interval
+        led = []
+        for _ in range(int(st.score.duration / st.dt) - 1):
+            before = st.clocks.copy()
+            env.step(rng.choice([-5.0, -1.0, 0.0, 1.0, 5.0], size=env.action_space.shape))
+            step = st.clocks - before
+            assert (step > 0.05 * st.dt).all()
+            assert (step <= (1 + cfg.rate_bound + cfg.max_offset + 0.3) * st.dt).all()
+            assert (np.abs(st.clocks - (st.t + LEAD)) <= span + 1e-9).all()
+            led.append(np.abs(st._pose_lead_now).max())
+        assert max(led) > 0.005  # the body's timing errors were fed back
+        assert len(st.beat_errors) == len(st.beat_scores) > 8
+        sigma = cfg.beat_sigma
+        judged = [(s, e) for s, e in zip(st.beat_scores, st.beat_errors) if np.isfinite(e)]
+        np.testing.assert_allclose([s for s, _ in judged], [np.exp(-e * e / (2 * sigma**2)) for _, e in judged])
+    finally:
+        env.close()
+
+
+def test_beat_feedback_leads_the_pose_the_body_was_late_on_at_its_next_beat(salamander, salamander_moves):
+    env = DanceEnv(salamander, np.array(salamander_moves.moves), lead=LEAD, seed=0, level=1,
+                   config=ControlConfig(beat_feedback=0.5))
+    try:
+        env.reset(seed=4)
+        st = env.stage
+        start = int(st.score.count_beats[0, 0])
+        late = start + 1  # the count's second beat; its pose comes again two beats on
+        while st.t < st.score.beats[late] + 0.5 * st._interval:  # when it is judged
+            env.step(np.zeros(env.action_space.shape))
+        st._pose_lead[:] = 0.0
+        st._feed_back(late, 0.03)
+        st._feed_back(start + BEATS_PER_COUNT - 2, 0.03)  # its next beat of that pose is the next count's: ignored
+        np.testing.assert_allclose(st._pose_lead[late % 2], 0.015)
+        np.testing.assert_allclose(st._pose_lead[(late + 1) % 2], 0.0)
+        lead_at = {}
+        while st.t < st.score.beats[late + 3]:
+            env.step(np.zeros(env.action_space.shape))
+            st._next_judged = len(st.score.beats)  # only the error fed above
+            for b in (late + 1, late + 2):
+                if abs(st.t + LEAD - st.score.beats[b]) < st.dt / 2:
+                    lead_at[b] = float((st.clocks - st.t - LEAD).mean())
+        assert lead_at[late + 2] == pytest.approx(0.015, abs=0.002)  # the late pose, led
+        assert abs(lead_at[late + 1]) < 0.002  # the other pose, not
+        assert st._pose_lead[late % 2] == 0.015
+    finally:
+        env.close()
+
+
 def test_zero_action_is_exactly_the_open_loop_beat_clock(env):
     env.reset(seed=2)
     st = env.stage

@@ -17,7 +17,7 @@ from service.character import load
 from service.performance import perform
 
 LEAD = 0.033
-TRAINABLE_CONTROLS = ("beat_weight",)
+TRAINABLE_CONTROLS = ("beat_weight", "beat_feedback")
 TINY = TrainConfig(steps=192, workers=1, n_steps=32, batch_size=32, epochs=1, checkpoint_every=64, promote_after=2,
                    validation_episodes=1, validation_level=0)
 
@@ -223,10 +223,13 @@ def test_every_builtin_character_has_a_policy_for_its_file_vocabulary_and_contro
     assert path is not None, f"policies/{name}.pt is missing or of another {name} file: retrain (policies/README.md)"
     policy = load_policy(path)
     assert policy.meta["vocabulary"] == artifact_folder(ch, DanceOptions()).name
-    # train-dance --beat-weight may set the reward's beat weight per character; everything else is today's default
-    chosen = {k: policy.meta["control"][k] for k in TRAINABLE_CONTROLS}
+    # train-dance --beat-weight and --beat-feedback may set them per character; everything else is today's default
+    # (a policy trained before the beat feedback existed ran without it, as its default 0 does)
+    stored = {"beat_feedback": 0.0, **policy.meta["control"]}
+    chosen = {k: stored[k] for k in TRAINABLE_CONTROLS}
     control = json.loads(json.dumps(asdict(ControlConfig(**chosen))))
-    assert policy.meta["control"] == control, "the control settings changed since this policy was trained: retrain it"
-    assert f"--beat-weight {chosen['beat_weight']:g}" in policy.meta["command"] or \
-        chosen["beat_weight"] == ControlConfig().beat_weight
+    assert stored == control, "the control settings changed since this policy was trained: retrain it"
+    for k in TRAINABLE_CONTROLS:
+        flag = "--" + k.replace("_", "-")
+        assert f"{flag} {chosen[k]:g}" in policy.meta["command"] or chosen[k] == getattr(ControlConfig(), k)
     assert len(policy.layers[-1][1]) == len(ch.joints) and policy.moves.shape[1:] == (ch.dof_count, 2)

@@ -36,6 +36,10 @@ def register(sub) -> None:
     p.add_argument("--beat-weight", type=float, default=ControlConfig().beat_weight, metavar="W",
                    help="weight of the beat-timing reward term against the imitation terms' 0.85-1.05; the policy "
                         "keeps it (default: %(default)s)")
+    p.add_argument("--beat-feedback", type=float, default=ControlConfig().beat_feedback, metavar="G",
+                   help="share of each danced beat's timing error that leads the move's next beat of that pose, "
+                        "0 to 1; 0 leaves the actor alone on the open-loop clock; the policy keeps it "
+                        "(default: %(default)s)")
     p.add_argument("--validation-episodes", type=int, default=d.validation_episodes, metavar="N",
                    help="fixed practice scores each checkpoint is judged on (default: %(default)s)")
     p.add_argument("--resume", action="store_true", help="carry on from the last checkpoint in the checkpoint folder")
@@ -65,6 +69,8 @@ def run(args) -> int:
             raise TrainingError(f"--{flag.replace('_', '-')} must be at least 1, got {getattr(args, flag)}")
     if not args.beat_weight >= 0:
         raise TrainingError(f"--beat-weight must be 0 or more, got {args.beat_weight}")
+    if not 0 <= args.beat_feedback <= 1:
+        raise TrainingError(f"--beat-feedback must be from 0 to 1, got {args.beat_feedback}")
     if not args.learning_rate > 0:
         raise TrainingError(f"--learning-rate must be above 0, got {args.learning_rate}")
     out = args.output or POLICIES / f"{Path(str(args.character)).stem}.pt"
@@ -84,7 +90,7 @@ def run(args) -> int:
     config = TrainConfig(steps=args.steps, workers=args.workers, seed=args.seed, checkpoint_every=args.checkpoint_every,
                          learning_rate=args.learning_rate, n_steps=args.rollout,
                          validation_episodes=args.validation_episodes,
-                         control=ControlConfig(beat_weight=args.beat_weight))
+                         control=ControlConfig(beat_weight=args.beat_weight, beat_feedback=args.beat_feedback))
     bar = _train_bar(args.quiet, args.steps)
     started = time.perf_counter()
     state = train(ch, vocab.moves, vocab.lag, folder, config, resume=args.resume, vocabulary_key=vocab_key,
@@ -97,13 +103,17 @@ def run(args) -> int:
         "control": _control_dict(config), "steps": state["steps"], "level": state["level"], "seed": args.seed,
         "workers": args.workers, "wall_seconds": round(state["wall_seconds"], 1),
         "exported_steps": state["best"]["steps"], "validation": state["validations"],
+        **({"clock_validation": state["clock_validation"]} if "clock_validation" in state else {}),
         "command": "coactive " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:2] == ["train-dance"]
         else f"coactive train-dance {args.character} --steps {args.steps} --workers {args.workers} --seed {args.seed}",
     }
     export_policy(out, state["best_model"], state["best_normalizer"], meta)
     best, first = state["best"], state["validations"][0]
+    clock = state.get("clock_validation")
     print(f"{ch.name}: exported the checkpoint of step {best['steps']}, validation BAS {best['bas']:.3f} with "
-          f"{best['falls']} falls (step 0, the clock: {first['bas']:.3f}, {first['falls']} falls)")
+          f"{best['falls']} falls (" + (f"the open-loop clock: {clock['bas']:.3f}, {clock['falls']} falls; step 0, "
+          f"the clock with beat feedback: " if clock else "step 0, the clock: ")
+          + f"{first['bas']:.3f}, {first['falls']} falls)")
     print(f"{ch.name}: {state['steps']} steps, curriculum level {state['level']}, "
           f"{state['wall_seconds']:.0f} s of PPO over all runs (resumed ones too), this command "
           f"{time.perf_counter() - started:.0f} s with set-up and validation; "
