@@ -282,6 +282,7 @@ def train_dance_policy(character: str, options: ServiceOptions, request: dict, f
         "control": asdict(config.control), "steps": state["steps"], "level": state["level"], "seed": config.seed,
         "workers": 1, "wall_seconds": round(state["wall_seconds"], 1), "exported_steps": best["steps"],
         "validation": state["validations"], "job": Path(folder).name,
+        **({"clock_validation": state["clock_validation"]} if "clock_validation" in state else {}),
         "command": "coactive serve, Jobs.StartJob JOB_KIND_DANCE_POLICY " + " ".join(f"{k}={v}" for k, v in request.items()),
     }
     export_policy(Path(policy_out), state["best_model"], state["best_normalizer"], meta)

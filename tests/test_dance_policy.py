@@ -78,6 +78,20 @@ def test_resume_with_other_control_settings_is_refused(trained, salamander):
     assert latest_checkpoint(folder / "run")[1]["steps"] == TINY.steps  # nothing was touched
 
 
+def test_training_with_beat_feedback_judges_the_bare_clock_too(tmp_path, salamander, salamander_moves):
+    from dataclasses import replace
+
+    from service.dance_policy import training_gain
+
+    config = replace(TINY, steps=64, control=ControlConfig(beat_feedback=0.5))
+    state = train(salamander, np.array(salamander_moves.moves), LEAD, tmp_path / "fed", config)
+    clock, judged = state["clock_validation"], state["validations"]
+    assert set(clock) == set(judged[0]) - {"steps"} and 0.0 <= clock["value"] <= 1.0
+    meta = {"validation": judged, "exported_steps": state["best"]["steps"], "clock_validation": clock}
+    assert training_gain(meta) == pytest.approx(state["best"]["value"] - clock["value"])
+    assert latest_checkpoint(tmp_path / "fed")[1]["clock_validation"] == clock  # kept for a resume
+
+
 def test_resume_without_a_checkpoint_says_so(tmp_path, salamander, salamander_moves):
     with pytest.raises(TrainingError, match="nothing to resume"):
         train(salamander, np.array(salamander_moves.moves), LEAD, tmp_path / "empty", TINY, resume=True)
@@ -113,6 +127,9 @@ def test_without_a_policy_the_performance_is_the_open_loop_clocks(salamander, sa
     assert staged.link_positions.shape == clock.link_positions.shape
     np.testing.assert_allclose(staged.link_positions, clock.link_positions, atol=1e-6)
     np.testing.assert_allclose(staged.body_speed, clock.body_speed, atol=1e-6)
+    # the clock is open loop whatever control it is weighed with: no beat feedback without a policy
+    fed = perform_with_policy(salamander, score, None, lead=LEAD, control=ControlConfig(beat_feedback=0.5))
+    np.testing.assert_array_equal(fed.body_speed, staged.body_speed)
 
 
 def test_perform_with_a_trained_policy_gives_a_whole_performance(trained, salamander, tmp_path):
@@ -170,6 +187,18 @@ def test_choose_controller(salamander, tmp_path, monkeypatch):
     label, policy = choose_controller(salamander, key, "policy")
     assert label == f"policy {mine}" and policy is not None
 
+    # with beat feedback, step 0 is more than the clock: it is judged against the bare clock's own validation
+    blob["meta"]["control"]["beat_feedback"] = 0.5
+    blob["meta"]["clock_validation"] = {"value": 0.78}
+    torch.save(blob, mine)
+    label, policy = choose_controller(salamander, key, "auto")
+    assert label == f"policy {mine}" and policy is not None and policy.control.beat_feedback == 0.5
+    blob["meta"]["clock_validation"] = {"value": 0.795}
+    torch.save(blob, mine)
+    label, policy = choose_controller(salamander, key, "auto")
+    assert label == f"open-loop beat clock (policy {mine} improved on it by only +0.005 validation BAS in training, " \
+        "under 0.01)" and policy is None
+
 
 def coactive(*args, home):
     env = dict(os.environ, COACTIVE_HOME=str(home))
@@ -199,6 +228,8 @@ def test_train_dance_refuses_bad_flags(tmp_path):
     assert run.returncode == 3 and "--steps must be at least 1" in run.stderr
     run = coactive("train-dance", "salamander", "--learning-rate", "0", home=tmp_path)
     assert run.returncode == 3 and "--learning-rate must be above 0" in run.stderr
+    run = coactive("train-dance", "salamander", "--beat-feedback", "1.5", home=tmp_path)
+    assert run.returncode == 3 and "--beat-feedback must be from 0 to 1" in run.stderr
     run = coactive("train-dance", "salamander", "--rollout", "0", home=tmp_path)
     assert run.returncode == 3 and "--rollout must be at least 1" in run.stderr
     run = coactive("train-dance", "salamander", "--resume", "--checkpoints", tmp_path / "none", home=tmp_path)
