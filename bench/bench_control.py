@@ -6,7 +6,9 @@ never saw, and on whole generated songs choreographed by the pipeline: survival
 (the episode or song ends without a fall: a flip or a forbidden link on the ground),
 mean imitation reward, share of beats at an extreme pose (joint angles at least 70%
 of the way to the move's beat pose, projected on it), and the Beat Alignment Score
-(σ = 50 ms, kinematic beats as local minima of the body's speed). Throughput:
+(σ = 50 ms, kinematic beats as local minima of the body's speed); for a policy with beat
+feedback, the feedback alone (its actor silenced) is judged too, so that the verdict
+splits the gain between the two. Throughput:
 environment steps per second on one process and on two worker processes, and what
 the kinematic target costs as a second client against a second body in the same one.
 
@@ -50,9 +52,22 @@ def judge(score: Score, perf, log, danced: np.ndarray) -> dict:
             "bas": bas}
 
 
+class FeedbackAlone:
+    """The policy's beat feedback with its actor silenced (action 0): what the feedback gives on its own."""
+
+    def __init__(self, policy):
+        self.control, self._zero = policy.control, np.zeros(len(policy.layers[-1][1]))
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        return self._zero
+
+
 def run_both(character, score, policy, lead, danced):
     out = {}
-    for name, p in (("policy", policy), ("clock", None)):
+    who = [("policy", policy), ("clock", None)]
+    if policy.control.beat_feedback:
+        who.append(("feedback", FeedbackAlone(policy)))
+    for name, p in who:
         log = []
         perf = perform_with_policy(character, score, p, lead=lead, log=log, control=policy.control)
         out[name] = judge(score, perf, log, danced)
@@ -184,8 +199,8 @@ def main() -> int:
     speed = ["| character | env steps/s, 1 process | env steps/s, 2 workers | kinematic target, 2nd client (ms/step) | "
              "2nd body stepped in the same client (ms/step) | training steps | training wall (s) | "
              "held-out survival, clock (step 0) | held-out survival, policy | wall time to the 98% survival goal | "
-             "beat weight |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "beat weight | beat feedback |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     verdicts = []
     for name in names:
         ch = load(name)
@@ -204,12 +219,22 @@ def main() -> int:
         both = h + s
         diff = np.array([r["policy"]["bas"] - r["clock"]["bas"] for r in both])
         se = diff.std(ddof=1) / np.sqrt(len(diff))
+        if "feedback" in both[0]:
+            alone = np.array([r["feedback"]["bas"] - r["clock"]["bas"] for r in both])
+            actor = diff - alone
+            ablation = (f"; of which the beat feedback alone (actor silenced) {alone.mean():+.3f} ± "
+                        f"{alone.std(ddof=1) / np.sqrt(len(alone)):.3f}, surviving "
+                        f"{100 * mean_of(both, 'feedback', 'survived'):.0f}%, and the actor on top of it "
+                        f"{actor.mean():+.3f} ± {actor.std(ddof=1) / np.sqrt(len(actor)):.3f}")
+        else:
+            ablation = "; no beat feedback"
         beats = ("beats it" if diff.mean() > 2 * se else
                  "ahead of it by less than two standard errors, within the noise" if diff.mean() > 0 else "does NOT beat it")
         verdicts.append(
             f"- {name}: survives {'at least as often as' if mean_of(both, 'policy', 'survived') >= mean_of(both, 'clock', 'survived') else 'LESS often than'} "
             f"the clock; BAS {mean_of(both, 'policy', 'bas'):.3f} against {mean_of(both, 'clock', 'bas'):.3f} "
-            f"({beats}; paired difference {diff.mean():+.3f}, standard error {se:.3f} over {len(diff)} performances)")
+            f"({beats}; paired difference {diff.mean():+.3f}, standard error {se:.3f} over {len(diff)} performances"
+            f"{ablation})")
         train_idx = np.array(policy.meta["train_moves"], dtype=int)
         train_moves, train_leads = vocab.moves[train_idx], vocab.move_leads[train_idx]
         one = steps_per_second(ch, train_moves, vocab.lag, 1, train_leads)
@@ -218,9 +243,12 @@ def main() -> int:
         clock_survival, policy_survival = mean_of(h, "clock", "survived"), mean_of(h, "policy", "survived")
         speed.append(f"| {name} | {one:.0f} | {two:.0f} | {separate:.2f} | {ghost:.2f} | {policy.meta.get('steps')} | "
                      f"{policy.meta.get('wall_seconds')} | {100 * clock_survival:.0f}% | {100 * policy_survival:.0f}% | "
-                     f"{goal_wall(policy.meta, clock_survival, policy_survival)} | {policy.control.beat_weight:g} |")
+                     f"{goal_wall(policy.meta, clock_survival, policy_survival)} | {policy.control.beat_weight:g} | "
+                     f"{policy.control.beat_feedback:g} |")
     body = (
-        "Each policy against the open-loop beat clock it corrects (action 0; each move led by its own measured lag), on 32-beat practice episodes with the "
+        "Each policy (its actor, and its beat feedback when it has one: each of a move's two beat poses led by a "
+        "share of its last judged timing error) against the open-loop beat clock it corrects (action 0 without "
+        "feedback; each move led by its own measured lag), on 32-beat practice episodes with the "
         "vocabulary moves the policy never practised (every fourth) at tempos drawn with unseen seeds (80-160 BPM), "
         "and on whole generated songs choreographed by the pipeline. Survival: no flip and no forbidden link on the "
         "ground (goal >= 98%). Reward: the environment's reward per control step (imitation and beat timing), "
