@@ -39,6 +39,7 @@ from service.performance import Performance, Score
 from service.store import atomic_path, read_json, write_json
 
 POLICIES = Path(__file__).resolve().parent.parent / "policies"
+TRAINED_BEAT_FEEDBACK = 0.5  # train-dance's and the service's beat feedback (the environment's own default is 0)
 
 
 class TrainingError(RuntimeError):

@@ -259,7 +259,8 @@ def train_dance_policy(character: str, options: ServiceOptions, request: dict, f
     from dataclasses import asdict
 
     from service import character as characters
-    from service.dance_policy import TrainConfig, export_policy, latest_checkpoint, train
+    from service.dance_env import ControlConfig
+    from service.dance_policy import TRAINED_BEAT_FEEDBACK, TrainConfig, export_policy, latest_checkpoint, train
     from service.vocabulary import Vocabulary
 
     ch = characters.load(character)
@@ -272,7 +273,8 @@ def train_dance_policy(character: str, options: ServiceOptions, request: dict, f
     config = TrainConfig(steps=request["steps"], workers=1, seed=request["seed"],
                          checkpoint_every=request["checkpoint_every"],
                          validation_episodes=request["validation_episodes"],
-                         validation_level=VALIDATION_LEVELS[request["validation_beats"]])
+                         validation_level=VALIDATION_LEVELS[request["validation_beats"]],
+                         control=ControlConfig(beat_feedback=TRAINED_BEAT_FEEDBACK))
     state = train(ch, vocab.moves, vocab.lag, cp, config, resume=found is not None, vocabulary_key=vfolder.name,
                   progress=lambda done, total: progress("training", done, total), move_leads=vocab.move_leads)
     best = state["best"]

@@ -13,7 +13,7 @@ ERRORS = (TrainingError,)
 
 def register(sub) -> None:
     from service.dance_env import ControlConfig
-    from service.dance_policy import TrainConfig
+    from service.dance_policy import TRAINED_BEAT_FEEDBACK, TrainConfig
 
     d = TrainConfig()
     p = sub.add_parser(
@@ -36,7 +36,7 @@ def register(sub) -> None:
     p.add_argument("--beat-weight", type=float, default=ControlConfig().beat_weight, metavar="W",
                    help="weight of the beat-timing reward term against the imitation terms' 0.85-1.05; the policy "
                         "keeps it (default: %(default)s)")
-    p.add_argument("--beat-feedback", type=float, default=ControlConfig().beat_feedback, metavar="G",
+    p.add_argument("--beat-feedback", type=float, default=TRAINED_BEAT_FEEDBACK, metavar="G",
                    help="share of each danced beat's timing error that leads the move's next beat of that pose, "
                         "0 to 1; 0 leaves the actor alone on the open-loop clock; the policy keeps it "
                         "(default: %(default)s)")
