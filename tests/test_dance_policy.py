@@ -159,7 +159,10 @@ def test_choose_controller(salamander, tmp_path, monkeypatch):
     monkeypatch.setattr(dance_policy, "POLICIES", tmp_path)
     mine = tmp_path / "salamander.pt"
 
-    # a committed policy that training improved (exported after step 0) is the default on its own vocabulary
+    # without beat feedback step 0 is the clock: a committed policy that training improved (exported after
+    # step 0) is the default on its own vocabulary
+    blob["meta"]["control"]["beat_feedback"] = 0.0
+    blob["meta"].pop("clock_validation", None)
     blob["meta"]["exported_steps"] = 10000
     blob["meta"]["validation"] = [{"steps": 0, "value": 0.80}, {"steps": 10000, "value": 0.83}]
     torch.save(blob, mine)
