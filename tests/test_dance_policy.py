@@ -11,8 +11,8 @@ import pytest
 import soundfile as sf
 
 from service.dance_env import ControlConfig, practice_score
-from service.dance_policy import (POLICIES, TrainConfig, TrainingError, choose_controller, export_policy,
-                                  latest_checkpoint, load_policy, perform_with_policy, train)
+from service.dance_policy import (POLICIES, TRAINED_BEAT_FEEDBACK, TrainConfig, TrainingError, choose_controller,
+                                  export_policy, latest_checkpoint, load_policy, perform_with_policy, train)
 from service.character import load
 from service.performance import perform
 
@@ -258,12 +258,12 @@ def test_every_builtin_character_has_a_policy_for_its_file_vocabulary_and_contro
     policy = load_policy(path)
     assert policy.meta["vocabulary"] == artifact_folder(ch, DanceOptions()).name
     # train-dance --beat-weight and --beat-feedback may set them per character; everything else is today's default
-    # (a policy trained before the beat feedback existed ran without it, as its default 0 does)
-    stored = {"beat_feedback": 0.0, **policy.meta["control"]}
-    chosen = {k: stored[k] for k in TRAINABLE_CONTROLS}
+    chosen = {k: policy.meta["control"][k] for k in TRAINABLE_CONTROLS}
     control = json.loads(json.dumps(asdict(ControlConfig(**chosen))))
-    assert stored == control, "the control settings changed since this policy was trained: retrain it"
+    assert policy.meta["control"] == control, "the control settings changed since this policy was trained: retrain it"
+    # the recorded command reproduces each: it names the flag, or the flag's own default is the value
+    cli_default = {"beat_weight": ControlConfig().beat_weight, "beat_feedback": TRAINED_BEAT_FEEDBACK}
     for k in TRAINABLE_CONTROLS:
         flag = "--" + k.replace("_", "-")
-        assert f"{flag} {chosen[k]:g}" in policy.meta["command"] or chosen[k] == getattr(ControlConfig(), k)
+        assert f"{flag} {chosen[k]:g}" in policy.meta["command"] or chosen[k] == cli_default[k]
     assert len(policy.layers[-1][1]) == len(ch.joints) and policy.moves.shape[1:] == (ch.dof_count, 2)
