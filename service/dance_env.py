@@ -33,6 +33,13 @@ within `FEEDBACK_SPAN` of a beat and slewed at `FEEDBACK_RATE`, blended between 
 poses by a cosine of the beat position; a new count's move starts again from 0. Every
 joint's clock takes the same feedback lead; the actor's offsets come on top.
 
+Balance guard (`balance_guard` u > 0; 0, the default, is off): the cheetah's falls at
+140-160 BPM are preceded by the root tipping (its up axis under 0.9 of world z 0.9-5 s
+before a forbidden link touches), where episodes it survives stay above 0.95. With the
+guard, the PD targets shrink toward the rest pose as the root's up axis falls from u to
+u - `GUARD_BAND` (to rest at the bottom), within `GUARD_DOWN` seconds, and grow back
+within `GUARD_UP` once it rights itself; the kinematic target it is judged by does not.
+
 Observation: current and next moves (flattened), the switch flag, seconds to the next
 beat, the global phase (sin, cos), the tempo, ground contact per link, link positions
 and velocities and joint angles and velocities (in the root's heading frame), their
@@ -61,7 +68,7 @@ so far is under ρ·R_max (R_max = one per step) after the first beat.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import gymnasium as gym
 import numpy as np
@@ -73,6 +80,9 @@ from service.physics import World, quat_from_euler, rotate, rotate_by_yaw, yaw_q
 BEATS_PER_COUNT = 8
 FEEDBACK_SPAN = 0.08  # beats the beat feedback may lead or hold back one pose
 FEEDBACK_RATE = 0.05  # seconds per second the beat feedback's lead may change
+GUARD_BAND = 0.1  # root up-axis z below `balance_guard` over which the move shrinks to rest
+GUARD_DOWN = 0.1  # seconds: time constant of the balance guard shrinking a move
+GUARD_UP = 1.0  # seconds: time constant of it growing back
 
 
 @dataclass(frozen=True)
@@ -91,6 +101,17 @@ class ControlConfig:
     beat_weight: float = 0.5  # weight of the beat-timing term against the imitation terms' 0.85-1.05
     beat_sigma: float = 0.05  # seconds: the Beat Alignment Score's sigma, used by the beat-timing term
     beat_feedback: float = 0.0  # share of a judged beat's timing error that leads the move's next beat of that pose
+    balance_guard: float = 0.0  # root up-axis z under which the move shrinks toward rest (0: off)
+
+
+def open_loop(config: ControlConfig) -> ControlConfig:
+    """The same control without beat feedback or balance guard: what the open-loop clock dances with."""
+    return replace(config, beat_feedback=0.0, balance_guard=0.0)
+
+
+def closed_loop(config: ControlConfig) -> bool:
+    """Does the controller itself react to the body (so that action 0 is more than the open-loop clock)?"""
+    return config.beat_feedback > 0 or config.balance_guard > 0
 
 
 def yaw_of(q: np.ndarray) -> float:
@@ -160,6 +181,7 @@ class Stage:
         self._pose_lead = np.zeros(2)
         self._pose_lead_now = np.zeros(2)
         self._count = 0
+        self.guard = 1.0
         self._sense()
 
     def advance(self, action: np.ndarray, on_substep=None) -> None:
@@ -175,6 +197,7 @@ class Stage:
         times = clock + offsets + self._feedback_leads(clock[:, 0])[:, None]
         t = (self._substep + self.substeps) * dt
         targets, sensed_targets = self._targets(times, [max(0.0, t - self.dt), t])
+        targets = targets * self._balance_guard()
         # the kinematic target's joint targets (the Score's pose at t) converted with the PD targets, in one pass
         drives = self.world.joint_targets(np.concatenate([targets, sensed_targets[1:]]))
         for i in range(self.substeps):
@@ -194,6 +217,17 @@ class Stage:
         """Each joint's clock, in song seconds."""
         clock = self.t + self.lead
         return clock + self.offsets + self._pose_weights(np.array([clock]))[0] @ self._pose_lead_now
+
+    def _balance_guard(self) -> float:
+        """The share of the move the PD targets keep this control step: 1 unless `balance_guard` is on and the root tips."""
+        u = self.config.balance_guard
+        if u == 0.0:
+            return 1.0
+        up = float(rotate(self.sensed["orn"][0], np.array([0.0, 0.0, 1.0]))[2])
+        goal = float(np.clip((up - (u - GUARD_BAND)) / GUARD_BAND, 0.0, 1.0))
+        tau = GUARD_DOWN if goal < self.guard else GUARD_UP
+        self.guard += (goal - self.guard) * min(1.0, self.dt / tau)
+        return self.guard
 
     # --- beat feedback -----------------------------------------------------------------------
     def _pose_weights(self, clock: np.ndarray) -> np.ndarray:

@@ -26,14 +26,14 @@ import os
 import pickle
 import shutil
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
 from service.character import Character
-from service.dance_env import ControlConfig, DanceEnv, Stage
+from service.dance_env import ControlConfig, DanceEnv, Stage, closed_loop, open_loop
 from service.physics import rotate
 from service.performance import Performance, Score
 from service.store import atomic_path, read_json, write_json
@@ -268,7 +268,7 @@ def train(character: Character, moves: np.ndarray, lead: float, folder: Path, co
     base_wall = float(state.get("wall_seconds", 0.0))
     try:
         if found is None:
-            if config.control.beat_feedback:  # step 0 is then the clock with feedback: judge the bare clock too
+            if closed_loop(config.control):  # step 0 is then more than the clock: judge the bare clock too
                 state["clock_validation"] = judge(None)
             checkpoint(folder, model, state, judge)
         remaining = config.steps - state["steps"]
@@ -436,7 +436,7 @@ def choose_controller(character: Character, vocabulary_key: str, mode: str = "au
     same = policy.meta.get("vocabulary") == vocabulary_key
     if mode == "auto" and not same:
         return f"open-loop beat clock (policy {path} practised another vocabulary)", None
-    if mode == "auto" and committed and policy.meta.get("exported_steps") == 0 and not policy.control.beat_feedback:
+    if mode == "auto" and committed and policy.meta.get("exported_steps") == 0 and not closed_loop(policy.control):
         return f"open-loop beat clock (policy {path} did not improve on it in training)", None
     gain = training_gain(policy.meta)
     if mode == "auto" and committed and gain < MIN_GAIN:
@@ -451,11 +451,11 @@ def perform_with_policy(character: Character, score: Score, policy: DancePolicy 
                         control: ControlConfig | None = None) -> Performance:
     """Simulate the score from rest under the policy and record it like `performance.perform` does.
 
-    With `policy=None` the clocks take action 0 without beat feedback, the open-loop beat clock itself. A
+    With `policy=None` the clocks take action 0 without beat feedback or balance guard, the open-loop beat clock itself. A
     `log` list gets (time, reward (imitation and beat timing), joint angles) of every control step,
     the reward weighted as the policy's `control` (or `control`, or today's defaults) weighs it.
     """
-    control = policy.control if policy is not None else replace(control or ControlConfig(), beat_feedback=0.0)
+    control = policy.control if policy is not None else open_loop(control or ControlConfig())
     stage = Stage(character, control, lead)
     try:
         stage.begin(score)

@@ -115,6 +115,41 @@ def test_beat_feedback_leads_the_pose_the_body_was_late_on_at_its_next_beat(sala
         env.close()
 
 
+def test_balance_guard_shrinks_the_move_toward_rest_only_while_the_root_tips(salamander, salamander_moves):
+    moves = np.array(salamander_moves.moves)
+    guarded = DanceEnv(salamander, moves, lead=LEAD, seed=0, level=1, config=ControlConfig(balance_guard=0.8))
+    bare = DanceEnv(salamander, moves, lead=LEAD, seed=0, level=1)
+    try:
+        for e in (guarded, bare):
+            e.reset(seed=3)
+        zero = np.zeros(guarded.action_space.shape)
+        while guarded.stage.t < guarded.stage.score.beats[2]:  # into the dance: the targets are away from rest
+            for e in (guarded, bare):
+                e.step(zero)
+        g, b = guarded.stage, bare.stage
+        assert g.guard == 1.0  # upright: the move untouched
+        np.testing.assert_array_equal(g.last_targets, b.last_targets)
+        assert np.abs(b.last_targets).max() > 0.05
+        # the root read as tipped 60 degrees: up-axis z 0.5, under the guard's band, so the move heads to rest
+        tipped = np.array([np.sin(np.pi / 6), 0.0, 0.0, np.cos(np.pi / 6)])
+        shares = []
+        for _ in range(9):
+            g.sensed["orn"][0] = tipped
+            b.sensed["orn"][0] = tipped
+            g.advance(zero)
+            b.advance(zero)
+            shares.append(g.guard)
+            np.testing.assert_allclose(g.last_targets, g.guard * b.last_targets, atol=1e-12)
+        assert shares == sorted(shares, reverse=True) and shares[-1] < 0.05
+        # righted, it grows back, more slowly than it shrank
+        for _ in range(3):
+            g.advance(zero)
+        assert shares[-1] < g.guard < 0.5
+    finally:
+        guarded.close()
+        bare.close()
+
+
 def test_zero_action_is_exactly_the_open_loop_beat_clock(env):
     env.reset(seed=2)
     st = env.stage

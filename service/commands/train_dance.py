@@ -40,6 +40,9 @@ def register(sub) -> None:
                    help="share of each danced beat's timing error that leads the move's next beat of that pose, "
                         "0 to 1; 0 leaves the actor alone on the open-loop clock; the policy keeps it "
                         "(default: %(default)s)")
+    p.add_argument("--balance-guard", type=float, default=ControlConfig().balance_guard, metavar="U",
+                   help="root up-axis z (0.1 to 1) under which the move shrinks toward rest while the body tips; "
+                        "0 is off; the policy keeps it (default: %(default)s)")
     p.add_argument("--validation-episodes", type=int, default=d.validation_episodes, metavar="N",
                    help="fixed practice scores each checkpoint is judged on (default: %(default)s)")
     p.add_argument("--resume", action="store_true", help="carry on from the last checkpoint in the checkpoint folder")
@@ -71,6 +74,8 @@ def run(args) -> int:
         raise TrainingError(f"--beat-weight must be 0 or more, got {args.beat_weight}")
     if not 0 <= args.beat_feedback <= 1:
         raise TrainingError(f"--beat-feedback must be from 0 to 1, got {args.beat_feedback}")
+    if not (args.balance_guard == 0 or 0.1 <= args.balance_guard <= 1):
+        raise TrainingError(f"--balance-guard must be 0 (off) or from 0.1 to 1, got {args.balance_guard}")
     if not args.learning_rate > 0:
         raise TrainingError(f"--learning-rate must be above 0, got {args.learning_rate}")
     out = args.output or POLICIES / f"{Path(str(args.character)).stem}.pt"
@@ -90,7 +95,8 @@ def run(args) -> int:
     config = TrainConfig(steps=args.steps, workers=args.workers, seed=args.seed, checkpoint_every=args.checkpoint_every,
                          learning_rate=args.learning_rate, n_steps=args.rollout,
                          validation_episodes=args.validation_episodes,
-                         control=ControlConfig(beat_weight=args.beat_weight, beat_feedback=args.beat_feedback))
+                         control=ControlConfig(beat_weight=args.beat_weight, beat_feedback=args.beat_feedback,
+                                               balance_guard=args.balance_guard))
     bar = _train_bar(args.quiet, args.steps)
     started = time.perf_counter()
     state = train(ch, vocab.moves, vocab.lag, folder, config, resume=args.resume, vocabulary_key=vocab_key,
