@@ -26,7 +26,7 @@ import numpy as np
 from bench.report import write_section
 from service.character import load
 from service.choreography import choreograph_song
-from service.dance_env import ControlConfig, DanceEnv, practice_score
+from service.dance_env import ControlConfig, DanceEnv, closed_loop, practice_score
 from service.dance_policy import POLICIES, load_policy, perform_with_policy
 from service.performance import Score, beat_alignment_score, kinematic_beats
 from service.pipeline import DanceOptions, artifact_folder, prepare
@@ -53,7 +53,8 @@ def judge(score: Score, perf, log, danced: np.ndarray) -> dict:
 
 
 class FeedbackAlone:
-    """The policy's beat feedback with its actor silenced (action 0): what the feedback gives on its own."""
+    """The policy's own loop (beat feedback, and balance guard when on) with its actor silenced (action 0):
+    what that hand-made closed loop gives without the learned actor."""
 
     def __init__(self, policy):
         self.control, self._zero = policy.control, np.zeros(len(policy.layers[-1][1]))
@@ -65,7 +66,7 @@ class FeedbackAlone:
 def run_both(character, score, policy, lead, danced):
     out = {}
     who = [("policy", policy), ("clock", None)]
-    if policy.control.beat_feedback:
+    if closed_loop(policy.control):
         who.append(("feedback", FeedbackAlone(policy)))
     for name, p in who:
         log = []
@@ -199,8 +200,8 @@ def main() -> int:
     speed = ["| character | env steps/s, 1 process | env steps/s, 2 workers | kinematic target, 2nd client (ms/step) | "
              "2nd body stepped in the same client (ms/step) | training steps | training wall (s) | "
              "held-out survival, clock (step 0) | held-out survival, policy | wall time to the 98% survival goal | "
-             "beat weight | beat feedback |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "beat weight | beat feedback | balance guard |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     verdicts = []
     for name in names:
         ch = load(name)
@@ -222,12 +223,13 @@ def main() -> int:
         if "feedback" in both[0]:
             alone = np.array([r["feedback"]["bas"] - r["clock"]["bas"] for r in both])
             actor = diff - alone
-            ablation = (f"; of which the beat feedback alone (actor silenced) {alone.mean():+.3f} ± "
+            loop = "beat feedback and balance guard" if policy.control.balance_guard else "beat feedback"
+            ablation = (f"; of which the {loop} alone (actor silenced) {alone.mean():+.3f} ± "
                         f"{alone.std(ddof=1) / np.sqrt(len(alone)):.3f}, surviving "
                         f"{100 * mean_of(both, 'feedback', 'survived'):.0f}%, and the actor on top of it "
                         f"{actor.mean():+.3f} ± {actor.std(ddof=1) / np.sqrt(len(actor)):.3f}")
         else:
-            ablation = "; no beat feedback"
+            ablation = "; no beat feedback nor balance guard"
         beats = ("beats it" if diff.mean() > 2 * se else
                  "ahead of it by less than two standard errors, within the noise" if diff.mean() > 0 else "does NOT beat it")
         verdicts.append(
@@ -244,11 +246,12 @@ def main() -> int:
         speed.append(f"| {name} | {one:.0f} | {two:.0f} | {separate:.2f} | {ghost:.2f} | {policy.meta.get('steps')} | "
                      f"{policy.meta.get('wall_seconds')} | {100 * clock_survival:.0f}% | {100 * policy_survival:.0f}% | "
                      f"{goal_wall(policy.meta, clock_survival, policy_survival)} | {policy.control.beat_weight:g} | "
-                     f"{policy.control.beat_feedback:g} |")
+                     f"{policy.control.beat_feedback:g} | {policy.control.balance_guard or 'off'} |")
     body = (
-        "Each policy (its actor, and its beat feedback when it has one: each of a move's two beat poses led by a "
-        "share of its last judged timing error) against the open-loop beat clock it corrects (action 0 without "
-        "feedback; each move led by its own measured lag), on 32-beat practice episodes with the "
+        "Each policy (its actor, its beat feedback when it has one: each of a move's two beat poses led by a "
+        "share of its last judged timing error, and its balance guard when on: the move shrunk toward rest while "
+        "the root tips) against the open-loop beat clock it corrects (action 0 without either; each move led by "
+        "its own measured lag), on 32-beat practice episodes with the "
         "vocabulary moves the policy never practised (every fourth) at tempos drawn with unseen seeds (80-160 BPM), "
         "and on whole generated songs choreographed by the pipeline. Survival: no flip and no forbidden link on the "
         "ground (goal >= 98%). Reward: the environment's reward per control step (imitation and beat timing), "
