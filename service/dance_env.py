@@ -35,7 +35,8 @@ joint's clock takes the same feedback lead; the actor's offsets come on top.
 
 Balance guard (`balance_guard` u > 0; 0, the default, is off): the cheetah's falls at
 140-160 BPM are preceded by the root tipping (its up axis under 0.9 of world z 0.9-5 s
-before a forbidden link touches), where episodes it survives stay above 0.95. With the
+before a forbidden link touches), where 12 of 13 fast episodes it survived stayed above
+0.94 (policies/README.md, "The balance guard"). With the
 guard, the PD targets shrink toward the rest pose as the root's up axis falls from u to
 u - `GUARD_BAND` (to rest at the bottom), within `GUARD_DOWN` seconds, and grow back
 within `GUARD_UP` once it rights itself; the kinematic target it is judged by does not.
@@ -219,7 +220,8 @@ class Stage:
         return clock + self.offsets + self._pose_weights(np.array([clock]))[0] @ self._pose_lead_now
 
     def _balance_guard(self) -> float:
-        """The share of the move the PD targets keep this control step: 1 unless `balance_guard` is on and the root tips."""
+        """The share of the move the PD targets keep this control step: 1 unless `balance_guard` is on and the
+        root tips."""
         u = self.config.balance_guard
         if u == 0.0:
             return 1.0

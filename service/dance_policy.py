@@ -415,11 +415,11 @@ def choose_controller(character: Character, vocabulary_key: str, mode: str = "au
 
     `auto` takes the character's committed policy when it was trained on this very
     vocabulary and training improved on the clock by at least `MIN_GAIN` (a committed
-    policy without beat feedback exported at step 0 is the clock up to near-zero corrections, and costs the
-    performance about 1.7x the time; one judged less than 0.01 better, on eight practice
-    scores, is within their noise: the salamander's, +0.003 there, lost 0.004 ± 0.002 BAS
-    to the clock on held-out moves and songs); `policy` takes it (or `path`) whatever
-    vocabulary it practised on.
+    policy without beat feedback or balance guard exported at step 0 is the clock up to
+    near-zero corrections, and costs the performance about 1.7x the time; one judged less
+    than 0.01 better, on eight practice scores, is within their noise: the salamander's,
+    +0.003 there, lost 0.004 ± 0.002 BAS to the clock on held-out moves and songs);
+    `policy` takes it (or `path`) whatever vocabulary it practised on.
     """
     if mode not in CONTROLLERS:
         raise TrainingError(f"unknown controller {mode!r}: choose one of {', '.join(CONTROLLERS)}")

@@ -261,7 +261,8 @@ def test_every_builtin_character_has_a_policy_for_its_file_vocabulary_and_contro
     assert path is not None, f"policies/{name}.pt is missing or of another {name} file: retrain (policies/README.md)"
     policy = load_policy(path)
     assert policy.meta["vocabulary"] == artifact_folder(ch, DanceOptions()).name
-    # train-dance --beat-weight and --beat-feedback may set them per character; everything else is today's default
+    # train-dance --beat-weight, --beat-feedback and --balance-guard may set them per character;
+    # everything else is today's default
     recorded = {**ADDED_OFF, **policy.meta["control"]}
     chosen = {k: recorded[k] for k in TRAINABLE_CONTROLS}
     control = json.loads(json.dumps(asdict(ControlConfig(**chosen))))
