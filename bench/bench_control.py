@@ -12,7 +12,16 @@ splits the gain between the two. Throughput:
 environment steps per second on one process and on two worker processes, and what
 the kinematic target costs as a second client against a second body in the same one.
 
-`python -m bench.bench_control [--episodes N] [--songs N] [CHARACTER ...]`
+The number of held-out episodes is `EPISODES`, more for the characters in
+`MORE_EPISODES`: one performance's BAS is chaotic in the controller, and the kangaroo's
+and the cheetah's paired differences spread five times the salamander's, so 30 episodes
+could not tell their gains (+0.015 ± 0.012, +0.010 ± 0.013 on the run of 2026-12-14)
+from noise. Their counts were fixed before the run that fills the table, from that
+run's spread, for about 2.5 standard errors at those means. Performances are judged on
+the service's local worker processes (`--workers`); each one is deterministic, so the
+figures do not depend on how many.
+
+`python -m bench.bench_control [--episodes N] [--songs N] [--workers N] [CHARACTER ...]`
 """
 
 from __future__ import annotations
@@ -28,10 +37,13 @@ from service.character import load
 from service.choreography import choreograph_song
 from service.dance_env import ControlConfig, DanceEnv, closed_loop, practice_score
 from service.dance_policy import POLICIES, load_policy, perform_with_policy
+from service.executor import LocalExecutor
 from service.performance import Score, beat_alignment_score, kinematic_beats
 from service.pipeline import DanceOptions, artifact_folder, prepare
 
 GOAL = 0.98
+EPISODES = 30
+MORE_EPISODES = {"kangaroo": 150, "cheetah": 240}
 SONGS = [(96.0, 40.0, 21), (138.0, 40.0, 22), (116.0, 60.0, 23)]
 
 
@@ -75,19 +87,34 @@ def run_both(character, score, policy, lead, danced):
     return out
 
 
-def held_out(character, policy, moves, lead, episodes: int, move_leads=None) -> list[dict]:
+_LOADED: dict = {}
+
+
+def perform_item(item) -> dict:
+    """One (character name, score, danced beats, lead) judged in a worker process, its character and policy kept."""
+    name, score, danced, lead = item
+    if name not in _LOADED:
+        _LOADED.clear()
+        _LOADED[name] = load(name), load_policy(POLICIES / f"{name}.pt")
+    character, policy = _LOADED[name]
+    return run_both(character, score, policy, lead, danced)
+
+
+def held_out(name, policy, moves, lead, episodes: int, move_leads=None) -> list[tuple]:
+    """The held-out practice episodes as work items for `perform_item`."""
     held = np.array(policy.meta["held_out_moves"], dtype=int)
     pool = held if len(held) else np.arange(len(moves))
     leads = None if move_leads is None else np.asarray(move_leads)[pool]
-    results = []
+    items = []
     for e in range(episodes):
         score = practice_score(np.random.default_rng(50_000 + e), moves[pool], 2, policy.control, leads)
         danced = score.beats[score.count_beats[0, 0]:score.count_beats[-1, 1] + 1]
-        results.append(run_both(character, score, policy, lead, danced))
-    return results
+        items.append((name, score, danced, lead))
+    return items
 
 
-def songs(character, policy, vocab, count: int) -> list[dict]:
+def songs(name, vocab, count: int) -> list[tuple]:
+    """The generated songs, analysed and choreographed, as work items for `perform_item`."""
     import tempfile
     from pathlib import Path
 
@@ -96,7 +123,7 @@ def songs(character, policy, vocab, count: int) -> list[dict]:
     from service.music import analyze
     from service.songgen import SongSpec, synthesize
 
-    results = []
+    items = []
     with tempfile.TemporaryDirectory() as tmp:
         for bpm, seconds, seed in SONGS[:count]:
             song = synthesize(SongSpec(bpm=bpm, duration=seconds), seed=seed)
@@ -106,8 +133,8 @@ def songs(character, policy, vocab, count: int) -> list[dict]:
             chor = choreograph_song(music, vocab.features, vocab.graph, seed=0)
             score = vocab.score(music.beats, music.count_beats, chor.moves, music.duration)
             danced = music.beats[(music.beats >= music.eight_counts[0, 0]) & (music.beats <= music.eight_counts[-1, 1])]
-            results.append(run_both(character, score, policy, vocab.lag, danced))
-    return results
+            items.append((name, score, danced, vocab.lag))
+    return items
 
 
 def steps_per_second(character, moves, lead, workers: int, move_leads=None, steps: int = 600) -> float:
@@ -186,11 +213,51 @@ def mean_of(rows: list[dict], who: str, key: str) -> float:
     return float(np.mean([r[who][key] for r in rows]))
 
 
+def judge_character(name: str, executor, episodes: int | None, song_count: int):
+    """Its held-out episodes and songs, each performed by the policy, the clock and the actor-silenced loop."""
+    ch = load(name)
+    policy = load_policy(POLICIES / f"{name}.pt")
+    vocab = prepare(ch, DanceOptions()).vocabulary
+    if policy.meta.get("vocabulary") != artifact_folder(ch, DanceOptions()).name:
+        print(f"{name}: the policy practised another vocabulary; judged on this one anyway")
+    t = time.perf_counter()
+    episodes = episodes or MORE_EPISODES.get(name, EPISODES)
+    items = held_out(name, policy, vocab.moves, vocab.lag, episodes, vocab.move_leads) + songs(name, vocab, song_count)
+    rows = executor.map(perform_item, items)
+    print(f"{name}: judged {len(items)} performances in {time.perf_counter() - t:.0f} s", flush=True)
+    return ch, policy, vocab, rows[:episodes], rows[episodes:]
+
+
+def verdict(name: str, policy, both: list[dict]) -> str:
+    """Survival and the paired BAS difference against the clock, with the actor-silenced loop's share of it."""
+    diff = np.array([r["policy"]["bas"] - r["clock"]["bas"] for r in both])
+    se = diff.std(ddof=1) / np.sqrt(len(diff))
+    if "feedback" in both[0]:
+        alone = np.array([r["feedback"]["bas"] - r["clock"]["bas"] for r in both])
+        actor = diff - alone
+        loop = "beat feedback and balance guard" if policy.control.balance_guard else "beat feedback"
+        ablation = (f"; of which the {loop} alone (actor silenced) {alone.mean():+.3f} ± "
+                    f"{alone.std(ddof=1) / np.sqrt(len(alone)):.3f}, surviving "
+                    f"{100 * mean_of(both, 'feedback', 'survived'):.0f}%, and the actor on top of it "
+                    f"{actor.mean():+.3f} ± {actor.std(ddof=1) / np.sqrt(len(actor)):.3f}")
+    else:
+        ablation = "; no beat feedback nor balance guard"
+    beats = ("beats it" if diff.mean() > 2 * se else
+             "ahead of it by less than two standard errors, within the noise" if diff.mean() > 0 else "does NOT beat it")
+    survives = mean_of(both, "policy", "survived") >= mean_of(both, "clock", "survived")
+    return (f"- {name}: survives {'at least as often as' if survives else 'LESS often than'} "
+            f"the clock; BAS {mean_of(both, 'policy', 'bas'):.3f} against {mean_of(both, 'clock', 'bas'):.3f} "
+            f"({beats}; paired difference {diff.mean():+.3f}, standard error {se:.3f} over {len(diff)} performances"
+            f"{ablation})")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("characters", nargs="*")
-    ap.add_argument("--episodes", type=int, default=30)
+    ap.add_argument("--episodes", type=int, help=f"held-out episodes for every character (default {EPISODES}, "
+                    f"and {', '.join(f'{k} {v}' for k, v in MORE_EPISODES.items())})")
     ap.add_argument("--songs", type=int, default=len(SONGS))
+    ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     args = ap.parse_args()
     names = args.characters or sorted(p.stem for p in POLICIES.glob("*.pt"))
     load_average = os.getloadavg()[0]
@@ -203,40 +270,20 @@ def main() -> int:
              "beat weight | beat feedback | balance guard |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     verdicts = []
+    judged = {}
+    executor = LocalExecutor(args.workers)
+    try:
+        for name in names:
+            judged[name] = judge_character(name, executor, args.episodes, args.songs)
+    finally:
+        executor.shutdown()  # before the throughput figures, so that no worker process competes with them
     for name in names:
-        ch = load(name)
-        policy = load_policy(POLICIES / f"{name}.pt")
-        vocab = prepare(ch, DanceOptions()).vocabulary
-        if policy.meta.get("vocabulary") != artifact_folder(ch, DanceOptions()).name:
-            print(f"{name}: the policy practised another vocabulary; judged on this one anyway")
-        t = time.perf_counter()
-        h = held_out(ch, policy, vocab.moves, vocab.lag, args.episodes, vocab.move_leads)
-        s = songs(ch, policy, vocab, args.songs)
-        print(f"{name}: judged in {time.perf_counter() - t:.0f} s", flush=True)
+        ch, policy, vocab, h, s = judged[name]
         for label, rows in (("held-out moves, 32 beats", h), ("full songs", s)):
             cells = [f"{mean_of(rows, w, k):.3f}" if k != "survived" else f"{100 * mean_of(rows, w, k):.0f}%"
                      for k in ("survived", "reward", "extreme", "bas") for w in ("policy", "clock")]
             table.append(f"| {name} | {label} ({len(rows)}) | " + " | ".join(cells) + " |")
-        both = h + s
-        diff = np.array([r["policy"]["bas"] - r["clock"]["bas"] for r in both])
-        se = diff.std(ddof=1) / np.sqrt(len(diff))
-        if "feedback" in both[0]:
-            alone = np.array([r["feedback"]["bas"] - r["clock"]["bas"] for r in both])
-            actor = diff - alone
-            loop = "beat feedback and balance guard" if policy.control.balance_guard else "beat feedback"
-            ablation = (f"; of which the {loop} alone (actor silenced) {alone.mean():+.3f} ± "
-                        f"{alone.std(ddof=1) / np.sqrt(len(alone)):.3f}, surviving "
-                        f"{100 * mean_of(both, 'feedback', 'survived'):.0f}%, and the actor on top of it "
-                        f"{actor.mean():+.3f} ± {actor.std(ddof=1) / np.sqrt(len(actor)):.3f}")
-        else:
-            ablation = "; no beat feedback nor balance guard"
-        beats = ("beats it" if diff.mean() > 2 * se else
-                 "ahead of it by less than two standard errors, within the noise" if diff.mean() > 0 else "does NOT beat it")
-        verdicts.append(
-            f"- {name}: survives {'at least as often as' if mean_of(both, 'policy', 'survived') >= mean_of(both, 'clock', 'survived') else 'LESS often than'} "
-            f"the clock; BAS {mean_of(both, 'policy', 'bas'):.3f} against {mean_of(both, 'clock', 'bas'):.3f} "
-            f"({beats}; paired difference {diff.mean():+.3f}, standard error {se:.3f} over {len(diff)} performances"
-            f"{ablation})")
+        verdicts.append(verdict(name, policy, h + s))
         train_idx = np.array(policy.meta["train_moves"], dtype=int)
         train_moves, train_leads = vocab.moves[train_idx], vocab.move_leads[train_idx]
         one = steps_per_second(ch, train_moves, vocab.lag, 1, train_leads)
@@ -247,6 +294,11 @@ def main() -> int:
                      f"{policy.meta.get('wall_seconds')} | {100 * clock_survival:.0f}% | {100 * policy_survival:.0f}% | "
                      f"{goal_wall(policy.meta, clock_survival, policy_survival)} | {policy.control.beat_weight:g} | "
                      f"{policy.control.beat_feedback:g} | {policy.control.balance_guard or 'off'} |")
+    counts = "" if args.episodes else (
+        f"; held-out episodes: {EPISODES} per character, "
+        + ", ".join(f"{v} for the {k}" for k, v in MORE_EPISODES.items())
+        + " (their differences spread most; the counts were fixed before this run from the spread of the run before, "
+        "for about 2.5 standard errors at its means)")
     body = (
         "Each policy (its actor, its beat feedback when it has one: each of a move's two beat poses led by a "
         "share of its last judged timing error, and its balance guard when on: the move shrunk toward rest while "
@@ -261,7 +313,7 @@ def main() -> int:
         "Alignment Score, sigma 50 ms, kinematic beats as local minima of the body's speed. One performance's BAS "
         "is chaotic in the controller: the clock nudged by a constant action of 0.002 (its clocks half a "
         "millisecond ahead) moved single episodes' BAS by up to 0.12 on the kangaroo, so the verdicts give the "
-        "paired difference and its standard error.\n\n"
+        "paired difference and its standard error" + counts + ".\n\n"
         + "\n".join(table) + "\n\n" + "\n".join(verdicts) + "\n\n"
         "Throughput: environment steps per second (30 Hz control, 8 physics substeps) with random actions, one "
         f"process, and two SubprocVecEnv workers (load average {load_average:.2f} when the benchmark started). "
