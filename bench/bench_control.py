@@ -222,10 +222,11 @@ def judge_character(name: str, executor, episodes: int | None, song_count: int):
         print(f"{name}: the policy practised another vocabulary; judged on this one anyway")
     t = time.perf_counter()
     episodes = episodes or MORE_EPISODES.get(name, EPISODES)
-    items = held_out(name, policy, vocab.moves, vocab.lag, episodes, vocab.move_leads) + songs(name, vocab, song_count)
-    rows = executor.map(perform_item, items)
+    sung = songs(name, vocab, song_count)
+    items = sung + held_out(name, policy, vocab.moves, vocab.lag, episodes, vocab.move_leads)
+    rows = executor.map(perform_item, items)  # the long songs first, so that neither worker is left with one at the end
     print(f"{name}: judged {len(items)} performances in {time.perf_counter() - t:.0f} s", flush=True)
-    return ch, policy, vocab, rows[:episodes], rows[episodes:]
+    return ch, policy, vocab, rows[len(sung):], rows[:len(sung)]
 
 
 def verdict(name: str, policy, both: list[dict]) -> str:

@@ -65,6 +65,7 @@ class TrainConfig:
     promote_after: int = 20  # episodes judged for a curriculum step
     promote_share: float = 0.9
     validation_episodes: int = 4  # practice scores each checkpoint is judged on
+    validation_moves: int = 0  # practice moves set aside for the judge alone; 0: it judges on the practised moves
     validation_level: int = 2
     control: ControlConfig = field(default_factory=ControlConfig)
 
@@ -74,6 +75,22 @@ def split_moves(moves: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     idx = np.arange(len(moves))
     held = idx[idx % 4 == 3] if len(moves) >= 4 else idx[:0]
     return np.setdiff1d(idx, held), held
+
+
+def set_aside(train_idx: np.ndarray, count: int) -> tuple[np.ndarray, np.ndarray]:
+    """`count` of the practice moves, evenly spaced, kept from PPO for the judge: (practised, judged).
+
+    A judge on practised moves rewards an actor that fits them: the kangaroo's, chosen so,
+    cost 0.009 ± 0.004 BAS on the moves it never practised (policies/README.md).
+    """
+    if count == 0:
+        return train_idx, train_idx
+    if not 1 <= count < len(train_idx):
+        raise TrainingError(f"cannot set {count} of {len(train_idx)} practice moves aside for the judge: "
+                            f"keep at least one to practise (--validation-moves 0 to {len(train_idx) - 1})")
+    n = len(train_idx)
+    judged = train_idx[(np.arange(count) * n) // count + n // (2 * count)]
+    return np.setdiff1d(train_idx, judged), judged
 
 
 def _make_env(character: Character, moves: np.ndarray, lead: float, level: int, control: ControlConfig, seed: int,
@@ -222,6 +239,7 @@ def train(character: Character, moves: np.ndarray, lead: float, folder: Path, co
     torch.set_num_threads(1)
     folder = Path(folder)
     train_idx, held_idx = split_moves(moves)
+    train_idx, judged_idx = set_aside(train_idx, config.validation_moves)
     found = latest_checkpoint(folder) if resume else None
     if resume and found is None:
         raise TrainingError(f"nothing to resume in {folder}: no checkpoint there yet (train without --resume)")
@@ -232,6 +250,9 @@ def train(character: Character, moves: np.ndarray, lead: float, folder: Path, co
                                 f"use another folder or train without --resume")
         asked = asdict(config.control)
         changed = {k: v for k, v in state.get("control", asked).items() if json.dumps(v) != json.dumps(asked.get(k))}
+        if state.get("validation_moves", 0) != config.validation_moves:
+            raise TrainingError(f"checkpoint {ck} set {state.get('validation_moves', 0)} practice moves aside for the "
+                                f"judge; resume with --validation-moves {state.get('validation_moves', 0)}")
         if changed:
             raise TrainingError(f"checkpoint {ck} was trained with other control settings ("
                                 + ", ".join(f"{k}={v}" for k, v in changed.items())
@@ -242,7 +263,7 @@ def train(character: Character, moves: np.ndarray, lead: float, folder: Path, co
         folder.mkdir(parents=True, exist_ok=True)
         state = {"character": character.name, "source_hash": character.source_hash, "steps": 0, "level": 0,
                  "seed": config.seed, "wall_seconds": 0.0, "vocabulary": vocabulary_key,
-                 "control": asdict(config.control)}
+                 "control": asdict(config.control), "validation_moves": config.validation_moves}
     train_leads = None if move_leads is None else np.asarray(move_leads)[train_idx]
     fns = [_make_env(character, moves[train_idx], lead, state["level"], config.control, config.seed + 1000 * i,
                      train_leads)
@@ -263,7 +284,8 @@ def train(character: Character, moves: np.ndarray, lead: float, folder: Path, co
 
     model.set_logger(Logger(folder=None, output_formats=[]))  # SB3's default leaves an empty folder in /tmp per run
     venv.seed(config.seed + state["steps"])
-    judge = validation(character, moves[train_idx], lead, config, train_leads)
+    judge = validation(character, moves[judged_idx], lead, config,
+                       None if move_leads is None else np.asarray(move_leads)[judged_idx])
     started = time.perf_counter()
     base_wall = float(state.get("wall_seconds", 0.0))
     try:
@@ -287,7 +309,7 @@ def train(character: Character, moves: np.ndarray, lead: float, folder: Path, co
     with open(folder / "best" / "vecnormalize.pkl", "rb") as f:
         normalizer = pickle.load(f)
     state.update(model=model, normalizer=venv, best_model=best, best_normalizer=normalizer,
-                 train_moves=train_idx, held_out_moves=held_idx)
+                 train_moves=train_idx, held_out_moves=held_idx, judged_moves=judged_idx)
     return state
 
 

@@ -280,7 +280,8 @@ def train_dance_policy(character: str, options: ServiceOptions, request: dict, f
     best = state["best"]
     meta = {
         "character": ch.name, "source_hash": ch.source_hash, "vocabulary": vfolder.name, "moves": vocab.moves,
-        "train_moves": state["train_moves"], "held_out_moves": state["held_out_moves"], "lead": vocab.lag,
+        "train_moves": state["train_moves"], "held_out_moves": state["held_out_moves"],
+        "judged_moves": state["judged_moves"], "lead": vocab.lag,
         "control": asdict(config.control), "steps": state["steps"], "level": state["level"], "seed": config.seed,
         "workers": 1, "wall_seconds": round(state["wall_seconds"], 1), "exported_steps": best["steps"],
         "validation": state["validations"], "job": Path(folder).name,

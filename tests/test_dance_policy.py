@@ -93,6 +93,37 @@ def test_training_with_beat_feedback_judges_the_bare_clock_too(tmp_path, salaman
     assert latest_checkpoint(tmp_path / "fed")[1]["clock_validation"] == clock  # kept for a resume
 
 
+def test_set_aside_keeps_the_judges_moves_from_practice():
+    from service.dance_policy import set_aside, split_moves
+
+    train_idx, held = split_moves(np.zeros((24, 3, 2)))
+    practised, judged = set_aside(train_idx, 4)
+    assert len(judged) == 4 and len(practised) == len(train_idx) - 4
+    assert set(practised).isdisjoint(judged) and set(practised) | set(judged) == set(train_idx)
+    assert set(judged).isdisjoint(held)
+    assert np.all(np.diff(np.searchsorted(train_idx, judged)) >= 4)  # spread over the vocabulary, not its tail
+    assert np.array_equal(set_aside(train_idx, 4)[1], judged)
+    same, also = set_aside(train_idx, 0)
+    assert np.array_equal(same, train_idx) and np.array_equal(also, train_idx)
+    with pytest.raises(TrainingError, match=r"cannot set 18 of 18 practice moves aside.*0 to 17"):
+        set_aside(train_idx, 18)
+
+
+def test_training_with_validation_moves_judges_moves_it_never_practised(tmp_path, salamander, salamander_moves):
+    from dataclasses import replace
+
+    moves = np.array(salamander_moves.moves)
+    config = replace(TINY, steps=64, validation_moves=1)
+    state = train(salamander, moves, LEAD, tmp_path / "aside", config)
+    practised, judged, held = (set(map(int, state[k])) for k in ("train_moves", "judged_moves", "held_out_moves"))
+    assert len(judged) == 1 and practised and practised.isdisjoint(judged) and practised.isdisjoint(held)
+    assert practised | judged | held == set(range(len(moves)))
+    assert latest_checkpoint(tmp_path / "aside")[1]["validation_moves"] == 1
+    with pytest.raises(TrainingError, match="set 1 practice moves aside for the judge; resume with --validation-moves 1"):
+        train(salamander, moves, LEAD, tmp_path / "aside", replace(config, validation_moves=0), resume=True)
+    assert latest_checkpoint(tmp_path / "aside")[1]["steps"] == 64  # nothing was touched
+
+
 def test_resume_without_a_checkpoint_says_so(tmp_path, salamander, salamander_moves):
     with pytest.raises(TrainingError, match="nothing to resume"):
         train(salamander, np.array(salamander_moves.moves), LEAD, tmp_path / "empty", TINY, resume=True)
@@ -245,6 +276,8 @@ def test_train_dance_refuses_bad_flags(tmp_path):
     assert run.returncode == 3 and "--beat-weight must be 0 or more" in run.stderr
     run = coactive("train-dance", "salamander", "--validation-episodes", "0", home=tmp_path)
     assert run.returncode == 3 and "--validation-episodes must be at least 1" in run.stderr
+    run = coactive("train-dance", "salamander", "--validation-moves", "-1", home=tmp_path)
+    assert run.returncode == 3 and "--validation-moves must be 0 or more" in run.stderr
 
 
 @pytest.mark.parametrize("name", __import__("service.character", fromlist=["builtin_names"]).builtin_names())

@@ -45,6 +45,9 @@ def register(sub) -> None:
                         "0 is off; the policy keeps it (default: %(default)s)")
     p.add_argument("--validation-episodes", type=int, default=d.validation_episodes, metavar="N",
                    help="fixed practice scores each checkpoint is judged on (default: %(default)s)")
+    p.add_argument("--validation-moves", type=int, default=d.validation_moves, metavar="N",
+                   help="practice moves kept from PPO for the judge alone, so that it judges moves the actor never "
+                        "practised; 0 judges on the practised moves (default: %(default)s)")
     p.add_argument("--resume", action="store_true", help="carry on from the last checkpoint in the checkpoint folder")
     p.add_argument("--checkpoints", type=Path, default=None, metavar="FOLDER",
                    help="checkpoint folder (default: $COACTIVE_HOME/train-dance/CHARACTER-VOCABULARY)")
@@ -76,6 +79,8 @@ def run(args) -> int:
         raise TrainingError(f"--beat-feedback must be from 0 to 1, got {args.beat_feedback}")
     if not (args.balance_guard == 0 or 0.1 <= args.balance_guard <= 1):
         raise TrainingError(f"--balance-guard must be 0 (off) or from 0.1 to 1, got {args.balance_guard}")
+    if args.validation_moves < 0:
+        raise TrainingError(f"--validation-moves must be 0 or more, got {args.validation_moves}")
     if not args.learning_rate > 0:
         raise TrainingError(f"--learning-rate must be above 0, got {args.learning_rate}")
     out = args.output or POLICIES / f"{Path(str(args.character)).stem}.pt"
@@ -94,7 +99,7 @@ def run(args) -> int:
     vocab = prepare(ch, options, _progress_bar(args.quiet)).vocabulary
     config = TrainConfig(steps=args.steps, workers=args.workers, seed=args.seed, checkpoint_every=args.checkpoint_every,
                          learning_rate=args.learning_rate, n_steps=args.rollout,
-                         validation_episodes=args.validation_episodes,
+                         validation_episodes=args.validation_episodes, validation_moves=args.validation_moves,
                          control=ControlConfig(beat_weight=args.beat_weight, beat_feedback=args.beat_feedback,
                                                balance_guard=args.balance_guard))
     bar = _train_bar(args.quiet, args.steps)
@@ -105,7 +110,8 @@ def run(args) -> int:
         bar.close()
     meta = {
         "character": ch.name, "source_hash": ch.source_hash, "vocabulary": vocab_key, "moves": vocab.moves,
-        "train_moves": state["train_moves"], "held_out_moves": state["held_out_moves"], "lead": vocab.lag,
+        "train_moves": state["train_moves"], "held_out_moves": state["held_out_moves"],
+        "judged_moves": state["judged_moves"], "lead": vocab.lag,
         "control": _control_dict(config), "steps": state["steps"], "level": state["level"], "seed": args.seed,
         "workers": args.workers, "wall_seconds": round(state["wall_seconds"], 1),
         "exported_steps": state["best"]["steps"], "validation": state["validations"],
