@@ -109,7 +109,7 @@ def test_set_aside_keeps_the_judges_moves_from_practice():
         set_aside(train_idx, 18)
 
 
-def test_training_with_validation_moves_judges_moves_it_never_practised(tmp_path, salamander, salamander_moves):
+def test_training_with_validation_moves_keeps_them_from_practice_and_resumes_only_with_them(tmp_path, salamander, salamander_moves):
     from dataclasses import replace
 
     moves = np.array(salamander_moves.moves)
