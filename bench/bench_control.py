@@ -16,8 +16,8 @@ The number of held-out episodes is `EPISODES`, more for the characters in
 `MORE_EPISODES`: one performance's BAS is chaotic in the controller, and the kangaroo's
 and the cheetah's paired differences spread five times the salamander's, so 30 episodes
 could not tell their gains (+0.015 ± 0.012, +0.010 ± 0.013 on the run of 2026-12-14)
-from noise. Their counts were fixed before the run that fills the table, from that
-run's spread, for about 2.5 standard errors at those means. Performances are judged on
+from noise. Their counts were fixed from that 30-episode run's spread, before any run
+with them, for about 2.5 standard errors at those means. Performances are judged on
 the service's local worker processes (`--workers`); each one is deterministic, so the
 figures do not depend on how many.
 
@@ -298,7 +298,7 @@ def main() -> int:
     counts = "" if args.episodes else (
         f"; held-out episodes: {EPISODES} per character, "
         + ", ".join(f"{v} for the {k}" for k, v in MORE_EPISODES.items())
-        + " (their differences spread most; the counts were fixed before this run from the spread of the run before, "
+        + " (their differences spread most; the counts were fixed from the spread of the last 30-episode run, "
         "for about 2.5 standard errors at its means)")
     body = (
         "Each policy (its actor, its beat feedback when it has one: each of a move's two beat poses led by a "
