@@ -65,7 +65,7 @@ def judge(score: Score, perf, log, danced: np.ndarray) -> dict:
 
 
 class FeedbackAlone:
-    """The policy's own loop (beat feedback, and balance guard when on) with its actor silenced (action 0):
+    """The policy's own loop (beat feedback, balance guard and reflex when on) with its actor silenced (action 0):
     what that hand-made closed loop gives without the learned actor."""
 
     def __init__(self, policy):
@@ -229,6 +229,13 @@ def judge_character(name: str, executor, episodes: int | None, song_count: int):
     return ch, policy, vocab, rows[len(sung):], rows[:len(sung)]
 
 
+def loop_name(control) -> str:
+    """The hand-made closed loop a policy's actor rides on, in words."""
+    parts = ["beat feedback"] * (control.beat_feedback > 0) + ["balance guard"] * (control.balance_guard > 0) \
+        + ["balance reflex"] * (control.balance_reflex != 0)
+    return ", ".join(parts[:-1]) + " and " + parts[-1] if len(parts) > 1 else "".join(parts)
+
+
 def verdict(name: str, policy, both: list[dict]) -> str:
     """Survival and the paired BAS difference against the clock, with the actor-silenced loop's share of it."""
     diff = np.array([r["policy"]["bas"] - r["clock"]["bas"] for r in both])
@@ -236,13 +243,13 @@ def verdict(name: str, policy, both: list[dict]) -> str:
     if "feedback" in both[0]:
         alone = np.array([r["feedback"]["bas"] - r["clock"]["bas"] for r in both])
         actor = diff - alone
-        loop = "beat feedback and balance guard" if policy.control.balance_guard else "beat feedback"
+        loop = loop_name(policy.control)
         ablation = (f"; of which the {loop} alone (actor silenced) {alone.mean():+.3f} ± "
                     f"{alone.std(ddof=1) / np.sqrt(len(alone)):.3f}, surviving "
                     f"{100 * mean_of(both, 'feedback', 'survived'):.0f}%, and the actor on top of it "
                     f"{actor.mean():+.3f} ± {actor.std(ddof=1) / np.sqrt(len(actor)):.3f}")
     else:
-        ablation = "; no beat feedback nor balance guard"
+        ablation = "; no beat feedback, balance guard nor reflex"
     beats = ("beats it" if diff.mean() > 2 * se else
              "ahead of it by less than two standard errors, within the noise" if diff.mean() > 0 else "does NOT beat it")
     survives = mean_of(both, "policy", "survived") >= mean_of(both, "clock", "survived")
@@ -268,8 +275,8 @@ def main() -> int:
     speed = ["| character | env steps/s, 1 process | env steps/s, 2 workers | kinematic target, 2nd client (ms/step) | "
              "2nd body stepped in the same client (ms/step) | training steps | training wall (s) | "
              "held-out survival, clock (step 0) | held-out survival, policy | wall time to the 98% survival goal | "
-             "beat weight | beat feedback | balance guard |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "beat weight | beat feedback | balance guard | balance reflex |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     verdicts = []
     judged = {}
     executor = LocalExecutor(args.workers)
@@ -294,7 +301,8 @@ def main() -> int:
         speed.append(f"| {name} | {one:.0f} | {two:.0f} | {separate:.2f} | {ghost:.2f} | {policy.meta.get('steps')} | "
                      f"{policy.meta.get('wall_seconds')} | {100 * clock_survival:.0f}% | {100 * policy_survival:.0f}% | "
                      f"{goal_wall(policy.meta, clock_survival, policy_survival)} | {policy.control.beat_weight:g} | "
-                     f"{policy.control.beat_feedback:g} | {policy.control.balance_guard or 'off'} |")
+                     f"{policy.control.beat_feedback:g} | {policy.control.balance_guard or 'off'} | "
+                     f"{policy.control.balance_reflex or 'off'} |")
     counts = "" if args.episodes else (
         f"; held-out episodes: {EPISODES} per character, "
         + ", ".join(f"{v} for the {k}" for k, v in MORE_EPISODES.items())
@@ -302,8 +310,8 @@ def main() -> int:
         "for about 2.5 standard errors at its means)")
     body = (
         "Each policy (its actor, its beat feedback when it has one: each of a move's two beat poses led by a "
-        "share of its last judged timing error, and its balance guard when on: the move shrunk toward rest while "
-        "the root tips) against the open-loop beat clock it corrects (action 0 without either; each move led by "
+        "share of its last judged timing error, its balance guard when on: the move shrunk toward rest while "
+        "the root tips, and its balance reflex when on: the midline joints rolled against a sideways tilt) against the open-loop beat clock it corrects (action 0 without either; each move led by "
         "its own measured lag), on 32-beat practice episodes with the "
         "vocabulary moves the policy never practised (every fourth) at tempos drawn with unseen seeds (80-160 BPM), "
         "and on whole generated songs choreographed by the pipeline. Survival: no flip and no forbidden link on the "

@@ -41,6 +41,14 @@ guard, the PD targets shrink toward the rest pose as the root's up axis falls fr
 u - `GUARD_BAND` (to rest at the bottom), within `GUARD_DOWN` seconds, and grow back
 within `GUARD_UP` once it rights itself; the kinematic target it is judged by does not.
 
+Balance reflex (`balance_reflex` r ≠ 0; 0, the default, is off): the kangaroo topples
+sideways, rolling about its forward axis from 0.95 of world z to a flip in about a
+second, too fast for the guard (which saved none of those falls). With the reflex, every
+midline joint's roll (the joints without a mirror partner: the kangaroo's spine, neck and
+tail, whose rolls its moves leave at 0) gets r times the z of the root's lateral axis
+added to its PD target every control step, within its limits; the kinematic target again
+does not follow (policies/README.md, "The balance reflex").
+
 Observation: current and next moves (flattened), the switch flag, seconds to the next
 beat, the global phase (sin, cos), the tempo, ground contact per link, link positions
 and velocities and joint angles and velocities (in the root's heading frame), their
@@ -103,16 +111,17 @@ class ControlConfig:
     beat_sigma: float = 0.05  # seconds: the Beat Alignment Score's sigma, used by the beat-timing term
     beat_feedback: float = 0.0  # share of a judged beat's timing error that leads the move's next beat of that pose
     balance_guard: float = 0.0  # root up-axis z under which the move shrinks toward rest (0: off)
+    balance_reflex: float = 0.0  # radians of midline roll per unit of the root's sideways tilt (0: off)
 
 
 def open_loop(config: ControlConfig) -> ControlConfig:
-    """The same control without beat feedback or balance guard: what the open-loop clock dances with."""
-    return replace(config, beat_feedback=0.0, balance_guard=0.0)
+    """The same control without beat feedback, balance guard or reflex: what the open-loop clock dances with."""
+    return replace(config, beat_feedback=0.0, balance_guard=0.0, balance_reflex=0.0)
 
 
 def closed_loop(config: ControlConfig) -> bool:
     """Does the controller itself react to the body (so that action 0 is more than the open-loop clock)?"""
-    return config.beat_feedback > 0 or config.balance_guard > 0
+    return config.beat_feedback > 0 or config.balance_guard > 0 or config.balance_reflex != 0
 
 
 def yaw_of(q: np.ndarray) -> float:
@@ -145,6 +154,8 @@ class Stage:
         self._ends = np.array([i for i, l in enumerate(character.links) if l.name not in parents], dtype=int)
         self._mass = np.array([l.mass for l in character.links])
         self._link_index = {lid: i for i, lid in enumerate(self.world.link_ids)}
+        midline = {f"{j.name}.roll" for j in character.joints if j.name not in character.mirror_joints}
+        self._midline_roll = np.array([n in midline for n in character.dof_names])
         self._offset = np.array([l.offset for l in character.links], dtype=float)
         self._root_offset = np.array(character.link(character.root).offset, dtype=float)
         # each link's row in getLinkStates (joint order), -1 for the root, which pybullet reports as the base
@@ -198,7 +209,7 @@ class Stage:
         times = clock + offsets + self._feedback_leads(clock[:, 0])[:, None]
         t = (self._substep + self.substeps) * dt
         targets, sensed_targets = self._targets(times, [max(0.0, t - self.dt), t])
-        targets = targets * self._balance_guard()
+        targets = targets * self._balance_guard() + self._balance_reflex()
         # the kinematic target's joint targets (the Score's pose at t) converted with the PD targets, in one pass
         drives = self.world.joint_targets(np.concatenate([targets, sensed_targets[1:]]))
         for i in range(self.substeps):
@@ -230,6 +241,15 @@ class Stage:
         tau = GUARD_DOWN if goal < self.guard else GUARD_UP
         self.guard += (goal - self.guard) * min(1.0, self.dt / tau)
         return self.guard
+
+    def _balance_reflex(self) -> np.ndarray:
+        """(d,) radians added to the PD targets: 0 unless `balance_reflex` is on, then every midline joint's roll
+        (joints without a mirror partner) turned by the gain times the z of the root's lateral axis."""
+        g = self.config.balance_reflex
+        if g == 0.0:
+            return np.zeros(len(self.dof_joint))
+        side = float(rotate(self.sensed["orn"][0], np.array([0.0, 1.0, 0.0]))[2])
+        return g * side * self._midline_roll
 
     # --- beat feedback -----------------------------------------------------------------------
     def _pose_weights(self, clock: np.ndarray) -> np.ndarray:

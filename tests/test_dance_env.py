@@ -115,6 +115,36 @@ def test_beat_feedback_leads_the_pose_the_body_was_late_on_at_its_next_beat(sala
         env.close()
 
 
+def test_balance_reflex_turns_the_midline_rolls_against_a_sideways_tilt_and_nothing_else(salamander, salamander_moves):
+    moves = np.array(salamander_moves.moves)
+    reflexed = DanceEnv(salamander, moves, lead=LEAD, seed=0, level=1, config=ControlConfig(balance_reflex=0.4))
+    bare = DanceEnv(salamander, moves, lead=LEAD, seed=0, level=1)
+    try:
+        for e in (reflexed, bare):
+            e.reset(seed=3)
+        zero = np.zeros(reflexed.action_space.shape)
+        while reflexed.stage.t < reflexed.stage.score.beats[2]:
+            for e in (reflexed, bare):
+                e.step(zero)
+        r, b = reflexed.stage, bare.stage
+        midline = [i for i, n in enumerate(salamander.dof_names)
+                   if n.endswith(".roll") and n.split(".")[0] not in salamander.mirror_joints]
+        assert midline and len(midline) < sum(n.endswith(".roll") for n in salamander.dof_names)  # legs left alone
+        for angle, side in ((0.0, 0.0), (np.pi / 6, 0.5), (-np.pi / 6, -0.5)):
+            # the root read as rolled about its forward axis: the lateral axis' z is sin(angle)
+            rolled = np.array([np.sin(angle / 2), 0.0, 0.0, np.cos(angle / 2)])
+            r.sensed["orn"][0] = rolled
+            b.sensed["orn"][0] = rolled
+            r.advance(zero)
+            b.advance(zero)
+            expected = np.zeros(salamander.dof_count)
+            expected[midline] = 0.4 * side
+            np.testing.assert_allclose(r.last_targets - b.last_targets, expected, atol=1e-9)
+    finally:
+        reflexed.close()
+        bare.close()
+
+
 def test_balance_guard_shrinks_the_move_toward_rest_only_while_the_root_tips(salamander, salamander_moves):
     moves = np.array(salamander_moves.moves)
     guarded = DanceEnv(salamander, moves, lead=LEAD, seed=0, level=1, config=ControlConfig(balance_guard=0.8))

@@ -17,8 +17,8 @@ from service.character import load
 from service.performance import perform
 
 LEAD = 0.033
-TRAINABLE_CONTROLS = ("beat_weight", "beat_feedback", "balance_guard")
-ADDED_OFF = {"balance_guard": 0.0}  # controls added since some policies were trained: off in them, as by default
+TRAINABLE_CONTROLS = ("beat_weight", "beat_feedback", "balance_guard", "balance_reflex")
+ADDED_OFF = {"balance_guard": 0.0, "balance_reflex": 0.0}  # controls added since some policies were trained: off in them, as by default
 TINY = TrainConfig(steps=192, workers=1, n_steps=32, batch_size=32, epochs=1, checkpoint_every=64, promote_after=2,
                    validation_episodes=1, validation_level=0)
 
@@ -159,9 +159,9 @@ def test_without_a_policy_the_performance_is_the_open_loop_clocks(salamander, sa
     assert staged.link_positions.shape == clock.link_positions.shape
     np.testing.assert_allclose(staged.link_positions, clock.link_positions, atol=1e-6)
     np.testing.assert_allclose(staged.body_speed, clock.body_speed, atol=1e-6)
-    # the clock is open loop whatever control it is weighed with: no beat feedback nor balance guard without a policy
+    # the clock is open loop whatever control it is weighed with: no beat feedback, guard nor reflex without a policy
     fed = perform_with_policy(salamander, score, None, lead=LEAD,
-                              control=ControlConfig(beat_feedback=0.5, balance_guard=1.0))
+                              control=ControlConfig(beat_feedback=0.5, balance_guard=1.0, balance_reflex=1.0))
     np.testing.assert_array_equal(fed.body_speed, staged.body_speed)
 
 
@@ -268,6 +268,8 @@ def test_train_dance_refuses_bad_flags(tmp_path):
     assert run.returncode == 3 and "--beat-feedback must be from 0 to 1" in run.stderr
     run = coactive("train-dance", "salamander", "--balance-guard", "0.05", home=tmp_path)
     assert run.returncode == 3 and "--balance-guard must be 0 (off) or from 0.1 to 1" in run.stderr
+    run = coactive("train-dance", "salamander", "--balance-reflex", "-0.5", home=tmp_path)
+    assert run.returncode == 3 and "--balance-reflex must be from 0 (off) to 2" in run.stderr
     run = coactive("train-dance", "salamander", "--rollout", "0", home=tmp_path)
     assert run.returncode == 3 and "--rollout must be at least 1" in run.stderr
     run = coactive("train-dance", "salamander", "--resume", "--checkpoints", tmp_path / "none", home=tmp_path)
@@ -294,7 +296,7 @@ def test_every_builtin_character_has_a_policy_for_its_file_vocabulary_and_contro
     assert path is not None, f"policies/{name}.pt is missing or of another {name} file: retrain (policies/README.md)"
     policy = load_policy(path)
     assert policy.meta["vocabulary"] == artifact_folder(ch, DanceOptions()).name
-    # train-dance --beat-weight, --beat-feedback and --balance-guard may set them per character;
+    # train-dance --beat-weight, --beat-feedback, --balance-guard and --balance-reflex may set them per character;
     # everything else is today's default
     recorded = {**ADDED_OFF, **policy.meta["control"]}
     chosen = {k: recorded[k] for k in TRAINABLE_CONTROLS}
@@ -302,7 +304,7 @@ def test_every_builtin_character_has_a_policy_for_its_file_vocabulary_and_contro
     assert recorded == control, "the control settings changed since this policy was trained: retrain it"
     # the recorded command reproduces each: it names the flag, or the flag's own default is the value
     cli_default = {"beat_weight": ControlConfig().beat_weight, "beat_feedback": TRAINED_BEAT_FEEDBACK,
-                   "balance_guard": ControlConfig().balance_guard}
+                   "balance_guard": ControlConfig().balance_guard, "balance_reflex": ControlConfig().balance_reflex}
     for k in TRAINABLE_CONTROLS:
         flag = "--" + k.replace("_", "-")
         assert f"{flag} {chosen[k]:g}" in policy.meta["command"] or chosen[k] == cli_default[k]

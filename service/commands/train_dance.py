@@ -43,6 +43,9 @@ def register(sub) -> None:
     p.add_argument("--balance-guard", type=float, default=ControlConfig().balance_guard, metavar="U",
                    help="root up-axis z (0.1 to 1) under which the move shrinks toward rest while the body tips; "
                         "0 is off; the policy keeps it (default: %(default)s)")
+    p.add_argument("--balance-reflex", type=float, default=ControlConfig().balance_reflex, metavar="R",
+                   help="radians (0 to 2) every midline joint's roll turns per unit of the root's sideways tilt, "
+                        "against a topple to the side; 0 is off; the policy keeps it (default: %(default)s)")
     p.add_argument("--validation-episodes", type=int, default=d.validation_episodes, metavar="N",
                    help="fixed practice scores each checkpoint is judged on (default: %(default)s)")
     p.add_argument("--validation-moves", type=int, default=d.validation_moves, metavar="N",
@@ -79,6 +82,8 @@ def run(args) -> int:
         raise TrainingError(f"--beat-feedback must be from 0 to 1, got {args.beat_feedback}")
     if not (args.balance_guard == 0 or 0.1 <= args.balance_guard <= 1):
         raise TrainingError(f"--balance-guard must be 0 (off) or from 0.1 to 1, got {args.balance_guard}")
+    if not 0 <= args.balance_reflex <= 2:
+        raise TrainingError(f"--balance-reflex must be from 0 (off) to 2, got {args.balance_reflex}")
     if args.validation_moves < 0:
         raise TrainingError(f"--validation-moves must be 0 or more, got {args.validation_moves}")
     if not args.learning_rate > 0:
@@ -101,7 +106,8 @@ def run(args) -> int:
                          learning_rate=args.learning_rate, n_steps=args.rollout,
                          validation_episodes=args.validation_episodes, validation_moves=args.validation_moves,
                          control=ControlConfig(beat_weight=args.beat_weight, beat_feedback=args.beat_feedback,
-                                               balance_guard=args.balance_guard))
+                                               balance_guard=args.balance_guard,
+                                               balance_reflex=args.balance_reflex))
     bar = _train_bar(args.quiet, args.steps)
     started = time.perf_counter()
     state = train(ch, vocab.moves, vocab.lag, folder, config, resume=args.resume, vocabulary_key=vocab_key,
