@@ -709,7 +709,14 @@ def job_request(request, options: ServiceOptions) -> tuple[str, dict]:
             raise ValueError(f"{k} must be at least 1 (0 for {TRAIN_DEFAULTS[k]}), got {params[k]}")
     if params["validation_beats"] not in worker.VALIDATION_LEVELS:
         raise ValueError(f"validation_beats must be 8, 16 or 32 (0 for 32), got {params['validation_beats']}")
-    return kind, {**params, "seed": request.seed}
+    if request.validation_moves < 0:
+        raise ValueError(f"validation_moves must be 0 or more, got {request.validation_moves}")
+    if not (request.balance_guard == 0 or 0.1 <= request.balance_guard <= 1):
+        raise ValueError(f"balance_guard must be 0 (off) or from 0.1 to 1, got {request.balance_guard:g}")
+    if not 0 <= request.balance_reflex <= 2:
+        raise ValueError(f"balance_reflex must be from 0 (off) to 2, got {request.balance_reflex:g}")
+    return kind, {**params, "seed": request.seed, "validation_moves": request.validation_moves,
+                  "balance_guard": request.balance_guard, "balance_reflex": request.balance_reflex}
 
 
 def _job_message(job: dict, record: dict) -> pb.Job:

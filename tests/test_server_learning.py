@@ -69,6 +69,12 @@ def test_bad_learning_jobs_are_refused_with_what_to_fix(client):
     code, message = code_of(client.jobs.StartJob, pb.StartJobRequest(kind=pb.JOB_KIND_DANCE_POLICY, character="snake",
                                                                      validation_beats=12))
     assert code == grpc.StatusCode.INVALID_ARGUMENT and "8, 16 or 32" in message
+    for bad, says in ((dict(validation_moves=-1), "validation_moves must be 0 or more"),
+                      (dict(balance_guard=0.05), "balance_guard must be 0 (off) or from 0.1 to 1"),
+                      (dict(balance_reflex=-0.5), "balance_reflex must be from 0 (off) to 2")):
+        code, message = code_of(client.jobs.StartJob, pb.StartJobRequest(kind=pb.JOB_KIND_DANCE_POLICY,
+                                                                         character="snake", **bad))
+        assert code == grpc.StatusCode.INVALID_ARGUMENT and says in message
     code, message = code_of(client.jobs.StartJob, pb.StartJobRequest(kind=pb.JOB_KIND_DANCE_POLICY,
                                                                      character="caterpillar"))
     assert code == grpc.StatusCode.FAILED_PRECONDITION and "JOB_KIND_VOCABULARY" in message
@@ -97,7 +103,8 @@ def test_a_gan_discovery_job_streams_progress_and_stores_a_usable_vocabulary(cli
 
 def test_a_trained_policy_is_what_perform_dances_with(client, vocabulary, tmp_path):
     job = client.jobs.StartJob(pb.StartJobRequest(kind=pb.JOB_KIND_DANCE_POLICY, character="snake", steps=200,
-                                                  **TINY_TRAINING), timeout=30)
+                                                  validation_moves=1, balance_reflex=0.5, **TINY_TRAINING), timeout=30)
+    assert job.request.validation_moves == 1 and job.request.balance_reflex == 0.5
     seen = watch(client, job.id)
     end = seen[-1]
     assert end.state == pb.JOB_STATE_SUCCEEDED, end.message
@@ -107,6 +114,10 @@ def test_a_trained_policy_is_what_perform_dances_with(client, vocabulary, tmp_pa
     assert end.result.exported_steps in (0, 256) and end.result.resumed_from == 0
     policy = load_policy(end.result.artifact)
     assert policy.meta["job"] == job.id and policy.meta["steps"] == 256
+    # one of the snake's two moves judged alone, never practised; the reflex kept as the policy's control
+    assert len(policy.meta["judged_moves"]) == 1 and set(policy.meta["judged_moves"]).isdisjoint(
+        policy.meta["train_moves"])
+    assert policy.control.balance_reflex == 0.5 and policy.control.balance_guard == 0.0
 
     song = client.songs.UploadSong(upload_requests(write_song(tmp_path / "s.wav")), timeout=60)
     client.songs.AnalyzeSong(pb.AnalyzeSongRequest(song_id=song.id), timeout=120)

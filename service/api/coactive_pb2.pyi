@@ -310,7 +310,7 @@ class PerformResponse(_message.Message):
     def __init__(self, usda_chunk: _Optional[bytes] = ..., report_json: _Optional[str] = ...) -> None: ...
 
 class StartJobRequest(_message.Message):
-    __slots__ = ("kind", "character", "method", "count", "budget", "seed", "steps", "checkpoint_every", "validation_episodes", "validation_beats")
+    __slots__ = ("kind", "character", "method", "count", "budget", "seed", "steps", "checkpoint_every", "validation_episodes", "validation_beats", "validation_moves", "balance_guard", "balance_reflex")
     KIND_FIELD_NUMBER: _ClassVar[int]
     CHARACTER_FIELD_NUMBER: _ClassVar[int]
     METHOD_FIELD_NUMBER: _ClassVar[int]
@@ -321,6 +321,9 @@ class StartJobRequest(_message.Message):
     CHECKPOINT_EVERY_FIELD_NUMBER: _ClassVar[int]
     VALIDATION_EPISODES_FIELD_NUMBER: _ClassVar[int]
     VALIDATION_BEATS_FIELD_NUMBER: _ClassVar[int]
+    VALIDATION_MOVES_FIELD_NUMBER: _ClassVar[int]
+    BALANCE_GUARD_FIELD_NUMBER: _ClassVar[int]
+    BALANCE_REFLEX_FIELD_NUMBER: _ClassVar[int]
     kind: JobKind
     character: str
     method: DiscoveryMethod
@@ -331,7 +334,10 @@ class StartJobRequest(_message.Message):
     checkpoint_every: int
     validation_episodes: int
     validation_beats: int
-    def __init__(self, kind: _Optional[_Union[JobKind, str]] = ..., character: _Optional[str] = ..., method: _Optional[_Union[DiscoveryMethod, str]] = ..., count: _Optional[int] = ..., budget: _Optional[int] = ..., seed: _Optional[int] = ..., steps: _Optional[int] = ..., checkpoint_every: _Optional[int] = ..., validation_episodes: _Optional[int] = ..., validation_beats: _Optional[int] = ...) -> None: ...
+    validation_moves: int
+    balance_guard: float
+    balance_reflex: float
+    def __init__(self, kind: _Optional[_Union[JobKind, str]] = ..., character: _Optional[str] = ..., method: _Optional[_Union[DiscoveryMethod, str]] = ..., count: _Optional[int] = ..., budget: _Optional[int] = ..., seed: _Optional[int] = ..., steps: _Optional[int] = ..., checkpoint_every: _Optional[int] = ..., validation_episodes: _Optional[int] = ..., validation_beats: _Optional[int] = ..., validation_moves: _Optional[int] = ..., balance_guard: _Optional[float] = ..., balance_reflex: _Optional[float] = ...) -> None: ...
 
 class GetJobRequest(_message.Message):
     __slots__ = ("job_id",)
