@@ -41,9 +41,9 @@ guard, the PD targets shrink toward the rest pose as the root's up axis falls fr
 u - `GUARD_BAND` (to rest at the bottom), within `GUARD_DOWN` seconds, and grow back
 within `GUARD_UP` once it rights itself; the kinematic target it is judged by does not.
 
-Balance reflex (`balance_reflex` r ≠ 0; 0, the default, is off): the kangaroo topples
-sideways, rolling about its forward axis from 0.95 of world z to a flip in about a
-second, too fast for the guard (which saved none of those falls). With the reflex, every
+Balance reflex (`balance_reflex` r ≠ 0; 0, the default, is off): the kangaroo's falls go
+from an up axis at 0.95 of world z to a flip in about a second, rolling sideways about
+its forward axis; the guard saved none of them. With the reflex, every
 midline joint's roll (the joints without a mirror partner: the kangaroo's spine, neck and
 tail, whose rolls its moves leave at 0) gets r times the z of the root's lateral axis
 added to its PD target every control step, within its limits; the kinematic target again
