@@ -115,17 +115,24 @@ def test_beat_feedback_leads_the_pose_the_body_was_late_on_at_its_next_beat(sala
         env.close()
 
 
+def into_the_dance(character, moves, config: ControlConfig) -> tuple[DanceEnv, DanceEnv]:
+    """An env with `config` and one with the defaults, on the same episode, played with action 0 to its third
+    beat, where the targets are away from rest."""
+    envs = (DanceEnv(character, moves, lead=LEAD, seed=0, level=1, config=config),
+            DanceEnv(character, moves, lead=LEAD, seed=0, level=1))
+    for e in envs:
+        e.reset(seed=3)
+    zero = np.zeros(envs[0].action_space.shape)
+    while envs[0].stage.t < envs[0].stage.score.beats[2]:
+        for e in envs:
+            e.step(zero)
+    return envs
+
+
 def test_balance_reflex_turns_the_midline_rolls_against_a_sideways_tilt_and_nothing_else(salamander, salamander_moves):
-    moves = np.array(salamander_moves.moves)
-    reflexed = DanceEnv(salamander, moves, lead=LEAD, seed=0, level=1, config=ControlConfig(balance_reflex=0.4))
-    bare = DanceEnv(salamander, moves, lead=LEAD, seed=0, level=1)
+    reflexed, bare = into_the_dance(salamander, np.array(salamander_moves.moves), ControlConfig(balance_reflex=0.4))
+    zero = np.zeros(reflexed.action_space.shape)
     try:
-        for e in (reflexed, bare):
-            e.reset(seed=3)
-        zero = np.zeros(reflexed.action_space.shape)
-        while reflexed.stage.t < reflexed.stage.score.beats[2]:
-            for e in (reflexed, bare):
-                e.step(zero)
         r, b = reflexed.stage, bare.stage
         midline = [i for i, n in enumerate(salamander.dof_names)
                    if n.endswith(".roll") and n.split(".")[0] not in salamander.mirror_joints]
@@ -146,16 +153,9 @@ def test_balance_reflex_turns_the_midline_rolls_against_a_sideways_tilt_and_noth
 
 
 def test_balance_guard_shrinks_the_move_toward_rest_only_while_the_root_tips(salamander, salamander_moves):
-    moves = np.array(salamander_moves.moves)
-    guarded = DanceEnv(salamander, moves, lead=LEAD, seed=0, level=1, config=ControlConfig(balance_guard=0.8))
-    bare = DanceEnv(salamander, moves, lead=LEAD, seed=0, level=1)
+    guarded, bare = into_the_dance(salamander, np.array(salamander_moves.moves), ControlConfig(balance_guard=0.8))
+    zero = np.zeros(guarded.action_space.shape)
     try:
-        for e in (guarded, bare):
-            e.reset(seed=3)
-        zero = np.zeros(guarded.action_space.shape)
-        while guarded.stage.t < guarded.stage.score.beats[2]:  # into the dance: the targets are away from rest
-            for e in (guarded, bare):
-                e.step(zero)
         g, b = guarded.stage, bare.stage
         assert g.guard == 1.0  # upright: the move untouched
         np.testing.assert_array_equal(g.last_targets, b.last_targets)
