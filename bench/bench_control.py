@@ -312,7 +312,7 @@ def main() -> int:
         "Each policy (its actor, its beat feedback when it has one: each of a move's two beat poses led by a "
         "share of its last judged timing error, its balance guard when on: the move shrunk toward rest while "
         "the root tips, and its balance reflex when on: the midline joints rolled against a sideways tilt) "
-        "against the open-loop beat clock it corrects (action 0 without either; each move led by "
+        "against the open-loop beat clock it corrects (action 0 without any of them; each move led by "
         "its own measured lag), on 32-beat practice episodes with the "
         "vocabulary moves the policy never practised (every fourth) at tempos drawn with unseen seeds (80-160 BPM), "
         "and on whole generated songs choreographed by the pipeline. Survival: no flip and no forbidden link on the "
