@@ -46,3 +46,23 @@ def test_sync_is_normal_or_full(tmp_path):
     assert Store(tmp_path / "a", sync="FULL")._db.execute("PRAGMA synchronous").fetchone()[0] == 2
     with pytest.raises(ValueError, match="NORMAL or FULL"):
         Store(tmp_path / "b", sync="OFF")
+
+
+
+def test_atomic_writes_get_the_mode_an_ordinary_write_gets(tmp_path):
+    """A policy, vocabulary or report written through the store is as readable as a plain `open(path, "w")`
+    makes it (0666 less the umask), not private to its writer as mkstemp leaves it; nothing else is left."""
+    import os
+
+    from service.store import atomic_path, write_json
+
+    old = os.umask(0o022)
+    try:
+        write_json(tmp_path / "report.json", {"moves": 3})
+        with atomic_path(tmp_path / "policy.pt") as tmp:
+            tmp.write_bytes(b"weights")
+    finally:
+        os.umask(old)
+    assert sorted(os.listdir(tmp_path)) == ["policy.pt", "report.json"]
+    for name in ("report.json", "policy.pt"):
+        assert (tmp_path / name).stat().st_mode & 0o777 == 0o644, name
