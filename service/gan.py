@@ -285,13 +285,14 @@ def load_checkpoint(path: Path, character: Character) -> GanState:
 def agreement(discriminator: Discriminator, character: Character, moves: list[np.ndarray],
               labels: list[bool]) -> dict[str, float]:
     """How the discriminator agrees with the oracle's labels: at logit 0 (plain and balanced accuracy)
-    and as a ranking (AUC: how often a valid move scores above an invalid one, ties half)."""
+    and as a ranking (AUC: how often a valid move scores above an invalid one, ties half; nan when the
+    moves are all valid or all invalid, so that there is nothing to rank)."""
     limits = amplitude_limits(character)
     with torch.no_grad():
         logits = discriminator(encode_moves(moves, limits)).numpy()
     said, truth = logits > 0, np.asarray(labels, dtype=bool)
     rates = [float((said[truth == k] == k).mean()) for k in (True, False) if (truth == k).any()]
     pos, neg = logits[truth], logits[~truth]
-    auc = float(((pos[:, None] > neg[None]) + 0.5 * (pos[:, None] == neg[None])).mean()) if len(pos) and len(neg) else 0.5
+    auc = float(((pos[:, None] > neg[None]) + 0.5 * (pos[:, None] == neg[None])).mean()) if len(pos) and len(neg) else float("nan")
     return {"agreement": float((said == truth).mean()), "balanced": float(np.mean(rates)), "auc": auc,
             "valid_share": float(truth.mean())}

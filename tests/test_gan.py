@@ -112,6 +112,19 @@ def test_discriminator_learns_the_oracles_labels(salamander, discovered):
     assert trained["auc"] > 0.6 and trained["auc"] > untrained["auc"], (trained, untrained)
 
 
+def test_agreement_has_no_ranking_when_every_move_has_one_label(salamander):
+    """With only valid (or only invalid) moves there is no pair to rank: the AUC is nan, not chance's 0.5,
+    while accuracy still counts the moves the discriminator labels right."""
+    d = new_state(salamander, GanConfig()).discriminator
+    moves = uniform_moves(salamander, 6, np.random.default_rng(0))
+    for label in (True, False):
+        score = agreement(d, salamander, moves, [label] * 6)
+        assert np.isnan(score["auc"]) and score["valid_share"] == float(label)
+        assert 0 <= score["agreement"] == score["balanced"] <= 1
+    mixed = agreement(d, salamander, moves, [True, False] * 3)
+    assert 0 <= mixed["auc"] <= 1
+
+
 def test_screening_sends_the_discriminators_likeliest_valid_candidates_to_the_oracle(salamander, discovered):
     """With `screen` = 4 the generator draws four candidates per proposed move and the
     discriminator's top-ranked unique ones are proposed: they outrank the draw they came from."""
