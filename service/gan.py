@@ -5,8 +5,10 @@ The generator maps Gaussian noise to a move: per DOF an amplitude (tanh scaled t
 frequency (a sigmoid, hard in the forward pass and soft in the backward pass). There
 are no real examples to imitate; the physics oracle labels each generated move, valid
 and unique ones join V+, invalid ones V- (bounded to its most recent `invalid_limit`).
-The discriminator learns V+ against V- and the generator's output, so it comes to
-approximate the oracle; the generator follows it every `c` discriminator steps (the
+The discriminator learns V+ against V- and the generator's output, so that it may come to
+approximate the oracle (the seed's claim; at bench_discovery's 64 validations it ranks
+held-out moves no better than chance, and the gain is the generator's); the generator
+follows it every `c` discriminator steps (the
 non-saturating loss −log D(G(z)), the usual stand-in for the seed's log(1 − D(G(z))),
 whose gradient vanishes while D is winning). Both corpora start from seeded random
 exploration and are de-duplicated every `refresh` steps.
