@@ -8,10 +8,10 @@ and unique ones join V+, invalid ones V- (bounded to its most recent `invalid_li
 The discriminator learns V+ against V- and the generator's output, so that it may come to
 approximate the oracle (the seed's claim; at bench_discovery's 64 validations it ranks
 held-out moves no better than chance, and the gain is the generator's); the generator
-follows it every `c` discriminator steps (the
-non-saturating loss −log D(G(z)), the usual stand-in for the seed's log(1 − D(G(z))),
-whose gradient vanishes while D is winning). Both corpora start from seeded random
-exploration and are de-duplicated every `refresh` steps.
+follows it every `c` discriminator steps (the non-saturating loss −log D(G(z)), the
+usual stand-in for the seed's log(1 − D(G(z))), whose gradient vanishes while D is
+winning). Both corpora start from seeded random exploration and are de-duplicated every
+`refresh` steps.
 """
 
 from __future__ import annotations
