@@ -295,6 +295,8 @@ def agreement(discriminator: Discriminator, character: Character, moves: list[np
     said, truth = logits > 0, np.asarray(labels, dtype=bool)
     rates = [float((said[truth == k] == k).mean()) for k in (True, False) if (truth == k).any()]
     pos, neg = logits[truth], logits[~truth]
-    auc = float(((pos[:, None] > neg[None]) + 0.5 * (pos[:, None] == neg[None])).mean()) if len(pos) and len(neg) else float("nan")
+    auc = float("nan")
+    if len(pos) and len(neg):
+        auc = float(((pos[:, None] > neg[None]) + 0.5 * (pos[:, None] == neg[None])).mean())
     return {"agreement": float((said == truth).mean()), "balanced": float(np.mean(rates)), "auc": auc,
             "valid_share": float(truth.mean())}

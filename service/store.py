@@ -56,8 +56,8 @@ def atomic_path(path: Path, suffix: str | None = None):
     tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:12]}{suffix or path.suffix}")
     os.close(os.open(tmp, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o666))
     try:
-        yield Path(tmp)
-        durable_replace(Path(tmp), path)
+        yield tmp
+        durable_replace(tmp, path)
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)

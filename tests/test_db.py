@@ -48,7 +48,6 @@ def test_sync_is_normal_or_full(tmp_path):
         Store(tmp_path / "b", sync="OFF")
 
 
-
 def test_atomic_writes_get_the_mode_an_ordinary_write_gets(tmp_path):
     """A policy, vocabulary or report written through the store is as readable as a plain `open(path, "w")`
     makes it (0666 less the umask), not private to its writer as mkstemp leaves it; nothing else is left."""
