@@ -7,9 +7,9 @@ own and `--jobs` changes no figure but the wall time. Two baselines: (a) the tun
 random exploration as the project uses it (Algorithm 1's proposals: a few DOFs active,
 variants of found moves), and (b) uniform random moves over the space the generator
 covers (each DOF muted with even odds, amplitude uniform within the limits). Also the
-GAN discriminator's agreement with the physics oracle, after discovery, on moves it never
-trained on: uniform moves (the whole space) and the trained generator's own unscreened
-draws (the candidates its screening ranks).
+GAN discriminator's agreement with the physics oracle after discovery: on held-out uniform
+moves (the whole space) and on the trained generator's own unscreened draws that are new
+to V+ (the candidates its screening ranks; some may repeat moves of V-).
 
     python -m bench.bench_discovery [CHARACTER ...] [--budget N] [--seeds K] [--jobs J]
 """
@@ -86,7 +86,8 @@ def agreement_text(scores: list[dict], what: str) -> str:
     if not ranked:
         auc = "AUC undefined (every seed's moves of one label)"
     else:
-        auc = f"AUC {median(ranked):.2f}" + (f" (the {len(ranked)} seeds with both labels)" if len(ranked) < len(scores) else "")
+        some = f" (the {len(ranked)} seeds with both labels)" if len(ranked) < len(scores) else ""
+        auc = f"AUC {median(ranked):.2f}{some}"
     return (f"on {what}: agreement {median(a['agreement'] for a in scores):.2f}, balanced accuracy "
             f"{median(a['balanced'] for a in scores):.2f}, {auc}, valid share {median(a['valid_share'] for a in scores):.2f}")
 
@@ -142,8 +143,10 @@ def main() -> None:
         "gradient steps per update, "
         + (f"screening (the discriminator's likeliest-valid {g.batch} of {g.batch * g.screen} candidates go to "
            "the oracle)" if g.screen > 1 else "no screening") + ". The discriminator's agreement with the "
-        "oracle is measured after discovery on moves it never trained on, at logit 0 (plain and balanced "
-        "accuracy) and as a ranking (AUC); chance is 0.50 for balanced accuracy and AUC.\n\n"
+        "oracle is measured after discovery, on held-out uniform moves and on the trained generator's "
+        "unscreened draws that are new to V+ (some may repeat moves of V-, which it trained on as invalid), at "
+        "logit 0 (plain and balanced accuracy) and as a ranking (AUC); chance is 0.50 for balanced accuracy "
+        "and AUC.\n\n"
         "| character | method | seeds | budget | found per seed | per 1000 validations | per CPU-minute |\n"
         "|---|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n\n" + "\n".join(notes) + "\n\n"
         "Goal (issue 5): at least 3x the yield of random exploration. Against the tuned exploration (a) it is "
