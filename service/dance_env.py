@@ -124,6 +124,17 @@ def closed_loop(config: ControlConfig) -> bool:
     return config.beat_feedback > 0 or config.balance_guard > 0 or config.balance_reflex != 0
 
 
+def balance_problems(balance_guard: float, balance_reflex: float) -> list[tuple[str, float, str]]:
+    """(setting, value, the range it must be in) for each balance setting out of its range, so that
+    train-dance's flags and the service's job requests refuse the same values."""
+    problems = []
+    if not (balance_guard == 0 or 0.1 <= balance_guard <= 1):
+        problems.append(("balance_guard", balance_guard, "0 (off) or from 0.1 to 1"))
+    if not 0 <= balance_reflex <= 2:
+        problems.append(("balance_reflex", balance_reflex, "from 0 (off) to 2"))
+    return problems
+
+
 def yaw_of(q: np.ndarray) -> float:
     x, y, z, w = q
     return float(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))

@@ -711,10 +711,10 @@ def job_request(request, options: ServiceOptions) -> tuple[str, dict]:
         raise ValueError(f"validation_beats must be 8, 16 or 32 (0 for 32), got {params['validation_beats']}")
     if request.validation_moves < 0:
         raise ValueError(f"validation_moves must be 0 or more, got {request.validation_moves}")
-    if not (request.balance_guard == 0 or 0.1 <= request.balance_guard <= 1):
-        raise ValueError(f"balance_guard must be 0 (off) or from 0.1 to 1, got {request.balance_guard:g}")
-    if not 0 <= request.balance_reflex <= 2:
-        raise ValueError(f"balance_reflex must be from 0 (off) to 2, got {request.balance_reflex:g}")
+    from service.dance_env import balance_problems
+
+    for name, value, rule in balance_problems(request.balance_guard, request.balance_reflex):
+        raise ValueError(f"{name} must be {rule}, got {value:g}")
     return kind, {**params, "seed": request.seed, "validation_moves": request.validation_moves,
                   "balance_guard": request.balance_guard, "balance_reflex": request.balance_reflex}
 

@@ -68,7 +68,7 @@ def run(args) -> int:
 
     from service import character as characters
     from service.cli import _progress_bar
-    from service.dance_env import ControlConfig
+    from service.dance_env import ControlConfig, balance_problems
     from service.dance_policy import POLICIES, TrainConfig, export_policy, latest_checkpoint, train
     from service.pipeline import DanceOptions, artifact_folder, prepare
     from service.store import home
@@ -80,10 +80,8 @@ def run(args) -> int:
         raise TrainingError(f"--beat-weight must be 0 or more, got {args.beat_weight}")
     if not 0 <= args.beat_feedback <= 1:
         raise TrainingError(f"--beat-feedback must be from 0 to 1, got {args.beat_feedback}")
-    if not (args.balance_guard == 0 or 0.1 <= args.balance_guard <= 1):
-        raise TrainingError(f"--balance-guard must be 0 (off) or from 0.1 to 1, got {args.balance_guard}")
-    if not 0 <= args.balance_reflex <= 2:
-        raise TrainingError(f"--balance-reflex must be from 0 (off) to 2, got {args.balance_reflex}")
+    for name, value, rule in balance_problems(args.balance_guard, args.balance_reflex):
+        raise TrainingError(f"--{name.replace('_', '-')} must be {rule}, got {value}")
     if args.validation_moves < 0:
         raise TrainingError(f"--validation-moves must be 0 or more, got {args.validation_moves}")
     if not args.learning_rate > 0:
