@@ -1,6 +1,6 @@
 """Beat tracking benchmark: our tracker against librosa's stock `beat_track` on generated songs.
 
-Every song comes from `service.songgen`, so its beats are known exactly. The set varies
+Every song comes from `service.music.songgen`, so its beats are known exactly. The set varies
 tempo (70-180 BPM), ramps and step changes, swing, syncopation, style, length, noise
 and reverb. Reported per tracker: mean F-measure (mir_eval, 70 ms window, no trimming
 of the first seconds), mean timing bias of the matched beats, share of songs whose
@@ -20,8 +20,9 @@ import librosa
 import mir_eval
 import numpy as np
 
-from service import beats as beat_tracker
-from service import music, songgen
+from service.music import beats as beat_tracker
+from service.music import analysis as music
+from service.music import songgen
 
 WINDOW = 0.07
 OCTAVE_FACTORS = (2.0, 3.0, 0.5, 1 / 3, 1.5, 2 / 3)
@@ -152,7 +153,7 @@ def main() -> None:
     trackers = {"librosa": stock_librosa, "ours": ours}
     results = run_trackers(specs, trackers, seed=0, analysis=not args.quick)
     base, new = summary(results["librosa"]), summary(results["ours"])
-    rows = [("librosa `beat_track` (stock)", base), ("service.beats.track", new)]
+    rows = [("librosa `beat_track` (stock)", base), ("service.music.beats.track", new)]
     if not args.quick:
         # The tracker's constants were chosen on seed 0; other seeds re-draw every random choice.
         held = run_trackers(specs, trackers, seed=2000)

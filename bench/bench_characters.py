@@ -20,10 +20,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from bench.report import median, write_section  # noqa: E402
 from characters.build import BUILTINS  # noqa: E402
-from service.babble import BabbleConfig, babble, babble_ranges, episode_rng, sample_target  # noqa: E402
-from service.character import load  # noqa: E402
-from service.moves import ExplorationConfig, ValidityConfig, random_exploration  # noqa: E402
-from service.physics import DEFAULT_DT, World  # noqa: E402
+from service.motion.babble import BabbleConfig, babble, babble_ranges, episode_rng, sample_target  # noqa: E402
+from service.body.character import load  # noqa: E402
+from service.motion.moves import ExplorationConfig, ValidityConfig, random_exploration  # noqa: E402
+from service.body.physics import DEFAULT_DT, World  # noqa: E402
 
 EPISODES = 96
 REPEATS = 3

@@ -18,8 +18,8 @@ import time
 
 import numpy as np
 
-from service.choreography import alternatives, choreograph
-from service.move_graph import MoveFeatures, build_move_graph
+from service.dance.choreography import alternatives, choreograph
+from service.motion.move_graph import MoveFeatures, build_move_graph
 
 COUNTS = 48
 SECTIONS = [0, 0, 0, 0, 1, 1, 1, 1, 2, 2, 2, 2]  # verse, chorus, bridge: four counts each, played four times

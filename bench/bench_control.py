@@ -33,12 +33,12 @@ import time
 import numpy as np
 
 from bench.report import write_section
-from service.character import load
-from service.choreography import choreograph_song
-from service.dance_env import ControlConfig, DanceEnv, closed_loop, practice_score
-from service.dance_policy import POLICIES, load_policy, perform_with_policy
+from service.body.character import load
+from service.dance.choreography import choreograph_song
+from service.learning.dance_env import ControlConfig, DanceEnv, closed_loop, practice_score
+from service.learning.dance_policy import POLICIES, load_policy, perform_with_policy
 from service.executor import LocalExecutor
-from service.performance import Score, beat_alignment_score, kinematic_beats
+from service.dance.performance import Score, beat_alignment_score, kinematic_beats
 from service.pipeline import DanceOptions, artifact_folder, prepare
 
 GOAL = 0.98
@@ -120,8 +120,8 @@ def songs(name, vocab, count: int) -> list[tuple]:
 
     import soundfile as sf
 
-    from service.music import analyze
-    from service.songgen import SongSpec, synthesize
+    from service.music.analysis import analyze
+    from service.music.songgen import SongSpec, synthesize
 
     items = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -191,7 +191,7 @@ def kinematic_cost(character, moves, reps: int = 200) -> tuple[float, float]:
 def _urdf(character) -> str:
     import tempfile
 
-    from service.character import to_urdf
+    from service.body.character import to_urdf
 
     f = tempfile.NamedTemporaryFile("w", suffix=".urdf", delete=False)
     f.write(to_urdf(character))

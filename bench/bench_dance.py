@@ -18,12 +18,12 @@ import soundfile as sf
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from bench.report import write_section  # noqa: E402
-from service import music  # noqa: E402
-from service.character import load  # noqa: E402
-from service.choreography import choreograph_song  # noqa: E402
-from service.performance import Score, beat_alignment_score, kinematic_beats, perform  # noqa: E402
+from service.music import analysis as music  # noqa: E402
+from service.body.character import load  # noqa: E402
+from service.dance.choreography import choreograph_song  # noqa: E402
+from service.dance.performance import Score, beat_alignment_score, kinematic_beats, perform  # noqa: E402
 from service.pipeline import DanceOptions, prepare  # noqa: E402
-from service.songgen import SongSpec, synthesize  # noqa: E402
+from service.music.songgen import SongSpec, synthesize  # noqa: E402
 
 SONGS = [
     ("ballad-84", SongSpec(bpm=84.0, duration=30.0, style="ballad")),

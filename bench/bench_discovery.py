@@ -38,8 +38,8 @@ def generator_draws(state, character, n: int, seed: int):
     """`n` moves the trained generator draws without screening, unique against V+ and each other."""
     import torch
 
-    from service.discovery import unique_batch
-    from service.gan import to_moves
+    from service.learning.discovery import unique_batch
+    from service.learning.gan import to_moves
 
     noise = torch.Generator().manual_seed(seed)
     with torch.no_grad():
@@ -52,10 +52,10 @@ def run(job: tuple[str, str, int, int]) -> dict:
     the discriminator's agreement with the oracle on held-out uniform moves and on the generator's draws."""
     import torch
 
-    from service.character import load
-    from service.discovery import InProcess, search, validate
-    from service.gan import GanConfig, agreement, gan_discovery
-    from service.moves import ExplorationConfig, ValidityConfig, random_exploration
+    from service.body.character import load
+    from service.learning.discovery import InProcess, search, validate
+    from service.learning.gan import GanConfig, agreement, gan_discovery
+    from service.motion.moves import ExplorationConfig, ValidityConfig, random_exploration
 
     torch.set_num_threads(1)
     name, method, budget, seed = job
@@ -126,7 +126,7 @@ def main() -> None:
             f"{'met' if y['gan'] >= 3 * y['uniform'] else 'NOT met'} against (b) and "
             f"{'met' if y['gan'] >= 3 * y['random'] else 'NOT met'} against (a)."
         )
-    from service.gan import GanConfig
+    from service.learning.gan import GanConfig
 
     g = GanConfig()
     body = (
@@ -135,7 +135,7 @@ def main() -> None:
         "seeds; every run has the same validation budget and the GAN's budget includes the validations of its "
         "seeded initial corpora. `random` is Algorithm 1's proposals in the same seeded batches of 8 the GAN "
         "uses (variants only of moves found before the batch); `exploration` is "
-        "`service.moves.random_exploration` unchanged, asked for 0.7 x budget moves (it stops at that count, "
+        "`service.motion.moves.random_exploration` unchanged, asked for 0.7 x budget moves (it stops at that count, "
         "so its validations only approximate the budget). Baselines: (a) random exploration as the project "
         "tunes it (`random` and `exploration` below), (b) uniform random moves over the generator's space "
         "(every DOF muted with probability 0.5, amplitude uniform within the limits). GanConfig defaults: "

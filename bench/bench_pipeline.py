@@ -21,11 +21,11 @@ import soundfile as sf
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from bench.report import median, write_section  # noqa: E402
-from service.babble import BabbleConfig  # noqa: E402
-from service.character import load  # noqa: E402
-from service.physics import World  # noqa: E402
+from service.motion.babble import BabbleConfig  # noqa: E402
+from service.body.character import load  # noqa: E402
+from service.body.physics import World  # noqa: E402
 from service.pipeline import DanceOptions, dance  # noqa: E402
-from service.songgen import SongSpec, synthesize  # noqa: E402
+from service.music.songgen import SongSpec, synthesize  # noqa: E402
 
 RUNS = int(os.environ.get("BENCH_RUNS", "3"))
 

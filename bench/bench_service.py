@@ -28,8 +28,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from bench.report import median, write_section  # noqa: E402
 from client_plugin.batch import Client, upload_requests  # noqa: E402
 from service.api import coactive_pb2 as pb  # noqa: E402
-from service.local_server import LocalServer  # noqa: E402
-from service.songgen import SongSpec, synthesize  # noqa: E402
+from service.server.local_server import LocalServer  # noqa: E402
+from service.music.songgen import SongSpec, synthesize  # noqa: E402
 
 CLIENTS = int(os.environ.get("BENCH_CLIENTS", "16"))
 SECONDS = float(os.environ.get("BENCH_SECONDS", "60"))
@@ -162,9 +162,11 @@ def run_load(address, song_id, seconds, recommend):
 
 def in_process_recommend(home: Path, song_id: str) -> list[float]:
     """`editing.start` on the analysis and vocabulary the server stored: the search without the service."""
-    from service import character, editing, worker
-    from service.db import Store
-    from service.vocabulary import Vocabulary
+    from service.body import character
+    from service.dance import editing
+    from service.server import worker
+    from service.server.db import Store
+    from service.dance.vocabulary import Vocabulary
 
     analysis = Store(home / "service").analysis(song_id)
     options = worker.ServiceOptions()

@@ -24,7 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from bench.report import write_section  # noqa: E402
 from exporters.usd import Clip, write_clip  # noqa: E402
 from exporters.validate import validate  # noqa: E402
-from service.character import load  # noqa: E402
+from service.body.character import load  # noqa: E402
 
 FPS = 30
 SECONDS = 180

@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 from pxr import Gf, Kind, Sdf, Tf, Usd, UsdGeom, UsdMedia, Vt
 
-from service.character import Character, Link
+from service.body.character import Character, Link
 from service.store import durable_replace
 
 FORMATS = (".usda", ".usdc", ".usd")

@@ -72,8 +72,8 @@ def _size(text: str) -> tuple[int, int]:
 
 
 def cmd_dance(args) -> int:
-    from service.babble import BabbleConfig
-    from service.moves import ExplorationConfig
+    from service.motion.babble import BabbleConfig
+    from service.motion.moves import ExplorationConfig
     from service.pipeline import DanceOptions, dance
 
     options = DanceOptions(
@@ -93,7 +93,7 @@ def cmd_dance(args) -> int:
 
 
 def cmd_analyze(args) -> int:
-    from service.music import analyze
+    from service.music.analysis import analyze
 
     analysis = analyze(args.song)
     data = analysis.to_dict()
@@ -106,7 +106,7 @@ def cmd_analyze(args) -> int:
 
 
 def cmd_demo_song(args) -> int:
-    from service.songgen import write_demo_song
+    from service.music.songgen import write_demo_song
 
     song = write_demo_song(args.output, seed=args.seed)
     print(f"wrote {args.output}: {len(song.beats)} beats, {len(song.y) / song.sr:.1f} s")
@@ -114,7 +114,7 @@ def cmd_demo_song(args) -> int:
 
 
 def cmd_characters(args) -> int:
-    from service.character import builtin_names, load
+    from service.body.character import builtin_names, load
 
     for name in builtin_names():
         ch = load(name)
@@ -123,8 +123,8 @@ def cmd_characters(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from service.babble import BabbleConfig
-    from service.moves import ExplorationConfig
+    from service.motion.babble import BabbleConfig
+    from service.motion.moves import ExplorationConfig
 
     parser = argparse.ArgumentParser(
         prog="coactive",
@@ -199,8 +199,8 @@ def _command_modules():
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    from service.character import CharacterError
-    from service.music import AudioError
+    from service.body.character import CharacterError
+    from service.music.analysis import AudioError
     from service.pipeline import DanceError
     from exporters.usd import ExportError
 

@@ -24,7 +24,7 @@ import time
 from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Callable, Protocol
 
-PRELOAD = ["service.worker", "service.music", "service.pipeline"]
+PRELOAD = ["service.server.worker", "service.music.analysis", "service.pipeline"]
 
 
 class Busy(RuntimeError):

@@ -16,17 +16,17 @@ from typing import Callable
 import numpy as np
 
 from exporters.usd import Clip, write_clip
-from service import character as characters
-from service import music as music_stage
-from service.babble import BabbleConfig, BabbleCorpus, babble
-from service.character import Character
-from service.choreography import choreograph_song
-from service.coactivation import Coactivations, coactivations
-from service.moves import ExplorationConfig
-from service.performance import beat_alignment_score, kinematic_beats, perform
-from service.report import plot_profile
+from service.body import character as characters
+from service.music import analysis as music_stage
+from service.motion.babble import BabbleConfig, BabbleCorpus, babble
+from service.body.character import Character
+from service.dance.choreography import choreograph_song
+from service.motion.coactivation import Coactivations, coactivations
+from service.motion.moves import ExplorationConfig
+from service.dance.performance import beat_alignment_score, kinematic_beats, perform
+from service.seeing.plots import plot_profile
 from service.store import entry, key, write_json
-from service.vocabulary import Vocabulary, build_vocabulary
+from service.dance.vocabulary import Vocabulary, build_vocabulary
 
 Progress = Callable[[str, float, float], None]  # (stage, done, total)
 
@@ -134,7 +134,7 @@ def _check_output(out: Path) -> None:
 
 
 def _check_preview(path, fps: float, size: tuple[int, int]) -> Path:
-    from service.preview import PreviewError, check_preview_path, check_size
+    from service.seeing.preview import PreviewError, check_preview_path, check_size
 
     try:
         check_size(size)
@@ -146,7 +146,7 @@ def _check_preview(path, fps: float, size: tuple[int, int]) -> Path:
 
 
 def _saved_vocabulary(character: Character, folder) -> Vocabulary:
-    from service.discovery import DiscoveryError, load_vocabulary
+    from service.learning.discovery import DiscoveryError, load_vocabulary
 
     try:
         return load_vocabulary(character, folder)
@@ -179,7 +179,7 @@ def dance(song: str | os.PathLike, character: str | os.PathLike = "salamander", 
     with timings.stage("choreography"):
         chor = choreograph_song(music, vocab.features, vocab.graph, beam_width=options.beam_width, seed=options.seed)
     score = vocab.score(music.beats, music.count_beats, chor.moves, music.duration)
-    from service.dance_policy import TrainingError, choose_controller, perform_with_policy
+    from service.learning.dance_policy import TrainingError, choose_controller, perform_with_policy
 
     try:
         controller_name, policy = choose_controller(ch, vocab_key, controller)
@@ -233,7 +233,7 @@ def dance(song: str | os.PathLike, character: str | os.PathLike = "salamander", 
             raise
     outputs = {"usd": str(out), "json": str(json_path), "png": str(png_path)}
     if preview is not None:
-        from service.preview import write_preview
+        from service.seeing.preview import write_preview
 
         with timings.stage("preview"):
             try:

@@ -11,7 +11,7 @@ def coactive_home(tmp_path_factory, monkeypatch):
 
 @pytest.fixture(scope="session")
 def salamander():
-    from service.character import load
+    from service.body.character import load
 
     return load("salamander")
 
@@ -19,7 +19,7 @@ def salamander():
 @pytest.fixture(scope="session")
 def salamander_moves(salamander):
     """A few valid moves found by random exploration (seeded), shared by the tests that need them."""
-    from service.moves import ExplorationConfig, random_exploration
+    from service.motion.moves import ExplorationConfig, random_exploration
 
     found = random_exploration(salamander, ExplorationConfig(count=4, seed=3))
     assert len(found.moves) == 4

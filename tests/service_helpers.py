@@ -1,11 +1,11 @@
-"""Small songs and the server options of the service tests; the server itself is service.local_server's."""
+"""Small songs and the server options of the service tests; the server itself is service.server.local_server's."""
 
 from pathlib import Path
 
 import soundfile as sf
 
-from service.local_server import LocalServer as Server  # noqa: F401  (the tests' name for it)
-from service.songgen import SongSpec, synthesize
+from service.server.local_server import LocalServer as Server  # noqa: F401  (the tests' name for it)
+from service.music.songgen import SongSpec, synthesize
 
 SMALL = ["--babble-episodes", "6", "--moves", "2"]
 

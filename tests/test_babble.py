@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from service.babble import BabbleConfig, babble, mirror_poses, sample_target
-from service.coactivation import coactivations
+from service.motion.babble import BabbleConfig, babble, mirror_poses, sample_target
+from service.motion.coactivation import coactivations
 
 
 @pytest.fixture(scope="module")
@@ -62,7 +62,7 @@ def test_coactivations_rank_the_corpus(corpus):
 
 
 def test_episodes_depend_only_on_the_seed_and_their_index(salamander):
-    from service.babble import run_episodes
+    from service.motion.babble import run_episodes
 
     alone = run_episodes(salamander, BabbleConfig(seed=5), range(3, 6))
     after = run_episodes(salamander, BabbleConfig(seed=5), range(0, 6))[3:]
@@ -81,7 +81,7 @@ def test_workers_give_the_same_corpus(corpus, salamander):
 
 
 def test_corpus_keeps_its_timing_through_save_and_load(corpus, tmp_path):
-    from service.babble import BabbleCorpus
+    from service.motion.babble import BabbleCorpus
 
     corpus.save(tmp_path / "c.npz")
     back = BabbleCorpus.load(tmp_path / "c.npz")
@@ -90,7 +90,7 @@ def test_corpus_keeps_its_timing_through_save_and_load(corpus, tmp_path):
 
 
 def test_preferred_axis_reshapes_the_ranges(salamander):
-    from service.babble import babble_ranges
+    from service.motion.babble import babble_ranges
 
     names = salamander.dof_names
     own = babble_ranges(salamander)
@@ -110,7 +110,7 @@ def test_preferred_axis_reshapes_the_ranges(salamander):
 
 
 def test_the_snake_babbled_laterally_is_the_caterpillar():
-    from service.character import load
+    from service.body.character import load
 
     snake, caterpillar = load("snake"), load("caterpillar")
     config = BabbleConfig(episodes=6, seed=2)

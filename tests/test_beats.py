@@ -5,8 +5,8 @@ import mir_eval
 import numpy as np
 import pytest
 
-from service import beats as beat_tracker
-from service.songgen import SongSpec, synthesize
+from service.music import beats as beat_tracker
+from service.music.songgen import SongSpec, synthesize
 
 
 def f_measure(song, est):

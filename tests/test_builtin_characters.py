@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from service.babble import BabbleConfig, babble
-from service.character import load
-from service.physics import World
+from service.motion.babble import BabbleConfig, babble
+from service.body.character import load
+from service.body.physics import World
 
 Z = (0.0, 0.0)
 

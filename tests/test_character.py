@@ -6,7 +6,7 @@ import pybullet
 import pytest
 
 from characters import build
-from service import character as C
+from service.body import character as C
 
 
 def test_salamander_matches_the_seed(salamander):

@@ -4,7 +4,7 @@ import json
 import numpy as np
 import pytest
 
-from service.choreography import (
+from service.dance.choreography import (
     VARIETY_WINDOW,
     Choreography,
     alternatives,
@@ -14,7 +14,7 @@ from service.choreography import (
     echo_counts,
     score_choreography,
 )
-from service.move_graph import MoveFeatures, MoveGraph, build_move_graph
+from service.motion.move_graph import MoveFeatures, MoveGraph, build_move_graph
 from tests.vocabularies import random_vocabulary
 
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import soundfile as sf
 
-from service.songgen import SongSpec, synthesize
+from service.music.songgen import SongSpec, synthesize
 
 SMALL = ["--moves", "4", "--babble-episodes", "8", "--quiet"]
 

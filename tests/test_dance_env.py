@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from service.dance_env import BEATS_PER_COUNT, ControlConfig, DanceEnv, practice_score
-from service.performance import beat_position
+from service.learning.dance_env import BEATS_PER_COUNT, ControlConfig, DanceEnv, practice_score
+from service.dance.performance import beat_position
 
 LEAD = 0.033
 
@@ -59,7 +59,7 @@ def test_bounded_actions_never_run_a_clock_backward_nor_jerk_it_forward(env):
 
 
 def test_beat_feedback_keeps_every_clock_running_forward_within_its_bounds(salamander, salamander_moves):
-    from service.dance_env import FEEDBACK_SPAN
+    from service.learning.dance_env import FEEDBACK_SPAN
 
     env = DanceEnv(salamander, np.array(salamander_moves.moves), lead=LEAD, seed=0, move_leads=MOVE_LEADS,
                    level=1, config=ControlConfig(beat_feedback=1.0))

@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 import soundfile as sf
 
-from service.dance_env import ControlConfig, practice_score
-from service.dance_policy import (POLICIES, TRAINED_BEAT_FEEDBACK, TrainConfig, TrainingError, choose_controller,
+from service.learning.dance_env import ControlConfig, practice_score
+from service.learning.dance_policy import (POLICIES, TRAINED_BEAT_FEEDBACK, TrainConfig, TrainingError, choose_controller,
                                   export_policy, latest_checkpoint, load_policy, perform_with_policy, train)
-from service.character import load
-from service.performance import perform
+from service.body.character import load
+from service.dance.performance import perform
 
 LEAD = 0.033
 TRAINABLE_CONTROLS = ("beat_weight", "beat_feedback", "balance_guard", "balance_reflex")
@@ -25,8 +25,8 @@ TINY = TrainConfig(steps=192, workers=1, n_steps=32, batch_size=32, epochs=1, ch
 KILLED_RUN = textwrap.dedent("""
     import os, signal, sys
     import numpy as np
-    from service.character import load
-    from service.dance_policy import TrainConfig, train
+    from service.body.character import load
+    from service.learning.dance_policy import TrainConfig, train
 
     folder, moves = sys.argv[1], np.load(sys.argv[2])
 
@@ -82,7 +82,7 @@ def test_resume_with_other_control_settings_is_refused(trained, salamander):
 def test_training_with_beat_feedback_judges_the_bare_clock_too(tmp_path, salamander, salamander_moves):
     from dataclasses import replace
 
-    from service.dance_policy import training_gain
+    from service.learning.dance_policy import training_gain
 
     config = replace(TINY, steps=64, control=ControlConfig(beat_feedback=0.5))
     state = train(salamander, np.array(salamander_moves.moves), LEAD, tmp_path / "fed", config)
@@ -94,7 +94,7 @@ def test_training_with_beat_feedback_judges_the_bare_clock_too(tmp_path, salaman
 
 
 def test_set_aside_keeps_the_judges_moves_from_practice():
-    from service.dance_policy import set_aside, split_moves
+    from service.learning.dance_policy import set_aside, split_moves
 
     train_idx, held = split_moves(np.zeros((24, 3, 2)))
     practised, judged = set_aside(train_idx, 4)
@@ -181,7 +181,7 @@ def test_perform_with_a_trained_policy_gives_a_whole_performance(trained, salama
 def test_choose_controller(salamander, tmp_path, monkeypatch):
     import torch
 
-    from service import dance_policy
+    from service.learning import dance_policy
 
     assert choose_controller(salamander, "any", "clock") == ("open-loop beat clock", None)
     with pytest.raises(TrainingError, match="unknown controller"):
@@ -243,7 +243,7 @@ def coactive(*args, home):
 
 
 def test_dance_says_which_controller_it_used(tmp_path):
-    from service.songgen import SongSpec, synthesize
+    from service.music.songgen import SongSpec, synthesize
 
     s = synthesize(SongSpec(bpm=124.0, duration=12.0, arrangement=(("verse", 2), ("chorus", 2))), seed=3)
     song = tmp_path / "short.wav"
@@ -282,13 +282,13 @@ def test_train_dance_refuses_bad_flags(tmp_path):
     assert run.returncode == 3 and "--validation-moves must be 0 or more" in run.stderr
 
 
-@pytest.mark.parametrize("name", __import__("service.character", fromlist=["builtin_names"]).builtin_names())
+@pytest.mark.parametrize("name", __import__("service.body.character", fromlist=["builtin_names"]).builtin_names())
 def test_every_builtin_character_has_a_policy_for_its_file_vocabulary_and_controls(name):
     """A committed policy must come from this character file, the default vocabulary and today's ControlConfig
     (but for the beat weight its train-dance command chose)."""
     from dataclasses import asdict
 
-    from service.dance_policy import committed_policy
+    from service.learning.dance_policy import committed_policy
     from service.pipeline import DanceOptions, artifact_folder
 
     ch = load(name)

@@ -2,7 +2,7 @@
 
 import pytest
 
-from service.db import Store
+from service.server.db import Store
 
 
 def test_songs_are_stored_once_per_content(tmp_path):

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from service import editing
-from service.editing import Context, EditError, LockConflict, NothingToUndo, Session, StaleVersion
-from service.move_graph import build_move_graph
+from service.dance import editing
+from service.dance.editing import Context, EditError, LockConflict, NothingToUndo, Session, StaleVersion
+from service.motion.move_graph import build_move_graph
 from tests.vocabularies import random_vocabulary
 
 
@@ -86,7 +86,7 @@ def test_session_round_trips_through_a_dict(ctx):
 
 
 def test_the_cached_score_equals_score_choreography(ctx):
-    from service.choreography import score_choreography
+    from service.dance.choreography import score_choreography
 
     s = editing.set_move(editing.start(ctx), ctx, 1, 0, 5)
     assert editing.scored(s, ctx).to_dict() == score_choreography(list(s.state.moves), ctx.count_melody,

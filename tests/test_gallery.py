@@ -7,8 +7,8 @@ import sys
 import numpy as np
 import pytest
 
-from service.babble import BabbleConfig
-from service.moves import ExplorationConfig
+from service.motion.babble import BabbleConfig
+from service.motion.moves import ExplorationConfig
 from service.pipeline import DanceOptions
 
 TINY = DanceOptions(babble=BabbleConfig(episodes=6), exploration=ExplorationConfig(count=2))
@@ -30,7 +30,7 @@ def home(shared_home, monkeypatch):
 @pytest.fixture(scope="module")
 def bent(salamander):
     """Link frames of the rest pose and of a pose with every joint bent."""
-    from service.gallery import apply_kinematically
+    from service.seeing.gallery import apply_kinematically
 
     poses = np.stack([np.zeros(salamander.dof_count), np.full(salamander.dof_count, 0.35)])
     return apply_kinematically(salamander, poses)
@@ -49,7 +49,7 @@ def body_pixels(image):
 
 
 def test_render_draws_the_body_and_different_poses_differently(salamander, bent):
-    from service.render import render_frames
+    from service.seeing.render import render_frames
 
     positions, orientations = bent
     frames = render_frames(salamander, positions, orientations, 160, 96)
@@ -65,8 +65,8 @@ def test_render_draws_the_body_and_different_poses_differently(salamander, bent)
 
 
 def test_every_builtin_character_renders_over_the_ground():
-    from service.character import builtin_names, load
-    from service.render import TILE_DARK, render_frames, rest_frames
+    from service.body.character import builtin_names, load
+    from service.seeing.render import TILE_DARK, render_frames, rest_frames
 
     for name in builtin_names():
         character = load(name)
@@ -86,7 +86,7 @@ def test_kinematic_clip_sits_on_the_ground_without_bobbing(salamander, bent):
 
 
 def test_follow_targets_track_the_body_at_one_height():
-    from service.render import follow_targets
+    from service.seeing.render import follow_targets
 
     positions = np.zeros((90, 3, 3))
     positions[:, :, 0] = np.linspace(0, 3, 90)[:, None]
@@ -97,8 +97,8 @@ def test_follow_targets_track_the_body_at_one_height():
 
 
 def test_coactivation_excitation_is_a_multiple_of_its_row(salamander):
-    from service.coactivation import coactivations
-    from service.gallery import GallerySettings, coactivation_motion, excitation
+    from service.motion.coactivation import coactivations
+    from service.seeing.gallery import GallerySettings, coactivation_motion, excitation
 
     rng = np.random.default_rng(0)
     coacts = coactivations(rng.normal(0, 0.2, (200, salamander.dof_count)))
@@ -117,7 +117,7 @@ def test_gallery_writes_valid_clips_and_a_filmstrip(salamander, home, tmp_path):
 
     from exporters.usd import read_layer_data
     from exporters.validate import validate
-    from service.gallery import GallerySettings, coactivation_gallery
+    from service.seeing.gallery import GallerySettings, coactivation_gallery
 
     settings = GallerySettings(k=3, period=1.0, fps=20, phases=4, tile=(64, 48))
     seen = []
@@ -137,8 +137,8 @@ def test_gallery_writes_valid_clips_and_a_filmstrip(salamander, home, tmp_path):
 
 
 def test_dominant_coactivation_picks_the_coactivation_a_pose_lies_along(salamander):
-    from service.babble_map import dominant_coactivation
-    from service.coactivation import coactivations
+    from service.seeing.babble_map import dominant_coactivation
+    from service.motion.coactivation import coactivations
 
     coacts = coactivations(np.random.default_rng(1).normal(0, 0.3, (300, salamander.dof_count)))
     poses = np.stack([coacts.basis[3], -2 * coacts.basis[0], 0.1 * coacts.basis[5]])
@@ -149,7 +149,7 @@ def test_dominant_coactivation_picks_the_coactivation_a_pose_lies_along(salamand
 def test_babble_map_embeds_a_bounded_seeded_sample(salamander, home, tmp_path):
     import matplotlib.image
 
-    from service.babble_map import MapSettings, babble_map
+    from service.seeing.babble_map import MapSettings, babble_map
 
     settings = MapSettings(colour_by="episode", max_poses=60, k=4)
     first = babble_map(salamander, tmp_path / "a", settings, TINY)
@@ -174,7 +174,7 @@ def test_coactivations_and_babble_map_commands(home, tmp_path):
     assert len(clips) == 2 and all(validate(c) == [] for c in clips)
     assert (tmp_path / "gallery" / "coactivations.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
-    from service.character import resolve
+    from service.body.character import resolve
 
     # a character named by its file's path shares the built-in's cache: the key is its content
     run = coactive("babble-map", resolve("salamander"), "--max-poses", "50", "-o", tmp_path / "map", *TINY_FLAGS,

@@ -4,13 +4,13 @@ import numpy as np
 import pytest
 import torch
 
-from service.character import load
-from service.discovery import InProcess, discover_moves, search, uniform_moves
+from service.body.character import load
+from service.learning.discovery import InProcess, discover_moves, search, uniform_moves
 from service.executor import LocalExecutor
-from service.gan import (GanConfig, Generator, agreement, encode_generated, encode_moves, gan_discovery,
+from service.learning.gan import (GanConfig, Generator, agreement, encode_generated, encode_moves, gan_discovery,
                          load_checkpoint, new_state, propose, refresh, to_moves)
-from service.moves import amplitude_limits, is_unique, is_valid_move
-from service.physics import World
+from service.motion.moves import amplitude_limits, is_unique, is_valid_move
+from service.body.physics import World
 
 TINY = GanConfig(batch=4, seed_validations=8, updates=4, seed=5)
 
@@ -144,7 +144,7 @@ def test_screening_sends_the_discriminators_likeliest_valid_candidates_to_the_or
 
 
 def test_discover_moves_checks_its_input(salamander):
-    from service.discovery import DiscoveryError
+    from service.learning.discovery import DiscoveryError
 
     with pytest.raises(DiscoveryError, match="unknown discovery method 'annealing'"):
         discover_moves(salamander, method="annealing", count=2)

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 import soundfile as sf
 
-from service import character as C
-from service.importer import sidecar_path
-from service.physics import World
+from service.body import character as C
+from service.body.importer import sidecar_path
+from service.body.physics import World
 
 LEG = """
   <link name="{side}_thigh">
@@ -387,7 +387,7 @@ def coactive(*args, home):
 
 @pytest.fixture(scope="module")
 def song(tmp_path_factory):
-    from service.songgen import SongSpec, synthesize
+    from service.music.songgen import SongSpec, synthesize
 
     s = synthesize(SongSpec(bpm=120, duration=12))
     path = tmp_path_factory.mktemp("song") / "song.wav"

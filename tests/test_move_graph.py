@@ -5,7 +5,7 @@ import tempfile
 import numpy as np
 import pytest
 
-from service.move_graph import (
+from service.motion.move_graph import (
     MoveFeatures,
     MoveGraph,
     build_move_graph,
@@ -207,7 +207,7 @@ def simulate_salamander(amplitude, seconds=1.0, dt=1 / 240):
     """Sway every joint's yaw sinusoidally once, with pybullet's stable PD; return move features."""
     import pybullet as p
 
-    from service import character
+    from service.body import character
 
     ch = character.load("salamander")
     client = p.connect(p.DIRECT)

@@ -1,8 +1,8 @@
 import numpy as np
 
-from service.moves import (ExplorationConfig, ValidityConfig, active_dofs, amplitude_limits, is_unique,
+from service.motion.moves import (ExplorationConfig, ValidityConfig, active_dofs, amplitude_limits, is_unique,
                            is_valid_move, mirror_move, move_pose, random_exploration, simulate_move)
-from service.physics import World
+from service.body.physics import World
 
 
 def test_move_pose_is_a_sinusoid_per_dof():
@@ -49,7 +49,7 @@ def test_a_gentle_move_is_valid_and_a_violent_roll_is_not(salamander):
 def test_a_move_that_flips_the_body_late_in_its_count_is_invalid():
     """A move plays for a whole eight-count (four periods); this kangaroo move was kept
     when validation ran two, and the kangaroo fell in practice dances with it."""
-    from service.character import load
+    from service.body.character import load
 
     kangaroo = load("kangaroo")
     move = np.zeros((kangaroo.dof_count, 2))

@@ -7,8 +7,8 @@ import pytest
 import soundfile as sf
 
 from service.cli import main
-from service.moves import is_unique
-from service.vocabulary import Vocabulary
+from service.motion.moves import is_unique
+from service.dance.vocabulary import Vocabulary
 
 
 @pytest.fixture(scope="module")
@@ -42,7 +42,7 @@ def test_moves_saves_a_vocabulary(saved, method, salamander):
 
 
 def test_dance_with_a_saved_vocabulary(saved, tmp_path):
-    from service.songgen import SongSpec, synthesize
+    from service.music.songgen import SongSpec, synthesize
 
     s = synthesize(SongSpec(bpm=120.0, duration=10.0, arrangement=(("verse", 4),)), seed=1)
     song = tmp_path / "short.wav"

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 import soundfile as sf
 
-from service import music
-from service.music import AudioError, analyze, load_audio
-from service.songgen import SongSpec, synthesize
+from service.music import analysis as music
+from service.music.analysis import AudioError, analyze, load_audio
+from service.music.songgen import SongSpec, synthesize
 
 SR = 22050
 

@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from service.moves import move_pose
-from service.performance import (Score, beat_alignment_score, beat_position, kinematic_beats, measure_lags,
+from service.motion.moves import move_pose
+from service.dance.performance import (Score, beat_alignment_score, beat_position, kinematic_beats, measure_lags,
                                  move_phase, perform)
 
 

@@ -2,7 +2,7 @@ import numpy as np
 import pybullet
 import pytest
 
-from service.physics import World, euler_from_quat, quat_from_euler, rotate, rotate_by_yaw, yaw_quat
+from service.body.physics import World, euler_from_quat, quat_from_euler, rotate, rotate_by_yaw, yaw_quat
 
 
 def test_quaternions_follow_pybullets_convention():
@@ -87,7 +87,7 @@ def test_restore_state_replays_exactly(salamander):
 
 def test_a_pose_set_on_a_body_of_both_joint_kinds_reads_back():
     """Spherical and revolute joints interleave in the cheetah; each joint must get its own kind of target."""
-    from service.character import load
+    from service.body.character import load
 
     cheetah = load("cheetah")
     pose = np.random.default_rng(2).uniform(cheetah.lower, cheetah.upper) * 0.5

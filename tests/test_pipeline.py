@@ -3,9 +3,9 @@ import json
 import numpy as np
 
 from characters import build
-from service.babble import BabbleConfig
-from service.character import load
-from service.moves import ExplorationConfig
+from service.motion.babble import BabbleConfig
+from service.body.character import load
+from service.motion.moves import ExplorationConfig
 from service.pipeline import DanceOptions, prepare
 
 TINY = DanceOptions(babble=BabbleConfig(episodes=4, seed=1), exploration=ExplorationConfig(count=2, seed=1))

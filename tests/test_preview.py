@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import soundfile as sf
 
-from service.songgen import SongSpec, synthesize
+from service.music.songgen import SongSpec, synthesize
 
 
 def probe(path):
@@ -34,8 +34,8 @@ def song(tmp_path_factory):
 @pytest.fixture(scope="module")
 def performance(salamander):
     """Four seconds of a kinematic wave travelling through the body, drifting forward."""
-    from service.gallery import apply_kinematically
-    from service.performance import Performance
+    from service.seeing.gallery import apply_kinematically
+    from service.dance.performance import Performance
 
     t = np.arange(0, 4 + 1e-9, 1 / 30)
     poses = 0.3 * np.sin(2 * np.pi * t[:, None] + np.arange(salamander.dof_count)[None, :])
@@ -47,7 +47,7 @@ def performance(salamander):
 
 
 def test_preview_has_video_of_the_performance_and_the_song(salamander, performance, song, tmp_path):
-    from service.preview import write_preview
+    from service.seeing.preview import write_preview
 
     out = write_preview(tmp_path / "p.mp4", salamander, performance, song, fps=15, size=(160, 96))
     meta, frames = probe(out)
@@ -61,7 +61,7 @@ def test_preview_has_video_of_the_performance_and_the_song(salamander, performan
 
 
 def test_frames_are_picked_at_the_video_rate():
-    from service.preview import frame_indices
+    from service.seeing.preview import frame_indices
 
     times = np.arange(0, 2 + 1e-9, 1 / 30)
     assert frame_indices(times, 15, 2.0).tolist() == list(range(0, 60, 2))
@@ -69,7 +69,7 @@ def test_frames_are_picked_at_the_video_rate():
 
 
 def test_failed_encode_leaves_no_file(salamander, performance, tmp_path):
-    from service.preview import PreviewError, write_preview
+    from service.seeing.preview import PreviewError, write_preview
 
     bad_song = tmp_path / "song.wav"
     bad_song.write_text("not audio at all")
@@ -87,7 +87,7 @@ def test_failed_encode_leaves_no_file(salamander, performance, tmp_path):
     ("p.mp4", (65, 48), "even"),
 ])
 def test_bad_preview_settings_are_refused(salamander, performance, song, tmp_path, name, size, message):
-    from service.preview import PreviewError, write_preview
+    from service.seeing.preview import PreviewError, write_preview
 
     with pytest.raises(PreviewError, match=message):
         write_preview(tmp_path / name, salamander, performance, song, size=size)

@@ -18,11 +18,11 @@ ray = pytest.importorskip("ray")
 from stable_baselines3 import PPO  # noqa: E402
 from stable_baselines3.common.vec_env import DummyVecEnv  # noqa: E402
 
-from service import character  # noqa: E402
+from service.body import character  # noqa: E402
 from service.executor import Busy, Cancelled, ExecutorError, LocalExecutor, RayExecutor, WorkerDied, make_executor  # noqa: E402
-from service.moves import ExplorationConfig, ValidityConfig, random_move, simulate_move  # noqa: E402
-from service.physics import World  # noqa: E402
-from service.ray_vec_env import RayVecEnv  # noqa: E402
+from service.motion.moves import ExplorationConfig, ValidityConfig, random_move, simulate_move  # noqa: E402
+from service.body.physics import World  # noqa: E402
+from service.learning.ray_vec_env import RayVecEnv  # noqa: E402
 
 
 def count(n, progress):
@@ -183,7 +183,7 @@ def test_serve_with_ray_local_answers_health_and_a_bad_address_is_refused(tmp_pa
     import subprocess
     import sys
 
-    from service.local_server import LocalServer
+    from service.server.local_server import LocalServer
 
     server = LocalServer(tmp_path, "--ray", "local", "--workers", "1")
     try:

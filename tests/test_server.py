@@ -19,7 +19,7 @@ from grpc_reflection.v1alpha import reflection_pb2, reflection_pb2_grpc
 
 from client_plugin.batch import Client, upload_requests
 from service.api import coactive_pb2 as pb
-from service.db import Store
+from service.server.db import Store
 from tests.service_helpers import SMALL, Server, write_song
 from tests.test_importer import HOSTILE, QUADRUPED, SIDECAR
 

@@ -6,9 +6,9 @@ import json
 import numpy as np
 import pytest
 
-from service import editing
-from service.editing import HISTORY, Context, EditError, Session
-from service.move_graph import build_move_graph
+from service.dance import editing
+from service.dance.editing import HISTORY, Context, EditError, Session
+from service.motion.move_graph import build_move_graph
 from tests.vocabularies import random_vocabulary
 
 

@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 
 from client_plugin.batch import Client, upload_requests
-from service import character
+from service.body import character
 from service.api import coactive_pb2 as pb
-from service.dance_policy import load_policy
-from service.discovery import load_vocabulary, validate
-from service.moves import ValidityConfig
+from service.learning.dance_policy import load_policy
+from service.learning.discovery import load_vocabulary, validate
+from service.motion.moves import ValidityConfig
 from tests.service_helpers import SMALL, Server, write_song
 
 TINY_TRAINING = dict(checkpoint_every=256, validation_episodes=1, validation_beats=8)

@@ -8,9 +8,10 @@ import numpy as np
 import pytest
 
 from client_plugin.batch import Client
-from service import character, worker
+from service.body import character
+from service.server import worker
 from service.api import coactive_pb2 as pb
-from service.babble import BabbleConfig, babble, run_episodes
+from service.motion.babble import BabbleConfig, babble, run_episodes
 from tests.service_helpers import Server
 
 EPISODES = 64

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 import soundfile as sf
 
-from service import songgen
-from service.songgen import SongSpec, synthesize
+from service.music import songgen
+from service.music.songgen import SongSpec, synthesize
 
 
 @pytest.fixture(scope="module")

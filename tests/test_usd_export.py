@@ -19,7 +19,7 @@ from pxr import Sdf, Usd, UsdGeom, UsdMedia
 import exporters.usd as usd_module
 from exporters import Clip, ExportError, read_layer_data, write_clip
 from exporters.validate import validate
-from service.character import load, parse, to_urdf
+from service.body.character import load, parse, to_urdf
 
 ROOT = Path(__file__).resolve().parent.parent
 FPS = 30

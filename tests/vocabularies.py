@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from service.move_graph import MoveFeatures
+from service.motion.move_graph import MoveFeatures
 
 
 def random_vocabulary(q, d=12, seed=0):

@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from service.gallery import GalleryError
-from service.preview import PreviewError
+from service.seeing.gallery import GalleryError
+from service.seeing.preview import PreviewError
 
 ERRORS = (GalleryError, PreviewError)
 
@@ -23,8 +23,8 @@ def _size(text: str) -> tuple[int, int]:
 
 def _options(args):
     """The prepare options of the dance with the same flags, so both share one cached corpus."""
-    from service.babble import BabbleConfig
-    from service.moves import ExplorationConfig
+    from service.motion.babble import BabbleConfig
+    from service.motion.moves import ExplorationConfig
     from service.pipeline import DanceOptions
 
     return DanceOptions(babble=BabbleConfig(episodes=args.babble_episodes, seed=args.seed),
@@ -32,8 +32,8 @@ def _options(args):
 
 
 def _common(p: argparse.ArgumentParser, default_folder: str) -> None:
-    from service.babble import BabbleConfig
-    from service.moves import ExplorationConfig
+    from service.motion.babble import BabbleConfig
+    from service.motion.moves import ExplorationConfig
 
     p.add_argument("character", help="built-in name (see `coactive characters`) or path to a character file")
     p.add_argument("--output-dir", "-o", type=Path, default=None, metavar="FOLDER",
@@ -57,14 +57,14 @@ def _progress(args):
 def _folder(args, suffix: str) -> Path:
     if args.output_dir is not None:
         return args.output_dir
-    from service.character import load
+    from service.body.character import load
 
     return Path("out") / f"{load(args.character).name}-{suffix}"
 
 
 def cmd_coactivations(args) -> int:
-    from service.character import load
-    from service.gallery import GallerySettings, coactivation_gallery
+    from service.body.character import load
+    from service.seeing.gallery import GallerySettings, coactivation_gallery
 
     ch = load(args.character)
     settings = GallerySettings(k=args.k, amplitude=args.amplitude, period=args.period, fps=args.fps,
@@ -78,8 +78,8 @@ def cmd_coactivations(args) -> int:
 
 
 def cmd_babble_map(args) -> int:
-    from service.babble_map import MapSettings, babble_map
-    from service.character import load
+    from service.seeing.babble_map import MapSettings, babble_map
+    from service.body.character import load
 
     ch = load(args.character)
     settings = MapSettings(colour_by=args.colour_by, k=args.k, max_poses=args.max_poses,
@@ -91,7 +91,7 @@ def cmd_babble_map(args) -> int:
 
 
 def register(subparsers) -> None:
-    from service.gallery import GallerySettings
+    from service.seeing.gallery import GallerySettings
 
     g = GallerySettings()
     p = subparsers.add_parser(
@@ -112,7 +112,7 @@ def register(subparsers) -> None:
                    help=f"size of each filmstrip picture (default: {g.tile[0]}x{g.tile[1]})")
     p.set_defaults(func=cmd_coactivations)
 
-    from service.babble_map import COLOUR_BY, MapSettings
+    from service.seeing.babble_map import COLOUR_BY, MapSettings
 
     s = MapSettings()
     p = subparsers.add_parser(

@@ -7,7 +7,7 @@ import sys
 import time
 from pathlib import Path
 
-from service.discovery import DiscoveryError
+from service.learning.discovery import DiscoveryError
 from service.executor import ExecutorError
 
 ERRORS = (DiscoveryError, ExecutorError)
@@ -58,8 +58,8 @@ def _bar(args, count: int):
 
 
 def run(args) -> int:
-    from service.character import load
-    from service.discovery import discover_moves
+    from service.body.character import load
+    from service.learning.discovery import discover_moves
     from service.executor import make_executor
     from service.store import write_json
 

@@ -14,8 +14,8 @@ ERRORS = (ServiceCommandError,)
 
 def cmd_serve(args) -> int:
     from service.executor import ExecutorError
-    from service.server import Config, ConfigError, serve
-    from service.worker import ServiceOptions
+    from service.server.app import Config, ConfigError, serve
+    from service.server.worker import ServiceOptions
 
     options = ServiceOptions(babble_episodes=args.babble_episodes, moves=args.moves, beam_width=args.beam_width,
                              seed=args.seed)
@@ -39,7 +39,7 @@ def cmd_batch(args) -> int:
 
 
 def register(sub) -> None:
-    from service.worker import ServiceOptions
+    from service.server.worker import ServiceOptions
 
     defaults = ServiceOptions()
     p = sub.add_parser("serve", help="run the headless gRPC service",

@@ -6,14 +6,14 @@ import argparse
 import sys
 from pathlib import Path
 
-from service.dance_policy import TrainingError
+from service.learning.dance_policy import TrainingError
 
 ERRORS = (TrainingError,)
 
 
 def register(sub) -> None:
-    from service.dance_env import ControlConfig
-    from service.dance_policy import TRAINED_BEAT_FEEDBACK, TrainConfig
+    from service.learning.dance_env import ControlConfig
+    from service.learning.dance_policy import TRAINED_BEAT_FEEDBACK, TrainConfig
 
     d = TrainConfig()
     p = sub.add_parser(
@@ -66,10 +66,10 @@ def run(args) -> int:
     import shlex
     import time
 
-    from service import character as characters
+    from service.body import character as characters
     from service.cli import _progress_bar
-    from service.dance_env import ControlConfig, balance_problems
-    from service.dance_policy import POLICIES, TrainConfig, export_policy, latest_checkpoint, train
+    from service.learning.dance_env import ControlConfig, balance_problems
+    from service.learning.dance_policy import POLICIES, TrainConfig, export_policy, latest_checkpoint, train
     from service.pipeline import DanceOptions, artifact_folder, prepare
     from service.store import home
 

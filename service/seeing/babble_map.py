@@ -15,10 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
-from service.character import Character
-from service.coactivation import Coactivations
-from service.gallery import GalleryError, _artifacts, check_folder
-from service.report import save_figure
+from service.body.character import Character
+from service.motion.coactivation import Coactivations
+from service.seeing.gallery import GalleryError, _artifacts, check_folder
+from service.seeing.plots import save_figure
 
 COLOUR_BY = ("episode", "coactivation")
 

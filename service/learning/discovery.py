@@ -15,11 +15,11 @@ from typing import Callable
 
 import numpy as np
 
-from service.character import Character, load
-from service.moves import (ExplorationConfig, Trajectory, ValidityConfig, amplitude_limits, is_unique,
+from service.body.character import Character, load
+from service.motion.moves import (ExplorationConfig, Trajectory, ValidityConfig, amplitude_limits, is_unique,
                            random_move, simulate_move, vary_move)
-from service.physics import World
-from service.vocabulary import Vocabulary, vocabulary_of
+from service.body.physics import World
+from service.dance.vocabulary import Vocabulary, vocabulary_of
 
 METHODS = ("gan", "random", "uniform")
 Progress = Callable[[int, int], None]  # (valid unique moves found, physics validations spent)
@@ -192,7 +192,7 @@ def discover_moves(character: Character | str | os.PathLike, method: str = "gan"
     character = character if isinstance(character, Character) else load(character)
     executor = executor or InProcess()
     if method == "gan":
-        from service.gan import GanConfig, gan_discovery
+        from service.learning.gan import GanConfig, gan_discovery
 
         result = gan_discovery(character, count, budget, executor, replace(gan or GanConfig(), seed=seed), validity,
                                progress=progress, checkpoint=checkpoint)

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from service.move_graph import MoveFeatures, MoveGraph, body_distance, space_usage
+from service.motion.move_graph import MoveFeatures, MoveGraph, body_distance, space_usage
 
 TERMS = ("profile", "repetition", "energy", "variety")
 VARIETY_WINDOW = 4  # counts back a move's last use still costs variety

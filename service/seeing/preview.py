@@ -1,6 +1,6 @@
 """A video of a performance with its song, so an animator can judge a dance without a DCC.
 
-Frames come from `service.render` (pybullet's software renderer, headless) with the
+Frames come from `service.seeing.render` (pybullet's software renderer, headless) with the
 camera following the body; they are piped raw into the ffmpeg binary that ships in the
 imageio-ffmpeg wheel, which encodes H.264 (yuv420p, playable everywhere) and muxes the
 song as AAC. The file is written under a temporary name beside the target and renamed
@@ -19,8 +19,8 @@ from typing import Callable
 
 import numpy as np
 
-from service.character import Character
-from service.performance import Performance
+from service.body.character import Character
+from service.dance.performance import Performance
 from service.store import durable_replace
 
 FORMATS = (".mp4", ".mov", ".mkv")
@@ -64,7 +64,7 @@ def write_preview(path: str | os.PathLike, character: Character, performance: Pe
     """Render `performance` at `fps` and `size` (width, height) to an H.264 video with the song; returns the path."""
     import imageio_ffmpeg
 
-    from service.render import follow_targets, iter_frames
+    from service.seeing.render import follow_targets, iter_frames
 
     path = check_preview_path(path)
     width, height = check_size(size)

@@ -33,13 +33,15 @@ import numpy as np
 from grpc_health.v1 import health, health_pb2, health_pb2_grpc
 from grpc_reflection.v1alpha import reflection
 
-from service import editing, store, worker
+from service.dance import editing
+from service import store
+from service.server import worker
 from service.api import coactive_pb2 as pb
 from service.api import coactive_pb2_grpc as rpc
-from service.character import MAX_FILE_BYTES
-from service.db import NameTaken, Store
+from service.body.character import MAX_FILE_BYTES
+from service.server.db import NameTaken, Store
 from service.executor import Busy, Cancelled, Executor, WorkerDied, make_executor
-from service.worker import ServiceOptions
+from service.server.worker import ServiceOptions
 
 AUDIO_SUFFIXES = (".wav", ".flac", ".ogg", ".mp3")
 CHARACTER_FILENAME = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]{0,127}$")
@@ -133,7 +135,7 @@ def _status(e: BaseException) -> grpc.StatusCode:
         return grpc.StatusCode.CANCELLED
     if isinstance(e, ExportError):
         return grpc.StatusCode.INTERNAL
-    if type(e).__name__ == "TrainingError" and type(e).__module__ == "service.dance_policy":
+    if type(e).__name__ == "TrainingError" and type(e).__module__ == "service.learning.dance_policy":
         return grpc.StatusCode.FAILED_PRECONDITION  # e.g. a policy asked for that is not this character file's
     if isinstance(e, ValueError):  # EditError, AudioError, CharacterError
         return grpc.StatusCode.INVALID_ARGUMENT
@@ -222,7 +224,7 @@ class Engine:
 
         `source` is what `character.load` takes in a worker: the built-in's name or the stored file.
         """
-        from service import character as characters
+        from service.body import character as characters
 
         if ref in characters.builtin_names():
             return ref, ref
@@ -234,7 +236,7 @@ class Engine:
 
     def character(self, ref: str):
         """The validated character, loaded once per server (uploaded names never change their file)."""
-        from service import character as characters
+        from service.body import character as characters
 
         name, source = self.resolve(ref)
         with self._lock:
@@ -251,7 +253,7 @@ class Engine:
         return song
 
     def vocabulary(self, name: str):
-        from service.vocabulary import Vocabulary
+        from service.dance.vocabulary import Vocabulary
 
         ch = self.character(name)
         with self._lock:
@@ -331,7 +333,7 @@ class Characters(rpc.CharactersServicer):
 
     @handled
     def ListCharacters(self, request, context):
-        from service.character import builtin_names
+        from service.body.character import builtin_names
 
         names = builtin_names() + [row["name"] for row in self.engine.db.characters()]
         return pb.ListCharactersResponse(characters=[self._described(n) for n in names])
@@ -343,8 +345,8 @@ class Characters(rpc.CharactersServicer):
     @handled
     def UploadCharacter(self, request, context):
         """Check the file as the CLI does, in a folder of its own, then store that folder whole."""
-        from service import character as characters
-        from service.importer import SUFFIXES, sidecar_path
+        from service.body import character as characters
+        from service.body.importer import SUFFIXES, sidecar_path
 
         filename, data, sidecar = request.filename, request.data, request.sidecar
         suffixes = (".json", *SUFFIXES)
@@ -383,7 +385,7 @@ def _check_audio(path: Path, filename: str) -> None:
     """A quick look at the received file: decodable audio with all the frames its header announces."""
     import soundfile as sf
 
-    from service.music import AudioError, _wav_truncated
+    from service.music.analysis import AudioError, _wav_truncated
 
     try:
         info = sf.info(str(path))
@@ -606,7 +608,7 @@ class Performances(rpc.PerformancesServicer):
     def _controller(self, name: str, mode: str) -> tuple[str, str]:
         """The server's policy file for the character's vocabulary ("" for none) and a tag of what may dance:
         the clock, or the policy file (the server's or the committed one) by its digest."""
-        from service.dance_policy import CONTROLLERS, POLICIES
+        from service.learning.dance_policy import CONTROLLERS, POLICIES
 
         if mode not in CONTROLLERS:
             raise ValueError(f"controller must be one of {', '.join(CONTROLLERS)} (empty for auto), got {mode!r}")
@@ -711,7 +713,7 @@ def job_request(request, options: ServiceOptions) -> tuple[str, dict]:
         raise ValueError(f"validation_beats must be 8, 16 or 32 (0 for 32), got {params['validation_beats']}")
     if request.validation_moves < 0:
         raise ValueError(f"validation_moves must be 0 or more, got {request.validation_moves}")
-    from service.dance_env import balance_problems
+    from service.learning.dance_env import balance_problems
 
     for name, value, rule in balance_problems(request.balance_guard, request.balance_reflex):
         raise ValueError(f"{name} must be {rule}, got {value:g}")

@@ -20,9 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
-from service.character import Character
-from service.coactivation import Coactivations
-from service.physics import World
+from service.body.character import Character
+from service.motion.coactivation import Coactivations
+from service.body.physics import World
 from service.store import atomic_path
 
 CLEARANCE = 0.001  # m between the lowest link and the ground
@@ -124,7 +124,7 @@ def coactivation_gallery(character: Character, out_dir: str | os.PathLike, setti
     under the same key when `options` match the dance's.
     """
     from exporters.usd import Clip, write_clip
-    from service.render import Scene
+    from service.seeing.render import Scene
 
     _check_settings(settings)
     progress = progress or _quiet

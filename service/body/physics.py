@@ -1,7 +1,7 @@
 """A pybullet world holding one character, each joint driven by pybullet's PD motor.
 
 The world runs in DIRECT mode at a fixed time step. Poses are DOF vectors in the
-character's order (see `service.character`): spherical joints take (roll, yaw, pitch)
+character's order (see `service.body.character`): spherical joints take (roll, yaw, pitch)
 and are sent to pybullet as quaternions; torque limits are the joints' `max_torque`.
 
 The PD is pybullet's position motor (`POSITION_CONTROL`), which the constraint solver
@@ -45,7 +45,7 @@ with _quiet_fds():
     import pybullet
     from pybullet_utils.bullet_client import BulletClient
 
-from service.character import Character, to_urdf
+from service.body.character import Character, to_urdf
 
 DEFAULT_DT = 1.0 / 240.0
 # 20 solver iterations step the salamander 1.56x faster than pybullet's default 50

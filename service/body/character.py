@@ -158,7 +158,7 @@ def builtin_names() -> list[str]:
 
 def resolve(name_or_path: str | os.PathLike) -> Path:
     """A built-in character name or a path to the user's own file (.json, .urdf, .xml or .mjcf)."""
-    from service.importer import SUFFIXES
+    from service.body.importer import SUFFIXES
 
     text = str(name_or_path)
     builtin = Path(_builtin.__file__).parent / f"{text}.json"
@@ -175,8 +175,8 @@ def resolve(name_or_path: str | os.PathLike) -> Path:
 
 
 def load(name_or_path: str | os.PathLike) -> Character:
-    """A validated character; URDF and MJCF files go through `service.importer` first."""
-    from service.importer import SUFFIXES, import_file
+    """A validated character; URDF and MJCF files go through `service.body.importer` first."""
+    from service.body.importer import SUFFIXES, import_file
 
     path = resolve(name_or_path)
     if path.suffix.lower() in SUFFIXES:

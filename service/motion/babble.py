@@ -32,8 +32,8 @@ from typing import Callable
 
 import numpy as np
 
-from service.character import Character
-from service.physics import World
+from service.body.character import Character
+from service.body.physics import World
 
 PREFERRED_AXES = ("character", "vertical", "lateral", "none")
 

@@ -32,13 +32,15 @@ from typing import Callable
 
 import numpy as np
 
-from service.character import Character
-from service.dance_env import ControlConfig, DanceEnv, Stage, closed_loop, open_loop
-from service.physics import rotate
-from service.performance import Performance, Score
+import policies as _committed
+
+from service.body.character import Character
+from service.learning.dance_env import ControlConfig, DanceEnv, Stage, closed_loop, open_loop
+from service.body.physics import rotate
+from service.dance.performance import Performance, Score
 from service.store import atomic_path, read_json, write_json
 
-POLICIES = Path(__file__).resolve().parent.parent / "policies"
+POLICIES = Path(_committed.__file__).resolve().parent
 TRAINED_BEAT_FEEDBACK = 0.5  # train-dance's and the service's beat feedback (the environment's own default is 0)
 
 
@@ -108,7 +110,7 @@ def _make_env(character: Character, moves: np.ndarray, lead: float, level: int, 
 def _vec_env(fns: list, ray: str | None):
     if ray:
         try:
-            from service.ray_vec_env import RayVecEnv
+            from service.learning.ray_vec_env import RayVecEnv
         except ImportError:
             raise TrainingError("--ray needs service/ray_vec_env.py (RayVecEnv), which this checkout lacks; "
                                 "train without --ray") from None
@@ -175,8 +177,8 @@ def checkpoint(folder: Path, model, state: dict, judge) -> None:
 def validation(character: Character, moves: np.ndarray, lead: float, config: TrainConfig,
                move_leads: np.ndarray | None = None):
     """A judge of policies: mean Beat Alignment Score (0 for a fall) on fixed practice scores."""
-    from service.dance_env import practice_score
-    from service.performance import beat_alignment_score, kinematic_beats
+    from service.learning.dance_env import practice_score
+    from service.dance.performance import beat_alignment_score, kinematic_beats
 
     scores = [practice_score(np.random.default_rng(77_000 + i), moves, config.validation_level, config.control,
                              move_leads)

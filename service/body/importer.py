@@ -1,6 +1,6 @@
 """A user's own URDF or MJCF file, checked and turned into Coactive character data.
 
-`import_file(path)` returns the dict `service.character.parse` takes. The file is
+`import_file(path)` returns the dict `service.body.character.parse` takes. The file is
 treated as hostile until it has passed every check, and none of it reaches pybullet:
 pybullet only ever sees the URDF that `character.to_urdf` writes from validated data.
 A `.urdf`, `.xml` or `.mjcf` file is URDF when its root is `<robot>`, MJCF when it is
@@ -61,7 +61,7 @@ from defusedxml import DTDForbidden, DefusedXmlException, EntitiesForbidden, Ext
 import numpy as np
 
 from characters.build import GRAVITY, tune_pd
-from service.character import MAX_FILE_BYTES, MAX_LINKS, SPHERICAL_AXES, CharacterError
+from service.body.character import MAX_FILE_BYTES, MAX_LINKS, SPHERICAL_AXES, CharacterError
 
 SUFFIXES = (".urdf", ".xml", ".mjcf")
 SIDECAR_SUFFIX = ".coactive.json"

@@ -21,9 +21,9 @@ from typing import Callable
 
 import numpy as np
 
-from service.character import Character
-from service.moves import peak_frequency
-from service.physics import World
+from service.body.character import Character
+from service.motion.moves import peak_frequency
+from service.body.physics import World
 
 
 def beat_position(beats: np.ndarray, t) -> np.ndarray:

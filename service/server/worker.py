@@ -37,8 +37,8 @@ class ServiceOptions:
 
     def dance(self):
         """The pipeline's DanceOptions for these knobs."""
-        from service.babble import BabbleConfig
-        from service.moves import ExplorationConfig
+        from service.motion.babble import BabbleConfig
+        from service.motion.moves import ExplorationConfig
         from service.pipeline import DanceOptions
 
         return DanceOptions(babble=BabbleConfig(episodes=self.babble_episodes, seed=self.seed),
@@ -58,7 +58,7 @@ def vocabulary_ready(character, options: ServiceOptions) -> bool:
 
 
 def analyze_song(path: str, progress: Progress = _noop) -> dict:
-    from service.music import analyze
+    from service.music.analysis import analyze
 
     return analyze(path).to_dict()
 
@@ -74,10 +74,10 @@ def build_vocabulary(character: str, options: ServiceOptions, checkpoints: str =
     the same folder, the job skips what is saved. The folder is removed once the
     vocabulary is in the cache.
     """
-    from service import character as characters
-    from service.coactivation import Coactivations, coactivations
+    from service.body import character as characters
+    from service.motion.coactivation import Coactivations, coactivations
     from service.pipeline import prepare, save_artifacts
-    from service.vocabulary import build_vocabulary as discover
+    from service.dance.vocabulary import build_vocabulary as discover
 
     ch = characters.load(character)
     if not checkpoints:
@@ -139,7 +139,7 @@ def checkpointed_babble(ch, config, cp: Path, progress: Progress = _noop, chunk:
     Returns the corpus and what came from checkpoints. Episodes are seeded by (seed, index),
     so a resumed corpus is the corpus of an uninterrupted run.
     """
-    from service.babble import BabbleCorpus, corpus_from_episodes, run_episodes
+    from service.motion.babble import BabbleCorpus, corpus_from_episodes, run_episodes
 
     whole = cp / "babble.npz"
     if whole.exists():
@@ -189,8 +189,8 @@ def _load_episodes(path: Path) -> list:
 
 def resumed_gan(ch, checkpoint: Path, executor, validity):
     """The GAN's saved state with the runs of V+ simulated again (the checkpoint keeps moves, not runs)."""
-    from service.discovery import validate
-    from service.gan import load_checkpoint
+    from service.learning.discovery import validate
+    from service.learning.gan import load_checkpoint
 
     state = load_checkpoint(checkpoint, ch)
     c = state.corpora
@@ -209,10 +209,10 @@ def discover_vocabulary(character: str, method: str, count: int, budget: int, se
     it goes on from there, the runs of its valid moves simulated again for their features
     (its noise state is saved, so its proposals go on as an uninterrupted run's would).
     """
-    from service import character as characters
-    from service.discovery import InProcess, search, vocabulary_from
-    from service.gan import GanConfig, gan_discovery
-    from service.moves import ValidityConfig
+    from service.body import character as characters
+    from service.learning.discovery import InProcess, search, vocabulary_from
+    from service.learning.gan import GanConfig, gan_discovery
+    from service.motion.moves import ValidityConfig
 
     ch = characters.load(character)
     folder = Path(folder)
@@ -258,10 +258,10 @@ def train_dance_policy(character: str, options: ServiceOptions, request: dict, f
     """
     from dataclasses import asdict
 
-    from service import character as characters
-    from service.dance_env import ControlConfig
-    from service.dance_policy import TRAINED_BEAT_FEEDBACK, TrainConfig, export_policy, latest_checkpoint, train
-    from service.vocabulary import Vocabulary
+    from service.body import character as characters
+    from service.learning.dance_env import ControlConfig
+    from service.learning.dance_policy import TRAINED_BEAT_FEEDBACK, TrainConfig, export_policy, latest_checkpoint, train
+    from service.dance.vocabulary import Vocabulary
 
     ch = characters.load(character)
     vfolder = vocabulary_folder(ch, options)
@@ -322,8 +322,8 @@ def recommend_moves(search: tuple) -> list[int]:
     Runs on the executor's long-lived processes (`Executor.map`), so the search holds their
     GIL and not the server's; each process loads a song's analysis and a vocabulary once.
     """
-    from service.choreography import choreograph
-    from service.vocabulary import Vocabulary
+    from service.dance.choreography import choreograph
+    from service.dance.vocabulary import Vocabulary
 
     analysis_path, vocabulary, beam_width, seed, locked = search
     key = (analysis_path, vocabulary)
@@ -348,10 +348,10 @@ def perform_dance(character: str, options: ServiceOptions, song_path: str, analy
     `coactive dance --controller` takes it.
     """
     from exporters.usd import Clip, write_clip
-    from service import character as characters
-    from service.dance_policy import choose_controller, perform_with_policy
-    from service.performance import beat_alignment_score, kinematic_beats, perform
-    from service.vocabulary import Vocabulary
+    from service.body import character as characters
+    from service.learning.dance_policy import choose_controller, perform_with_policy
+    from service.dance.performance import beat_alignment_score, kinematic_beats, perform
+    from service.dance.vocabulary import Vocabulary
 
     ch = characters.load(character)
     folder = vocabulary_folder(ch, options)

@@ -23,9 +23,9 @@ import numpy as np
 import torch
 from torch import nn
 
-from service.character import Character
-from service.discovery import Corpora, Progress, search, unique_batch
-from service.moves import ValidityConfig, amplitude_limits, is_unique
+from service.body.character import Character
+from service.learning.discovery import Corpora, Progress, search, unique_batch
+from service.motion.moves import ValidityConfig, amplitude_limits, is_unique
 from service.store import atomic_path
 
 

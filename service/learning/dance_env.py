@@ -19,7 +19,7 @@ constant of one beat, and is kept within `max_offset` = 0.1 beat. So a clock adv
 by between (1 - β - 0.1)δt and (1 + β + 0.1)δt per substep, 0.4 to 1.6 times the beat
 clock: it never runs backward nor jerks forward, the seed's bound of the local phase
 progression to (0, c/(t_tempo·f_sim)) read as (0, 2δt). Action 0 is exactly the
-open-loop beat clock of `service.performance` with its measured leads: an untrained
+open-loop beat clock of `service.dance.performance` with its measured leads: an untrained
 policy performs the baseline, and PPO learns corrections to it; the relaxation keeps
 exploration noise from piling up into joints that drift apart.
 
@@ -82,9 +82,9 @@ from dataclasses import dataclass, replace
 import gymnasium as gym
 import numpy as np
 
-from service.character import Character
-from service.performance import Score, beat_position
-from service.physics import World, quat_from_euler, rotate, rotate_by_yaw, yaw_quat
+from service.body.character import Character
+from service.dance.performance import Score, beat_position
+from service.body.physics import World, quat_from_euler, rotate, rotate_by_yaw, yaw_quat
 
 BEATS_PER_COUNT = 8
 FEEDBACK_SPAN = 0.08  # beats the beat feedback may lead or hold back one pose

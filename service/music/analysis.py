@@ -1,6 +1,6 @@
 """The music stage: from a song to beats, eight-counts, a melody line, octave power and sections.
 
-Following the thesis (§4.1.3): beats by dynamic programming (`service.beats`);
+Following the thesis (§4.1.3): beats by dynamic programming (`service.music.beats`);
 constant-Q power per octave resampled to the beats; a melody line that is the onset
 strength, Gaussian-smoothed and sampled per beat; Laplacian segmentation (McFee &
 Ellis, librosa's recipe) into similar sections; and eight-counts, groups of 8
@@ -22,7 +22,7 @@ import soundfile as sf
 import sklearn.cluster
 import sklearn.metrics
 
-from service import beats as beat_tracker
+from service.music import beats as beat_tracker
 
 SR = 22050
 HOP = beat_tracker.HOP

@@ -15,8 +15,8 @@ from typing import Callable
 
 import numpy as np
 
-from service.character import Character
-from service.physics import World, rotate
+from service.body.character import Character
+from service.body.physics import World, rotate
 
 
 

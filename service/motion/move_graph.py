@@ -139,7 +139,7 @@ def move_features(joint_velocities, link_positions, root_positions, forward, dt,
 
     joint_velocities (T, d) rad/s, link_positions (T, L, 3) m in the world, root_positions
     (T, 3), forward the character's heading at the start, dt the sample period (s),
-    active_dofs (d,) bool (`service.moves.active_dofs` of the move). Energy is the area under the velocity profile at the recorded
+    active_dofs (d,) bool (`service.motion.moves.active_dofs` of the move). Energy is the area under the velocity profile at the recorded
     rate (each sample stands for dt); the stored profile is resampled to `samples` points
     so that moves of any duration compare. `still_threshold` is in body lengths (see
     `locomotion`); `joints` groups DOFs into joints (see `velocity_profile`).

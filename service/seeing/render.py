@@ -19,8 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from service.character import Character, Link
-from service.physics import BulletClient, OwnsClient, World, _quiet_fds, pybullet
+from service.body.character import Character, Link
+from service.body.physics import BulletClient, OwnsClient, World, _quiet_fds, pybullet
 
 # a colour per link, cycled: warm for the body, readable against the blue checker
 PALETTE = (
