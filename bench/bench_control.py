@@ -39,7 +39,7 @@ from service.learning.dance_env import ControlConfig, DanceEnv, closed_loop, pra
 from service.learning.dance_policy import POLICIES, load_policy, perform_with_policy
 from service.executor import LocalExecutor
 from service.dance.performance import Score, beat_alignment_score, kinematic_beats
-from service.pipeline import DanceOptions, artifact_folder, prepare
+from service.dance.preparation import DanceOptions, artifact_folder, prepare
 
 GOAL = 0.98
 EPISODES = 30

@@ -22,7 +22,7 @@ from service.music import analysis as music  # noqa: E402
 from service.body.character import load  # noqa: E402
 from service.dance.choreography import choreograph_song  # noqa: E402
 from service.dance.performance import Score, beat_alignment_score, kinematic_beats, perform  # noqa: E402
-from service.pipeline import DanceOptions, prepare  # noqa: E402
+from service.dance.preparation import DanceOptions, prepare  # noqa: E402
 from service.music.songgen import SongSpec, synthesize  # noqa: E402
 
 SONGS = [

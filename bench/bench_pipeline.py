@@ -24,7 +24,8 @@ from bench.report import median, write_section  # noqa: E402
 from service.motion.babble import BabbleConfig  # noqa: E402
 from service.body.character import load  # noqa: E402
 from service.body.physics import World  # noqa: E402
-from service.pipeline import DanceOptions, dance  # noqa: E402
+from service.dance.preparation import DanceOptions  # noqa: E402
+from service.pipeline import dance  # noqa: E402
 from service.music.songgen import SongSpec, synthesize  # noqa: E402
 
 RUNS = int(os.environ.get("BENCH_RUNS", "3"))

@@ -12,31 +12,10 @@ import os
 import sys
 from pathlib import Path
 
+from service.progress import progress_bar
+
 EXIT_USAGE = 2
 EXIT_INPUT = 3
-
-
-def _progress_bar(quiet: bool):
-    """A progress callback drawing one tqdm bar per stage on stderr."""
-    if quiet:
-        return lambda stage, done, total: None
-    from tqdm import tqdm
-
-    bars: dict[str, tqdm] = {}
-
-    def update(stage: str, done: float, total: float) -> None:
-        bar = bars.get(stage)
-        if bar is None:
-            unit = {"performance": "s", "babble": "episodes", "preview": "frames", "gallery": "coactivations"}.get(
-                stage, "moves")
-            bar = bars[stage] = tqdm(total=round(total, 1), desc=stage, unit=unit, leave=False, file=sys.stderr,
-                                     bar_format="{desc:>12} {bar} {n:.0f}/{total:.0f} {unit} [{elapsed}<{remaining}]")
-        if stage == "performance":
-            bar.update(done)
-        else:
-            bar.update(done - bar.n)
-
-    return update
 
 
 def _summary(report: dict) -> str:
@@ -74,7 +53,8 @@ def _size(text: str) -> tuple[int, int]:
 def cmd_dance(args) -> int:
     from service.motion.babble import BabbleConfig
     from service.motion.moves import ExplorationConfig
-    from service.pipeline import DanceOptions, dance
+    from service.dance.preparation import DanceOptions
+    from service.pipeline import dance
 
     options = DanceOptions(
         babble=BabbleConfig(episodes=args.babble_episodes, seed=args.seed, workers=args.workers),
@@ -83,7 +63,7 @@ def cmd_dance(args) -> int:
         fps=args.fps,
         seed=args.seed,
     )
-    report = dance(args.song, args.character, args.output, options, _progress_bar(args.quiet), preview=args.preview,
+    report = dance(args.song, args.character, args.output, options, progress_bar(args.quiet), preview=args.preview,
                    preview_fps=args.preview_fps, preview_size=args.preview_size, controller=args.controller,
                    vocabulary=args.vocabulary)
     for warning in report.get("character_warnings", []):

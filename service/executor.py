@@ -199,6 +199,23 @@ class LocalExecutor:
             self._pool = None
 
 
+def fork_map(fn: Callable, items, workers: int = 1):
+    """Yield fn(item) for each item, in order, on up to `workers` forked processes of this one.
+
+    For a library call that splits its own work (babble episodes, lag tempos) and has no
+    executor: the forks share what this process has loaded. With one worker or one item,
+    or inside a daemonic process (a service worker, which may not start processes), the
+    items run in turn here; the results are the same either way.
+    """
+    items = list(items)
+    if workers <= 1 or len(items) <= 1 or mp.current_process().daemon:
+        for item in items:
+            yield fn(item)
+        return
+    with mp.get_context("fork").Pool(min(workers, len(items))) as pool:
+        yield from pool.imap(fn, items)
+
+
 class ExecutorError(RuntimeError):
     """The executor cannot start (ray missing, a cluster out of reach); the message says what to do."""
 

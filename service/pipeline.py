@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import os
 import time
-from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -18,109 +17,17 @@ import numpy as np
 from exporters.usd import Clip, write_clip
 from service.body import character as characters
 from service.music import analysis as music_stage
-from service.motion.babble import BabbleConfig, BabbleCorpus, babble
 from service.body.character import Character
 from service.dance.choreography import choreograph_song
-from service.motion.coactivation import Coactivations, coactivations
-from service.motion.moves import ExplorationConfig
 from service.dance.performance import beat_alignment_score, kinematic_beats, perform
+from service.dance.preparation import DanceOptions, prepare
+from service.dance.vocabulary import Vocabulary
+from service.progress import Progress, Timings, silent
 from service.seeing.plots import plot_profile
-from service.store import entry, key, write_json
-from service.dance.vocabulary import Vocabulary, build_vocabulary
-
-Progress = Callable[[str, float, float], None]  # (stage, done, total)
-
+from service.store import write_json
 
 class DanceError(RuntimeError):
     """A dance that cannot be made; the message names the problem and what to do."""
-
-
-@dataclass(frozen=True)
-class DanceOptions:
-    babble: BabbleConfig = BabbleConfig()
-    exploration: ExplorationConfig = ExplorationConfig()
-    beam_width: int = 8
-    fps: float = 30.0
-    seed: int = 0
-
-
-@dataclass
-class Artifacts:
-    corpus: BabbleCorpus
-    coactivations: Coactivations
-    vocabulary: Vocabulary
-    cached: bool
-    folder: Path
-
-
-@dataclass
-class Timings:
-    stages: dict[str, float] = field(default_factory=dict)
-
-    @contextmanager
-    def stage(self, name: str):
-        t = time.perf_counter()
-        try:
-            yield
-        finally:
-            self.stages[name] = self.stages.get(name, 0.0) + time.perf_counter() - t
-
-
-def _noop(stage: str, done: float, total: float) -> None:
-    pass
-
-
-def artifact_folder(character: Character, options: DanceOptions = DanceOptions()) -> Path:
-    """Where a character's artifacts for these options live: a new folder whenever the file or options change.
-
-    The worker count is left out: babble and the lags come out the same on any number of workers.
-    """
-    babble = {k: v for k, v in asdict(options.babble).items() if k != "workers"}
-    return entry("characters", character.name, key(character.source_hash, babble, asdict(options.exploration)))
-
-
-def prepare(character: Character, options: DanceOptions = DanceOptions(), progress: Progress = _noop,
-            timings: Timings | None = None) -> Artifacts:
-    """Babble corpus, coactivations and move vocabulary of a character, from the cache when they exist."""
-    timings = timings or Timings()
-    folder = artifact_folder(character, options)
-    done = folder / "complete"
-    if done.exists():
-        return Artifacts(BabbleCorpus.load(folder / "babble.npz"), Coactivations.load(folder / "coactivations.npz"),
-                         Vocabulary.load(folder), True, folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    with timings.stage("babble"):
-        count = [0]
-
-        def tick(n):
-            count[0] += n
-            progress("babble", count[0], options.babble.episodes)
-
-        corpus = babble(character, options.babble, tick)
-        coacts = coactivations(corpus.poses)
-    with timings.stage("vocabulary"):
-        found = [0]
-
-        def tick_moves(n):
-            found[0] += n
-            progress("moves", found[0], options.exploration.count)
-
-        vocab = build_vocabulary(character, options.exploration, progress=tick_moves, workers=options.babble.workers)
-    save_artifacts(folder, character, options, corpus, coacts, vocab)
-    return Artifacts(corpus, coacts, vocab, False, folder)
-
-
-def save_artifacts(folder: Path, character: Character, options: DanceOptions, corpus: BabbleCorpus,
-                   coacts: Coactivations, vocab: Vocabulary) -> None:
-    """Write a character's artifacts into its folder, the `complete` marker last, so a cache hit is always whole."""
-    folder.mkdir(parents=True, exist_ok=True)
-    for name, obj in (("babble.npz", corpus), ("coactivations.npz", coacts)):
-        tmp = folder / f".{name}.tmp.npz"
-        obj.save(tmp)
-        os.replace(tmp, folder / name)
-    vocab.save(folder)
-    write_json(folder / "complete", {"character": character.name, "hash": character.source_hash,
-                                     "babble": asdict(options.babble), "exploration": asdict(options.exploration)})
 
 
 def _check_output(out: Path) -> None:
@@ -155,7 +62,7 @@ def _saved_vocabulary(character: Character, folder) -> Vocabulary:
 
 
 def dance(song: str | os.PathLike, character: str | os.PathLike = "salamander", out: str | os.PathLike = "out/dance.usda",
-          options: DanceOptions = DanceOptions(), progress: Progress = _noop, preview: str | os.PathLike | None = None,
+          options: DanceOptions = DanceOptions(), progress: Progress = silent, preview: str | os.PathLike | None = None,
           preview_fps: float = 30.0, preview_size: tuple[int, int] = (640, 360), controller: str = "auto",
           vocabulary: str | os.PathLike | None = None) -> dict:
     """Make the dance and write OUT.usda, OUT.json and OUT.png, and the video `preview` if given; returns the report.

@@ -289,7 +289,7 @@ def test_every_builtin_character_has_a_policy_for_its_file_vocabulary_and_contro
     from dataclasses import asdict
 
     from service.learning.dance_policy import committed_policy
-    from service.pipeline import DanceOptions, artifact_folder
+    from service.dance.preparation import DanceOptions, artifact_folder
 
     ch = load(name)
     path = committed_policy(ch)

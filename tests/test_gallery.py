@@ -9,7 +9,7 @@ import pytest
 
 from service.motion.babble import BabbleConfig
 from service.motion.moves import ExplorationConfig
-from service.pipeline import DanceOptions
+from service.dance.preparation import DanceOptions
 
 TINY = DanceOptions(babble=BabbleConfig(episodes=6), exploration=ExplorationConfig(count=2))
 TINY_FLAGS = ["--babble-episodes", "6", "--moves", "2", "--quiet"]

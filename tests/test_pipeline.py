@@ -6,7 +6,7 @@ from characters import build
 from service.motion.babble import BabbleConfig
 from service.body.character import load
 from service.motion.moves import ExplorationConfig
-from service.pipeline import DanceOptions, prepare
+from service.dance.preparation import DanceOptions, prepare
 
 TINY = DanceOptions(babble=BabbleConfig(episodes=4, seed=1), exploration=ExplorationConfig(count=2, seed=1))
 
@@ -43,7 +43,7 @@ def test_an_interrupted_build_is_not_taken_for_a_finished_one(coactive_home):
 def test_the_worker_count_shares_one_cache_entry(coactive_home):
     from dataclasses import replace
 
-    from service.pipeline import artifact_folder
+    from service.dance.preparation import artifact_folder
 
     ch = load("salamander")
     two = replace(TINY, babble=replace(TINY.babble, workers=2))

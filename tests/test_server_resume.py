@@ -9,6 +9,7 @@ import pytest
 
 from client_plugin.batch import Client
 from service.body import character
+from service.dance import preparation
 from service.server import worker
 from service.api import coactive_pb2 as pb
 from service.motion.babble import BabbleConfig, babble, run_episodes
@@ -32,16 +33,16 @@ def server(home):
 def test_a_resumed_corpus_is_the_uninterrupted_one(tmp_path):
     ch = character.load("snake")
     config = BabbleConfig(episodes=6, seed=3)
-    worker._save_episodes(tmp_path / "babble-000000.npz", run_episodes(ch, config, range(0, 4)))
+    preparation._save_episodes(tmp_path / "babble-000000.npz", run_episodes(ch, config, range(0, 4)))
     seen = []
-    corpus, resumed = worker.checkpointed_babble(ch, config, tmp_path, lambda *p: seen.append(p), chunk=4)
+    corpus, resumed = preparation.checkpointed_babble(ch, config, tmp_path, lambda *p: seen.append(p), chunk=4)
     assert resumed == {"babble_episodes": 4, "babble_run": 2}
     assert seen == [("babble", 4, 6), ("babble", 6, 6)]  # progress starts past the checkpoint
     whole = babble(ch, config)
     assert np.array_equal(corpus.poses, whole.poses) and np.array_equal(corpus.episode, whole.episode)
     assert (corpus.kept, corpus.discarded, corpus.steps) == (whole.kept, whole.discarded, whole.steps)
     assert [p.name for p in tmp_path.iterdir()] == ["babble.npz"]
-    again, resumed = worker.checkpointed_babble(ch, config, tmp_path, chunk=4)
+    again, resumed = preparation.checkpointed_babble(ch, config, tmp_path, chunk=4)
     assert resumed == {"babble_episodes": 6, "babble_run": 0} and np.array_equal(again.poses, whole.poses)
 
 
@@ -51,7 +52,7 @@ def test_kill_9_mid_job_then_resume_skips_the_checkpointed_babble(server, home):
     deadline = time.monotonic() + 120
     while True:
         got = client.jobs.GetJob(pb.GetJobRequest(job_id=job.id), timeout=30)
-        if got.stage == "babble" and got.done >= worker.CHECKPOINT_EPISODES:
+        if got.stage == "babble" and got.done >= preparation.CHECKPOINT_EPISODES:
             break
         assert time.monotonic() < deadline and got.state != pb.JOB_STATE_SUCCEEDED, "no checkpoint before the end"
         time.sleep(0.02)
@@ -70,7 +71,7 @@ def test_kill_9_mid_job_then_resume_skips_the_checkpointed_babble(server, home):
     seen = list(client.jobs.WatchJob(pb.GetJobRequest(job_id=job.id), timeout=300))
     assert seen[-1].state == pb.JOB_STATE_SUCCEEDED, seen[-1].message
     skipped = int(seen[-1].message.split("resumed: ")[1].split()[0])
-    assert skipped >= worker.CHECKPOINT_EPISODES and skipped % worker.CHECKPOINT_EPISODES == 0
+    assert skipped >= preparation.CHECKPOINT_EPISODES and skipped % preparation.CHECKPOINT_EPISODES == 0
     assert f"{skipped} babble episodes from the checkpoint, {EPISODES - skipped} run" in seen[-1].message
     assert all(s.done >= skipped for s in seen if s.stage == "babble" and s.state == pb.JOB_STATE_RUNNING)
     assert not checkpoints.exists()

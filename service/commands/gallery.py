@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from service.progress import progress_bar
+
 from service.seeing.gallery import GalleryError
 from service.seeing.preview import PreviewError
 
@@ -25,7 +27,7 @@ def _options(args):
     """The prepare options of the dance with the same flags, so both share one cached corpus."""
     from service.motion.babble import BabbleConfig
     from service.motion.moves import ExplorationConfig
-    from service.pipeline import DanceOptions
+    from service.dance.preparation import DanceOptions
 
     return DanceOptions(babble=BabbleConfig(episodes=args.babble_episodes, seed=args.seed),
                         exploration=ExplorationConfig(count=args.moves, seed=args.seed), seed=args.seed)
@@ -49,9 +51,8 @@ def _common(p: argparse.ArgumentParser, default_folder: str) -> None:
 
 
 def _progress(args):
-    from service.cli import _progress_bar
 
-    return _progress_bar(args.quiet)
+    return progress_bar(args.quiet)
 
 
 def _folder(args, suffix: str) -> Path:

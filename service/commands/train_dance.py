@@ -6,6 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from service.progress import progress_bar
+
 from service.learning.dance_policy import TrainingError
 
 ERRORS = (TrainingError,)
@@ -67,10 +69,9 @@ def run(args) -> int:
     import time
 
     from service.body import character as characters
-    from service.cli import _progress_bar
     from service.learning.dance_env import ControlConfig, balance_problems
     from service.learning.dance_policy import POLICIES, TrainConfig, export_policy, latest_checkpoint, train
-    from service.pipeline import DanceOptions, artifact_folder, prepare
+    from service.dance.preparation import DanceOptions, artifact_folder, prepare
     from service.store import home
 
     for flag in ("steps", "workers", "checkpoint_every", "rollout", "validation_episodes"):
@@ -99,7 +100,7 @@ def run(args) -> int:
     folder = args.checkpoints or home() / "train-dance" / vocab_key
     if args.resume and latest_checkpoint(folder) is None:
         raise TrainingError(f"nothing to resume in {folder}: no checkpoint there yet (train without --resume)")
-    vocab = prepare(ch, options, _progress_bar(args.quiet)).vocabulary
+    vocab = prepare(ch, options, progress_bar(args.quiet)).vocabulary
     config = TrainConfig(steps=args.steps, workers=args.workers, seed=args.seed, checkpoint_every=args.checkpoint_every,
                          learning_rate=args.learning_rate, n_steps=args.rollout,
                          validation_episodes=args.validation_episodes, validation_moves=args.validation_moves,

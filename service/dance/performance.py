@@ -24,6 +24,7 @@ import numpy as np
 from service.body.character import Character
 from service.motion.moves import peak_frequency
 from service.body.physics import World
+from service.executor import fork_map
 
 
 def beat_position(beats: np.ndarray, t) -> np.ndarray:
@@ -230,14 +231,8 @@ def measure_lags(character: Character, moves: list[np.ndarray], tempos: tuple[fl
     up to `workers` processes, with the same results as one (in turn inside a daemonic
     process, such as a service worker, which may not start its own).
     """
-    import multiprocessing as mp
-
     jobs = [(character, moves, tempo, beats_per_move) for tempo in tempos]
-    if workers > 1 and len(jobs) > 1 and not mp.current_process().daemon:
-        with mp.get_context("fork").Pool(min(workers, len(jobs))) as pool:
-            delays = pool.map(_delays_at, jobs)
-    else:
-        delays = [_delays_at(job) for job in jobs]
+    delays = list(fork_map(_delays_at, jobs, workers))
     per_move = [[d for at_tempo in delays for d in at_tempo[m]] for m in range(len(moves))]
     every = [d for ds in per_move for d in ds]
     lag = float(max(0.0, np.median(every))) if every else 0.0

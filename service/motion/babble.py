@@ -25,7 +25,6 @@ any number of worker processes.
 
 from __future__ import annotations
 
-import multiprocessing as mp
 import time
 from dataclasses import dataclass, asdict
 from typing import Callable
@@ -34,6 +33,7 @@ import numpy as np
 
 from service.body.character import Character
 from service.body.physics import World
+from service.executor import fork_map
 
 PREFERRED_AXES = ("character", "vertical", "lateral", "none")
 
@@ -195,17 +195,10 @@ def babble(
     t0 = time.perf_counter()
     chunks = _chunks(config.episodes, max(1, config.workers))
     results: list = []
-    if config.workers <= 1:
-        for chunk in chunks:
-            results += run_episodes(character, config, chunk)
-            if progress:
-                progress(len(chunk))
-    else:
-        with mp.get_context("fork").Pool(min(config.workers, len(chunks))) as pool:
-            for part in pool.imap_unordered(_run_chunk, [(character, config, c) for c in chunks]):
-                results += part
-                if progress:
-                    progress(len(part))
+    for part in fork_map(_run_chunk, [(character, config, c) for c in chunks], config.workers):
+        results += part
+        if progress:
+            progress(len(part))
     return corpus_from_episodes(character, config, results, time.perf_counter() - t0)
 
 

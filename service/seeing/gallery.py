@@ -70,7 +70,7 @@ def _artifacts(character: Character, options, progress):
     `options` are the dance's `DanceOptions` (default: the dance's defaults, so the cache is
     shared); `progress(stage, done, total)` as for the dance.
     """
-    from service.pipeline import DanceOptions, prepare
+    from service.dance.preparation import DanceOptions, prepare
 
     return prepare(character, options or DanceOptions(), progress or _quiet)
 

@@ -17,6 +17,8 @@ from typing import Callable
 import numpy as np
 
 from service import store
+from service.body import character as characters
+from service.dance.preparation import prepare
 
 Progress = Callable[[str, float, float], None]  # (stage, done, total)
 
@@ -39,7 +41,7 @@ class ServiceOptions:
         """The pipeline's DanceOptions for these knobs."""
         from service.motion.babble import BabbleConfig
         from service.motion.moves import ExplorationConfig
-        from service.pipeline import DanceOptions
+        from service.dance.preparation import DanceOptions
 
         return DanceOptions(babble=BabbleConfig(episodes=self.babble_episodes, seed=self.seed),
                             exploration=ExplorationConfig(count=self.moves, seed=self.seed),
@@ -48,7 +50,7 @@ class ServiceOptions:
 
 def vocabulary_folder(character, options: ServiceOptions) -> Path:
     """Where `pipeline.prepare` caches this character's artifacts for these options."""
-    from service.pipeline import artifact_folder
+    from service.dance.preparation import artifact_folder
 
     return artifact_folder(character, options.dance())
 
@@ -63,59 +65,15 @@ def analyze_song(path: str, progress: Progress = _noop) -> dict:
     return analyze(path).to_dict()
 
 
-CHECKPOINT_EPISODES = 16  # babble episodes between two checkpoints of a vocabulary job
-
-
 def build_vocabulary(character: str, options: ServiceOptions, checkpoints: str = "", progress: Progress = _noop) -> dict:
     """Babble, coactivations and move discovery of a character (a built-in's name or a file), or the cached result.
 
-    With `checkpoints` (a folder of the job in the store) every finished stage, and the
-    babble every CHECKPOINT_EPISODES episodes, is saved there atomically; run again with
-    the same folder, the job skips what is saved. The folder is removed once the
-    vocabulary is in the cache.
+    With `checkpoints` (a folder of the job in the store) the work is resumable, as
+    `preparation.prepare` makes it; the folder is removed once the vocabulary is cached.
     """
-    from service.body import character as characters
-    from service.motion.coactivation import Coactivations, coactivations
-    from service.pipeline import prepare, save_artifacts
-    from service.dance.vocabulary import build_vocabulary as discover
-
     ch = characters.load(character)
-    if not checkpoints:
-        artifacts = prepare(ch, options.dance(), progress)
-        return {"vocabulary_size": len(artifacts.vocabulary), "cached": artifacts.cached, "resumed": {}}
-    folder, dance = vocabulary_folder(ch, options), options.dance()
-    if (folder / "complete").exists():
-        return {"vocabulary_size": len(prepare(ch, dance).vocabulary), "cached": True, "resumed": {}}
-    cp = _checkpoint_folder(Path(checkpoints), folder)
-    corpus, resumed = checkpointed_babble(ch, dance.babble, cp, progress)
-    coacts_path = cp / "coactivations.npz"
-    if coacts_path.exists():
-        coacts = Coactivations.load(coacts_path)
-        resumed["coactivations"] = True
-    else:
-        coacts = coactivations(corpus.poses)
-        with store.atomic_path(coacts_path) as tmp:
-            coacts.save(tmp)
-    found = [0]
-
-    def tick_moves(n):
-        found[0] += n
-        progress("moves", found[0], dance.exploration.count)
-
-    vocab = discover(ch, dance.exploration, progress=tick_moves)
-    save_artifacts(folder, ch, dance, corpus, coacts, vocab)
-    shutil.rmtree(cp, ignore_errors=True)
-    return {"vocabulary_size": len(vocab), "cached": False, "resumed": resumed}
-
-
-def _checkpoint_folder(cp: Path, artifacts: Path) -> Path:
-    """The job's checkpoint folder, emptied when it holds checkpoints of other options or another character file."""
-    mark = cp / "for.json"
-    if cp.exists() and (not mark.exists() or store.read_json(mark) != {"artifacts": str(artifacts)}):
-        shutil.rmtree(cp)
-    if not mark.exists():
-        store.write_json(mark, {"artifacts": str(artifacts)})
-    return cp
+    artifacts = prepare(ch, options.dance(), progress, checkpoints=checkpoints or None)
+    return {"vocabulary_size": len(artifacts.vocabulary), "cached": artifacts.cached, "resumed": artifacts.resumed}
 
 
 def checkpoint_summary(checkpoints: str) -> str:
@@ -131,60 +89,6 @@ def checkpoint_summary(checkpoints: str) -> str:
         return "babble"
     episodes = sum(int(np.load(p)["count"]) for p in cp.glob("babble-*.npz"))
     return f"{episodes} babble episodes" if episodes else ""
-
-
-def checkpointed_babble(ch, config, cp: Path, progress: Progress = _noop, chunk: int = CHECKPOINT_EPISODES):
-    """The babble corpus, from the checkpoint when whole, else run chunk by chunk, each chunk saved as it ends.
-
-    Returns the corpus and what came from checkpoints. Episodes are seeded by (seed, index),
-    so a resumed corpus is the corpus of an uninterrupted run.
-    """
-    from service.motion.babble import BabbleCorpus, corpus_from_episodes, run_episodes
-
-    whole = cp / "babble.npz"
-    if whole.exists():
-        progress("babble", config.episodes, config.episodes)
-        return BabbleCorpus.load(whole), {"babble_episodes": config.episodes, "babble_run": 0}
-    chunks = {cp / f"babble-{a:06d}.npz": range(a, min(config.episodes, a + chunk))
-              for a in range(0, config.episodes, chunk)}
-    results, skipped, ran = [], 0, 0
-    for path, episodes in chunks.items():
-        if path.exists():
-            results += _load_episodes(path)
-            skipped += len(episodes)
-    if skipped:
-        progress("babble", skipped, config.episodes)
-    t0 = time.perf_counter()
-    for path, episodes in chunks.items():
-        if not path.exists():
-            part = run_episodes(ch, config, episodes)
-            _save_episodes(path, part)
-            results += part
-            ran += len(episodes)
-            progress("babble", skipped + ran, config.episodes)
-    corpus = corpus_from_episodes(ch, config, results, time.perf_counter() - t0)
-    with store.atomic_path(whole) as tmp:
-        corpus.save(tmp)
-    for path in cp.glob("babble-*.npz"):
-        path.unlink()
-    return corpus, {"babble_episodes": skipped, "babble_run": ran}
-
-
-def _save_episodes(path: Path, part: list) -> None:
-    kept = [p for _, p, _ in part if p is not None]
-    with store.atomic_path(path) as tmp:
-        np.savez(tmp, count=len(part), episode=[e for e, _, _ in part], steps=[s for *_, s in part],
-                 length=[-1 if p is None else len(p) for _, p, _ in part],
-                 poses=np.concatenate(kept) if kept else np.zeros((0, 0)))
-
-
-def _load_episodes(path: Path) -> list:
-    z = np.load(path)
-    out, at = [], 0
-    for e, s, n in zip(z["episode"], z["steps"], z["length"]):
-        out.append((int(e), None if n < 0 else z["poses"][at:at + n], int(s)))
-        at += max(0, int(n))
-    return out
 
 
 def resumed_gan(ch, checkpoint: Path, executor, validity):
@@ -209,7 +113,6 @@ def discover_vocabulary(character: str, method: str, count: int, budget: int, se
     it goes on from there, the runs of its valid moves simulated again for their features
     (its noise state is saved, so its proposals go on as an uninterrupted run's would).
     """
-    from service.body import character as characters
     from service.learning.discovery import InProcess, search, vocabulary_from
     from service.learning.gan import GanConfig, gan_discovery
     from service.motion.moves import ValidityConfig
@@ -258,7 +161,6 @@ def train_dance_policy(character: str, options: ServiceOptions, request: dict, f
     """
     from dataclasses import asdict
 
-    from service.body import character as characters
     from service.learning.dance_env import ControlConfig
     from service.learning.dance_policy import TRAINED_BEAT_FEEDBACK, TrainConfig, export_policy, latest_checkpoint, train
     from service.dance.vocabulary import Vocabulary
@@ -348,7 +250,6 @@ def perform_dance(character: str, options: ServiceOptions, song_path: str, analy
     `coactive dance --controller` takes it.
     """
     from exporters.usd import Clip, write_clip
-    from service.body import character as characters
     from service.learning.dance_policy import choose_controller, perform_with_policy
     from service.dance.performance import beat_alignment_score, kinematic_beats, perform
     from service.dance.vocabulary import Vocabulary
