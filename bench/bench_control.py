@@ -35,8 +35,8 @@ import numpy as np
 from bench.report import write_section
 from service.body.character import load
 from service.dance.choreography import choreograph_song
-from service.learning.dance_env import ControlConfig, DanceEnv, closed_loop, practice_score
-from service.learning.dance_policy import POLICIES, load_policy, perform_with_policy
+from service.learning.dance_env import DanceEnv, PracticeStage, practice_score
+from service.dance.controller import POLICIES, closed_loop, load_policy, perform_with_policy
 from service.executor import LocalExecutor
 from service.dance.performance import Score, beat_alignment_score, kinematic_beats
 from service.dance.preparation import DanceOptions, artifact_folder, prepare
@@ -82,7 +82,8 @@ def run_both(character, score, policy, lead, danced):
         who.append(("feedback", FeedbackAlone(policy)))
     for name, p in who:
         log = []
-        perf = perform_with_policy(character, score, p, lead=lead, log=log, control=policy.control)
+        perf = perform_with_policy(character, score, p, lead=lead, control=policy.control, performer=PracticeStage,
+                                   on_step=lambda st: log.append((st.t, st.reward()[0], st.sensed["angles"])))
         out[name] = judge(score, perf, log, danced)
     return out
 

@@ -38,7 +38,7 @@ def generator_draws(state, character, n: int, seed: int):
     """`n` moves the trained generator draws without screening, unique against V+ and each other."""
     import torch
 
-    from service.learning.discovery import unique_batch
+    from service.learning.search import unique_batch
     from service.learning.gan import to_moves
 
     noise = torch.Generator().manual_seed(seed)
@@ -53,7 +53,7 @@ def run(job: tuple[str, str, int, int]) -> dict:
     import torch
 
     from service.body.character import load
-    from service.learning.discovery import InProcess, search, validate
+    from service.learning.search import InProcess, search, validate
     from service.learning.gan import GanConfig, agreement, gan_discovery
     from service.motion.moves import ExplorationConfig, ValidityConfig, random_exploration
 

@@ -1,33 +1,78 @@
 """The main job: a song and a character in, a USD dance clip with its report out.
 
-Each stage is a module of its own; this file only runs them in order, caches the
-character's artifacts and times every stage.
+`dance` is what `coactive dance` runs: analyse the song, prepare the character, search
+the choreography, then `perform_dance`. The server's Perform calls `perform_dance` on a
+choreography it already holds, so the CLI, the service and the batch client write one
+`DanceReport` from one code path.
 """
 
 from __future__ import annotations
 
 import os
-import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
 from exporters.usd import Clip, write_clip
-from service.body import character as characters
-from service.music import analysis as music_stage
+from service.body import character as character_files
 from service.body.character import Character
-from service.dance.choreography import choreograph_song
-from service.dance.performance import beat_alignment_score, kinematic_beats, perform
+from service.dance.choreography import choreograph, score_choreography
+from service.dance.controller import ControllerError, choose_controller, perform_with_policy
+from service.dance.performance import Performance, beat_alignment_score, kinematic_beats, perform
 from service.dance.preparation import DanceOptions, prepare
-from service.dance.vocabulary import Vocabulary
+from service.dance.vocabulary import Vocabulary, VocabularyError, load_saved
+from service.music.analysis import analyze
 from service.progress import Progress, Timings, silent
 from service.seeing.plots import plot_profile
+from service.seeing.preview import PreviewError, check_preview_path, check_size, write_preview
 from service.store import write_json
+
+BAS_SIGMA = 0.05  # seconds: the Beat Alignment Score's tolerance in every report
+
 
 class DanceError(RuntimeError):
     """A dance that cannot be made; the message names the problem and what to do."""
+
+
+@dataclass
+class DanceReport:
+    """What a dance did, as the CLI writes OUT.json and the service's Perform answers it.
+
+    Times are in seconds. `eight_counts` has one entry per count (index, start, end, move,
+    lead); `choreography` the moves with their score terms; `policy` the trained policy's
+    provenance when one danced. `choreography_id` and `version` name the stored
+    choreography a service performance came from (None from the CLI).
+    """
+
+    song: str  # the song file's name
+    character: str
+    character_warnings: list[str]
+    tempo: float
+    duration: float
+    beats: list[float]
+    eight_counts: list[dict]
+    choreography: dict
+    fell: bool
+    fall_time: float | None
+    fall_reason: str
+    beat_alignment_score: float
+    beat_alignment_sigma: float
+    lag_compensation: float
+    controller: str
+    policy: dict | None
+    vocabulary_size: int
+    artifacts_cached: bool
+    frames: int
+    fps: float
+    choreography_id: str | None = None
+    version: int | None = None
+    timings: dict[str, float] = field(default_factory=dict)
+    outputs: dict[str, str] = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        """JSON-ready plain data."""
+        return asdict(self)
 
 
 def _check_output(out: Path) -> None:
@@ -41,8 +86,6 @@ def _check_output(out: Path) -> None:
 
 
 def _check_preview(path, fps: float, size: tuple[int, int]) -> Path:
-    from service.seeing.preview import PreviewError, check_preview_path, check_size
-
     try:
         check_size(size)
         if not (np.isfinite(fps) and fps > 0):
@@ -52,96 +95,146 @@ def _check_preview(path, fps: float, size: tuple[int, int]) -> Path:
         raise DanceError(str(e)) from None
 
 
-def _saved_vocabulary(character: Character, folder) -> Vocabulary:
-    from service.learning.discovery import DiscoveryError, load_vocabulary
+def perform_dance(character: Character, vocabulary: Vocabulary, vocabulary_key: str, analysis: dict, moves,
+                  song: str | os.PathLike, out: str | os.PathLike, controller: str = "auto",
+                  policy: str | os.PathLike | None = None, fps: float = 30.0, progress: Progress = silent,
+                  timings: Timings | None = None, cached: bool = True) -> tuple[DanceReport, Performance]:
+    """Play one move per eight-count in physics, write the USD clip to `out`, and report.
 
+    Parameters
+    ----------
+    character : Character
+    vocabulary : Vocabulary
+        The moves the choreography indexes.
+    vocabulary_key : str
+        The vocabulary's cache key; a policy dances it only if it practised the same.
+    analysis : dict
+        The song's `MusicAnalysis.to_dict()`.
+    moves : sequence of int
+        One move per eight-count.
+    song : path
+        The audio the clip references.
+    out : path
+        The .usda/.usdc/.usd file to write.
+    controller : {"auto", "policy", "clock"}
+        As `controller.choose_controller` takes it; `policy` names a policy file instead of the committed one.
+    fps : float
+        Frames per second of the clip.
+    progress : Progress
+        Gets ("performance", seconds danced since the last call, song duration).
+    timings : Timings, optional
+        Gets the seconds of the "performance" and "export" stages.
+    cached : bool
+        Whether the vocabulary came from the cache (reported as `artifacts_cached`).
+
+    Returns
+    -------
+    DanceReport, Performance
+    """
+    timings = timings or Timings()
+    beats, eight_counts = np.asarray(analysis["beats"]), np.asarray(analysis["eight_counts"])
+    duration = float(analysis["duration"])
+    moves = [int(m) for m in moves]
+    score = vocabulary.score(beats, analysis["count_beats"], moves, duration)
     try:
-        return load_vocabulary(character, folder)
-    except DiscoveryError as e:
+        name, chosen = choose_controller(character, vocabulary_key, controller,
+                                         path=Path(policy) if policy else None)
+    except ControllerError as e:
         raise DanceError(str(e)) from None
+    with timings.stage("performance"):
+        play = lambda dt: progress("performance", dt, duration)  # noqa: E731
+        if chosen is None:
+            perf = perform(character, score, lead=vocabulary.lag, fps=fps, progress=play)
+        else:
+            perf = perform_with_policy(character, score, chosen, lead=vocabulary.lag, fps=fps, progress=play)
+    danced = beats[(beats >= eight_counts[0, 0]) & (beats <= eight_counts[-1, 1])]
+    bas = beat_alignment_score(danced, kinematic_beats(perf.speed_times, perf.body_speed), sigma=BAS_SIGMA)
+    counts = [{"index": i, "start": float(s), "end": float(e), "move": m, "lead": vocabulary.lag + float(lead)}
+              for i, ((s, e), m, lead) in enumerate(zip(eight_counts, moves, score.leads))]
+    chor = score_choreography(moves, analysis["count_melody"], analysis["count_segments"], vocabulary.features)
+    with timings.stage("export"):
+        clip = Clip(fps=perf.fps, link_names=[link.name for link in character.links], positions=perf.link_positions,
+                    orientations=perf.link_orientations)
+        write_clip(out, character, clip, audio_path=song,
+                   layer_data={"choreography": counts, "tempo": float(analysis["tempo"]), "fell": perf.fell})
+    report = DanceReport(
+        song=Path(song).name, character=character.name, character_warnings=list(character.warnings),
+        tempo=float(analysis["tempo"]), duration=duration, beats=[float(b) for b in beats], eight_counts=counts,
+        choreography=chor.to_dict(), fell=perf.fell, fall_time=perf.fall_time, fall_reason=perf.fall_reason,
+        beat_alignment_score=bas, beat_alignment_sigma=BAS_SIGMA, lag_compensation=vocabulary.lag,
+        controller=name, policy=None if chosen is None else
+        {k: chosen.meta.get(k) for k in ("job", "steps", "exported_steps", "vocabulary")},
+        vocabulary_size=len(vocabulary), artifacts_cached=cached, frames=len(perf.frame_times), fps=perf.fps,
+        timings={k: round(v, 3) for k, v in timings.stages.items()},
+    )
+    return report, perf
 
 
 def dance(song: str | os.PathLike, character: str | os.PathLike = "salamander", out: str | os.PathLike = "out/dance.usda",
           options: DanceOptions = DanceOptions(), progress: Progress = silent, preview: str | os.PathLike | None = None,
           preview_fps: float = 30.0, preview_size: tuple[int, int] = (640, 360), controller: str = "auto",
-          vocabulary: str | os.PathLike | None = None) -> dict:
-    """Make the dance and write OUT.usda, OUT.json and OUT.png, and the video `preview` if given; returns the report.
+          vocabulary: str | os.PathLike | None = None) -> DanceReport:
+    """Make the dance and write OUT.usda, OUT.json and OUT.png, and the video `preview` if given.
 
-    `vocabulary` is a folder saved by `coactive moves`, danced instead of the cached one.
+    Parameters
+    ----------
+    song : path
+        wav, flac, ogg or mp3.
+    character : str or path
+        A built-in character's name or a character file (.json, .urdf, .xml, .mjcf).
+    out : path
+        The USD clip; the report and the picture go beside it.
+    options : DanceOptions
+        Babble, exploration, beam width, frame rate and seed.
+    progress : Progress
+        Called as each stage advances.
+    preview : path, optional
+        An .mp4 to render the dance into, with the song.
+    preview_fps, preview_size
+        The video's frame rate and (width, height).
+    controller : {"auto", "policy", "clock"}
+        Which controller dances (see `controller.choose_controller`).
+    vocabulary : path, optional
+        A folder saved by `coactive moves`, danced instead of the cached vocabulary.
+
+    Returns
+    -------
+    DanceReport
+        Also written to OUT.json. All outputs are written, or none.
     """
     out = Path(out)
     _check_output(out)
     if preview is not None:
         preview = _check_preview(preview, preview_fps, preview_size)
     timings = Timings()
-    ch = characters.load(character)
-    saved = _saved_vocabulary(ch, vocabulary) if vocabulary is not None else None
+    ch = character_files.load(character)
+    if vocabulary is not None:
+        try:
+            saved = load_saved(ch, vocabulary)
+        except VocabularyError as e:
+            raise DanceError(str(e)) from None
+        vocab, vocab_key, cached = saved, Path(vocabulary).resolve().name, True
     with timings.stage("music"):
-        music = music_stage.analyze(song)
-    if saved is None:
+        music = analyze(song)
+    if vocabulary is None:
         artifacts = prepare(ch, options, progress, timings)
         vocab, vocab_key, cached = artifacts.vocabulary, artifacts.folder.name, artifacts.cached
-    else:
-        vocab, vocab_key, cached = saved, Path(vocabulary).resolve().name, True
+    analysis = music.to_dict()
     with timings.stage("choreography"):
-        chor = choreograph_song(music, vocab.features, vocab.graph, beam_width=options.beam_width, seed=options.seed)
-    score = vocab.score(music.beats, music.count_beats, chor.moves, music.duration)
-    from service.learning.dance_policy import TrainingError, choose_controller, perform_with_policy
-
-    try:
-        controller_name, policy = choose_controller(ch, vocab_key, controller)
-    except TrainingError as e:
-        raise DanceError(str(e)) from None
-    with timings.stage("performance"):
-        play = lambda dt: progress("performance", dt, music.duration)  # noqa: E731
-        if policy is None:
-            perf = perform(ch, score, lead=vocab.lag, fps=options.fps, progress=play)
-        else:
-            perf = perform_with_policy(ch, score, policy, lead=vocab.lag, fps=options.fps, progress=play)
-    danced = music.beats[(music.beats >= music.eight_counts[0, 0]) & (music.beats <= music.eight_counts[-1, 1])]
-    motion_beats = kinematic_beats(perf.speed_times, perf.body_speed)
-    bas = beat_alignment_score(danced, motion_beats, sigma=0.05)
-    counts = [
-        {"index": i, "start": float(s), "end": float(e), "move": int(m), "lead": vocab.lag + float(lead)}
-        for i, ((s, e), m, lead) in enumerate(zip(music.eight_counts, chor.moves, score.leads))
-    ]
-    report = {
-        "song": str(Path(song)),
-        "character": ch.name,
-        "character_warnings": list(ch.warnings),
-        "tempo": float(music.tempo),
-        "duration": float(music.duration),
-        "beats": [float(b) for b in music.beats],
-        "eight_counts": counts,
-        "choreography": chor.to_dict(),
-        "fell": perf.fell,
-        "fall_time": perf.fall_time,
-        "fall_reason": perf.fall_reason,
-        "beat_alignment_score": bas,
-        "beat_alignment_sigma": 0.05,
-        "lag_compensation": vocab.lag,
-        "controller": controller_name,
-        "vocabulary_size": len(vocab),
-        "artifacts_cached": cached,
-        "frames": len(perf.frame_times),
-        "fps": perf.fps,
-    }
+        moves = choreograph(music.count_melody(), music.count_segment(), vocab.features, vocab.graph,
+                            beam_width=options.beam_width, seed=options.seed).moves
+    report, perf = perform_dance(ch, vocab, vocab_key, analysis, moves, song, out, controller, fps=options.fps,
+                                 progress=progress, timings=timings, cached=cached)
     json_path, png_path = out.with_suffix(".json"), out.with_suffix(".png")
     with timings.stage("export"):
-        clip = Clip(fps=perf.fps, link_names=[l.name for l in ch.links], positions=perf.link_positions,
-                    orientations=perf.link_orientations)
-        plot_profile(png_path, perf.speed_times, perf.body_speed, music.beats, music.melody_line,
-                     music.eight_counts, title=f"{ch.name} dancing to {Path(song).name}")
         try:
-            write_clip(out, ch, clip, audio_path=song,
-                       layer_data={"choreography": counts, "tempo": float(music.tempo), "fell": perf.fell})
-        except Exception:
-            png_path.unlink(missing_ok=True)
+            plot_profile(png_path, perf.speed_times, perf.body_speed, music.beats, music.melody_line,
+                         music.eight_counts, title=f"{ch.name} dancing to {Path(song).name}")
+        except BaseException:
+            out.unlink(missing_ok=True)
             raise
-    outputs = {"usd": str(out), "json": str(json_path), "png": str(png_path)}
+    report.outputs = {"usd": str(out), "json": str(json_path), "png": str(png_path)}
     if preview is not None:
-        from service.seeing.preview import write_preview
-
         with timings.stage("preview"):
             try:
                 write_preview(preview, ch, perf, song, fps=preview_fps, size=preview_size,
@@ -150,8 +243,7 @@ def dance(song: str | os.PathLike, character: str | os.PathLike = "salamander", 
                 out.unlink(missing_ok=True)
                 png_path.unlink(missing_ok=True)
                 raise
-        outputs["preview"] = str(preview)
-    report["timings"] = {k: round(v, 3) for k, v in timings.stages.items()}
-    report["outputs"] = outputs
-    write_json(json_path, report)
+        report.outputs["preview"] = str(preview)
+    report.timings = {k: round(v, 3) for k, v in timings.stages.items()}
+    write_json(json_path, report.to_dict())
     return report

@@ -7,8 +7,10 @@ import sys
 import time
 from pathlib import Path
 
-from service.learning.discovery import DiscoveryError
-from service.executor import ExecutorError
+from service.body.character import load
+from service.executor import ExecutorError, make_executor
+from service.learning.search import DiscoveryError
+from service.store import write_json
 
 ERRORS = (DiscoveryError, ExecutorError)
 
@@ -58,10 +60,7 @@ def _bar(args, count: int):
 
 
 def run(args) -> int:
-    from service.body.character import load
-    from service.learning.discovery import discover_moves
-    from service.executor import make_executor
-    from service.store import write_json
+    from service.learning.discovery import discover_moves  # loads torch (the GAN), wanted by this command alone
 
     if args.count < 1:
         raise DiscoveryError(f"--count must be at least 1, got {args.count}")

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
@@ -14,7 +13,7 @@ ERRORS = (TrainingError,)
 
 
 def register(sub) -> None:
-    from service.learning.dance_env import ControlConfig
+    from service.dance.controller import ControlConfig
     from service.learning.dance_policy import TRAINED_BEAT_FEEDBACK, TrainConfig
 
     d = TrainConfig()
@@ -69,8 +68,9 @@ def run(args) -> int:
     import time
 
     from service.body import character as characters
-    from service.learning.dance_env import ControlConfig, balance_problems
-    from service.learning.dance_policy import POLICIES, TrainConfig, export_policy, latest_checkpoint, train
+    from service.dance.controller import ControlConfig, balance_problems
+    from service.learning.dance_policy import TrainConfig, export_policy, latest_checkpoint, train
+    from service.dance.controller import POLICIES
     from service.dance.preparation import DanceOptions, artifact_folder, prepare
     from service.store import home
 

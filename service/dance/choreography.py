@@ -1,27 +1,10 @@
-"""Choreography: one move per eight-count by beam search over the move graph (seed §4.2.3).
+"""Choreography: one move per eight-count by beam search over the move graph (seed §4.2.3, Algorithm 3).
 
-Every path through the move graph is a possible dance. Following Algorithm 3 and
-Table 4.1, each path is extended one eight-count at a time by the graph neighbours of
-its last move, and each candidate is scored R = Rv + Rrep + Re:
-
-- profile (Rv): correlation of the move's velocity profile, stretched over the count,
-  with the melody line at the count's eight half-beats;
-- repetition (Rrep): a bonus for the move danced at the same place of the last
-  occurrence of the same section (a repeated chorus repeats its moves);
-- energy (Re): the melody's rise or fall from the previous count, in mean level,
-  asks for a move with more (or less) energy and space than the previous move, or
-  for a move alike in energy and active body parts when it stays level; the first
-  count asks for energy near the melody's level;
-- variety: a cost for dancing a move again soon where no repeated section asks for
-  it: the whole weight for the previous count's move, 0.7 of it for the move two
-  counts back, 0.49 for three, 0.34 for four (`VARIETY_WINDOW`, `VARIETY_DECAY`). The seed's terms
-  alone favour the self-loop whenever the melody stays level (nothing is more alike
-  than the same move), and the demo song's chorus then held one move for eleven
-  counts; a cost on the previous move alone let the search swing between two alike
-  moves instead, 21 10 21 10 ... for 128 counts of a 4-minute song.
-
-The B best partial dances survive each count. The animator may lock counts to moves;
-locked counts keep their move, and the search steers towards them through the graph.
+Each partial dance is extended one eight-count at a time by the graph neighbours of its
+last move and scored by the profile, repetition and energy terms of the seed's Table 4.1
+plus a variety cost (`TERMS`); the B best survive each count. Locked counts keep their
+move and the search steers towards them. `choreograph` searches, `score_choreography`
+scores a given dance, `alternatives` ranks the moves for one count (docs/design/dance.md).
 """
 
 from __future__ import annotations

@@ -1,16 +1,10 @@
-"""The choreography played in physics, with the phase clock locked to the beats.
+"""The choreography played in physics under the open-loop beat clock, and the Beat Alignment Score.
 
-Each eight-count plays one move. The global phase ψ advances π/f_max per beat (f_max
-the move's highest frequency), so the move's fastest DOFs are at an extreme, and the
-body near its slowest, on each beat. Moves switch only at eight-count boundaries: the next
-move fades in over the last beat of the count, settling exactly on the boundary beat, so
-that the count's first beat is an extreme pose like any other (a fade centred on the
-boundary left the body mid-blend, and moving, on every "one"). PD-driven joints lag their
-targets, so the clock runs ahead by the character's measured lag: the body, not the
-target, hits the extreme on the beat. That lag depends on the move (0 to 100 ms between
-one character's moves), so each count's move runs ahead by its own measured lag, the
-Score's `leads` holding its excess over the clock's. A fall is detected, timed and
-reported; the simulation carries on.
+A `Score` is the moves on the beat grid, one per eight-count, each led by its own
+measured PD lag; `perform` simulates it from rest and records a `Performance` (frames,
+body speed, the first fall) through the `Recorder` that both controllers share;
+`measure_lags` finds the leads; `beat_alignment_score` judges the motion against the
+beats. docs/design/dance.md explains the phase clock and the leads.
 """
 
 from __future__ import annotations
@@ -162,6 +156,49 @@ class Performance:
     sim_seconds: float = 0.0
 
 
+class Recorder:
+    """The animation of one simulated body: link frames at `fps`, body speed at `speed_hz`, the first fall.
+
+    Both controllers record through it (the open-loop clock in `perform`, a trained
+    policy in `controller.perform_with_policy`), so a performance means the same thing
+    whichever danced it.
+    """
+
+    def __init__(self, dt: float, fps: float = 30.0, speed_hz: float = 120.0, min_up: float = 0.3):
+        self.dt, self.min_up = dt, min_up
+        self.frame_every = max(1, round(1 / (fps * dt)))
+        self.speed_every = max(1, round(1 / (speed_hz * dt)))
+        self.frame_times, self.positions, self.orientations = [], [], []
+        self.speed_times, self.speeds = [], []
+        self.fell, self.fall_time, self.fall_reason = False, None, ""
+
+    def frame(self, t: float, positions: np.ndarray, orientations: np.ndarray, touched: Callable[[], bool],
+              up: Callable[[], float]) -> None:
+        """Record the links at time t; until the first fall, ask whether a forbidden link `touched` the ground
+        and how far the root's axis is `up`."""
+        self.frame_times.append(t)
+        self.positions.append(positions)
+        self.orientations.append(orientations)
+        if not self.fell:
+            if touched():
+                self.fell, self.fall_time, self.fall_reason = True, t, "a forbidden link touched the ground"
+            elif up() < self.min_up:
+                self.fell, self.fall_time, self.fall_reason = True, t, "the body flipped over"
+
+    def speed(self, t: float, speed: float) -> None:
+        """Record the body's mean link speed at time t."""
+        self.speed_times.append(t)
+        self.speeds.append(speed)
+
+    def performance(self, lead: float, sim_seconds: float) -> Performance:
+        return Performance(
+            fps=1 / (self.frame_every * self.dt), frame_times=np.array(self.frame_times),
+            link_positions=np.array(self.positions), link_orientations=np.array(self.orientations),
+            speed_times=np.array(self.speed_times), body_speed=np.array(self.speeds), fell=self.fell,
+            fall_time=self.fall_time, fall_reason=self.fall_reason, lead=lead, sim_seconds=sim_seconds,
+        )
+
+
 def perform(
     character: Character,
     score: Score,
@@ -171,31 +208,38 @@ def perform(
     min_up: float = 0.3,
     progress: Callable[[float], None] | None = None,
 ) -> Performance:
-    """Simulate the score from rest for the whole song and record the animation."""
+    """Simulate the score from rest for the whole song under the open-loop beat clock and record the animation.
+
+    Parameters
+    ----------
+    character : Character
+    score : Score
+        The moves on the beat grid.
+    lead : float
+        Seconds the clock runs ahead of the song (the character's measured PD lag).
+    fps, speed_hz : float
+        Rates of the recorded frames and of the body-speed samples.
+    min_up : float
+        The root's up axis must keep this much of world z, or the body has fallen.
+    progress : callable, optional
+        Called with the seconds danced since its last call.
+
+    Returns
+    -------
+    Performance
+    """
     with World(character) as world:
         world.set_pose(np.zeros(character.dof_count))
         steps = int(np.ceil(score.duration / world.dt))
-        frame_every = max(1, round(1 / (fps * world.dt)))
-        speed_every = max(1, round(1 / (speed_hz * world.dt)))
-        frames_t, pos, orn, speed_t, speed = [], [], [], [], []
-        fell, fall_time, fall_reason = False, None, ""
+        rec = Recorder(world.dt, fps, speed_hz, min_up)
         report_every = max(1, steps // 100)
         targets = score.targets((np.arange(steps) + 1) * world.dt, lead)
         for i in range(steps + 1):
             t = i * world.dt
-            if i % frame_every == 0:
-                p, q = world.link_frames()
-                frames_t.append(t)
-                pos.append(p)
-                orn.append(q)
-                if not fell:
-                    if world.forbidden_contact():
-                        fell, fall_time, fall_reason = True, t, "a forbidden link touched the ground"
-                    elif world.root_up() < min_up:
-                        fell, fall_time, fall_reason = True, t, "the body flipped over"
-            if i % speed_every == 0:
-                speed_t.append(t)
-                speed.append(world.link_speeds().mean())
+            if i % rec.frame_every == 0:
+                rec.frame(t, *world.link_frames(), world.forbidden_contact, world.root_up)
+            if i % rec.speed_every == 0:
+                rec.speed(t, world.link_speeds().mean())
             if i == steps:
                 break
             if i % 240 == 0:
@@ -204,32 +248,35 @@ def perform(
             world.step()
             if progress and i % report_every == 0:
                 progress(min(report_every, steps - i) * world.dt)
-        return Performance(
-            fps=1 / (frame_every * world.dt), frame_times=np.array(frames_t), link_positions=np.array(pos),
-            link_orientations=np.array(orn), speed_times=np.array(speed_t), body_speed=np.array(speed),
-            fell=fell, fall_time=fall_time, fall_reason=fall_reason, lead=lead, sim_seconds=steps * world.dt,
-        )
+        return rec.performance(lead, steps * world.dt)
 
 
 def measure_lags(character: Character, moves: list[np.ndarray], tempos: tuple[float, ...] = (100.0, 140.0),
                  beats_per_move: int = 8, workers: int = 1) -> tuple[float, np.ndarray]:
-    """Seconds by which the body's slowest moments trail the beats when the clock is not led:
-    over all the moves, and for each move.
+    """Seconds by which the body's slowest moments trail the beats when the clock is not led.
 
-    Every move plays in turn for a count of `beats_per_move` beats at each of `tempos` with no lead;
-    a beat's delay is from the beat to the nearest local minimum of the body's speed, the
-    quantity the Beat Alignment Score judges, so leading the clock by it puts the body's
-    extremes on the beat. The last move plays first, unjudged, so that every move is measured
-    on a dancing body, and a count's first beat is not judged (the previous move has only
-    just faded out). The overall lag is the median delay over every judged beat; a move's
-    is the median over its own, or the overall one where fewer than three are found. Per
-    move, because one character's moves trail by 0 to 100 ms, and at two tempos, because a
-    move's delays at one tempo spread by tens of milliseconds. On 15 held-out practice
-    episodes (80-160 BPM), against the clock led by the overall lag: salamander +0.073 ± 0.008
-    BAS with each move led by its own (+0.066 measured at 120 BPM alone), kangaroo
-    +0.020 ± 0.012 (-0.011 at 120 BPM alone). Lags are never negative. The tempos play on
-    up to `workers` processes, with the same results as one (in turn inside a daemonic
-    process, such as a service worker, which may not start its own).
+    Every move plays in turn for `beats_per_move` beats at each of `tempos` with no lead;
+    a beat's delay runs from the beat to the nearest local minimum of the body's speed,
+    the quantity the Beat Alignment Score judges (docs/design/dance.md). The tempos play on
+    up to `workers` processes, with the same results as one.
+
+    Parameters
+    ----------
+    character : Character
+    moves : list of (d, 2) arrays
+    tempos : tuple of float
+        BPM to play the moves at.
+    beats_per_move : int
+        Beats each move plays for.
+    workers : int
+        Processes to spread the tempos over.
+
+    Returns
+    -------
+    lag : float
+        The median delay over every judged beat (never negative): the clock's lead.
+    lags : (n,) array
+        Each move's median delay, or `lag` where fewer than three beats were judged.
     """
     jobs = [(character, moves, tempo, beats_per_move) for tempo in tempos]
     delays = list(fork_map(_delays_at, jobs, workers))

@@ -7,6 +7,7 @@ once (random exploration, features from each move's validation run) and cached.
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -18,6 +19,10 @@ from service.motion.move_graph import MoveFeatures, MoveGraph, build_move_graph,
 from service.motion.moves import ExplorationConfig, ValidityConfig, active_dofs, random_exploration
 from service.dance.performance import Score, measure_lags
 from service.store import atomic_path, write_json
+
+
+class VocabularyError(ValueError):
+    """A saved vocabulary that cannot be danced; the message names the problem and what to do."""
 
 
 @dataclass
@@ -98,3 +103,20 @@ def vocabulary_of(character: Character, moves: list[np.ndarray], trajectories: l
         attempts=attempts,
         lags=lags,
     )
+
+
+def load_saved(character: Character, folder: str | os.PathLike) -> Vocabulary:
+    """A vocabulary saved by `coactive moves`, refused with a clear message when it is missing or of another body."""
+    folder = Path(folder)
+    if not (folder / "moves.npy").is_file() or not (folder / "vocabulary.json").is_file():
+        raise VocabularyError(f"{folder} holds no saved vocabulary (moves.npy and vocabulary.json); "
+                             f"make one with `coactive moves {character.name} -o {folder}`")
+    try:
+        vocab = Vocabulary.load(folder)
+    except (ValueError, KeyError, OSError) as e:
+        raise VocabularyError(f"{folder}: the saved vocabulary cannot be read ({e}); make it again with "
+                             f"`coactive moves {character.name} -o {folder}`") from None
+    if vocab.moves.ndim != 3 or vocab.moves.shape[1:] != (character.dof_count, 2) or len(vocab) == 0:
+        raise VocabularyError(f"{folder}: the saved moves have shape {vocab.moves.shape}, but {character.name} "
+                             f"needs (n, {character.dof_count}, 2); it was made for another character")
+    return vocab

@@ -1,17 +1,10 @@
 """Move discovery with a GAN (seed §4.2.1, Algorithm 2), in torch.
 
-The generator maps Gaussian noise to a move: per DOF an amplitude (tanh scaled to
-`amplitude_limits`) and a gate that mutes the DOF or plays it at the exploration's one
-frequency (a sigmoid, hard in the forward pass and soft in the backward pass). There
-are no real examples to imitate; the physics oracle labels each generated move, valid
-and unique ones join V+, invalid ones V- (bounded to its most recent `invalid_limit`).
-The discriminator learns V+ against V- and the generator's output, so that it may come to
-approximate the oracle (the seed's claim; at bench_discovery's 64 validations it ranks
-held-out moves no better than chance, and the gain is the generator's); the generator
-follows it every `c` discriminator steps (the non-saturating loss −log D(G(z)), the
-usual stand-in for the seed's log(1 − D(G(z))), whose gradient vanishes while D is
-winning). Both corpora start from seeded random exploration and are de-duplicated every
-`refresh` steps.
+The generator maps Gaussian noise to a move (an amplitude and a mute gate per DOF); the
+physics oracle labels each generated move into V+ (valid, unique) or V-; the
+discriminator learns V+ against V- and the generator's output, and the generator follows
+it every `c` steps. `gan_discovery` runs it within a validation budget, checkpointing to
+one file (docs/design/learning.md has the design; BENCHMARKS.md what it achieves).
 """
 
 from __future__ import annotations
@@ -24,7 +17,7 @@ import torch
 from torch import nn
 
 from service.body.character import Character
-from service.learning.discovery import Corpora, Progress, search, unique_batch
+from service.learning.search import Corpora, Found, search, unique_batch
 from service.motion.moves import ValidityConfig, amplitude_limits, is_unique
 from service.store import atomic_path
 
@@ -37,9 +30,8 @@ class GanConfig:
     refresh: int = 4  # r: de-duplicate V+ and V-, crop V-, every this many steps
     invalid_limit: int = 256
     updates: int = 8  # gradient steps per discriminator (and generator) update
-    # candidates per proposal; above 1 the discriminator's likeliest-valid ones go to the oracle. With
-    # the eight-count oracle, 4 found a median 52 valid moves in 64 validations against 49 for 1
-    # (salamander, 9 seeds, paired difference +4.0 ± 1.9); 8 did no better than 4 (6 seeds)
+    # candidates per proposal; above 1 the discriminator's likeliest-valid ones go to the oracle
+    # (the choice of 4 was measured against 1 and 8: docs/design/learning.md)
     screen: int = 4
     noise: int = 16
     hidden: int = 128
@@ -212,7 +204,7 @@ def refresh(state: GanState) -> None:
 
 
 def gan_discovery(character: Character, count: int, budget: int, executor, config: GanConfig = GanConfig(),
-                  validity: ValidityConfig = ValidityConfig(), progress: Progress | None = None,
+                  validity: ValidityConfig = ValidityConfig(), progress: Found | None = None,
                   checkpoint: Path | None = None, max_stall: int = 8, state: GanState | None = None) -> GanState:
     """Algorithm 2 until V+ holds `count` moves or `budget` validations are spent; returns the trained state.
 

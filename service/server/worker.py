@@ -8,7 +8,6 @@ returns plain data, and reports progress through `progress(stage, done, total)`.
 from __future__ import annotations
 
 import os
-import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,7 +17,9 @@ import numpy as np
 
 from service import store
 from service.body import character as characters
+from service import pipeline
 from service.dance.preparation import prepare
+from service.dance.vocabulary import Vocabulary
 
 Progress = Callable[[str, float, float], None]  # (stage, done, total)
 
@@ -93,7 +94,7 @@ def checkpoint_summary(checkpoints: str) -> str:
 
 def resumed_gan(ch, checkpoint: Path, executor, validity):
     """The GAN's saved state with the runs of V+ simulated again (the checkpoint keeps moves, not runs)."""
-    from service.learning.discovery import validate
+    from service.learning.search import validate
     from service.learning.gan import load_checkpoint
 
     state = load_checkpoint(checkpoint, ch)
@@ -113,7 +114,7 @@ def discover_vocabulary(character: str, method: str, count: int, budget: int, se
     it goes on from there, the runs of its valid moves simulated again for their features
     (its noise state is saved, so its proposals go on as an uninterrupted run's would).
     """
-    from service.learning.discovery import InProcess, search, vocabulary_from
+    from service.learning.search import InProcess, search, vocabulary_from
     from service.learning.gan import GanConfig, gan_discovery
     from service.motion.moves import ValidityConfig
 
@@ -161,7 +162,7 @@ def train_dance_policy(character: str, options: ServiceOptions, request: dict, f
     """
     from dataclasses import asdict
 
-    from service.learning.dance_env import ControlConfig
+    from service.dance.controller import ControlConfig
     from service.learning.dance_policy import TRAINED_BEAT_FEEDBACK, TrainConfig, export_policy, latest_checkpoint, train
     from service.dance.vocabulary import Vocabulary
 
@@ -243,46 +244,16 @@ def recommend_moves(search: tuple) -> list[int]:
 
 def perform_dance(character: str, options: ServiceOptions, song_path: str, analysis: dict, moves: list[int],
                   out: str, policy: str = "", controller: str = "auto", progress: Progress = _noop) -> dict:
-    """Play the dance in physics, write the USD clip to `out` and return the report.
+    """`pipeline.perform_dance` on the service's vocabulary of the character: the clip to `out`, the report back.
 
     `policy` is the server's trained policy file for this vocabulary ("" for none: `auto`
     then looks for the committed one); `controller` is "auto", "policy" or "clock", as
     `coactive dance --controller` takes it.
     """
-    from exporters.usd import Clip, write_clip
-    from service.learning.dance_policy import choose_controller, perform_with_policy
-    from service.dance.performance import beat_alignment_score, kinematic_beats, perform
-    from service.dance.vocabulary import Vocabulary
-
     ch = characters.load(character)
     folder = vocabulary_folder(ch, options)
     if not (folder / "complete").exists():
         raise RuntimeError(f"the vocabulary of {character} is not built; start a vocabulary job first")
-    vocab = Vocabulary.load(folder)
-    beats = np.asarray(analysis["beats"])
-    eight_counts = np.asarray(analysis["eight_counts"])
-    duration = float(analysis["duration"])
-    score = vocab.score(beats, analysis["count_beats"], moves, duration)
-    name, chosen = choose_controller(ch, folder.name, controller, path=Path(policy) if policy else None)
-    play = lambda dt: progress("performance", dt, duration)  # noqa: E731
-    if chosen is None:
-        perf = perform(ch, score, lead=vocab.lag, fps=options.fps, progress=play)
-    else:
-        perf = perform_with_policy(ch, score, chosen, lead=vocab.lag, fps=options.fps, progress=play)
-    danced = beats[(beats >= eight_counts[0, 0]) & (beats <= eight_counts[-1, 1])]
-    bas = beat_alignment_score(danced, kinematic_beats(perf.speed_times, perf.body_speed), sigma=0.05)
-    counts = [{"index": i, "start": float(s), "end": float(e), "move": int(m), "lead": vocab.lag + float(lead)}
-              for i, ((s, e), m, lead) in enumerate(zip(eight_counts, moves, score.leads))]
-    clip = Clip(fps=perf.fps, link_names=[l.name for l in ch.links], positions=perf.link_positions,
-                orientations=perf.link_orientations)
-    write_clip(out, ch, clip, audio_path=song_path,
-               layer_data={"choreography": counts, "tempo": float(analysis["tempo"]), "fell": perf.fell})
-    return {
-        "character": ch.name, "tempo": float(analysis["tempo"]), "duration": duration,
-        "beats": [float(b) for b in beats], "eight_counts": counts, "fell": perf.fell,
-        "fall_time": perf.fall_time, "fall_reason": perf.fall_reason, "beat_alignment_score": bas,
-        "beat_alignment_sigma": 0.05, "lag_compensation": vocab.lag, "vocabulary_size": len(vocab),
-        "controller": name, "policy": {k: chosen.meta.get(k) for k in ("job", "steps", "exported_steps", "vocabulary")}
-        if chosen is not None else None,
-        "frames": len(perf.frame_times), "fps": perf.fps, "audio": os.path.basename(song_path),
-    }
+    report, _ = pipeline.perform_dance(ch, Vocabulary.load(folder), folder.name, analysis, moves, song_path, out,
+                                       controller, policy or None, fps=options.fps, progress=progress)
+    return report.to_dict()

@@ -1,0 +1,108 @@
+"""`coactive dance`: the main job, a song and a character in, a USD clip with its report and picture out."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+from service.body.character import CharacterError
+from service.dance.controller import CONTROLLERS
+from service.dance.preparation import DanceOptions
+from service.motion.babble import BabbleConfig
+from service.motion.moves import ExplorationConfig
+from service.music.analysis import AudioError
+from service.pipeline import DanceError, DanceReport, dance
+from service.progress import progress_bar
+
+ERRORS = (AudioError, CharacterError, DanceError)
+
+
+def _size(text: str) -> tuple[int, int]:
+    """WxH, e.g. 640x360, as (width, height)."""
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT such as 640x360, got {text!r}") from None
+    if w < 16 or h < 16 or w % 2 or h % 2:
+        raise argparse.ArgumentTypeError(f"width and height must be even and at least 16, got {text!r}")
+    return w, h
+
+
+def register(sub) -> None:
+    p = sub.add_parser("dance", help="choreograph and perform a song; write a USD clip, a JSON report and a PNG",
+                       description="Analyse SONG, choreograph one move per eight-count, perform it in physics and "
+                                   "write OUTPUT (.usda/.usdc) with OUTPUT.json and OUTPUT.png beside it. The "
+                                   "character's babble corpus and move vocabulary are built on first use and "
+                                   "cached under $COACTIVE_HOME (default ~/.coactive).")
+    p.add_argument("song", help="audio file: wav, flac, ogg or mp3")
+    p.add_argument("--character", "-c", default="salamander",
+                   help="built-in name, or the path to a character .json, URDF or MJCF file (default: salamander)")
+    p.add_argument("--output", "-o", default="out/dance.usda", help="USD clip to write (default: out/dance.usda)")
+    p.add_argument("--seed", type=int, default=0, help="seed of every random process (default: 0)")
+    p.add_argument("--moves", type=int, default=ExplorationConfig().count,
+                   help="size of the move vocabulary to build (default: %(default)s)")
+    p.add_argument("--babble-episodes", type=int, default=BabbleConfig().episodes,
+                   help="motor babble episodes (default: %(default)s)")
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 1,
+                   help="processes for motor babble; the corpus is the same for any count "
+                        "(default: this machine's cores, %(default)s)")
+    p.add_argument("--beam-width", type=int, default=8, help="beam width of the choreography search (default: 8)")
+    p.add_argument("--fps", type=float, default=30.0, help="frame rate of the USD clip (default: 30)")
+    p.add_argument("--preview", metavar="OUT.mp4", type=Path, default=None,
+                   help="also render the performance to this video (H.264 with the song, .mp4/.mov/.mkv); checked "
+                        "before any work starts")
+    p.add_argument("--preview-fps", type=float, default=30.0, metavar="FPS",
+                   help="frame rate of the preview video (default: 30; 15 halves the frames to render)")
+    p.add_argument("--preview-size", type=_size, default=(640, 360), metavar="WxH",
+                   help="preview picture size, even numbers (default: 640x360; smaller renders faster)")
+    p.add_argument("--controller", choices=CONTROLLERS, default="auto",
+                   help="who keeps the character on the beat: its trained policy (policies/CHARACTER.pt, from "
+                        "`coactive train-dance`), the open-loop beat clock, or auto: the policy when one was trained "
+                        "on this vocabulary, else the clock (default: auto)")
+    p.add_argument("--vocabulary", type=Path, default=None, metavar="FOLDER",
+                   help="dance with a vocabulary saved by `coactive moves` instead of the cached one (no babble)")
+    p.add_argument("--fail-on-fall", action="store_true", help="exit with status 1 when the character falls")
+    p.add_argument("--quiet", "-q", action="store_true", help="no progress bars")
+    p.set_defaults(func=run)
+
+
+def summary(report: DanceReport) -> str:
+    """The few lines `coactive dance` prints about a finished dance."""
+    lines = [
+        f"{report.character} dancing to {report.song}",
+        f"  tempo {report.tempo:.1f} BPM, {report.duration:.1f} s, {len(report.eight_counts)} eight-counts, "
+        f"vocabulary of {report.vocabulary_size} moves{' (cached)' if report.artifacts_cached else ''}",
+        "  moves per eight-count: " + " ".join(str(c["move"]) for c in report.eight_counts),
+    ]
+    if report.fell:
+        lines.append(f"  FELL at {report.fall_time:.2f} s: {report.fall_reason}")
+    else:
+        lines.append("  stayed on its feet for the whole song")
+    leads = [c["lead"] for c in report.eight_counts]
+    lines.append(f"  beat alignment score {report.beat_alignment_score:.3f} "
+                 f"(sigma {1000 * report.beat_alignment_sigma:.0f} ms), "
+                 f"lag compensation {report.lag_compensation * 1000:.0f} ms"
+                 + (f" (each move its own: {1000 * min(leads):.0f}-{1000 * max(leads):.0f} ms)" if leads else ""))
+    lines.append(f"  controller: {report.controller}")
+    lines.append("  timings: " + ", ".join(f"{k} {v:.2f} s" for k, v in report.timings.items()))
+    lines.append("  wrote " + ", ".join(report.outputs.values()))
+    return "\n".join(lines)
+
+
+def run(args) -> int:
+    options = DanceOptions(
+        babble=BabbleConfig(episodes=args.babble_episodes, seed=args.seed, workers=args.workers),
+        exploration=ExplorationConfig(count=args.moves, seed=args.seed),
+        beam_width=args.beam_width,
+        fps=args.fps,
+        seed=args.seed,
+    )
+    report = dance(args.song, args.character, args.output, options, progress_bar(args.quiet), preview=args.preview,
+                   preview_fps=args.preview_fps, preview_size=args.preview_size, controller=args.controller,
+                   vocabulary=args.vocabulary)
+    for warning in report.character_warnings:
+        print(f"coactive: warning: {warning}", file=sys.stderr)
+    print(summary(report))
+    return 1 if report.fell and args.fail_on_fall else 0
