@@ -162,7 +162,6 @@ def salamander() -> dict:
     }
 
 
-
 Z = [0.0, 0.0]
 
 
@@ -235,10 +234,24 @@ def _chain(babble_axis: str) -> tuple[list[dict], list[dict]]:
             limits={"roll": (-0.15, 0.15), "yaw": (-1.2, 1.2), "pitch": (-1.2, 1.2)},
             angle={babble_axis: (-1, 1)}, velocity={babble_axis: (-3, 3)}, follow=True,
         ))
-    # at the salamander's position gain 0.7 a third of the caterpillar's episodes lifting its body blew
-    # past 80 rad/s; at 0.3 one in 30 does, with the same tracking error (0.03 rad)
+    # a softer position gain than the salamander's: at 0.7 the caterpillar's episodes lifting its body
+    # blew past the babble's velocity cap far more often, for no better tracking (docs/design/body.md)
     tune_pd(links, joints, position_gain=0.3)
     return links, joints
+
+
+def _lying_chain(name: str, description: str, babble_axis: str) -> dict:
+    """A `_chain` character lying on the ground: no link is forbidden from touching it, and no mirror."""
+    links, joints = _chain(babble_axis)
+    return {
+        "name": name,
+        "description": description,
+        "root_height": SNAKE_HEIGHT / 2,
+        "links": links,
+        "joints": joints,
+        "forbidden_ground_links": [],
+        "mirror": {},
+    }
 
 
 def snake() -> dict:
@@ -248,16 +261,7 @@ def snake() -> dict:
     pitch have no variance; each target is uniform or its parent's with probability
     0.5. The whole body lies on the ground, so no link is forbidden from touching it.
     """
-    links, joints = _chain("yaw")
-    return {
-        "name": "snake",
-        "description": "Snake (seed §3.1.1.1): 10 segments, 9 spherical joints, 27 DOF, 1 m long.",
-        "root_height": SNAKE_HEIGHT / 2,
-        "links": links,
-        "joints": joints,
-        "forbidden_ground_links": [],
-        "mirror": {},
-    }
+    return _lying_chain("snake", "Snake (seed §3.1.1.1): 10 segments, 9 spherical joints, 27 DOF, 1 m long.", "yaw")
 
 
 def caterpillar() -> dict:
@@ -270,16 +274,11 @@ def caterpillar() -> dict:
     limits and gains are the snake's (its yaw and pitch limits are the same), so this is
     exactly the snake babbled with the lateral preferred axis.
     """
-    links, joints = _chain("pitch")
-    return {
-        "name": "caterpillar",
-        "description": "Caterpillar: the snake turned to babble vertical undulation (seed §3.1.1.1, Figure 3.6), 27 DOF.",
-        "root_height": SNAKE_HEIGHT / 2,
-        "links": links,
-        "joints": joints,
-        "forbidden_ground_links": [],
-        "mirror": {},
-    }
+    return _lying_chain(
+        "caterpillar",
+        "Caterpillar: the snake turned to babble vertical undulation (seed §3.1.1.1, Figure 3.6), 27 DOF.",
+        "pitch",
+    )
 
 
 def cheetah() -> dict:
@@ -298,13 +297,9 @@ def cheetah() -> dict:
     babble keeps its episodes without it. Spine and thigh (shoulder, hip) joints follow
     their parent with probability 0.5; the rest, the neck included, are independent.
 
-    Standing: dance moves swing each DOF up to 0.8 of its smaller joint limit, so the
-    limits of the DOFs the table barely babbles (leg roll and pitch, paw tilt, spine
-    roll, tail) are kept just outside their babble ranges: the legs hold the body while
-    the spine, shoulder twist and neck dance. With the limits of a first version (leg
-    pitch ±0.6, 9 cm stance, 63 cm legs) half the moves of a vocabulary toppled the
-    cheetah within 8 s; a 13 cm stance, 54 cm legs and these limits leave about one in
-    five, and on the demo song it stays up.
+    Standing: the limits of the DOFs the table barely babbles (leg roll and pitch, paw
+    tilt, spine roll, tail) are kept just outside their babble ranges, so the legs hold
+    the body while the spine, shoulder twist and neck dance (docs/design/body.md).
     """
     leg_x, leg_y = 0.2, 0.13  # shoulders and hips, from the chest3 and pelvis frames
     thigh, shin, meta, paw_h = 0.22, 0.19, 0.1, 0.03
@@ -377,7 +372,7 @@ def cheetah() -> dict:
     tune_pd(links, joints, support=support)
     for j in joints:
         if j["name"].startswith("tail"):
-            j["kp"] = 0.3  # the light tail spun past 80 rad/s in a sixth of the episodes at 0.7
+            j["kp"] = 0.3  # softer than 0.7, at which the light tail spun past the babble's velocity cap
     return {
         "name": "cheetah",
         "description": "Cheetah (seed §3.1.1.3, Table 6.2): 26 segments, 17 spherical + 8 revolute joints, 59 DOF.",
@@ -404,12 +399,10 @@ def kangaroo() -> dict:
     the chest, negative thigh pitch swings a thigh forward, positive heel and toe angles
     lift the body onto the toes.
 
-    Standing: a biped on PD motors has no ankle roll, so it rocks sideways and tips
-    over. The feet are 11 cm wide and 20 cm apart, the tail leans on the ground, and
-    every limit off the lateral axis (roll, yaw) and the knee, heel and toe limits below
-    zero are kept just outside their babble ranges, so dance moves (up to 0.8 of the
-    smaller limit) move it about the lateral axis, as the seed babbles it. With ±0.3
-    limits and 7 cm feet 12 of 24 vocabulary moves toppled it within 8 s; now 1 in 24.
+    Standing: the feet are 11 cm wide and 20 cm apart, the tail leans on the ground,
+    and every limit off the lateral axis (roll, yaw) and the knee, heel and toe limits
+    below zero are kept just outside their babble ranges, so dance moves move it about
+    the lateral axis, as the seed babbles it (docs/design/body.md).
     """
     thigh, shin, foot_h = 0.2, 0.22, 0.03
     height = thigh + shin + foot_h

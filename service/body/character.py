@@ -1,13 +1,10 @@
 """Characters as data: parse, validate and turn a character file into a pybullet URDF.
 
-A character file is JSON. It names links (shape, size, mass), joints (type, axis,
-limits, torque limit, PD gains, babble ranges, whether the babble target follows the
-parent), the links that must never touch the ground, and the left/right mirror map.
-
-Degrees of freedom are ordered joint by joint in file order: a spherical joint
-contributes three (roll, yaw, pitch: rotations about the body's forward x, up z and
-lateral y axes), a revolute joint one. Everything downstream (babble corpus, moves,
-coactivations) uses this order.
+`load(name_or_path)` gives a validated `Character` from a built-in name, a JSON character
+file, or a URDF/MJCF file (through `service.body.importer`); `parse` validates decoded
+data; `to_urdf` writes the URDF pybullet loads. Degrees of freedom are ordered joint by
+joint in file order, a spherical joint giving three (roll, yaw, pitch), a revolute one;
+everything downstream uses this order. The file format is in docs/design/body.md.
 """
 
 from __future__ import annotations
@@ -22,16 +19,16 @@ from pathlib import Path
 import numpy as np
 
 import characters as _builtin
+from service.body.importer import SUFFIXES, import_file
+from service.body.rules import MAX_FILE_BYTES, MAX_LINKS, SPHERICAL_AXES, CharacterError
 
-SPHERICAL_AXES = ("roll", "yaw", "pitch")
+__all__ = ["SPHERICAL_AXES", "SHAPES", "JOINT_TYPES", "MAX_LINKS", "MAX_FILE_BYTES", "CharacterError", "Link", "Joint",
+           "Character", "CAPSULE_RPY", "builtin_names", "resolve", "load", "parse", "inertia", "to_urdf"]
+
 SHAPES = ("box", "capsule", "sphere")
+# roll, pitch, yaw that turn a capsule (pybullet's lie along z) onto the link's axis
+CAPSULE_RPY = {"x": (0, math.pi / 2, 0), "y": (math.pi / 2, 0, 0), "z": (0, 0, 0)}
 JOINT_TYPES = ("spherical", "revolute")
-MAX_LINKS = 128
-MAX_FILE_BYTES = 2_000_000
-
-
-class CharacterError(ValueError):
-    """A character file that cannot be used; the message names the offending element."""
 
 
 @dataclass(frozen=True)
@@ -158,8 +155,6 @@ def builtin_names() -> list[str]:
 
 def resolve(name_or_path: str | os.PathLike) -> Path:
     """A built-in character name or a path to the user's own file (.json, .urdf, .xml or .mjcf)."""
-    from service.body.importer import SUFFIXES
-
     text = str(name_or_path)
     builtin = Path(_builtin.__file__).parent / f"{text}.json"
     looks_like_path = "/" in text or os.sep in text or Path(text).suffix.lower() in (".json", *SUFFIXES)
@@ -175,9 +170,26 @@ def resolve(name_or_path: str | os.PathLike) -> Path:
 
 
 def load(name_or_path: str | os.PathLike) -> Character:
-    """A validated character; URDF and MJCF files go through `service.body.importer` first."""
-    from service.body.importer import SUFFIXES, import_file
+    """A validated character from a built-in name or a character file.
 
+    Parameters
+    ----------
+    name_or_path : str or os.PathLike
+        A built-in name (see `builtin_names`) or the path of a JSON character file, or
+        of a URDF (.urdf) or MJCF (.xml, .mjcf) file, which goes through
+        `service.body.importer` first.
+
+    Returns
+    -------
+    Character
+        The validated character; its `warnings` say what was assumed or changed, and its
+        `source_hash` covers the file (and an imported file's sidecar).
+
+    Raises
+    ------
+    CharacterError
+        For an unknown name or a file that breaks a rule; the message starts with the path.
+    """
     path = resolve(name_or_path)
     if path.suffix.lower() in SUFFIXES:
         try:
@@ -392,7 +404,7 @@ def _geometry_xml(link: Link) -> tuple[str, str]:
         return f'<box size="{link.size[0]} {link.size[1]} {link.size[2]}"/>', "0 0 0"
     if link.shape == "sphere":
         return f'<sphere radius="{link.size[0]}"/>', "0 0 0"
-    rpy = {"x": f"0 {math.pi / 2} 0", "y": f"{math.pi / 2} 0 0", "z": "0 0 0"}[link.axis]
+    rpy = " ".join(str(a) for a in CAPSULE_RPY[link.axis])
     return f'<capsule radius="{link.size[0]}" length="{link.size[1]}"/>', rpy
 
 

@@ -1,19 +1,15 @@
 """A pybullet world holding one character, each joint driven by pybullet's PD motor.
 
-The world runs in DIRECT mode at a fixed time step. Poses are DOF vectors in the
-character's order (see `service.body.character`): spherical joints take (roll, yaw, pitch)
-and are sent to pybullet as quaternions; torque limits are the joints' `max_torque`.
-
-The PD is pybullet's position motor (`POSITION_CONTROL`), which the constraint solver
-solves implicitly together with the contacts. Its `STABLE_PD_CONTROL` mode was tried
-first: on the salamander's light legs and tail at 240 Hz it rang and spun (29 of 30
-babble episodes blew past 40 rad/s), while the position motor kept 25 of 30 and tracks
-targets to about 0.2 rad.
+`World(character)` runs in DIRECT mode at a fixed time step (`DEFAULT_DT`, 240 Hz). Poses
+are DOF vectors in the character's order (see `service.body.character`): spherical joints
+take (roll, yaw, pitch) and are sent to pybullet as quaternions; torque limits are the
+joints' `max_torque`. Why the position motor and `SOLVER_ITERATIONS`: docs/design/body.md.
 """
 
 from __future__ import annotations
 
 import os
+import sys
 import tempfile
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -22,10 +18,8 @@ import numpy as np
 
 
 @contextmanager
-def _quiet_fds():
+def quiet_fds():
     """Silence what pybullet's C code prints (its build time, argv) on the process' stdout and stderr."""
-    import sys
-
     for stream in (sys.stdout, sys.stderr):
         stream.flush()
     saved = [os.dup(1), os.dup(2)]
@@ -41,18 +35,15 @@ def _quiet_fds():
             os.close(fd)
 
 
-with _quiet_fds():
+with quiet_fds():
     import pybullet
     from pybullet_utils.bullet_client import BulletClient
 
 from service.body.character import Character, to_urdf
 
 DEFAULT_DT = 1.0 / 240.0
-# 20 solver iterations step the salamander 1.56x faster than pybullet's default 50
-# (1,420 against 908 steps/s), which the 5x-real-time performance needs. Measured on the
-# salamander with single-frequency moves: Beat Alignment Score 0.89-0.95 at 20 against
-# 0.87-0.94 at 30 (100-150 BPM), median joint speed at rest 0.003 rad/s. At 15 the motors
-# converge too little and the score fell by half.
+# fewer than pybullet's default 50, for speed; too few and the motors do not converge
+# (docs/design/body.md, figures in BENCHMARKS.md)
 SOLVER_ITERATIONS = 20
 
 
@@ -102,7 +93,7 @@ def euler_from_quat(q) -> np.ndarray:
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """np.cross for (…, 3) vectors without its axis handling, which cost a fifth of a dance step."""
+    """np.cross for (…, 3) vectors without its axis handling, which is slow on a dance step's small arrays."""
     a1, a2, a3 = a[..., 0], a[..., 1], a[..., 2]
     b1, b2, b3 = b[..., 0], b[..., 1], b[..., 2]
     return np.stack([a2 * b3 - a3 * b2, a3 * b1 - a1 * b3, a1 * b2 - a2 * b1], axis=-1)
@@ -134,6 +125,12 @@ class Contacts:
         return any(n in self.links for n in names)
 
 
+def direct_client() -> BulletClient:
+    """A new pybullet client in DIRECT mode (no display), its start-up chatter silenced."""
+    with quiet_fds():
+        return BulletClient(connection_mode=pybullet.DIRECT)
+
+
 class OwnsClient:
     """Disconnects its pybullet client when closed or when a `with` block ends."""
 
@@ -152,13 +149,35 @@ class OwnsClient:
 
 
 class World(OwnsClient):
-    """One character on a ground plane, with state save/restore for cheap episode resets."""
+    """One character on a ground plane, with state save/restore for cheap episode resets.
+
+    Parameters
+    ----------
+    character : Character
+        The body, loaded from the URDF `to_urdf` writes; its root starts `root_height`
+        above the origin.
+    dt : float
+        Seconds per physics step (`DEFAULT_DT`, 240 Hz).
+    solver_iterations : int, optional
+        Constraint solver iterations per step; `SOLVER_ITERATIONS` by default.
+
+    Attributes
+    ----------
+    client : BulletClient
+        The world's own pybullet client, disconnected by `close` or at the end of a `with` block.
+    time : float
+        Seconds simulated since the last `set_pose` or `restore`.
+
+    Notes
+    -----
+    `drive` sets PD targets (DOF vectors, clipped to the joint limits), `step` advances
+    the simulation, `joint_state` and `link_frames` read it back.
+    """
 
     def __init__(self, character: Character, dt: float = DEFAULT_DT, solver_iterations: int | None = None):
         self.character = character
         self.dt = dt
-        with _quiet_fds():
-            self.client = BulletClient(connection_mode=pybullet.DIRECT)
+        self.client = direct_client()
         c = self.client
         c.setGravity(0, 0, -9.81)
         c.setPhysicsEngineParameter(fixedTimeStep=dt, numSolverIterations=solver_iterations or SOLVER_ITERATIONS)

@@ -1,15 +1,11 @@
 """Headless pictures of a character: link poses drawn by pybullet's software renderer.
 
-The scene is a kinematic copy of the body: one visual-only pybullet body per link,
-placed at the link's world frame as `World.link_frames` (and a USD clip) record it.
-Drawing from link frames rather than joint angles means any recorded animation
-renders exactly as it was exported, whatever the root did.
-
-pybullet's TinyRenderer (`ER_TINY_RENDERER`) runs in DIRECT mode on the CPU, so this
-needs no display and no GPU. It fills pixels slowly (a textured ground plane made a
-640x360 frame 8x slower than the body alone), so the body is drawn by TinyRenderer and
-the checkered ground and the links' soft shadows under it are ray-cast in numpy with
-the same camera, then composited where TinyRenderer's segmentation mask holds the body.
+`Scene` is a kinematic copy of the body (one visual-only pybullet body per link, placed
+at the link frames `World.link_frames` and a USD clip record) with a fixed camera;
+`iter_frames` and `render_frames` draw a recorded animation frame by frame, and
+`follow_targets` gives a camera that follows the body. pybullet's TinyRenderer draws
+the body on the CPU; the checkered ground and soft shadows are ray-cast in numpy
+(docs/design/seeing.md says why).
 """
 
 from __future__ import annotations
@@ -18,9 +14,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.ndimage import gaussian_filter1d
 
-from service.body.character import Character, Link
-from service.body.physics import BulletClient, OwnsClient, World, _quiet_fds, pybullet
+from service.body.character import CAPSULE_RPY, Character, Link
+from service.body.physics import OwnsClient, World, direct_client, pybullet
 
 # a colour per link, cycled: warm for the body, readable against the blue checker
 PALETTE = (
@@ -80,8 +77,7 @@ class Scene(OwnsClient):
         self.radius = radius if radius is not None else body_radius(character, rest_frames(character)[0])
         self.tile = tile_size(self.radius)
         self._shadow_size = np.array([0.6 * link_reach(l) for l in character.links])
-        with _quiet_fds():
-            self.client = BulletClient(connection_mode=pybullet.DIRECT)
+        self.client = direct_client()
         self.bodies = [self._link_body(link, PALETTE[i % len(PALETTE)]) for i, link in enumerate(character.links)]
         self._positions = np.zeros((len(self.bodies), 3))
         aspect = self.width / self.height
@@ -103,7 +99,7 @@ class Scene(OwnsClient):
             shape = c.createVisualShape(pybullet.GEOM_SPHERE, radius=link.size[0], rgbaColor=rgba,
                                         visualFramePosition=link.offset)
         else:  # pybullet capsules lie along z; turn them onto the link's axis
-            rpy = {"x": (0, math.pi / 2, 0), "y": (math.pi / 2, 0, 0), "z": (0, 0, 0)}[link.axis]
+            rpy = CAPSULE_RPY[link.axis]
             shape = c.createVisualShape(pybullet.GEOM_CAPSULE, radius=link.size[0], length=link.size[1],
                                         rgbaColor=rgba, visualFramePosition=link.offset,
                                         visualFrameOrientation=c.getQuaternionFromEuler(rpy))
@@ -194,8 +190,6 @@ def follow_targets(positions: np.ndarray, fps: float = 30.0, seconds: float = 1.
     The height stays at the centroid's median so that the view does not bob (and the
     ground's rays are computed once).
     """
-    from scipy.ndimage import gaussian_filter1d
-
     centre = np.asarray(positions, dtype=float).mean(axis=1)
     if len(centre) > 1 and seconds > 0:
         centre = gaussian_filter1d(centre, sigma=seconds * fps / 2, axis=0, mode="nearest")
