@@ -19,11 +19,10 @@ from typing import Callable
 
 import numpy as np
 
-
 from service.body.character import Character
 from service.dance.controller import ControlConfig, DancePolicy, closed_loop, perform_with_policy
-from service.learning.dance_env import DanceEnv, PracticeStage, practice_score
 from service.dance.performance import beat_alignment_score, kinematic_beats
+from service.learning.dance_env import DanceEnv, PracticeStage, practice_score
 from service.store import atomic_path, read_json, write_json
 
 TRAINED_BEAT_FEEDBACK = 0.5  # train-dance's and the service's beat feedback (the environment's own default is 0)
@@ -83,7 +82,7 @@ def set_aside(train_idx: np.ndarray, count: int) -> tuple[np.ndarray, np.ndarray
 def _make_env(character: Character, moves: np.ndarray, lead: float, level: int, control: ControlConfig, seed: int,
               move_leads: np.ndarray | None = None):
     def make():
-        from stable_baselines3.common.monitor import Monitor
+        from stable_baselines3.common.monitor import Monitor  # heavy: only training loads it
 
         return Monitor(DanceEnv(character, moves, lead=lead, level=level, config=control, seed=seed,
                                 move_leads=move_leads),
@@ -101,16 +100,16 @@ def _vec_env(fns: list, ray: str | None):
                                 "train without --ray") from None
         return RayVecEnv(fns, ray=ray)
     if len(fns) == 1:
-        from stable_baselines3.common.vec_env import DummyVecEnv
+        from stable_baselines3.common.vec_env import DummyVecEnv  # heavy: only training loads it
 
         return DummyVecEnv(fns)
-    from stable_baselines3.common.vec_env import SubprocVecEnv
+    from stable_baselines3.common.vec_env import SubprocVecEnv  # heavy: only training loads it
 
     return SubprocVecEnv(fns, start_method="forkserver")
 
 
 def _callbacks(folder: Path, config: TrainConfig, state: dict, total: int, progress, judge):
-    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.callbacks import BaseCallback  # heavy: only training loads it
 
     class Curriculum(BaseCallback):
         """Raises the curriculum level once the current one is mostly survived; checkpoints; reports progress."""
@@ -217,9 +216,9 @@ def train(character: Character, moves: np.ndarray, lead: float, folder: Path, co
           progress: Callable[[int, int], None] | None = None, move_leads: np.ndarray | None = None) -> dict:
     """Train (or resume) a policy for `character` on the practice moves (`move_leads`: each move's
     lead beyond `lead`, as `Vocabulary.move_leads` gives them); returns the final state."""
-    import torch
-    from stable_baselines3 import PPO
-    from stable_baselines3.common.vec_env import VecNormalize
+    import torch  # heavy: only training loads it
+    from stable_baselines3 import PPO  # heavy: only training loads it
+    from stable_baselines3.common.vec_env import VecNormalize  # heavy: only training loads it
 
     torch.set_num_threads(1)
     folder = Path(folder)
@@ -265,7 +264,7 @@ def train(character: Character, moves: np.ndarray, lead: float, folder: Path, co
                     use_sde=config.use_sde, sde_sample_freq=config.sde_sample_freq,
                     policy_kwargs={"net_arch": list(config.net), "log_std_init": config.log_std_init},
                     seed=config.seed, device="cpu", verbose=0)
-    from stable_baselines3.common.logger import Logger
+    from stable_baselines3.common.logger import Logger  # heavy: only training loads it
 
     model.set_logger(Logger(folder=None, output_formats=[]))  # SB3's default leaves an empty folder in /tmp per run
     venv.seed(config.seed + state["steps"])
@@ -316,7 +315,7 @@ def policy_from_model(model, normalizer, meta: dict) -> DancePolicy:
 
 def export_policy(path: Path, model, normalizer, meta: dict) -> Path:
     """Write the actor and normaliser of a trained model, with `meta`, atomically to one small torch file."""
-    import torch
+    import torch  # heavy: only training loads it
 
     blob = {
         "layers": _actor(model),

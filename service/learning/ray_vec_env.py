@@ -15,7 +15,9 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from stable_baselines3.common.env_util import is_wrapped
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn
+from stable_baselines3.common.vec_env.patch_gym import _patch_env
 from stable_baselines3.common.vec_env.subproc_vec_env import _stack_obs
 
 from service.executor import ExecutorError, connect_ray
@@ -23,10 +25,7 @@ from service.executor import ExecutorError, connect_ray
 
 class EnvActor:
     """One sub-environment, stepped as SubprocVecEnv's worker steps it."""
-
     def __init__(self, factory: Callable[[], gym.Env]):
-        from stable_baselines3.common.vec_env.patch_gym import _patch_env
-
         self.env = _patch_env(factory())
 
     def spaces(self):
@@ -65,8 +64,6 @@ class EnvActor:
         setattr(self.env, name, value)
 
     def is_wrapped(self, wrapper_class) -> bool:
-        from stable_baselines3.common.env_util import is_wrapped
-
         return is_wrapped(self.env, wrapper_class)
 
     def close(self) -> None:

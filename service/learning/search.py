@@ -15,8 +15,15 @@ import numpy as np
 from service.body.character import Character
 from service.body.physics import World
 from service.dance.vocabulary import Vocabulary, VocabularyError, vocabulary_of
-from service.motion.moves import (ExplorationConfig, Trajectory, ValidityConfig, amplitude_limits, is_unique,
-                                  propose_move, simulate_move)
+from service.motion.moves import (
+    ExplorationConfig,
+    Trajectory,
+    ValidityConfig,
+    amplitude_limits,
+    is_unique,
+    propose_move,
+    simulate_move,
+)
 
 Found = Callable[[int, int], None]  # (valid unique moves found, physics validations spent)
 

@@ -1,32 +1,17 @@
 """Motor babble (seed §3.1): random point-to-point PD micro behaviours, recorded as a pose corpus.
 
-An episode starts the character from a random pose and angular velocity drawn
-uniformly from its babble ranges, picks a random target pose (each joint uniform, or
-equal to its parent's target with probability 0.5 where the character says so), drives
-the PD controllers towards it for 0.5 s and records the joint angles at 30 Hz. An
-episode whose joint velocities explode or whose forbidden links touch the ground is
-discarded whole. The corpus is mirrored left/right.
-
-The preferred axis of motion (seed Figures 3.4-3.6) reshapes the sampled ranges:
-
-- "character" (default): the ranges exactly as the character file gives them (the
-  seed's tables already name each character's preferred axis);
-- "vertical" or "lateral": every spherical joint babbles about that axis only (yaw or
-  pitch), over the widest angle and velocity range the file gives any of its three
-  DOFs, clipped to that DOF's limits; revolute joints about another axis are held at 0.
-  The snake babbled "lateral" is the caterpillar (Figure 3.6);
-- "none": every DOF of a spherical joint babbles over the joint's widest range (clipped
-  to its limits), the twisting corpus of Figure 3.5; revolute joints as in the file.
-
-Episode e draws from its own generator, seeded by (seed, e) through numpy's
-SeedSequence, and starts from the same saved rest state, so the corpus is the same for
-any number of worker processes.
+`babble(character, config)` runs the episodes and returns a `BabbleCorpus`. An episode
+starts from a random pose and velocity within the babble ranges (`babble_ranges`, which
+the preferred axis of motion reshapes), drives the PD towards a random target
+(`sample_target`) for 0.5 s and records the joint angles at 30 Hz; an episode that blows
+up or touches the ground with a forbidden link is discarded whole. The corpus is
+mirrored left/right. Details: docs/design/motion.md.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, asdict
+from dataclasses import asdict, dataclass
 from typing import Callable
 
 import numpy as np
@@ -190,7 +175,32 @@ def babble(
     config: BabbleConfig = BabbleConfig(),
     progress: Callable[[int], None] | None = None,
 ) -> BabbleCorpus:
-    """Run `config.episodes` babble episodes (seeded, over `config.workers` processes) and return the corpus."""
+    """Run motor babble and return its pose corpus.
+
+    Parameters
+    ----------
+    character : Character
+        The body that babbles.
+    config : BabbleConfig
+        Episodes, their duration and recording rate (30 Hz), the follow-parent
+        probability, the velocity cap, mirroring, the seed, the preferred axis of motion
+        and the worker processes.
+    progress : callable, optional
+        Called with the number of episodes each finished chunk held.
+
+    Returns
+    -------
+    BabbleCorpus
+        The kept episodes' poses in episode order (mirrored copies appended), the same for
+        any number of workers.
+
+    Raises
+    ------
+    ValueError
+        For an unknown preferred axis.
+    RuntimeError
+        When every episode was discarded.
+    """
     babble_ranges(character, config.preferred_axis)  # reject a bad axis before starting workers
     t0 = time.perf_counter()
     chunks = _chunks(config.episodes, max(1, config.workers))

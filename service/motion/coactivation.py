@@ -44,7 +44,24 @@ class Coactivations:
 
 
 def coactivations(poses: np.ndarray) -> Coactivations:
-    """Ranked coactivations of a (m, n) pose corpus."""
+    """Ranked coactivations of a pose corpus, by SVD.
+
+    Parameters
+    ----------
+    poses : array_like
+        (m, n) corpus of m >= 2 poses over n DOFs.
+
+    Returns
+    -------
+    Coactivations
+        The (n, n) basis ΣVᵀ, rows ranked by singular value with a reproducible sign, and
+        the singular values (padded with zeros when m < n).
+
+    Raises
+    ------
+    ValueError
+        For a corpus that is not 2-D or holds fewer than two poses.
+    """
     poses = np.asarray(poses, dtype=float)
     if poses.ndim != 2 or len(poses) < 2:
         raise ValueError(f"need a (poses, DOFs) corpus of at least two poses, got shape {poses.shape}")

@@ -137,12 +137,37 @@ def move_features(joint_velocities, link_positions, root_positions, forward, dt,
                   samples: int = PROFILE_SAMPLES) -> MoveFeatures:
     """Features of one performance of a move.
 
-    joint_velocities (T, d) rad/s, link_positions (T, L, 3) m in the world, root_positions
-    (T, 3), forward the character's heading at the start, dt the sample period (s),
-    active_dofs (d,) bool (`service.motion.moves.active_dofs` of the move). Energy is the area under the velocity profile at the recorded
-    rate (each sample stands for dt); the stored profile is resampled to `samples` points
-    so that moves of any duration compare. `still_threshold` is in body lengths (see
-    `locomotion`); `joints` groups DOFs into joints (see `velocity_profile`).
+    Parameters
+    ----------
+    joint_velocities : array_like
+        (T, d) joint velocities (rad/s), T >= 2.
+    link_positions : array_like
+        (T, L, 3) link positions in the world (m).
+    root_positions : array_like
+        (T, 3) root positions (m).
+    forward : array_like
+        (3,) the character's heading at the start; it needs a horizontal component.
+    dt : float
+        The sample period (s).
+    active_dofs : array_like
+        (d,) bool, `service.motion.moves.active_dofs` of the move.
+    still_threshold : float
+        In body lengths (see `locomotion`).
+    joints : list of slice, optional
+        Groups DOFs into joints (see `velocity_profile`).
+    samples : int
+        Points of the stored velocity profile, resampled so that moves of any duration compare.
+
+    Returns
+    -------
+    MoveFeatures
+        Velocity profile, energy (the area under the profile at the recorded rate, each
+        sample standing for dt), space usage, locomotion and the active DOFs.
+
+    Raises
+    ------
+    ValueError
+        For arrays of the wrong shapes, a non-positive dt or non-finite values.
     """
     v = np.asarray(joint_velocities, dtype=float)
     links = np.asarray(link_positions, dtype=float)
@@ -255,9 +280,29 @@ def build_move_graph(features: list[MoveFeatures], k: int = 4, quantile: float |
 
     Nearest ties are broken by the sum of all feature distances, each over its mean, then
     by index, so a categorical feature (locomotion) picks the most alike moves of the same
-    kind and joins nothing across kinds. With `quantile`, pairs closer than that quantile
-    of a feature's distances are joined too. Components left apart are bridged by their
+    kind and joins nothing across kinds. Components left apart are bridged by their
     closest pair overall (edge feature "bridge"), so every move can reach every other.
+
+    Parameters
+    ----------
+    features : list of MoveFeatures
+        One per move of the vocabulary, all of the same DOF count.
+    k : int
+        Nearest moves joined per feature, at least 1.
+    quantile : float, optional
+        In (0, 1): pairs closer than this quantile of a feature's distances are joined too.
+    on : tuple of str
+        The features to join on, a non-empty subset of `GRAPH_FEATURES`.
+
+    Returns
+    -------
+    MoveGraph
+        Every move's neighbours (itself included) and, per edge, the features that joined it.
+
+    Raises
+    ------
+    ValueError
+        For an empty vocabulary or bad `k`, `quantile` or `on`.
     """
     if len(features) == 0:
         raise ValueError("the move vocabulary is empty")

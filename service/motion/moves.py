@@ -1,11 +1,9 @@
 """Dance moves (seed §4.1.1, §4.2.1): one sinusoid per DOF, and random exploration (Algorithm 1).
 
 A move is a (d, 2) array of (amplitude, frequency) per DOF; frequency 0 keeps the DOF
-still. At global phase ψ the target pose is A·sin(f·ψ). Exploration gives every active
-DOF of a move the same frequency (the seed: all signals of a move share one fundamental):
-with sines, DOFs at f and 2f never reach their extremes together, and moves that mixed
-them scored a Beat Alignment Score of about 0.46 against 0.78-0.89 for single-frequency
-moves on the same beats (salamander, 100-150 BPM, clock led by the measured lag).
+still. At global phase ψ the target pose is A·sin(f·ψ) (`move_pose`). `is_valid_move`
+is the physics oracle and `random_exploration` finds a vocabulary; exploration gives
+every active DOF of a move the same frequency (docs/design/motion.md says why).
 """
 
 from __future__ import annotations
@@ -17,7 +15,6 @@ import numpy as np
 
 from service.body.character import Character
 from service.body.physics import World, rotate
-
 
 
 def move_pose(move: np.ndarray, phase) -> np.ndarray:
@@ -46,7 +43,7 @@ def mirror_move(character: Character, move: np.ndarray) -> np.ndarray:
 @dataclass(frozen=True)
 class ValidityConfig:
     period: float = 1.0  # seconds per move period while validating (the seed's 1 s)
-    periods: int = 4  # a whole eight-count: some moves flip the body only in its second half
+    periods: int = 4  # 8 beats at 120 BPM (two eight-counts): some moves flip the body only in the second half
     settle: float = 0.25  # seconds at rest before the move starts
     min_up: float = 0.3  # the root's up axis must keep this much of world z
     clearance: float = 0.006  # metres forbidden links must keep from the ground, a margin for transitions
@@ -73,15 +70,20 @@ class Trajectory:
     reason: str = ""
 
 
+def settle_at_rest(world: World, seconds: float) -> None:
+    """Set the character at rest and hold the rest pose for `seconds`, so a move starts settled."""
+    world.set_pose(np.zeros(world.character.dof_count))
+    for _ in range(round(seconds / world.dt)):
+        world.drive(np.zeros(world.character.dof_count))
+        world.step()
+
+
 def simulate_move(world: World, move: np.ndarray, config: ValidityConfig = ValidityConfig(),
                   rest_state: int | None = None, record_every: int = 4) -> Trajectory:
     """Perform a move from rest for `config.periods` periods and check that the character stays up."""
     ch = world.character
     if rest_state is None:
-        world.set_pose(np.zeros(ch.dof_count))
-        for _ in range(round(config.settle / world.dt)):
-            world.drive(np.zeros(ch.dof_count))
-            world.step()
+        settle_at_rest(world, config.settle)
     else:
         world.restore(rest_state)
     start, orn = world.root_pose()
@@ -128,7 +130,25 @@ def body_length_cache(character: Character) -> float:
 
 def is_valid_move(world: World, move: np.ndarray, config: ValidityConfig = ValidityConfig(),
                   rest_state: int | None = None) -> bool:
-    """The physics oracle: does the character perform the move at a 1 s period without falling?"""
+    """The physics oracle: does the character perform the move without falling?
+
+    Parameters
+    ----------
+    world : World
+        A world holding the character.
+    move : np.ndarray
+        (d, 2) amplitude and frequency per DOF.
+    config : ValidityConfig
+        The period (1 s), how many periods, the settling time and the limits on tipping,
+        forbidden-link clearance and drift.
+    rest_state : int, optional
+        A saved state of the character settled at rest; without one it settles first.
+
+    Returns
+    -------
+    bool
+        Whether the character stayed up for every period (see `simulate_move` for why not).
+    """
     return simulate_move(world, move, config, rest_state).valid
 
 
@@ -194,27 +214,47 @@ class ExplorationResult:
     failures: dict[str, int] = field(default_factory=dict)
 
 
+def propose_move(character: Character, found: list[np.ndarray], rng: np.random.Generator,
+                 config: ExplorationConfig = ExplorationConfig()) -> np.ndarray:
+    """Algorithm 1's proposal: a random move, or with probability 0.5 a variant of one already found."""
+    if not found or rng.random() < 0.5:
+        return random_move(character, rng, config)
+    return vary_move(character, found[rng.integers(len(found))], rng, config)
+
+
 def random_exploration(
     character: Character,
     config: ExplorationConfig = ExplorationConfig(),
     validity: ValidityConfig = ValidityConfig(),
     progress: Callable[[int], None] | None = None,
 ) -> ExplorationResult:
-    """Algorithm 1: random moves and variants of found ones, kept when valid and unique."""
+    """Algorithm 1: random moves and variants of found ones, kept when valid and unique.
+
+    Parameters
+    ----------
+    character : Character
+        The body that dances.
+    config : ExplorationConfig
+        How many moves, consecutive failures before giving up, the share of active DOFs,
+        the perturbation of variants and the seed.
+    validity : ValidityConfig
+        How each move is checked in physics (`is_valid_move`).
+    progress : callable, optional
+        Called with 1 for each move found.
+
+    Returns
+    -------
+    ExplorationResult
+        The moves found and their trajectories, the moves simulated, and the failures by reason.
+    """
     rng = np.random.default_rng(config.seed)
     moves, trajs, failures = [], [], {}
     tries = attempts = 0
     with World(character) as world:
-        world.set_pose(np.zeros(character.dof_count))
-        for _ in range(round(validity.settle / world.dt)):
-            world.drive(np.zeros(character.dof_count))
-            world.step()
+        settle_at_rest(world, validity.settle)
         rest = world.save()
         while len(moves) < config.count and tries < config.max_tries:
-            if not moves or rng.random() < 0.5:
-                move = random_move(character, rng, config)
-            else:
-                move = vary_move(character, moves[rng.integers(len(moves))], rng, config)
+            move = propose_move(character, moves, rng, config)
             if not is_unique(move, moves):
                 tries += 1
                 failures["not unique"] = failures.get("not unique", 0) + 1

@@ -1,10 +1,9 @@
-"""The music stage: from a song to beats, eight-counts, a melody line, octave power and sections.
+"""Music analysis: from a song to beats, eight-counts, a melody line, octave power and sections.
 
-Following the thesis (§4.1.3): beats by dynamic programming (`service.music.beats`);
-constant-Q power per octave resampled to the beats; a melody line that is the onset
-strength, Gaussian-smoothed and sampled per beat; Laplacian segmentation (McFee &
-Ellis, librosa's recipe) into similar sections; and eight-counts, groups of 8
-half-beats (4 beats), started on the beat phase that best matches bar starts.
+`analyze(path_or_audio)` returns a `MusicAnalysis`; `load_audio` reads and checks a song
+file. Following the thesis (§4.1.3): beats by dynamic programming (`service.music.beats`),
+constant-Q power per octave, a melody line from the onset strength, Laplacian
+segmentation into sections, and eight-counts. The recipe is in docs/design/music.md.
 """
 
 from __future__ import annotations
@@ -18,9 +17,9 @@ import numpy as np
 import scipy.linalg
 import scipy.ndimage
 import scipy.sparse.csgraph
-import soundfile as sf
 import sklearn.cluster
 import sklearn.metrics
+import soundfile as sf
 
 from service.music import beats as beat_tracker
 
@@ -28,7 +27,10 @@ SR = 22050
 HOP = beat_tracker.HOP
 FMIN = librosa.note_to_hz("C1")
 N_OCTAVES = 7
+# The project's one definition of an eight-count: 8 half-beats, so 4 beats (seed §4.1.3, "grouping 8
+# half-beats into a count"); the melody line is sampled at half-beats, 8 per count.
 BEATS_PER_COUNT = 4
+HALF_BEATS_PER_COUNT = 2 * BEATS_PER_COUNT
 SILENCE_PEAK = 1e-4  # -80 dBFS
 MIN_SEGMENT_BEATS = 16
 DOWNBEAT_LOW_WEIGHT = 0.25  # kicks also fall on beat 3 and off-beats; chord changes mark bars better
@@ -43,7 +45,7 @@ class AudioError(ValueError):
 
 @dataclass
 class MusicAnalysis:
-    """Everything the dance stage needs to know about a song (times in seconds).
+    """Everything the dance layer needs to know about a song (times in seconds).
 
     `octave_power[o, b]` is the constant-Q power of octave o (C1-B1 up to C7-B7) over
     beat b, in dB relative to the loudest octave and beat, mapped from [-80, 0] dB to
@@ -73,9 +75,9 @@ class MusicAnalysis:
         if half is None:
             idx = np.arange(len(self.beats))
             half = np.interp(np.arange(2 * len(self.beats)) / 2.0, idx, self.melody_line)
-        out = np.zeros((len(self.count_beats), 2 * BEATS_PER_COUNT))
+        out = np.zeros((len(self.count_beats), HALF_BEATS_PER_COUNT))
         for p, (a, _) in enumerate(self.count_beats):
-            out[p] = half[2 * a: 2 * a + 2 * BEATS_PER_COUNT]
+            out[p] = half[2 * a: 2 * a + HALF_BEATS_PER_COUNT]
         return out
 
     def to_dict(self) -> dict:
@@ -99,7 +101,7 @@ class MusicAnalysis:
 # ---------------------------------------------------------------- loading
 
 
-def _wav_truncated(path: Path) -> bool:
+def wav_truncated(path: Path) -> bool:
     """True when a RIFF/WAVE file's data chunk claims more bytes than the file holds."""
     with open(path, "rb") as f:
         head = f.read(12)
@@ -135,7 +137,7 @@ def load_audio(path: str | Path, sr: int = SR) -> tuple[np.ndarray, int]:
     except (sf.LibsndfileError, RuntimeError) as e:
         raise AudioError(f"cannot decode {path} as audio ({e}); it must be a complete {FORMATS} file, "
                          "re-export or convert it") from None
-    if _wav_truncated(path) or (info.frames > 0 and len(y) < 0.99 * info.frames):
+    if wav_truncated(path) or (info.frames > 0 and len(y) < 0.99 * info.frames):
         raise AudioError(f"{path} is truncated: the file ends before the audio its header announces; "
                          "copy or export it again")
     if len(y) == 0:
@@ -286,11 +288,28 @@ def eight_counts(beats: np.ndarray, downbeat_index: int, duration: float) -> tup
 
 
 def analyze(path_or_audio, sr: int | None = None, seed: int = 0) -> MusicAnalysis:
-    """Analyse a song file (path) or samples (array, with their rate `sr`); deterministic per seed.
+    """Analyse a song file or samples; the same input and seed give the same analysis.
 
-    Everything is computed at 22050 Hz (arrays at another rate are resampled); `seed`
-    drives the k-means of the segmentation. Raises AudioError for unreadable files,
-    silence, and songs shorter than one eight-count.
+    Parameters
+    ----------
+    path_or_audio : str or Path or np.ndarray
+        A wav, flac, ogg or mp3 file, or samples: (samples,), (channels, samples) or
+        (samples, channels).
+    sr : int, optional
+        The samples' rate; required with samples, ignored with a path. Everything is
+        computed at `SR` (22050 Hz); other rates are resampled.
+    seed : int
+        Seed of the segmentation's k-means.
+
+    Returns
+    -------
+    MusicAnalysis
+        Beats, tempo, downbeat, eight-counts, melody line, octave power and sections.
+
+    Raises
+    ------
+    AudioError
+        For unreadable files, silence, and songs shorter than one eight-count.
     """
     if isinstance(path_or_audio, (str, Path)):
         y, sr = load_audio(path_or_audio, SR)
@@ -322,7 +341,7 @@ def analyze(path_or_audio, sr: int | None = None, seed: int = 0) -> MusicAnalysi
         spans, ranges = eight_counts(beats, downbeat, duration)
     if len(spans) == 0:
         raise AudioError(f"the song is too short: {duration:.1f} s holds no whole eight-count "
-                         f"({BEATS_PER_COUNT} beats, about {4 * 60 / max(track.tempo, 1):.1f} s here); use a longer song")
+                         f"({BEATS_PER_COUNT} beats, about {BEATS_PER_COUNT * 60 / max(track.tempo, 1):.1f} s here); use a longer song")
 
     half_melody = melody_curve(beat_tracker.accent(bands, (1.0, 1.0, 1.0)), beats, sr, HOP)
     mfcc = librosa.feature.mfcc(y=y, sr=sr, hop_length=HOP, n_mfcc=13)

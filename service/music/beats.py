@@ -1,23 +1,8 @@
 """Beat tracking: librosa's dynamic-programming tracker, fed a better onset envelope and tempo.
 
-librosa's stock `beat_track` is late (its onset envelope is shifted by half a window
-on top of centred frames, about +30 ms) and often settles on half or double the tempo.
-Here, with librosa's building blocks:
-
-1. `onset_bands`: spectral flux of a compressed mel spectrogram in three bands
-   (kick/bass, snare/chords, hats), from short uncentred frames placed at their centre,
-   minus a running median so that noise and reverb tails do not count as onsets.
-2. `tempo_salience` + `tempo_curve`: an autocorrelation tempogram summed over metrical
-   multiples, on a log-tempo axis; a Viterbi path through it (librosa.sequence.viterbi)
-   is a smooth local tempo that may still jump at step changes.
-3. `metrical_level`: the path is known only up to powers of two. Per stretch between
-   step changes, the level is raised from the slowest one while the points halfway
-   between its beats are accented nearly as much as the beats (a backbeat or a
-   four-on-the-floor kick between them means the pulse is twice as fast), with a
-   higher bar above 140 BPM.
-4. librosa's DP (`beat_track` with a per-frame tempo) places the beats; a beat grid
-   that is stronger halfway between its beats is moved there (off-beat lock), and a
-   lag calibrated on generated songs with known beats is added.
+`track(y, sr)` returns a `BeatTrack`: band onset fluxes (`onset_bands`), a smooth local
+tempo (`tempo_salience`, `tempo_curve`), its metrical level (`metrical_level`), then
+librosa's DP places the beats (`dp_beats`). Why each step: docs/design/music.md.
 """
 
 from __future__ import annotations
@@ -34,7 +19,7 @@ BANDS_HZ = ((0.0, 180.0), (180.0, 3000.0), (3000.0, 11025.0))
 TEMPO_RANGE = (30.0, 320.0)
 BEAT_RANGE = (50.0, 240.0)
 BINS_PER_OCTAVE = 36
-LAG_SECONDS = -0.005  # mean bias of the uncorrected tracker on bench/bench_beats.py songs: +5 ms
+LAG_SECONDS = -0.005  # added to every beat: cancels the uncorrected tracker's mean bias on bench/bench_beats.py songs
 COMPRESSION = 10.0
 TIGHTNESS = 400.0
 
@@ -230,10 +215,25 @@ def metrical_level(bands: np.ndarray, envelope: np.ndarray, curve: np.ndarray, s
 
 
 def track(y: np.ndarray, sr: int, hop_length: int = HOP, tightness: float = TIGHTNESS) -> BeatTrack:
-    """Beats (s, increasing) of a mono signal and its tempo; the same input gives the same output.
+    """Beats of a mono signal and its tempo; the same input gives the same output.
 
-    `tightness` is librosa's: how strongly the DP keeps to the local tempo (higher holds
-    the phase through breaks and syncopated bars). Calibrated at sr = 22050.
+    Parameters
+    ----------
+    y : np.ndarray
+        (samples,) mono signal.
+    sr : int
+        Its sample rate; the tracker is calibrated at 22050 Hz.
+    hop_length : int
+        Samples between onset frames.
+    tightness : float
+        librosa's: how strongly the DP keeps to the local tempo (higher holds the phase
+        through breaks and syncopated bars).
+
+    Returns
+    -------
+    BeatTrack
+        Beat times (s, increasing), the median tempo (BPM) and the local tempo curve; no
+        beats and tempo 0 for a signal without onsets.
     """
     y = np.asarray(y, dtype=np.float32)
     bands = onset_bands(y, sr, hop_length)

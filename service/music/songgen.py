@@ -1,12 +1,9 @@
 """Deterministic songs with exactly known beats, for tests, benchmarks and the demo.
 
-A song is a drum kit (kick, snare, hats, crash), a bass line, chords and, in the
-chorus, a lead melody, arranged in sections (intro, verse, chorus, verse, chorus,
-outro by default; both choruses are identical so that segmentation has a repeat to
-find). Beats are placed first, by integrating the tempo curve (ramps and step changes),
-and every note is then placed on that grid, so `Song.beats` is the truth by
-construction. Swing delays the off-beat eighths, syncopation pushes kicks, bass and
-chords an eighth early. Only numpy is used; every random choice comes from the seed.
+`synthesize(spec, seed)` renders a `SongSpec` to a `Song` whose beats, downbeats and
+sections are the truth by construction; `write_demo_song` writes the bundled demo as a
+wav file. Only numpy makes the sound, and every random choice comes from the seed. The
+arrangement is described in docs/design/music.md.
 """
 
 from __future__ import annotations
@@ -15,6 +12,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import soundfile as sf
 
 STYLES = ("rock", "disco", "funk", "ballad")
 DEFAULT_ARRANGEMENT = (("intro", 2), ("verse", 4), ("chorus", 4), ("verse", 4), ("chorus", 4), ("outro", 2))
@@ -266,7 +264,27 @@ def _bass_pattern(style: str, push: bool) -> list[tuple[float, float, int]]:
 
 
 def synthesize(spec: SongSpec, seed: int = 0) -> Song:
-    """Render `spec` to audio; the same spec and seed always give the same samples."""
+    """Render a song spec to audio with its truth.
+
+    Parameters
+    ----------
+    spec : SongSpec
+        Tempo (with ramps and steps), duration or arrangement, style, key, swing,
+        syncopation, noise, reverb, humanize and gain.
+    seed : int
+        Seed of every random choice (drum samples, motif, pushes, gains, timing).
+
+    Returns
+    -------
+    Song
+        Float32 mono samples at `spec.sr`, the beats, downbeats and sections; the same
+        spec and seed always give the same samples.
+
+    Raises
+    ------
+    ValueError
+        For an unknown style.
+    """
     if spec.style not in STYLES:
         raise ValueError(f"unknown style {spec.style!r}; choose one of {STYLES}")
     rng = np.random.default_rng(seed)
@@ -377,9 +395,20 @@ def demo_spec() -> SongSpec:
 
 
 def write_demo_song(path: str | Path, seed: int = 0) -> Song:
-    """Write the demo song as a wav file at `path` and return it with its truth."""
-    import soundfile as sf
+    """Write the demo song (`demo_spec`) as a 16-bit wav file.
 
+    Parameters
+    ----------
+    path : str or Path
+        The wav file; missing folders are created.
+    seed : int
+        Seed of `synthesize`.
+
+    Returns
+    -------
+    Song
+        The song written, with its truth.
+    """
     song = synthesize(demo_spec(), seed=seed)
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     sf.write(str(path), song.y, song.sr, subtype="PCM_16")
