@@ -1,7 +1,8 @@
 """Deliver a simulated dance as a USD clip: one animated Xform per body link, the song, the choreography.
 
-The stage is built in memory and published with an atomic rename, so a reader never
-sees a half-written file. Layout (root named after the character, or `name`):
+`write_clip(path, character, clip)` writes a `Clip`; `read_layer_data` reads back the
+`layer_data` it was given. The USD stage is built in memory and published with an
+atomic rename, so a reader never sees a half-written file. Layout (root named after the character, or `name`):
 
     /<root>                 Xform, kind=component, the stage's defaultPrim
     /<root>/<link>          Xform per body link: time-sampled translate + orient (world frame)
@@ -13,8 +14,8 @@ exactly the simulator's link frame and needs no parent composition. Time code i 
 frame i (timeCodesPerSecond = fps); the song's offset into the audio file at frame 0 is
 the audio prim's mediaOffset.
 
-Time samples are authored straight into the Sdf layer inside one change block: the
-Usd-level `Attribute.Set` per sample is about five times slower.
+Time samples are authored straight into the Sdf layer inside one change block, which is
+much faster than the Usd-level `Attribute.Set` per sample (BENCHMARKS.md, *USD export*).
 """
 
 from __future__ import annotations
@@ -64,12 +65,38 @@ def write_clip(
     layer_data: dict | None = None,
     name: str | None = None,
 ) -> Path:
-    """Write `clip` of `character` to a .usda/.usdc/.usd file; returns the absolute path written.
+    """Write `clip` of `character` to a .usda/.usdc/.usd file.
 
-    Everything is checked before the disk is touched: a bad clip, character, audio or
-    layer_data raises ExportError, a bad destination an OSError. A failure while writing
-    removes the temporary file and leaves any existing file at `path` as it was.
-    `audio_path` must exist; `name` (default: the character's) names the root prim.
+    Everything is checked before the disk is touched. A failure while writing removes
+    the temporary file and leaves any existing file at `path` as it was.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The USD file, in an existing, writable folder; its ending picks the format.
+    character : Character
+        The body whose links the clip animates.
+    clip : Clip
+        World-frame link poses per frame, the frame rate and the song's start.
+    audio_path : str or os.PathLike, optional
+        The song, an existing file, referenced relative to the USD file.
+    layer_data : dict, optional
+        Written to the layer's customLayerData (see `encode_layer_data`); the key
+        "coactive" is reserved.
+    name : str, optional
+        Names the root prim (default: the character's name).
+
+    Returns
+    -------
+    Path
+        The absolute path written.
+
+    Raises
+    ------
+    ExportError
+        For a bad clip, character, audio file or layer_data.
+    OSError
+        For a destination that cannot be written, or when USD fails to write it.
     """
     path = Path(path).absolute()
     _check_destination(path)

@@ -5,9 +5,13 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from service.body.character import load
+from service.dance.preparation import DanceOptions
+from service.motion.babble import BabbleConfig
+from service.motion.moves import ExplorationConfig
 from service.progress import progress_bar
-
-from service.seeing.gallery import GalleryError
+from service.seeing.babble_map import COLOUR_BY, MapSettings, babble_map
+from service.seeing.gallery import GalleryError, GallerySettings, coactivation_gallery
 from service.seeing.preview import PreviewError
 
 ERRORS = (GalleryError, PreviewError)
@@ -25,18 +29,11 @@ def _size(text: str) -> tuple[int, int]:
 
 def _options(args):
     """The prepare options of the dance with the same flags, so both share one cached corpus."""
-    from service.motion.babble import BabbleConfig
-    from service.motion.moves import ExplorationConfig
-    from service.dance.preparation import DanceOptions
-
     return DanceOptions(babble=BabbleConfig(episodes=args.babble_episodes, seed=args.seed),
                         exploration=ExplorationConfig(count=args.moves, seed=args.seed), seed=args.seed)
 
 
 def _common(p: argparse.ArgumentParser, default_folder: str) -> None:
-    from service.motion.babble import BabbleConfig
-    from service.motion.moves import ExplorationConfig
-
     p.add_argument("character", help="built-in name (see `coactive characters`) or path to a character file")
     p.add_argument("--output-dir", "-o", type=Path, default=None, metavar="FOLDER",
                    help=f"folder to write into, created if missing (default: {default_folder})")
@@ -51,22 +48,17 @@ def _common(p: argparse.ArgumentParser, default_folder: str) -> None:
 
 
 def _progress(args):
-
     return progress_bar(args.quiet)
 
 
 def _folder(args, suffix: str) -> Path:
     if args.output_dir is not None:
         return args.output_dir
-    from service.body.character import load
 
     return Path("out") / f"{load(args.character).name}-{suffix}"
 
 
 def cmd_coactivations(args) -> int:
-    from service.body.character import load
-    from service.seeing.gallery import GallerySettings, coactivation_gallery
-
     ch = load(args.character)
     settings = GallerySettings(k=args.k, amplitude=args.amplitude, period=args.period, fps=args.fps,
                                phases=args.phases, tile=args.tile_size)
@@ -79,9 +71,6 @@ def cmd_coactivations(args) -> int:
 
 
 def cmd_babble_map(args) -> int:
-    from service.seeing.babble_map import MapSettings, babble_map
-    from service.body.character import load
-
     ch = load(args.character)
     settings = MapSettings(colour_by=args.colour_by, k=args.k, max_poses=args.max_poses,
                            perplexity=args.perplexity, seed=args.seed)
@@ -92,8 +81,6 @@ def cmd_babble_map(args) -> int:
 
 
 def register(subparsers) -> None:
-    from service.seeing.gallery import GallerySettings
-
     g = GallerySettings()
     p = subparsers.add_parser(
         "coactivations", help="gallery of the top coactivations: a USD clip each and a filmstrip PNG",
@@ -112,8 +99,6 @@ def register(subparsers) -> None:
     p.add_argument("--tile-size", type=_size, default=g.tile, metavar="WxH",
                    help=f"size of each filmstrip picture (default: {g.tile[0]}x{g.tile[1]})")
     p.set_defaults(func=cmd_coactivations)
-
-    from service.seeing.babble_map import COLOUR_BY, MapSettings
 
     s = MapSettings()
     p = subparsers.add_parser(

@@ -1,10 +1,9 @@
 """A map of the babble corpus: a 2-D t-SNE embedding of its poses (seed Figures 3.3, 3.7).
 
-Poses that lie close in the map are close in joint space. Colouring by episode shows
-how each micro behaviour traces a path; colouring by dominant coactivation (the
-largest |projection| of the pose onto the top-k coactivation directions) shows which
-regions of the corpus each coactivation stands for. Large corpora are subsampled
-(seeded) to a bounded count, since t-SNE's cost grows with the square of it.
+`babble_map(character, out_dir)` embeds the character's babble corpus (`embed`) and
+writes babble_map.png, the poses coloured by episode or by dominant coactivation
+(`dominant_coactivation`). Large corpora are subsampled (seeded) to `max_poses`, since
+t-SNE's cost grows with the square of the count. More in docs/design/seeing.md.
 """
 
 from __future__ import annotations
@@ -14,11 +13,15 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from sklearn.manifold import TSNE
+from threadpoolctl import threadpool_limits
 
 from service.body.character import Character
+from service.dance.preparation import DanceOptions, prepare
 from service.motion.coactivation import Coactivations
-from service.seeing.gallery import GalleryError, _artifacts, check_folder
-from service.seeing.plots import save_figure
+from service.progress import silent
+from service.seeing.gallery import GalleryError, check_folder
+from service.seeing.plots import plt, save_figure
 
 COLOUR_BY = ("episode", "coactivation")
 
@@ -51,9 +54,6 @@ def dominant_coactivation(poses: np.ndarray, coacts: Coactivations, k: int) -> n
 
 def embed(corpus, coacts: Coactivations, settings: MapSettings = MapSettings()) -> BabbleMap:
     """t-SNE of (a seeded subsample of) the corpus' poses."""
-    from sklearn.manifold import TSNE
-    from threadpoolctl import threadpool_limits
-
     _check(settings)
     m = len(corpus.poses)
     if m < 3:
@@ -62,7 +62,7 @@ def embed(corpus, coacts: Coactivations, settings: MapSettings = MapSettings()) 
     index = np.sort(rng.choice(m, settings.max_poses, replace=False)) if m > settings.max_poses else np.arange(m)
     poses = corpus.poses[index]
     perplexity = min(settings.perplexity, (len(index) - 1) / 3)
-    # one thread: on a busy machine OpenMP's spinning threads made a 120-pose map take 31 s instead of 1 s
+    # one thread: on a busy machine OpenMP's spinning threads slow the embedding down many times over
     with threadpool_limits(1):
         coords = TSNE(n_components=2, perplexity=perplexity, init="pca",
                       random_state=settings.seed).fit_transform(poses)
@@ -83,10 +83,37 @@ def _check(s: MapSettings) -> None:
 
 def babble_map(character: Character, out_dir: str | os.PathLike, settings: MapSettings = MapSettings(),
                options=None, progress=None) -> BabbleMap:
-    """Embed the character's (cached) babble corpus and write babble_map.png into `out_dir`."""
+    """Embed the character's (cached) babble corpus and write babble_map.png into `out_dir`.
+
+    Parameters
+    ----------
+    character : Character
+        The body whose babble is mapped.
+    out_dir : str or os.PathLike
+        The folder to write into; created when missing.
+    settings : MapSettings
+        Colouring ("episode" or "coactivation"), the coactivations considered, the most
+        poses embedded, t-SNE's perplexity and the seed.
+    options : DanceOptions, optional
+        The dance's options: the corpus comes from `service.dance.preparation.prepare`,
+        cached under the dance's key when they match (default: the dance's defaults).
+    progress : Progress, optional
+        Called while the corpus is prepared.
+
+    Returns
+    -------
+    BabbleMap
+        The coordinates, the corpus rows mapped, their episodes and dominant
+        coactivations, and the PNG written.
+
+    Raises
+    ------
+    GalleryError
+        For settings or a folder that cannot be used, or a corpus of fewer than 3 poses.
+    """
     _check(settings)
     folder = check_folder(Path(out_dir))
-    artifacts = _artifacts(character, options, progress)
+    artifacts = prepare(character, options or DanceOptions(), progress or silent)
     result = embed(artifacts.corpus, artifacts.coactivations, settings)
     result.png = folder / "babble_map.png"
     plot_map(result.png, result, settings.colour_by,
@@ -95,11 +122,7 @@ def babble_map(character: Character, out_dir: str | os.PathLike, settings: MapSe
 
 
 def plot_map(path: Path, result: BabbleMap, colour_by: str, title: str = "") -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    """Scatter the map's points coloured by episode or by dominant coactivation, and write the PNG."""
     fig, ax = plt.subplots(figsize=(7.5, 6.5), dpi=100)
     x, y = result.coords.T
     if colour_by == "episode":

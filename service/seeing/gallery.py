@@ -1,15 +1,8 @@
 """A gallery of what motor babble found: each top coactivation excited on its own (seed Figures 3.3-3.9).
 
-Coactivation i is excited by a sinusoid, a(t) = A sin(2πt / period) / √m, and applied
-kinematically: the joint targets u = a·C_i are set directly, with no dynamics. The
-1/√m is the corpus' own scale: the babble poses are x = Σ U_ji C_i with the U columns
-of unit norm over m poses, so A = 1 moves the body one standard deviation of the
-babble along that coactivation. With the same A for every coactivation, the higher
-ranked ones move more, as much more as the babble did.
-
-Each coactivation becomes one USD clip of one period; a PNG shows them as a
-filmstrip (a row per coactivation, a column per phase) beside the singular-value
-spectrum.
+`coactivation_gallery(character, out_dir)` writes one USD clip per top coactivation,
+excited by a sinusoid over one period and applied kinematically, and a PNG filmstrip
+beside the singular-value spectrum. The excitation's scale is in docs/design/seeing.md.
 """
 
 from __future__ import annotations
@@ -20,10 +13,14 @@ from pathlib import Path
 
 import numpy as np
 
+from exporters.usd import Clip, write_clip
 from service.body.character import Character
-from service.motion.coactivation import Coactivations
 from service.body.physics import World
-from service.store import atomic_path
+from service.dance.preparation import DanceOptions, prepare
+from service.motion.coactivation import Coactivations
+from service.progress import silent
+from service.seeing.plots import plt, write_png
+from service.seeing.render import Scene
 
 CLEARANCE = 0.001  # m between the lowest link and the ground
 
@@ -62,21 +59,6 @@ def check_folder(folder: Path) -> Path:
         raise GalleryError(f"cannot write into {folder}: {parent} is not writable (choose another output folder)")
     folder.mkdir(parents=True, exist_ok=True)
     return folder
-
-
-def _artifacts(character: Character, options, progress):
-    """The character's cached babble corpus and coactivations, made by the dance's own `prepare`.
-
-    `options` are the dance's `DanceOptions` (default: the dance's defaults, so the cache is
-    shared); `progress(stage, done, total)` as for the dance.
-    """
-    from service.dance.preparation import DanceOptions, prepare
-
-    return prepare(character, options or DanceOptions(), progress or _quiet)
-
-
-def _quiet(stage: str, done: float, total: float) -> None:
-    pass
 
 
 def excitation(settings: GallerySettings, corpus_size: int) -> np.ndarray:
@@ -120,16 +102,36 @@ def coactivation_gallery(character: Character, out_dir: str | os.PathLike, setti
                          options=None, progress=None) -> Gallery:
     """Write coactivation_NN.usda per top-k coactivation and coactivations.png into `out_dir`.
 
-    The corpus and coactivations come from `prepare`, so they are the dance's own, cached
-    under the same key when `options` match the dance's.
-    """
-    from exporters.usd import Clip, write_clip
-    from service.seeing.render import Scene
+    Parameters
+    ----------
+    character : Character
+        The body whose babble is shown.
+    out_dir : str or os.PathLike
+        The folder to write into; created when missing.
+    settings : GallerySettings
+        How many coactivations, the excitation's amplitude and period, the frame rate,
+        and the filmstrip's columns and picture size.
+    options : DanceOptions, optional
+        The dance's options: the corpus and coactivations come from
+        `service.dance.preparation.prepare`, so they are the dance's own, cached under the
+        same key when `options` match the dance's (default: the dance's defaults).
+    progress : Progress, optional
+        Called with ("babble", ...), ("moves", ...) while preparing and ("gallery", i, k).
 
+    Returns
+    -------
+    Gallery
+        The clips, the PNG, the singular values, k, and whether the corpus came from the cache.
+
+    Raises
+    ------
+    GalleryError
+        For settings or a folder that cannot be used.
+    """
     _check_settings(settings)
-    progress = progress or _quiet
+    progress = progress or silent
     folder = check_folder(Path(out_dir))
-    artifacts = _artifacts(character, options, progress)
+    artifacts = prepare(character, options or DanceOptions(), progress)
     coacts, m = artifacts.coactivations, len(artifacts.corpus.poses)
     k = min(settings.k, len(coacts.singular_values))
     clips, strips = [], []
@@ -177,11 +179,6 @@ def _check_settings(s: GallerySettings) -> None:
 def plot_gallery(path: Path, strips: list[list[np.ndarray]], coacts: Coactivations, k: int, phase_times: np.ndarray,
                  period: float, title: str = "") -> None:
     """Filmstrip (rows = coactivations, columns = phases) with the singular-value spectrum beside it."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     rows, cols = len(strips), len(strips[0])
     h, w = strips[0][0].shape[:2]
     film = np.concatenate([np.concatenate(row, axis=1) for row in strips], axis=0)
@@ -211,6 +208,4 @@ def plot_gallery(path: Path, strips: list[list[np.ndarray]], coacts: Coactivatio
     share.set_ylim(0, 101)
     if title:
         fig.suptitle(title, fontsize=10)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", bbox_inches="tight")
-    plt.close(fig)
+    write_png(fig, path, bbox_inches="tight")

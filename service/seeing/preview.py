@@ -1,10 +1,9 @@
 """A video of a performance with its song, so an animator can judge a dance without a DCC.
 
-Frames come from `service.seeing.render` (pybullet's software renderer, headless) with the
-camera following the body; they are piped raw into the ffmpeg binary that ships in the
-imageio-ffmpeg wheel, which encodes H.264 (yuv420p, playable everywhere) and muxes the
-song as AAC. The file is written under a temporary name beside the target and renamed
-over it only once ffmpeg has finished, so a failure leaves nothing half-written.
+`write_preview(path, character, performance, audio_path)` renders frames with
+`service.seeing.render` (headless, the camera following the body) and pipes them into
+the ffmpeg binary of the imageio-ffmpeg wheel: H.264 (yuv420p) with the song as AAC,
+written under a temporary name and renamed over `path` only once ffmpeg has finished.
 """
 
 from __future__ import annotations
@@ -17,10 +16,12 @@ import uuid
 from pathlib import Path
 from typing import Callable
 
+import imageio_ffmpeg
 import numpy as np
 
 from service.body.character import Character
 from service.dance.performance import Performance
+from service.seeing.render import follow_targets, iter_frames
 from service.store import durable_replace
 
 FORMATS = (".mp4", ".mov", ".mkv")
@@ -61,11 +62,35 @@ def frame_indices(times: np.ndarray, fps: float, duration: float) -> np.ndarray:
 def write_preview(path: str | os.PathLike, character: Character, performance: Performance,
                   audio_path: str | os.PathLike | None, fps: float = 30.0, size: tuple[int, int] = (640, 360),
                   progress: Callable[[int, int], None] | None = None) -> Path:
-    """Render `performance` at `fps` and `size` (width, height) to an H.264 video with the song; returns the path."""
-    import imageio_ffmpeg
+    """Render `performance` to an H.264 video with the song.
 
-    from service.seeing.render import follow_targets, iter_frames
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The video to write: .mp4, .mov or .mkv, in an existing, writable folder.
+    character : Character
+        The body that performed.
+    performance : Performance
+        The recorded link frames and their times.
+    audio_path : str or os.PathLike or None
+        The song, muxed as AAC; None for a silent video.
+    fps : float
+        Video frames per second; each takes the performance frame nearest its time.
+    size : tuple of int
+        (width, height) in pixels, even and at least 16x16.
+    progress : callable, optional
+        Called with (frames written, frames in all).
 
+    Returns
+    -------
+    Path
+        `path`, written in full; a failure leaves nothing half-written.
+
+    Raises
+    ------
+    PreviewError
+        For a path, size, fps or audio file that cannot be used, or when ffmpeg fails.
+    """
     path = check_preview_path(path)
     width, height = check_size(size)
     if not (np.isfinite(fps) and fps > 0):
