@@ -4,19 +4,20 @@ from __future__ import annotations
 
 import os
 
+from client_plugin import batch
+from service.executor import ExecutorError
+from service.server.app import Config, ConfigError, serve
+from service.server.worker import ServiceOptions
+
 
 class ServiceCommandError(RuntimeError):
-    """A refused server configuration or an impossible batch, shown as one line (the modules load lazily)."""
+    """A refused server configuration or an impossible batch, shown as one line."""
 
 
 ERRORS = (ServiceCommandError,)
 
 
 def cmd_serve(args) -> int:
-    from service.executor import ExecutorError
-    from service.server.app import Config, ConfigError, serve
-    from service.server.worker import ServiceOptions
-
     options = ServiceOptions(babble_episodes=args.babble_episodes, moves=args.moves, beam_width=args.beam_width,
                              seed=args.seed)
     cfg = Config(host=args.host, port=args.port, token=args.token or os.environ.get("COACTIVE_TOKEN") or None,
@@ -30,17 +31,13 @@ def cmd_serve(args) -> int:
 
 
 def cmd_batch(args) -> int:
-    from client_plugin.batch import BatchError, run
-
     try:
-        return run(args)
-    except BatchError as e:
+        return batch.run(args)
+    except batch.BatchError as e:
         raise ServiceCommandError(str(e)) from None
 
 
 def register(sub) -> None:
-    from service.server.worker import ServiceOptions
-
     defaults = ServiceOptions()
     p = sub.add_parser("serve", help="run the headless gRPC service",
                        description="Serve the coactive.v1 gRPC API (characters, songs, choreographies, performances, "
@@ -58,7 +55,7 @@ def register(sub) -> None:
                                                      "HOST:PORT or ray://HOST:PORT, 'auto' for the cluster this "
                                                      "machine is in, 'local' to start one here with --workers CPUs")
     p.add_argument("--fsync-every-edit", action="store_true",
-                   help="flush every commit to the disk: edits survive a power cut too, at about 3 ms each")
+                   help="flush every commit to the disk: edits survive a power cut too, each a little slower")
     p.add_argument("--babble-episodes", type=int, default=defaults.babble_episodes,
                    help="motor babble episodes of a vocabulary job (default: %(default)s)")
     p.add_argument("--moves", type=int, default=defaults.moves, help="moves a vocabulary job finds (default: %(default)s)")

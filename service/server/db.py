@@ -1,13 +1,8 @@
 """The service's embedded store: SQLite for metadata, a folder of artifact files beside it.
 
-Both live in COACTIVE_HOME/service. The database runs in WAL mode and every write is one
-transaction, so a committed row survives a `kill -9` of the server. With sync "NORMAL"
-(the default) the WAL is flushed to the disk at checkpoints: a power cut may lose the
-last few commits; "FULL" flushes every commit (about 3 ms more per edit here). Artifact
-files are written to a temporary name and renamed into place before the row that
-names them is committed, so a row never points at half a file. An edit's UPDATE is
-guarded by the version it applies to (`commit_edit`), or reads, checks and writes in
-one IMMEDIATE transaction (`edit`): two edits of the same version cannot both be accepted.
+Both live in COACTIVE_HOME/service. Every write is one transaction, so a committed row
+survives a `kill -9` of the server; a row never points at half a file; two edits of the
+same version cannot both be accepted. Why these hold: docs/design/server.md.
 """
 
 from __future__ import annotations
@@ -21,7 +16,7 @@ import time
 import uuid
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Iterator
 
 from service import store
 
@@ -108,6 +103,41 @@ class Store:
         folder = self.artifact("tmp")
         folder.mkdir(parents=True, exist_ok=True)
         return folder / f"{new_id()}{suffix}"
+
+    @contextmanager
+    def staging(self) -> Iterator[Path]:
+        """A fresh empty folder in tmp/ to build files in; whatever is left of it is removed on leaving."""
+        folder = self.temp_file()
+        folder.mkdir()
+        try:
+            yield folder
+        finally:
+            shutil.rmtree(folder, ignore_errors=True)
+
+    @staticmethod
+    def link(source: str | Path, target: Path) -> Path:
+        """`target` as a hard link to `source`, or a copy of it where the file system refuses links."""
+        try:
+            os.link(source, target)
+        except OSError:
+            shutil.copyfile(source, target)
+        return target
+
+    @staticmethod
+    def publish(staged: Path, target: Path) -> bool:
+        """Rename a staged folder to `target`; False when another one got there first (it stays)."""
+        target.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            os.replace(staged, target)
+        except OSError:
+            return False
+        return True
+
+    @staticmethod
+    def install(source: str | Path, target: Path) -> None:
+        """Copy a file to `target`: a reader sees the old file or the whole new one, never half of it."""
+        with store.atomic_path(target) as tmp:
+            shutil.copyfile(source, tmp)
 
     # ------------------------------------------------------------ songs and analyses
 
@@ -257,6 +287,18 @@ class Store:
         names = ", ".join(f"{k} = :{k}" for k in fields)
         with self.transaction() as db:
             db.execute(f"UPDATE jobs SET {names} WHERE id = :id", {**fields, "id": job_id})
+
+    def job_folder(self, job_id: str) -> Path:
+        """The job's checkpoint folder, artifacts/jobs/JOB_ID/."""
+        return self.artifact("jobs", job_id)
+
+    def job_record(self, job_id: str) -> dict:
+        """The job's parameters and result, kept in artifacts/jobs/JOB_ID.json ({} before any)."""
+        path = self.artifact("jobs", f"{job_id}.json")
+        return store.read_json(path) if path.exists() else {}
+
+    def save_job_record(self, job_id: str, record: dict) -> None:
+        store.write_json(self.artifact("jobs", f"{job_id}.json"), record)
 
     def job(self, job_id: str) -> dict | None:
         return self._one("SELECT * FROM jobs WHERE id = ?", job_id)

@@ -7,31 +7,30 @@ returns plain data, and reports progress through `progress(stage, done, total)`.
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 import time
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
-from service import store
+from service import pipeline, store
 from service.body import character as characters
-from service import pipeline
-from service.dance.preparation import prepare
+from service.dance.choreography import choreograph
+from service.dance.controller import ControlConfig
+from service.dance.preparation import DanceOptions, artifact_folder, prepare
 from service.dance.vocabulary import Vocabulary
-
-Progress = Callable[[str, float, float], None]  # (stage, done, total)
-
-
-def _noop(stage: str, done: float, total: float) -> None:
-    pass
+from service.learning.search import InProcess, search, validate, vocabulary_from
+from service.motion.babble import BabbleConfig
+from service.motion.moves import ExplorationConfig, ValidityConfig
+from service.music.analysis import analyze
+from service.progress import Progress, silent
 
 
 @dataclass(frozen=True)
 class ServiceOptions:
     """The service's knobs for the pipeline; tests and benchmarks make them small."""
-
     babble_episodes: int = 200
     moves: int = 24
     beam_width: int = 8
@@ -40,10 +39,6 @@ class ServiceOptions:
 
     def dance(self):
         """The pipeline's DanceOptions for these knobs."""
-        from service.motion.babble import BabbleConfig
-        from service.motion.moves import ExplorationConfig
-        from service.dance.preparation import DanceOptions
-
         return DanceOptions(babble=BabbleConfig(episodes=self.babble_episodes, seed=self.seed),
                             exploration=ExplorationConfig(count=self.moves, seed=self.seed),
                             beam_width=self.beam_width, fps=self.fps, seed=self.seed)
@@ -51,8 +46,6 @@ class ServiceOptions:
 
 def vocabulary_folder(character, options: ServiceOptions) -> Path:
     """Where `pipeline.prepare` caches this character's artifacts for these options."""
-    from service.dance.preparation import artifact_folder
-
     return artifact_folder(character, options.dance())
 
 
@@ -60,13 +53,11 @@ def vocabulary_ready(character, options: ServiceOptions) -> bool:
     return (vocabulary_folder(character, options) / "complete").exists()
 
 
-def analyze_song(path: str, progress: Progress = _noop) -> dict:
-    from service.music.analysis import analyze
-
+def analyze_song(path: str, progress: Progress = silent) -> dict:
     return analyze(path).to_dict()
 
 
-def build_vocabulary(character: str, options: ServiceOptions, checkpoints: str = "", progress: Progress = _noop) -> dict:
+def build_vocabulary(character: str, options: ServiceOptions, checkpoints: str = "", progress: Progress = silent) -> dict:
     """Babble, coactivations and move discovery of a character (a built-in's name or a file), or the cached result.
 
     With `checkpoints` (a folder of the job in the store) the work is resumable, as
@@ -94,8 +85,7 @@ def checkpoint_summary(checkpoints: str) -> str:
 
 def resumed_gan(ch, checkpoint: Path, executor, validity):
     """The GAN's saved state with the runs of V+ simulated again (the checkpoint keeps moves, not runs)."""
-    from service.learning.search import validate
-    from service.learning.gan import load_checkpoint
+    from service.learning.gan import load_checkpoint  # torch: loaded only by the jobs that need it
 
     state = load_checkpoint(checkpoint, ch)
     c = state.corpora
@@ -106,7 +96,7 @@ def resumed_gan(ch, checkpoint: Path, executor, validity):
 
 
 def discover_vocabulary(character: str, method: str, count: int, budget: int, seed: int, folder: str,
-                        progress: Progress = _noop) -> dict:
+                        progress: Progress = silent) -> dict:
     """Move discovery alone (`coactive moves`), saved in `folder`: moves.npy, vocabulary.json, discovery.json.
 
     Validation runs in this process (a worker process cannot start a pool of its own). The
@@ -114,9 +104,7 @@ def discover_vocabulary(character: str, method: str, count: int, budget: int, se
     it goes on from there, the runs of its valid moves simulated again for their features
     (its noise state is saved, so its proposals go on as an uninterrupted run's would).
     """
-    from service.learning.search import InProcess, search, vocabulary_from
-    from service.learning.gan import GanConfig, gan_discovery
-    from service.motion.moves import ValidityConfig
+    from service.learning.gan import GanConfig, gan_discovery  # torch: loaded only by the jobs that need it
 
     ch = characters.load(character)
     folder = Path(folder)
@@ -153,18 +141,20 @@ def policy_path(artifacts: Path, character, options: ServiceOptions) -> Path:
 
 
 def train_dance_policy(character: str, options: ServiceOptions, request: dict, folder: str, policy_out: str,
-                       progress: Progress = _noop) -> dict:
+                       progress: Progress = silent) -> dict:
     """PPO on the vocabulary the service dances (`coactive train-dance`), checkpoints in FOLDER/train.
 
     One environment stepped in this process (DummyVecEnv: a worker process cannot start
     others). Run again with the same folder it resumes from the latest checkpoint. The
     best checkpoint is exported to `policy_out`, atomically.
     """
-    from dataclasses import asdict
-
-    from service.dance.controller import ControlConfig
-    from service.learning.dance_policy import TRAINED_BEAT_FEEDBACK, TrainConfig, export_policy, latest_checkpoint, train
-    from service.dance.vocabulary import Vocabulary
+    from service.learning.dance_policy import (  # SB3 and torch: only training loads them
+        TRAINED_BEAT_FEEDBACK,
+        TrainConfig,
+        export_policy,
+        latest_checkpoint,
+        train,
+    )
 
     ch = characters.load(character)
     vfolder = vocabulary_folder(ch, options)
@@ -210,8 +200,6 @@ _niced = False
 
 def _yield_to_the_server() -> None:
     """Lower this process's priority once, if it is a worker process (never the server itself)."""
-    import multiprocessing
-
     global _niced
     if multiprocessing.parent_process() is not None and not _niced:
         os.nice(SEARCH_NICE)
@@ -225,9 +213,6 @@ def recommend_moves(search: tuple) -> list[int]:
     Runs on the executor's long-lived processes (`Executor.map`), so the search holds their
     GIL and not the server's; each process loads a song's analysis and a vocabulary once.
     """
-    from service.dance.choreography import choreograph
-    from service.dance.vocabulary import Vocabulary
-
     analysis_path, vocabulary, beam_width, seed, locked = search
     key = (analysis_path, vocabulary)
     if key not in _SEARCHES:
@@ -243,7 +228,7 @@ def recommend_moves(search: tuple) -> list[int]:
 
 
 def perform_dance(character: str, options: ServiceOptions, song_path: str, analysis: dict, moves: list[int],
-                  out: str, policy: str = "", controller: str = "auto", progress: Progress = _noop) -> dict:
+                  out: str, policy: str = "", controller: str = "auto", progress: Progress = silent) -> dict:
     """`pipeline.perform_dance` on the service's vocabulary of the character: the clip to `out`, the report back.
 
     `policy` is the server's trained policy file for this vocabulary ("" for none: `auto`

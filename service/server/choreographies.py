@@ -1,0 +1,161 @@
+"""Choreographies: recommending one, and editing it version by version.
+
+Edits read the session parsed once and kept per choreography (`ChoreographyBook`), and
+write it back guarded by its version, so two edits of one version cannot both be accepted.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections import OrderedDict
+
+from service.api import coactive_pb2 as pb
+from service.api import coactive_pb2_grpc as rpc
+from service.dance import editing
+from service.server import worker
+from service.server.engine import Engine
+from service.server.errors import NotFound, handled
+
+SESSIONS = 4096  # parsed sessions kept in memory, the least recently used dropped first
+
+
+class ChoreographyBook:
+    """The stored choreographies, and the latest parsed session of each, kept for the next call."""
+
+    def __init__(self, engine: Engine):
+        self.engine = engine
+        self._sessions: OrderedDict[str, editing.Session] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def load(self, chor_id: str, session: bool = True) -> dict:
+        """The stored choreography (session=False leaves its session out); NotFound for an unknown id."""
+        chor = self.engine.db.choreography(chor_id, session) if chor_id else None
+        if chor is None:
+            raise NotFound(f"no choreography {chor_id!r}; make one with Choreographies.Recommend")
+        return chor
+
+    def session(self, chor_id: str, version: int) -> editing.Session:
+        """The session at `version` from the cache, or parsed from the store (then of whatever version it holds)."""
+        with self._lock:
+            cached = self._sessions.get(chor_id)
+            if cached is not None and cached.version == version:
+                self._sessions.move_to_end(chor_id)
+                return cached
+        session = editing.Session.from_dict(self.load(chor_id)["session"])
+        self.remember(chor_id, session)
+        return session
+
+    def remember(self, chor_id: str, session: editing.Session) -> None:
+        """Keep `session` as the choreography's latest, unless a later version is kept already."""
+        with self._lock:
+            cached = self._sessions.get(chor_id)
+            if cached is None or cached.version <= session.version:
+                self._sessions[chor_id] = session
+                self._sessions.move_to_end(chor_id)
+            while len(self._sessions) > SESSIONS:
+                self._sessions.popitem(last=False)
+
+
+class Choreographies(rpc.ChoreographiesServicer):
+    def __init__(self, engine: Engine, book: ChoreographyBook):
+        self.engine, self.book = engine, book
+
+    def _ctx(self, chor: dict) -> editing.Context:
+        o = chor["options"]
+        return self.engine.context(chor["song_id"], chor["character"], o["beam_width"], o["seed"])
+
+    def _message(self, chor: dict, ctx: editing.Context, session: editing.Session) -> pb.Choreography:
+        scored = editing.scored(session, ctx)
+        message = pb.Choreography(
+            id=chor["id"], song_id=chor["song_id"], character=chor["character"], version=session.version,
+            moves=session.state.moves, locked=session.state.locked,
+            total_score=scored.total_score, vocabulary_size=len(ctx.features),
+            can_undo=bool(session.undo), can_redo=bool(session.redo))
+        for c in scored.choices:  # add() and item writes rather than Choice(terms=...): the faster way to build it
+            terms = message.choices.add(move=c.move, score=c.score).terms
+            for k, v in c.terms.items():
+                terms[k] = v
+        return message
+
+    def _edit(self, request, op: str, args: dict, change):
+        book = self.book
+        chor = book.load(request.choreography_id, session=False)
+        editing.require_version(chor["version"], request.version)  # cheap refusal; the transaction checks again
+        ctx = self._ctx(chor)
+        new = change(book.session(chor["id"], chor["version"]), ctx)
+        if not self.engine.db.commit_edit(chor["id"], op, {"version": request.version, **args}, request.version,
+                                          new.to_dict()):  # another edit of this version was committed first
+            editing.require_version(book.load(chor["id"], session=False)["version"], request.version)
+            raise editing.StaleVersion(f"another edit of version {request.version} was accepted first; fetch the "
+                                       "choreography again and reapply the edit")
+        book.remember(chor["id"], new)
+        return self._message(chor, ctx, new)
+
+    def _search(self, chor: dict, beam: int, seed: int, locked: dict[int, int] | None = None) -> list[int]:
+        """The beam search on one of the executor's long-lived processes, so it holds their GIL, not the server's."""
+        engine = self.engine
+        search = (engine.db.analysis_path(chor["song_id"]),
+                  str(worker.vocabulary_folder(engine.character(chor["character"]), engine.options)), beam, seed,
+                  locked or {})
+        return engine.executor.map(worker.recommend_moves, [search])[0]
+
+    @handled
+    def Recommend(self, request, context):
+        engine = self.engine
+        song = engine.song(request.song_id)
+        name, _ = engine.resolve(request.character)
+        beam = request.beam_width or engine.options.beam_width
+        if beam < 1 or beam > 256:
+            raise ValueError(f"beam_width must be 1 to 256 (0 for the server's {engine.options.beam_width}), got {beam}")
+        ctx = engine.context(song["id"], name, beam, request.seed)
+        moves = self._search({"song_id": song["id"], "character": name}, beam, request.seed)
+        session = editing.Session(1, editing.State(tuple(moves)))
+        chor = engine.db.add_choreography(song["id"], name, {"beam_width": beam, "seed": request.seed},
+                                          session.to_dict())
+        self.book.remember(chor["id"], session)
+        return self._message(chor, ctx, session)
+
+    @handled
+    def GetChoreography(self, request, context):
+        chor = self.book.load(request.choreography_id, session=False)
+        return self._message(chor, self._ctx(chor), self.book.session(chor["id"], chor["version"]))
+
+    @handled
+    def SetMove(self, request, context):
+        return self._edit(request, "set_move", {"count": request.count, "move": request.move},
+                          lambda s, ctx: editing.set_move(s, ctx, request.version, request.count, request.move))
+
+    @handled
+    def Lock(self, request, context):
+        return self._edit(request, "lock", {"count": request.count},
+                          lambda s, ctx: editing.lock(s, ctx, request.version, request.count))
+
+    @handled
+    def Unlock(self, request, context):
+        return self._edit(request, "unlock", {"count": request.count},
+                          lambda s, ctx: editing.unlock(s, ctx, request.version, request.count))
+
+    @handled
+    def Rerecommend(self, request, context):
+        def change(session, ctx):
+            chor = self.book.load(request.choreography_id, session=False)
+            return editing.rerecommend(session, ctx, request.version,
+                                       lambda locked: self._search(chor, ctx.beam_width, ctx.seed, locked))
+
+        return self._edit(request, "rerecommend", {}, change)
+
+    @handled
+    def Undo(self, request, context):
+        return self._edit(request, "undo", {}, lambda s, ctx: editing.undo(s, request.version))
+
+    @handled
+    def Redo(self, request, context):
+        return self._edit(request, "redo", {}, lambda s, ctx: editing.redo(s, request.version))
+
+    @handled
+    def Alternatives(self, request, context):
+        chor = self.book.load(request.choreography_id, session=False)
+        session = self.book.session(chor["id"], chor["version"])
+        alts = editing.ranked_alternatives(session, self._ctx(chor), request.count, request.top or 5)
+        return pb.AlternativesResponse(version=session.version, alternatives=[
+            pb.Choice(move=a.move, score=a.score, terms=a.terms) for a in alts])

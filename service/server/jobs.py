@@ -1,0 +1,269 @@
+"""Jobs: long work (a vocabulary, move discovery, a dance policy) run whatever happens to the call that started it.
+
+Each job's parameters and result are kept beside its checkpoint folder (Store.job_record,
+Store.job_folder), so a failed, cancelled or interrupted job resumes from its last checkpoint.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from concurrent import futures
+from pathlib import Path
+
+from service.api import coactive_pb2 as pb
+from service.api import coactive_pb2_grpc as rpc
+from service.dance.controller import balance_problems
+from service.executor import Busy, Cancelled
+from service.server import worker
+from service.server.engine import Engine
+from service.server.errors import NotFound, Precondition, handled
+from service.server.worker import ServiceOptions
+
+KINDS = {"vocabulary": pb.JOB_KIND_VOCABULARY, "discovery": pb.JOB_KIND_DISCOVERY,
+         "dance-policy": pb.JOB_KIND_DANCE_POLICY}
+METHODS = {pb.DISCOVERY_METHOD_UNSPECIFIED: "gan", pb.DISCOVERY_METHOD_GAN: "gan",
+           pb.DISCOVERY_METHOD_RANDOM: "random"}
+JOB_STATES = {"queued": pb.JOB_STATE_QUEUED, "running": pb.JOB_STATE_RUNNING, "succeeded": pb.JOB_STATE_SUCCEEDED,
+              "failed": pb.JOB_STATE_FAILED, "cancelled": pb.JOB_STATE_CANCELLED,
+              "interrupted": pb.JOB_STATE_INTERRUPTED}
+ENDED = ("succeeded", "failed", "cancelled", "interrupted")
+RESUMABLE = ("failed", "cancelled", "interrupted")
+MAX_MOVES = 256
+TRAIN_DEFAULTS = {"steps": 50_000, "checkpoint_every": 10_000, "validation_episodes": 2, "validation_beats": 32}
+PROGRESS_EVERY = 0.2  # seconds between the store writes of a job's progress (its last one is always written)
+
+
+def job_request(request, options: ServiceOptions) -> tuple[str, dict]:
+    """The job kind and its parameters, the server's defaults filled in; bad ones are INVALID_ARGUMENT."""
+    kinds = {v: k for k, v in KINDS.items()}
+    if request.kind not in kinds:
+        raise ValueError(f"unknown job kind {request.kind}; use JOB_KIND_VOCABULARY (babble and move discovery), "
+                         "JOB_KIND_DISCOVERY (move discovery by the GAN or random exploration) or "
+                         "JOB_KIND_DANCE_POLICY (training the dance controller)")
+    kind = kinds[request.kind]
+    if kind == "vocabulary":
+        return kind, {}
+    if kind == "discovery":
+        if request.method not in METHODS:
+            raise ValueError(f"unknown discovery method {request.method}; use DISCOVERY_METHOD_GAN or "
+                             "DISCOVERY_METHOD_RANDOM")
+        count = request.count or options.moves
+        if not 1 <= count <= MAX_MOVES:
+            raise ValueError(f"count must be 1 to {MAX_MOVES} moves (0 for the server's {options.moves}), got {count}")
+        budget = request.budget or 20 * count
+        if budget < 1:
+            raise ValueError(f"budget must be a positive number of physics validations (0 for 20 per move), "
+                             f"got {budget}")
+        return kind, {"method": METHODS[request.method], "count": count, "budget": budget, "seed": request.seed}
+    params = {k: getattr(request, k) or v for k, v in TRAIN_DEFAULTS.items()}
+    for k in ("steps", "checkpoint_every", "validation_episodes"):
+        if params[k] < 1:
+            raise ValueError(f"{k} must be at least 1 (0 for {TRAIN_DEFAULTS[k]}), got {params[k]}")
+    if params["validation_beats"] not in worker.VALIDATION_LEVELS:
+        raise ValueError(f"validation_beats must be 8, 16 or 32 (0 for 32), got {params['validation_beats']}")
+    if request.validation_moves < 0:
+        raise ValueError(f"validation_moves must be 0 or more, got {request.validation_moves}")
+    for name, value, rule in balance_problems(request.balance_guard, request.balance_reflex):
+        raise ValueError(f"{name} must be {rule}, got {value:g}")
+    return kind, {**params, "seed": request.seed, "validation_moves": request.validation_moves,
+                  "balance_guard": request.balance_guard, "balance_reflex": request.balance_reflex}
+
+
+def job_message(job: dict, record: dict) -> pb.Job:
+    """The Job message of a stored job and its record; the result only once it succeeded."""
+    request = dict(record.get("request", {}))
+    if "method" in request:
+        request["method"] = pb.DISCOVERY_METHOD_GAN if request["method"] == "gan" else pb.DISCOVERY_METHOD_RANDOM
+    result = record.get("result")
+    message = pb.Job(id=job["id"], kind=KINDS[job["kind"]], character=job["character"],
+                     state=JOB_STATES[job["state"]], stage=job["stage"], done=job["done"], total=job["total"],
+                     message=job["message"], created=job["created"], updated=job["updated"],
+                     request=pb.StartJobRequest(kind=KINDS[job["kind"]], character=job["character"], **request))
+    if result and job["state"] == "succeeded":
+        fields = {k: result[k] for k in ("artifact", "moves", "validations", "steps", "exported_steps",
+                                         "validation_bas", "resumed_from") if k in result}
+        message.result.CopyFrom(pb.JobResult(**fields, json=json.dumps(result)))
+    return message
+
+
+def job_result(job: dict, out: dict, folder: Path) -> tuple[dict, str]:
+    """The stored result of a finished job and its message, from what its worker function returned."""
+    if job["kind"] == "discovery":
+        message = f"{out['found']} moves by {out['method']} in {out['validations']} physics validations"
+        if out["found"] < out["count"]:
+            message += f" (of {out['count']} asked; raise the budget for more)"
+        if out["resumed_validations"]:
+            message += f"; resumed: {out['resumed_validations']} validations from the checkpoint"
+        return {**out, "artifact": str(folder), "moves": out["found"],
+                "resumed_from": out["resumed_validations"]}, message
+    if job["kind"] == "dance-policy":
+        message = (f"{out['steps']} steps; exported the checkpoint of step {out['exported_steps']} (validation "
+                   f"BAS {out['validation_bas']:.3f}, {out['validation_falls']} falls); Perform dances "
+                   f"{job['character']} with it")
+        if out["resumed_steps"]:
+            message += f"; resumed from the checkpoint of step {out['resumed_steps']}"
+        return {**out, "artifact": out["policy"], "resumed_from": out["resumed_steps"]}, message
+    message = f"{out['vocabulary_size']} moves{' (cached)' if out['cached'] else ''}"
+    resumed = out["resumed"]
+    if resumed:
+        message += (f"; resumed: {resumed['babble_episodes']} babble episodes from the checkpoint, "
+                    f"{resumed['babble_run']} run{', coactivations from the checkpoint' if resumed.get('coactivations') else ''}")
+    return {"moves": out["vocabulary_size"], "cached": out["cached"], "resumed": resumed}, message
+
+
+class Jobs(rpc.JobsServicer):
+    """Starting, resuming, watching and cancelling jobs; one queued or running job per character and kind."""
+
+    def __init__(self, engine: Engine):
+        self.engine = engine
+        self._lock = threading.Lock()
+
+    def _job(self, job_id: str) -> dict:
+        job = self.engine.db.job(job_id) if job_id else None
+        if job is None:
+            raise NotFound(f"no job {job_id!r}; list them with Jobs.ListJobs")
+        return job
+
+    def _described(self, job: dict) -> pb.Job:
+        return job_message(job, self.engine.db.job_record(job["id"]))
+
+    def _message(self, job_id: str) -> pb.Job:
+        return self._described(self.engine.db.job(job_id))
+
+    def _running(self, name: str, kind: str) -> list[dict]:
+        return [j for j in self.engine.db.jobs()
+                if j["character"] == name and j["kind"] == kind and j["state"] in ("queued", "running")]
+
+    @handled
+    def StartJob(self, request, context):
+        engine = self.engine
+        kind, params = job_request(request, engine.options)
+        name, _ = engine.resolve(request.character)
+        ch = engine.character(name)
+        if kind == "dance-policy" and not engine.vocabulary_ready(ch):
+            raise Precondition(f"{name} has no move vocabulary yet, and a dance policy trains on it; start a "
+                               "JOB_KIND_VOCABULARY job for it (Jobs.StartJob) and wait for it to succeed")
+        with self._lock:
+            running = self._running(name, kind)
+            if running:
+                job = running[0]
+                if engine.db.job_record(job["id"]).get("request", {}) == params:
+                    return self._described(job)
+                raise Precondition(f"job {job['id']} ({kind}) of {name} is {job['state']} with other parameters; "
+                                   "watch it (Jobs.WatchJob) or cancel it (Jobs.CancelJob) first")
+            job = engine.db.add_job(kind, name)
+            engine.db.save_job_record(job["id"], {"request": params})
+            self._run(job)
+        return self._message(job["id"])
+
+    @handled
+    def ResumeJob(self, request, context):
+        engine = self.engine
+        with self._lock:
+            job = self._job(request.job_id)
+            if job["state"] not in RESUMABLE:
+                raise Precondition(f"job {job['id']} is {job['state']}; only an interrupted, cancelled or failed "
+                                   "job can be resumed")
+            running = self._running(job["character"], job["kind"])
+            if running:
+                raise Precondition(f"job {running[0]['id']} ({job['kind']}) of {job['character']} is "
+                                   f"{running[0]['state']}; watch it instead (Jobs.WatchJob)")
+            saved = worker.checkpoint_summary(str(engine.db.job_folder(job["id"])))
+            engine.db.update_job(job["id"], state="queued",
+                                 message=f"resumed from the checkpoint: {saved}" if saved else "resumed from the start")
+            self._run(job)
+        return self._message(job["id"])
+
+    def _work(self, job: dict) -> tuple:
+        """The worker function and its arguments for a job of this kind."""
+        engine, folder = self.engine, str(self.engine.db.job_folder(job["id"]))
+        source = engine.resolve(job["character"])[1]
+        params = engine.db.job_record(job["id"]).get("request", {})
+        if job["kind"] == "discovery":
+            return (worker.discover_vocabulary, source, params["method"], params["count"], params["budget"],
+                    params["seed"], folder)
+        if job["kind"] == "dance-policy":
+            return worker.train_dance_policy, source, engine.options, params, folder, str(Path(folder) / "policy.pt")
+        return worker.build_vocabulary, source, engine.options, folder
+
+    def _run(self, job: dict) -> None:
+        """Hand the job to the executor; its progress goes to the store, at most every PROGRESS_EVERY seconds."""
+        engine, last = self.engine, [0.0]
+
+        def progress(stage, done, total):
+            now = time.monotonic()
+            if now - last[0] > PROGRESS_EVERY or done >= total:
+                last[0] = now
+                engine.db.update_job(job["id"], state="running", stage=stage, done=done, total=total)
+
+        try:
+            task = engine.submit(None, *self._work(job), on_progress=progress)
+        except Busy:
+            engine.db.update_job(job["id"], state="failed", message="the server was busy; resume it later")
+            raise
+        engine.tasks[job["id"]] = task
+        task.future.add_done_callback(lambda f: self._finished(job, f))
+
+    def _finished(self, job: dict, future) -> None:
+        db, job_id = self.engine.db, job["id"]
+        self.engine.tasks.pop(job_id, None)
+        error = future.exception()
+        if error is None:
+            try:
+                result, message = self._result(job, future.result())
+            except Exception as e:  # the job must not stay "running"
+                db.update_job(job_id, state="failed", message=f"{type(e).__name__}: {e}")
+                return
+            db.save_job_record(job_id, {**db.job_record(job_id), "result": result})
+            db.update_job(job_id, state="succeeded", message=message)
+        elif isinstance(error, Cancelled):
+            db.update_job(job_id, state="cancelled", message="cancelled; Jobs.ResumeJob goes on from its "
+                                                             "last checkpoint")
+        else:
+            db.update_job(job_id, state="failed", message=f"{type(error).__name__}: {error}")
+
+    def _result(self, job: dict, out: dict) -> tuple[dict, str]:
+        """The stored result and the job's message; a trained policy becomes the character's policy here."""
+        if job["kind"] == "dance-policy":
+            self.engine.db.install(out["policy"], self.engine.policy_path(self.engine.character(job["character"])))
+        return job_result(job, out, self.engine.db.job_folder(job["id"]))
+
+    @handled
+    def WatchJob(self, request, context):
+        job = self._job(request.job_id)
+        last = None
+        while context.is_active():
+            key = (job["state"], job["stage"], job["done"], job["updated"])
+            if key != last:
+                last = key
+                yield self._described(job)
+            if job["state"] in ENDED:
+                return
+            time.sleep(0.1)
+            job = self.engine.db.job(job["id"])
+
+    @handled
+    def CancelJob(self, request, context):
+        job = self._job(request.job_id)
+        task = self.engine.tasks.get(job["id"])
+        if job["state"] in ENDED or task is None:
+            raise Precondition(f"job {job['id']} has already ended ({job['state']}); nothing to cancel")
+        task.cancel()
+        try:
+            task.future.exception(timeout=10)
+        except futures.TimeoutError:
+            pass
+        deadline = time.monotonic() + 2
+        while self.engine.db.job(job["id"])["state"] not in ENDED and time.monotonic() < deadline:
+            time.sleep(0.02)
+        return self._message(job["id"])
+
+    @handled
+    def ListJobs(self, request, context):
+        return pb.ListJobsResponse(jobs=[self._described(j) for j in self.engine.db.jobs()])
+
+    @handled
+    def GetJob(self, request, context):
+        return self._message(self._job(request.job_id)["id"])
