@@ -19,6 +19,8 @@ runtime_env that carries it; a local cluster started from the repository needs n
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
+import socket
 import threading
 import time
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -30,14 +32,11 @@ PRELOAD = ["service.server.worker", "service.music.analysis", "service.pipeline"
 class Busy(RuntimeError):
     """Too many heavy tasks are waiting; retry later."""
 
-
 class Cancelled(RuntimeError):
     """The task was cancelled before it finished."""
 
-
 class WorkerDied(RuntimeError):
     """The worker process ended without a result (killed, or out of memory)."""
-
 
 class Task:
     def __init__(self):
@@ -95,8 +94,6 @@ def _settle(executor, task: Task, work: Callable) -> None:
 
 def _orphan_watch(parent_pid: int) -> None:
     """End this worker when the server that owns it is gone (even after a kill -9)."""
-    import os
-
     while True:
         time.sleep(1.0)
         if os.getppid() != parent_pid:
@@ -104,8 +101,6 @@ def _orphan_watch(parent_pid: int) -> None:
 
 
 def _child(conn, fn, args) -> None:
-    import os
-
     threading.Thread(target=_orphan_watch, args=(os.getppid(),), daemon=True).start()
 
     def progress(stage, done, total):
@@ -126,7 +121,6 @@ def _child(conn, fn, args) -> None:
 
 class LocalExecutor:
     """Worker processes on this machine, `workers` at a time, `queue` more waiting."""
-
     def __init__(self, workers: int = 2, queue: int = 16):
         self.workers, self.queue = workers, queue
         self._ctx = mp.get_context("forkserver")
@@ -219,7 +213,6 @@ def fork_map(fn: Callable, items, workers: int = 1):
 class ExecutorError(RuntimeError):
     """The executor cannot start (ray missing, a cluster out of reach); the message says what to do."""
 
-
 def make_executor(workers: int = 2, queue: int = 16, ray: str | None = None) -> Executor:
     """Local worker processes, or a Ray cluster when `ray` is an address, `auto` or `local`."""
     if ray is None:
@@ -229,7 +222,7 @@ def make_executor(workers: int = 2, queue: int = 16, ray: str | None = None) -> 
 
 def _import_ray():
     try:
-        import ray
+        import ray  # optional: the `ray` extra
     except ImportError:
         raise ExecutorError("ray is not installed: pip install 'coactive[ray]' (or pip install ray), "
                             "or leave out --ray to use local worker processes") from None
@@ -238,8 +231,6 @@ def _import_ray():
 
 def _reachable(address: str, seconds: float = 5.0) -> None:
     """A quick TCP check, because ray.init waits minutes on an address nobody answers."""
-    import socket
-
     hostport = address.split("://", 1)[-1]
     host, _, port = hostport.rpartition(":")
     if not host or not port.isdigit():
@@ -271,7 +262,6 @@ def connect_ray(address: str = "local", workers: int = 2):
 
 class _ProgressBoard:
     """A Ray actor the remote tasks report their progress to, collected by the executor."""
-
     def __init__(self):
         self.reports: dict[str, list] = {}
 
@@ -293,7 +283,7 @@ def _remote_call(board, key: str, fn, args):
         return fn(*args, progress=progress)
     finally:
         if last:
-            import ray
+            import ray  # optional: the `ray` extra
 
             ray.get(last[0])  # every report is on the board before the result is
 
@@ -355,7 +345,7 @@ class RayExecutor:
                 return self._get(ref)
 
     def _get(self, ref):
-        from ray import exceptions as rex
+        from ray import exceptions as rex  # optional: the `ray` extra
 
         try:
             return self._ray.get(ref)

@@ -7,6 +7,8 @@ import sys
 import time
 from pathlib import Path
 
+from tqdm import tqdm
+
 from service.body.character import load
 from service.executor import ExecutorError, make_executor
 from service.learning.search import DiscoveryError
@@ -48,7 +50,6 @@ def register(sub) -> None:
 def _bar(args, count: int):
     if args.quiet:
         return None, lambda found, spent: None
-    from tqdm import tqdm
 
     bar = tqdm(total=count, desc="moves", unit="moves", leave=False, file=sys.stderr)
 

@@ -2,20 +2,32 @@
 
 from __future__ import annotations
 
+import shlex
 import sys
+import time
+from dataclasses import asdict
 from pathlib import Path
 
-from service.progress import progress_bar
+from tqdm import tqdm
 
-from service.learning.dance_policy import TrainingError
+from service.body import character as characters
+from service.dance.controller import POLICIES, ControlConfig, balance_problems
+from service.dance.preparation import DanceOptions, artifact_folder, prepare
+from service.learning.dance_policy import (
+    TRAINED_BEAT_FEEDBACK,
+    TrainConfig,
+    TrainingError,
+    export_policy,
+    latest_checkpoint,
+    train,
+)
+from service.progress import progress_bar
+from service.store import home
 
 ERRORS = (TrainingError,)
 
 
 def register(sub) -> None:
-    from service.dance.controller import ControlConfig
-    from service.learning.dance_policy import TRAINED_BEAT_FEEDBACK, TrainConfig
-
     d = TrainConfig()
     p = sub.add_parser(
         "train-dance", help="train a character's dance controller (PPO) and write its policy file",
@@ -64,16 +76,6 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    import shlex
-    import time
-
-    from service.body import character as characters
-    from service.dance.controller import ControlConfig, balance_problems
-    from service.learning.dance_policy import TrainConfig, export_policy, latest_checkpoint, train
-    from service.dance.controller import POLICIES
-    from service.dance.preparation import DanceOptions, artifact_folder, prepare
-    from service.store import home
-
     for flag in ("steps", "workers", "checkpoint_every", "rollout", "validation_episodes"):
         if getattr(args, flag) < 1:
             raise TrainingError(f"--{flag.replace('_', '-')} must be at least 1, got {getattr(args, flag)}")
@@ -139,15 +141,11 @@ def run(args) -> int:
 
 
 def _control_dict(config) -> dict:
-    from dataclasses import asdict
-
     return asdict(config.control)
 
 
 class _Bar:
     def __init__(self, total: int):
-        from tqdm import tqdm
-
         self.bar = tqdm(total=total, desc="train-dance", unit="steps", file=sys.stderr, leave=False)
 
     def __call__(self, done: int, total: int) -> None:

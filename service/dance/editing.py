@@ -15,8 +15,14 @@ from functools import cached_property
 
 import numpy as np
 
-from service.dance.choreography import (Choreography, CountChoice, alternatives, choreograph, score_tables,
-                                  score_with_tables)
+from service.dance.choreography import (
+    Choreography,
+    CountChoice,
+    alternatives,
+    choreograph,
+    score_tables,
+    score_with_tables,
+)
 from service.motion.move_graph import MoveFeatures, MoveGraph
 
 HISTORY = 100  # undo steps kept

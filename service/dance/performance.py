@@ -14,11 +14,13 @@ from functools import cached_property
 from typing import Callable
 
 import numpy as np
+from scipy.ndimage import gaussian_filter1d
+from scipy.signal import argrelmin
 
 from service.body.character import Character
-from service.motion.moves import peak_frequency
 from service.body.physics import World
 from service.executor import fork_map
+from service.motion.moves import peak_frequency
 
 
 def beat_position(beats: np.ndarray, t) -> np.ndarray:
@@ -51,7 +53,6 @@ def _smoothstep(x):
 @dataclass
 class Score:
     """What the performance plays: a move per eight-count on a beat grid."""
-
     beats: np.ndarray  # (B,) seconds
     count_beats: np.ndarray  # (P, 2) beat index range of each eight-count
     moves: list[np.ndarray]  # one (d, 2) move per eight-count
@@ -311,9 +312,6 @@ def _delays_at(job) -> list[list[float]]:
 
 def kinematic_beats(times: np.ndarray, speed: np.ndarray, smooth: float = 0.03) -> np.ndarray:
     """Times of the local minima of the body's speed (lightly smoothed): the motion's own beats."""
-    from scipy.ndimage import gaussian_filter1d
-    from scipy.signal import argrelmin
-
     dt = float(np.median(np.diff(times)))
     s = gaussian_filter1d(np.asarray(speed, dtype=float), max(smooth / dt, 1e-6))
     return np.asarray(times)[argrelmin(s, order=max(1, int(0.05 / dt)))[0]]

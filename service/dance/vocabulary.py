@@ -15,9 +15,9 @@ from typing import Callable
 import numpy as np
 
 from service.body.character import Character
+from service.dance.performance import Score, measure_lags
 from service.motion.move_graph import MoveFeatures, MoveGraph, build_move_graph, move_features
 from service.motion.moves import ExplorationConfig, ValidityConfig, active_dofs, random_exploration
-from service.dance.performance import Score, measure_lags
 from service.store import atomic_path, write_json
 
 
