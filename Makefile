@@ -15,8 +15,15 @@ demo: $(STAMP)
 	$(VENV)/bin/coactive demo-song out/demo.wav
 	$(VENV)/bin/coactive dance out/demo.wav --character salamander -o out/demo.usda
 
+# The import contracts ([tool.importlinter] in pyproject.toml), then the whole suite, slow tests
+# included, on JOBS pytest-xdist workers, one file per worker so that a file's module-scoped servers
+# start once. tests/conftest.py warms librosa's numba cache before the workers start.
+# The quick loop while editing: $(PY) -m pytest -m "not slow" -n $(JOBS)
+JOBS ?= 2
+
 test: $(STAMP)
-	$(PY) -m pytest -q
+	$(VENV)/bin/lint-imports
+	$(PY) -m pytest -q -n $(JOBS) --dist loadfile --durations=20
 
 bench: $(STAMP)
 	$(PY) -m bench
