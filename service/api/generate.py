@@ -1,7 +1,7 @@
 """Regenerate the Python stubs in service/api/ from protos/ with grpc_tools.protoc.
 
 protoc writes `from coactive.v1 import coactive_pb2`; the stubs live in the package
-service.api, so that import is rewritten. tests/test_api_stubs.py fails when the
+service.api, so that import is rewritten. tests/server/test_api_stubs.py fails when the
 committed stubs drift from the proto.
 """
 

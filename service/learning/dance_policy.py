@@ -96,7 +96,7 @@ def _vec_env(fns: list, ray: str | None):
         try:
             from service.learning.ray_vec_env import RayVecEnv
         except ImportError:
-            raise TrainingError("--ray needs service/ray_vec_env.py (RayVecEnv), which this checkout lacks; "
+            raise TrainingError("--ray needs service/learning/ray_vec_env.py (RayVecEnv), which this checkout lacks; "
                                 "train without --ray") from None
         return RayVecEnv(fns, ray=ray)
     if len(fns) == 1:
