@@ -52,14 +52,14 @@ def main() -> None:
         workers = os.cpu_count() or 1  # as `coactive dance` runs by default (--workers)
         options = DanceOptions(babble=BabbleConfig(workers=workers))
         t = time.perf_counter()
-        first = dance(path, "salamander", tmp / "first.usda", options)
+        first = dance(path, "salamander", tmp / "first.usda", options).to_dict()
         first_total = time.perf_counter() - t
         runs, totals, clock_runs, clock_totals, policy_runs, policy_totals = [], [], [], [], [], []
         for i in range(RUNS):
             for controller, got, took in (("auto", runs, totals), ("clock", clock_runs, clock_totals),
                                           ("policy", policy_runs, policy_totals)):
                 t = time.perf_counter()
-                got.append(dance(path, "salamander", tmp / f"{controller}{i}.usda", options, controller=controller))
+                got.append(dance(path, "salamander", tmp / f"{controller}{i}.usda", options, controller=controller).to_dict())
                 took.append(time.perf_counter() - t)
     bare = median([bare_steps_per_second(character) for _ in range(3)])
     stage = {k: median([r["timings"][k] for r in runs]) for k in runs[0]["timings"]}
