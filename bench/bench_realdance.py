@@ -1,0 +1,88 @@
+"""The whole dance on real music: the salamander on the held-out songs of bench/realmusic.py.
+
+Per song the default analysis (learned tracker) and, for comparison, the rule-based
+tracker; each choreographed with the default vocabulary and danced by the beat clock led
+by each move's lag. Reported: the Beat Alignment Score (σ = 50 ms) against the true beats
+of the whole song (a beat of music with no move near it counts 0, so standing still costs),
+the same against the beats the tracker gave, and the share of the music (first to last
+audible 50 ms) that eight-counts cover.
+
+    python -m bench.bench_realdance
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from bench.realmusic import corpus
+from bench.report import write_section
+from service.body.character import load
+from service.dance.choreography import choreograph_song
+from service.dance.performance import beat_alignment_score, kinematic_beats, perform
+from service.dance.preparation import DanceOptions, prepare
+from service.music import analysis as music
+from service.music import beats as tracker
+
+METHODS = {"learned (the default)": "auto", "rule-based": "rules"}
+
+
+def covered(spans: np.ndarray, span: tuple[float, float]) -> float:
+    start, end = span
+    inside = sum(max(0.0, min(b, end) - max(a, start)) for a, b in spans)
+    return inside / max(end - start, 1e-9)
+
+
+def dance(character, vocab, y, sr, method: str, truth: np.ndarray) -> dict:
+    beats = tracker.track(y, sr, method=method)
+    m = music.analyze(y, sr=sr, beats=beats.beats) if method == "rules" else music.analyze(y, sr=sr)
+    chor = choreograph_song(m, vocab.features, vocab.graph)
+    score = vocab.score(m.beats, m.count_beats, chor.moves, m.duration)
+    perf = perform(character, score, lead=vocab.lag)
+    motion = kinematic_beats(perf.speed_times, perf.body_speed)
+    danced = m.beats[(m.beats >= m.eight_counts[0, 0]) & (m.beats <= m.eight_counts[-1, 1])]
+    return {"bas_true": beat_alignment_score(truth, motion), "bas_tracked": beat_alignment_score(danced, motion),
+            "covered": covered(m.eight_counts, music.music_span(y, sr)), "fell": perf.fell}
+
+
+def main() -> None:
+    character = load("salamander")
+    songs = corpus("heldout")
+    rows = {name: [] for name in METHODS}
+    with tempfile.TemporaryDirectory() as tmp:
+        os.environ.setdefault("COACTIVE_HOME", str(Path(tmp) / "home"))
+        vocab = prepare(character, DanceOptions()).vocabulary
+        for song in songs:
+            y, sr = music.load_audio(song.path)
+            line = f"{song.name[:34]:34s}"
+            for name, method in METHODS.items():
+                r = dance(character, vocab, y, sr, method, song.beats)
+                rows[name].append(r)
+                line += f" | {name[:7]}: BAS true {r['bas_true']:.2f} tracked {r['bas_tracked']:.2f} " \
+                        f"covered {r['covered']:.0%}{' FELL' if r['fell'] else ''}"
+            print(line, flush=True)
+    table = ["| beats from | songs | BAS vs true beats | BAS vs its own beats | music covered by counts "
+             "(mean, worst) | falls |", "| --- | ---: | ---: | ---: | ---: | ---: |"]
+    for name, rs in rows.items():
+        cov = [r["covered"] for r in rs]
+        table.append(f"| {name} | {len(rs)} | {np.mean([r['bas_true'] for r in rs]):.3f} "
+                     f"| {np.mean([r['bas_tracked'] for r in rs]):.3f} | {np.mean(cov):.1%}, {min(cov):.1%} "
+                     f"| {sum(r['fell'] for r in rs)} |")
+    body = f"""
+The salamander danced to the {len(songs)} held-out songs of *Beat tracking on real music* (60 s each,
+time 0 the first note), default vocabulary, the beat clock led by each move's lag. BAS (σ = 50 ms)
+against the true beats counts every beat of the music, danced or not; against its own beats, only
+those of the danced eight-counts. Covered: the share of the audible music inside eight-counts.
+Goals (issue 24): BAS against the true beats >= 0.70, music covered >= 95%.
+
+{chr(10).join(table)}
+"""
+    write_section("realdance", "The dance on real music", body)
+    print(body)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,61 @@
+"""Train the committed beat model (service/music/beat_model.npz) on the train split of bench/realmusic.py.
+
+The held-out split is never read here. A tenth of the train split's pieces is kept
+aside to print a validation F-measure per run, so a bad run shows before the benchmark.
+
+    python -m bench.train_beat_model              # about the default config, writes the model
+    python -m bench.train_beat_model --epochs 2   # a smoke run into /tmp
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import mir_eval
+import numpy as np
+
+from bench.realmusic import corpus
+from service.learning.beat_training import BeatTrainConfig, save, train
+from service.music import analysis as music
+from service.music import beat_model
+
+
+def aside_for_validation(song) -> bool:
+    """Every tenth piece of the train split, by a hash of its name without the soundfont."""
+    piece = f"{song.source}/{song.name.rsplit(' (', 1)[0]}"
+    return int(hashlib.sha1(piece.encode()).hexdigest(), 16) % 10 == 5
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--epochs", type=int, default=BeatTrainConfig.epochs)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", default=str(beat_model.MODEL))
+    args = parser.parse_args()
+    songs = corpus("train")
+    feats = []
+    for s in songs:
+        y, sr = music.load_audio(s.path)
+        feats.append((beat_model.features(y, sr), s.beats, s.downbeats))
+    aside = [aside_for_validation(s) for s in songs]  # by piece, so no soundfont of a checked piece is fitted
+    fit = [f for f, a in zip(feats, aside) if not a]
+    check = [(f, s) for f, s, a in zip(feats, songs, aside) if a]
+    config = replace(BeatTrainConfig(), epochs=args.epochs, seed=args.seed)
+    t = time.perf_counter()
+    weights = train(fit, config)
+    print(f"trained on {len(fit)} songs in {time.perf_counter() - t:.0f} s")
+    path = save(weights, Path(args.out))
+    model = beat_model.load(path)
+    scores = []
+    for (X, _, _), song in check:
+        beats, _ = beat_model.decode(model.activations(X))
+        scores.append(mir_eval.beat.f_measure(song.beats, beats, 0.07))
+    print(f"validation (train split, {len(check)} songs kept aside): mean F {np.mean(scores):.3f}; wrote {path}")
+
+
+if __name__ == "__main__":
+    main()
