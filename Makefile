@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test bench clean
+.PHONY: demo test bench beat-model clean
 
 $(STAMP): pyproject.toml
 	python3 -m venv $(VENV)
@@ -27,6 +27,11 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) -m bench
+
+# Retrain the committed beat model (service/music/beat_model.npz) on bench/realmusic.py's train split.
+# Needs Debian's fluidsynth and two soundfonts: apt-get install fluidsynth fluid-soundfont-gm timgm6mb-soundfont
+beat-model: $(STAMP)
+	$(PY) -m bench.train_beat_model
 
 clean:
 	rm -rf out .pytest_cache

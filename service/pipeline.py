@@ -63,6 +63,8 @@ class DanceReport:
     policy: dict | None
     vocabulary_size: int
     artifacts_cached: bool
+    beat_source: str  # "learned tracker" or "rule-based tracker" (", tempo hint N BPM"), or "file" (the animator's)
+    uncovered: list[dict]  # stretches of music no eight-count covers: start, end, why
     frames: int
     fps: float
     choreography_id: str | None = None
@@ -165,6 +167,7 @@ def perform_dance(character: Character, vocabulary: Vocabulary, vocabulary_key: 
         controller=name, policy=None if chosen is None else
         {k: chosen.meta.get(k) for k in ("job", "steps", "exported_steps", "vocabulary")},
         vocabulary_size=len(vocabulary), artifacts_cached=cached, frames=len(perf.frame_times), fps=perf.fps,
+        beat_source=analysis.get("beat_source", "learned tracker"), uncovered=list(analysis.get("uncovered", [])),
         timings={k: round(v, 3) for k, v in timings.stages.items()},
     )
     return report, perf
@@ -173,7 +176,8 @@ def perform_dance(character: Character, vocabulary: Vocabulary, vocabulary_key: 
 def dance(song: str | os.PathLike, character: str | os.PathLike = "salamander", out: str | os.PathLike = "out/dance.usda",
           options: DanceOptions = DanceOptions(), progress: Progress = silent, preview: str | os.PathLike | None = None,
           preview_fps: float = 30.0, preview_size: tuple[int, int] = (640, 360), controller: str = "auto",
-          vocabulary: str | os.PathLike | None = None) -> DanceReport:
+          vocabulary: str | os.PathLike | None = None, tempo: float | None = None,
+          beats=None) -> DanceReport:
     """Make the dance and write OUT.usda, OUT.json and OUT.png, and the video `preview` if given.
 
     Parameters
@@ -196,6 +200,10 @@ def dance(song: str | os.PathLike, character: str | os.PathLike = "salamander", 
         Which controller dances (see `controller.choose_controller`).
     vocabulary : path, optional
         A folder saved by `coactive moves`, danced instead of the cached vocabulary.
+    tempo : float, optional
+        A tempo hint (BPM) for the beat tracker.
+    beats : array of float, optional
+        Beat times (s) to dance to instead of tracked ones.
 
     Returns
     -------
@@ -215,7 +223,7 @@ def dance(song: str | os.PathLike, character: str | os.PathLike = "salamander", 
             raise DanceError(str(e)) from None
         vocab, vocab_key, cached = saved, Path(vocabulary).resolve().name, True
     with timings.stage("music"):
-        music = analyze(song)
+        music = analyze(song, tempo=tempo, beats=beats)
     if vocabulary is None:
         artifacts = prepare(ch, options, progress, timings)
         vocab, vocab_key, cached = artifacts.vocabulary, artifacts.folder.name, artifacts.cached

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from service.body.character import CharacterError
+from service.commands.analyze import add_beat_options, beat_options
 from service.dance.controller import CONTROLLERS
 from service.dance.preparation import DanceOptions
 from service.motion.babble import BabbleConfig
@@ -63,6 +64,7 @@ def register(sub) -> None:
                         "on this vocabulary, else the clock (default: auto)")
     p.add_argument("--vocabulary", type=Path, default=None, metavar="FOLDER",
                    help="dance with a vocabulary saved by `coactive moves` instead of the cached one (no babble)")
+    add_beat_options(p)
     p.add_argument("--fail-on-fall", action="store_true", help="exit with status 1 when the character falls")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bars")
     p.set_defaults(func=run)
@@ -85,7 +87,9 @@ def summary(report: DanceReport) -> str:
                  f"(sigma {1000 * report.beat_alignment_sigma:.0f} ms), "
                  f"lag compensation {report.lag_compensation * 1000:.0f} ms"
                  + (f" (each move its own: {1000 * min(leads):.0f}-{1000 * max(leads):.0f} ms)" if leads else ""))
-    lines.append(f"  controller: {report.controller}")
+    lines.append(f"  controller: {report.controller}; beats from the {report.beat_source}")
+    for part in report.uncovered:
+        lines.append(f"  no eight-count {part['start']:.1f}-{part['end']:.1f} s: {part['why']}")
     lines.append("  timings: " + ", ".join(f"{k} {v:.2f} s" for k, v in report.timings.items()))
     lines.append("  wrote " + ", ".join(report.outputs.values()))
     return "\n".join(lines)
@@ -101,7 +105,7 @@ def run(args) -> int:
     )
     report = dance(args.song, args.character, args.output, options, progress_bar(args.quiet), preview=args.preview,
                    preview_fps=args.preview_fps, preview_size=args.preview_size, controller=args.controller,
-                   vocabulary=args.vocabulary)
+                   vocabulary=args.vocabulary, **beat_options(args))
     for warning in report.character_warnings:
         print(f"coactive: warning: {warning}", file=sys.stderr)
     print(summary(report))

@@ -1,13 +1,14 @@
 """Music analysis: from a song to beats, eight-counts, a melody line, octave power and sections.
 
 `analyze(path_or_audio)` returns a `MusicAnalysis`; `load_audio` reads and checks a song
-file. Following the thesis (§4.1.3): beats by dynamic programming (`service.music.beats`),
+file; `read_beats` reads an animator's beat times. Following the thesis (§4.1.3): beats by dynamic programming (`service.music.beats`),
 constant-Q power per octave, a melody line from the onset strength, Laplacian
 segmentation into sections, and eight-counts. The recipe is in docs/design/music.md.
 """
 
 from __future__ import annotations
 
+import json
 import struct
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -64,6 +65,8 @@ class MusicAnalysis:
     segments: np.ndarray
     segment_bounds: list[tuple[float, float, int]]
     half_beat_melody: np.ndarray = field(default=None, repr=False)  # (2B,) melody at beats and midpoints
+    beat_source: str = "learned tracker"  # or "rule-based tracker", either with ", tempo hint N BPM", or "file"
+    uncovered: list[tuple[float, float, str]] = field(default_factory=list)  # music with no count, and why
 
     def count_segment(self) -> np.ndarray:
         """(P,) section label of each eight-count: the label most of its beats have."""
@@ -95,6 +98,9 @@ class MusicAnalysis:
             "segments": [int(s) for s in self.segments],
             "count_segments": [int(s) for s in self.count_segment()],
             "segment_bounds": [[float(a), float(b), int(lab)] for a, b, lab in self.segment_bounds],
+            "beat_source": self.beat_source,
+            "uncovered": [{"start": round(float(a), 3), "end": round(float(b), 3), "why": why}
+                          for a, b, why in self.uncovered],
         }
 
 
@@ -284,10 +290,90 @@ def eight_counts(beats: np.ndarray, downbeat_index: int, duration: float) -> tup
     return np.array(spans, dtype=float).reshape(-1, 2), np.array(ranges, dtype=int).reshape(-1, 2)
 
 
+def read_beats(path: str | Path) -> np.ndarray:
+    """Beat times (s) from a file: a JSON list (or an object with "beats"), or one time a line.
+
+    Lines may carry more after the time (a DAW's or Audacity's label export: the first
+    number is taken); blank lines and lines starting with '#' are skipped.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as e:
+        raise AudioError(f"cannot read the beats file {path}: {e}; give a text file of beat times in seconds") from None
+    if text.lstrip().startswith(("[", "{")):
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as e:
+            raise AudioError(f"{path}: not valid JSON ({e}); give a list of beat times in seconds") from None
+        data = data.get("beats") if isinstance(data, dict) else data
+        if not isinstance(data, list) or not all(isinstance(t, (int, float)) and not isinstance(t, bool)
+                                                 for t in data):
+            raise AudioError(f"{path}: expected a JSON list of beat times in seconds (or {{\"beats\": [...]}})")
+        return np.asarray(data, dtype=float)
+    times = []
+    for n, line in enumerate(text.splitlines(), 1):
+        line = line.strip()
+        if not line or line.startswith("#"):
+            continue
+        try:
+            times.append(float(line.replace(",", " ").split()[0]))
+        except ValueError:
+            raise AudioError(f"{path}, line {n}: {line[:40]!r} does not start with a time in seconds") from None
+    return np.asarray(times, dtype=float)
+
+
+def check_beats(beats: np.ndarray, duration: float) -> np.ndarray:
+    """Beats an animator gave: finite, increasing, inside the song and enough for one eight-count."""
+    beats = np.asarray(beats, dtype=float).ravel()
+    if not np.all(np.isfinite(beats)):
+        raise AudioError("the beat times must be numbers of seconds; found NaN or infinity")
+    if len(beats) < BEATS_PER_COUNT + 1:
+        raise AudioError(f"{len(beats)} beat times are too few: one eight-count needs {BEATS_PER_COUNT + 1}")
+    if np.any(np.diff(beats) <= 0):
+        i = int(np.flatnonzero(np.diff(beats) <= 0)[0])
+        raise AudioError(f"beat times must increase: beat {i + 2} ({beats[i + 1]:.3f} s) is not after beat {i + 1} "
+                         f"({beats[i]:.3f} s)")
+    if beats[0] < 0 or beats[-1] > duration + 0.5:
+        raise AudioError(f"beat times must lie inside the song (0-{duration:.1f} s); "
+                         f"they run from {beats[0]:.3f} to {beats[-1]:.3f} s")
+    return beats
+
+
+def music_span(y: np.ndarray, sr: int, floor_db: float = -40.0) -> tuple[float, float]:
+    """Where the music plays: from the first to the last 50 ms frame within `floor_db` of the loudest."""
+    frame = max(1, int(0.05 * sr))
+    rms = librosa.feature.rms(y=y, frame_length=frame, hop_length=frame, center=False)[0]
+    if len(rms) == 0 or rms.max() <= 0:
+        return 0.0, len(y) / sr
+    loud = np.flatnonzero(rms >= rms.max() * 10 ** (floor_db / 20))
+    return float(loud[0] * frame / sr), float(min(len(y) / sr, (loud[-1] + 1) * frame / sr))
+
+
+def uncovered(spans: np.ndarray, beats: np.ndarray, music: tuple[float, float],
+              min_seconds: float = 0.5) -> list[tuple[float, float, str]]:
+    """The stretches of music that no eight-count covers (longer than `min_seconds`), each with its reason."""
+    start, end = music
+    out = []
+    first, last = (spans[0, 0], spans[-1, 1]) if len(spans) else (end, end)
+    if first - start > min_seconds:
+        before = int(np.sum(beats < first - 1e-6))
+        why = (f"{before} beat(s) before the first downbeat: too few for an eight-count" if before
+               else "no beat before the first eight-count")
+        out.append((start, float(first), why))
+    if end - last > min_seconds:
+        after = int(np.sum(beats >= last - 1e-6))
+        why = (f"{after} beat(s) after the last whole eight-count: too few for another" if after
+               else "no beat after the last eight-count")
+        out.append((float(last), end, why))
+    return out
+
+
 # ---------------------------------------------------------------- analysis
 
 
-def analyze(path_or_audio, sr: int | None = None, seed: int = 0) -> MusicAnalysis:
+def analyze(path_or_audio, sr: int | None = None, seed: int = 0, tempo: float | None = None,
+            beats: np.ndarray | None = None) -> MusicAnalysis:
     """Analyse a song file or samples; the same input and seed give the same analysis.
 
     Parameters
@@ -300,6 +386,11 @@ def analyze(path_or_audio, sr: int | None = None, seed: int = 0) -> MusicAnalysi
         computed at `SR` (22050 Hz); other rates are resampled.
     seed : int
         Seed of the segmentation's k-means.
+    tempo : float, optional
+        A tempo hint (BPM) from the animator: the tracker keeps to it (or to its half or
+        double where that is what the song plays).
+    beats : np.ndarray, optional
+        Beat times (s) to use instead of tracking (a DAW's or a click track's); see `read_beats`.
 
     Returns
     -------
@@ -322,7 +413,18 @@ def analyze(path_or_audio, sr: int | None = None, seed: int = 0) -> MusicAnalysi
         y, sr = _prepare(y, int(sr), SR, "audio")
     duration = len(y) / sr
 
-    track = beat_tracker.track(y, sr)
+    if tempo is not None and beats is not None:
+        raise AudioError("give a tempo hint or beat times, not both: the beat times already fix the tempo")
+    if tempo is not None and not (beat_tracker.TEMPO_HINT_RANGE[0] <= tempo <= beat_tracker.TEMPO_HINT_RANGE[1]):
+        lo, hi = beat_tracker.TEMPO_HINT_RANGE
+        raise AudioError(f"tempo hint {tempo:g} BPM is outside {lo:g}-{hi:g} BPM; give the tempo you tap along to")
+    if beats is not None:
+        track = beat_tracker.given(check_beats(beats, duration), len(y), sr)
+        source = "file"
+    else:
+        track = beat_tracker.track(y, sr, tempo=tempo)
+        source = {"learned": "learned tracker", "rules": "rule-based tracker"}[track.method]
+        source += "" if tempo is None else f", tempo hint {tempo:g} BPM"
     beats = track.beats
     if len(beats) < BEATS_PER_COUNT + 1:
         raise AudioError(f"the song is too short or has no steady beat: {duration:.1f} s gave {len(beats)} beats, "
@@ -333,7 +435,7 @@ def analyze(path_or_audio, sr: int | None = None, seed: int = 0) -> MusicAnalysi
     C_power = C ** 2
     bands = beat_tracker.onset_bands(y, sr, HOP)
     chroma = librosa.feature.chroma_cqt(C=C, sr=sr, hop_length=HOP, bins_per_octave=12)
-    downbeat = downbeat_phase(bands[0], chroma, frames)
+    downbeat = downbeat_phase(bands[0], chroma, frames) if track.downbeat_index is None else track.downbeat_index
 
     spans, ranges = eight_counts(beats, downbeat, duration)
     if len(spans) == 0 and downbeat > 0:
@@ -358,4 +460,6 @@ def analyze(path_or_audio, sr: int | None = None, seed: int = 0) -> MusicAnalysi
         segments=segments,
         segment_bounds=segment_bounds(segments, beats, duration),
         half_beat_melody=half_melody,
+        beat_source=source,
+        uncovered=uncovered(spans, beats, music_span(y, sr)),
     )

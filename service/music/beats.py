@@ -1,17 +1,23 @@
-"""Beat tracking: librosa's dynamic-programming tracker, fed a better onset envelope and tempo.
+"""Beat tracking: a learned beat and bar tracker, and the rule-based one it falls back to.
 
-`track(y, sr)` returns a `BeatTrack`: band onset fluxes (`onset_bands`), a smooth local
-tempo (`tempo_salience`, `tempo_curve`), its metrical level (`metrical_level`), then
-librosa's DP places the beats (`dp_beats`). Why each step: docs/design/music.md.
+`track(y, sr)` returns a `BeatTrack`. With a committed model (`service.music.beat_model`)
+it decodes the network's beat and downbeat activations (`track_learned`) and moves the
+tempo into the range a dancer steps to (`dancer_level`). Without one, `track_rules`:
+band onset fluxes (`onset_bands`), a smooth local tempo (`tempo_salience`, `tempo_curve`),
+its metrical level (`metrical_level`), then librosa's DP places the beats (`dp_beats`).
+Why each step: docs/design/music.md.
 """
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import librosa
 import numpy as np
 import scipy.ndimage
+
+from service.music import beat_model
 
 HOP = 512
 N_FFT = 1024
@@ -24,15 +30,50 @@ COMPRESSION = 10.0
 TIGHTNESS = 400.0
 
 
+TEMPO_HINT_RANGE = (30.0, 300.0)
+HINT_SLACK = 1.2  # a hinted tempo may drift this factor either way
+DANCER_RANGE = (70.0, 185.0)  # BPM a dancer steps to; outside it the double or the half is danced
+
+
 @dataclass
 class BeatTrack:
-    """Tracked beats (s), their median tempo (BPM) and the local tempo curve (BPM per frame)."""
+    """Tracked beats (s), their median tempo (BPM) and the local tempo curve (BPM per frame).
+
+    `downbeat_index` is the index of the first beat that starts a bar where the tracker
+    knows it (None: the analysis finds it), `downbeats` its bar lines; `method` names the tracker.
+    """
 
     tempo: float
     beats: np.ndarray
     local_tempo: np.ndarray = field(repr=False)
     hop_length: int
     sr: int
+    downbeat_index: int | None = None
+    method: str = "rules"
+    downbeats: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)  # bar lines (s), if known
+
+
+def median_tempo(times: np.ndarray) -> float:
+    """BPM of a beat sequence, robust to a few missed or extra beats: over spans of four beats."""
+    span = min(4, len(times) - 1)
+    return float(60.0 * span / np.median(times[span:] - times[:-span])) if span > 0 else 0.0
+
+
+def curve_of(times: np.ndarray, frames: int, sr: int, hop_length: int = HOP) -> np.ndarray:
+    """The local tempo (BPM per frame) that a beat sequence implies, held flat beyond its ends."""
+    if len(times) < 2:
+        return np.zeros(frames)
+    mid = (times[1:] + times[:-1]) / 2
+    return np.interp(librosa.frames_to_time(np.arange(frames), sr=sr, hop_length=hop_length), mid,
+                     60.0 / np.diff(times))
+
+
+def given(times: np.ndarray, samples: int, sr: int, hop_length: int = HOP) -> BeatTrack:
+    """A `BeatTrack` of beat times someone gave (a DAW's, a click track's), not tracked."""
+    times = np.asarray(times, dtype=float)
+    frames = 1 + samples // hop_length
+    return BeatTrack(tempo=median_tempo(times), beats=times, local_tempo=curve_of(times, frames, sr, hop_length),
+                     hop_length=hop_length, sr=sr, method="given")
 
 
 def onset_bands(y: np.ndarray, sr: int, hop_length: int = HOP, n_fft: int = N_FFT) -> np.ndarray:
@@ -214,8 +255,90 @@ def metrical_level(bands: np.ndarray, envelope: np.ndarray, curve: np.ndarray, s
     return scaled
 
 
-def track(y: np.ndarray, sr: int, hop_length: int = HOP, tightness: float = TIGHTNESS) -> BeatTrack:
-    """Beats of a mono signal and its tempo; the same input gives the same output.
+@functools.lru_cache(maxsize=1)
+def learned_model() -> beat_model.BeatModel | None:
+    """The committed beat model, loaded once per process (None where none is committed)."""
+    return beat_model.load()
+
+
+def track(y: np.ndarray, sr: int, tempo: float | None = None, method: str = "auto",
+          dancer_level: bool = True) -> BeatTrack:
+    """Beats of a mono signal, its tempo and, from the learned tracker, its bars.
+
+    Parameters
+    ----------
+    y : np.ndarray
+        (samples,) mono signal.
+    sr : int
+        Its sample rate.
+    tempo : float, optional
+        A tempo hint (BPM): the beats keep to it.
+    method : {"auto", "learned", "rules"}
+        "learned": the TCN of `service.music.beat_model` decoded over tempo and bar
+        position; "rules": `track_rules`; "auto": the learned one when a model is
+        committed, else the rules.
+    dancer_level : bool
+        Without a hint, move a tempo outside `DANCER_RANGE` to its double or half (see
+        `dancer_level`).
+
+    Returns
+    -------
+    BeatTrack
+        The same input gives the same output.
+    """
+    if method not in ("auto", "learned", "rules"):
+        raise ValueError(f"method must be 'auto', 'learned' or 'rules', got {method!r}")
+    model = learned_model() if method != "rules" else None
+    if method == "learned" and model is None:
+        raise ValueError(f"no beat model at {beat_model.MODEL}: train one (python -m bench.train_beat_model) "
+                         "or use method='rules'")
+    if model is None:
+        return track_rules(y, sr, tempo=tempo)
+    return track_learned(y, sr, model, tempo=tempo, dancer=dancer_level and tempo is None)
+
+
+def track_learned(y: np.ndarray, sr: int, model: beat_model.BeatModel, tempo: float | None = None,
+                  dancer: bool = True) -> BeatTrack:
+    """Beats and bars from the learned activations, decoded by Viterbi over tempo and bar position."""
+    y = np.asarray(y, dtype=np.float32)
+    if sr != beat_model.SR:
+        y, sr = librosa.resample(y, orig_sr=sr, target_sr=beat_model.SR), beat_model.SR
+    act = model.activations(beat_model.features(y, sr))
+    lo, hi = (tempo / HINT_SLACK, tempo * HINT_SLACK) if tempo else (beat_model.MIN_BPM, beat_model.MAX_BPM)
+    times, downbeats = beat_model.decode(act, lo, hi)
+    if dancer:
+        times = dancer_level(times, downbeats)
+    frames = 1 + len(y) // HOP
+    first_bar = np.flatnonzero(np.isin(np.round(times, 6), np.round(downbeats, 6)))
+    return BeatTrack(tempo=median_tempo(times) if len(times) > 1 else 0.0, beats=times,
+                     local_tempo=curve_of(times, frames, sr), hop_length=HOP, sr=sr,
+                     downbeat_index=int(first_bar[0] % 4) if len(first_bar) else None, method="learned",
+                     downbeats=downbeats)
+
+
+def dancer_level(times: np.ndarray, downbeats: np.ndarray, bpm_range: tuple[float, float] | None = None) -> np.ndarray:
+    """The beats at the level a dancer steps to: a tempo above the range halved, below it doubled.
+
+    Halving keeps the beats of the phase that holds the most bar lines; doubling adds the
+    midpoints. A song written at 200 BPM is danced at 100, one at 50 at 100.
+    """
+    lo, hi = bpm_range or DANCER_RANGE
+    if len(times) < 4:
+        return times
+    bpm = median_tempo(times)
+    if bpm > hi and bpm / 2 >= lo / 1.2:
+        on_bar = np.isin(np.round(times, 6), np.round(downbeats, 6))
+        phase = int(np.argmax([on_bar[0::2].sum(), on_bar[1::2].sum()]))
+        return times[phase::2]
+    if bpm < lo and bpm * 2 <= hi * 1.2:
+        mids = (times[1:] + times[:-1]) / 2
+        return np.sort(np.concatenate([times, mids]))
+    return times
+
+
+def track_rules(y: np.ndarray, sr: int, hop_length: int = HOP, tightness: float = TIGHTNESS,
+                tempo: float | None = None) -> BeatTrack:
+    """Beats of a mono signal and its tempo by the rule-based tracker; the same input gives the same output.
 
     Parameters
     ----------
@@ -228,6 +351,8 @@ def track(y: np.ndarray, sr: int, hop_length: int = HOP, tightness: float = TIGH
     tightness : float
         librosa's: how strongly the DP keeps to the local tempo (higher holds the phase
         through breaks and syncopated bars).
+    tempo : float, optional
+        A tempo hint (BPM): the beats keep to it instead of choosing the metrical level.
 
     Returns
     -------
@@ -241,16 +366,18 @@ def track(y: np.ndarray, sr: int, hop_length: int = HOP, tightness: float = TIGH
     if not np.any(envelope > 0):
         return BeatTrack(tempo=0.0, beats=np.zeros(0), local_tempo=np.zeros(len(envelope)), hop_length=hop_length, sr=sr)
     tempi, sal = tempo_salience(envelope, sr, hop_length)
-    # A broad prior finds the dominant pulse; a narrow one around it keeps the path on one level.
-    curve = tempo_curve(tempi, sal * octave_prior(tempi, 120.0, 1.0)[:, None])
-    curve = tempo_curve(tempi, sal * octave_prior(tempi, float(np.median(curve)), 0.4)[:, None])
-    curve = metrical_level(bands, envelope, curve, sr, hop_length, tightness)
+    if tempo is None:
+        # A broad prior finds the dominant pulse; a narrow one around it keeps the path on one level.
+        curve = tempo_curve(tempi, sal * octave_prior(tempi, 120.0, 1.0)[:, None])
+        curve = tempo_curve(tempi, sal * octave_prior(tempi, float(np.median(curve)), 0.4)[:, None])
+        curve = metrical_level(bands, envelope, curve, sr, hop_length, tightness)
+    else:  # the animator's tempo, free to drift a little with the song
+        curve = tempo_curve(tempi, sal * octave_prior(tempi, float(tempo), 0.1)[:, None])
     frames = dp_beats(envelope, curve, sr, hop_length, tightness)
     mid = midpoints(frames)
     low_mid = bands[0] + bands[1]
     if len(mid) > 4 and _peak_near(low_mid, mid).mean() > _peak_near(low_mid, frames).mean():
         frames = mid
     times = np.maximum(librosa.frames_to_time(frames, sr=sr, hop_length=hop_length) + LAG_SECONDS, 0.0)
-    span = min(4, len(times) - 1)
-    tempo = float(60.0 * span / np.median(times[span:] - times[:-span])) if span > 0 else float(np.median(curve))
-    return BeatTrack(tempo=tempo, beats=times, local_tempo=curve, hop_length=hop_length, sr=sr)
+    bpm = median_tempo(times) if len(times) > 1 else float(np.median(curve))
+    return BeatTrack(tempo=bpm, beats=times, local_tempo=curve, hop_length=hop_length, sr=sr)

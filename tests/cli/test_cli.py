@@ -136,3 +136,18 @@ def test_help_explains_every_command(tmp_path):
         run = coactive(*cmd, "--help", home=tmp_path)
         assert run.returncode == 0 and "usage: coactive" in run.stdout
     assert "--character" in coactive("dance", "--help", home=tmp_path).stdout
+
+
+def test_analyze_takes_the_animators_tempo_or_beats(song, tmp_path):
+    hinted = json.loads(coactive("analyze", song[0], "--json", "--tempo", "60", home=tmp_path).stdout)
+    assert hinted["tempo"] == pytest.approx(60, rel=0.05) and "tempo hint" in hinted["beat_source"]
+    beats = tmp_path / "clicks.txt"
+    beats.write_text("\n".join(f"{0.25 + 0.5 * i:.3f}\tclick" for i in range(30)))
+    given = json.loads(coactive("analyze", song[0], "--json", "--beats", beats, home=tmp_path).stdout)
+    assert given["beat_source"] == "file" and given["beats"][:2] == [0.25, 0.75]
+    beats.write_text("0.5\n0.4\n0.9\n1.3\n1.7\n2.1\n")
+    run = coactive("dance", song[0], "--beats", beats, "-o", tmp_path / "o.usda", *SMALL, home=tmp_path)
+    assert run.returncode != 0 and "must increase" in run.stderr and len(run.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "o.usda").exists()
+    both = coactive("analyze", song[0], "--tempo", "90", "--beats", beats, home=tmp_path)
+    assert both.returncode == 2 and "not allowed with" in both.stderr

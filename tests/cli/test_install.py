@@ -16,7 +16,7 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.mark.slow
-def test_a_wheel_install_dances_with_its_committed_policy(tmp_path):
+def test_a_wheel_install_dances_with_its_committed_policy_and_beat_model(tmp_path):
     fresh = tmp_path / "venv"
     subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(fresh)], check=True, timeout=120)
     python = fresh / "bin" / "python"
@@ -31,6 +31,7 @@ def test_a_wheel_install_dances_with_its_committed_policy(tmp_path):
                              capture_output=True, text=True, timeout=600, cwd=tmp_path)
     assert install.returncode == 0, install.stderr
     assert (site / "policies" / "salamander.pt").is_file() and (site / "characters" / "salamander.json").is_file()
+    assert (site / "service" / "music" / "beat_model.npz").is_file()
 
     song = tmp_path / "song.wav"
     sample = synthesize(SongSpec(bpm=120.0, duration=12), seed=0)
@@ -44,6 +45,7 @@ def test_a_wheel_install_dances_with_its_committed_policy(tmp_path):
     report = json.loads((tmp_path / "out.json").read_text())
     assert report["controller"].startswith(f"policy {site / 'policies' / 'salamander.pt'}"), report["controller"]
     assert report["policy"]["vocabulary"] and not report["fell"]
+    assert report["beat_source"] == "learned tracker"  # the beat model shipped as package data
     where = subprocess.run([str(python), "-c", "import service; print(service.__file__)"], capture_output=True,
                            text=True, check=True, cwd=tmp_path, env=env).stdout.strip()
     assert Path(where).is_relative_to(site)

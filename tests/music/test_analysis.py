@@ -219,3 +219,61 @@ def test_analysis_is_deterministic_and_file_equals_array(tmp_path, song, analysi
     from_file = analyze(path)
     assert mir_eval.beat.f_measure(analysis.beats, from_file.beats, 0.02) > 0.97
     assert from_file.downbeat_index == analysis.downbeat_index
+
+
+@pytest.mark.parametrize("text", [
+    "0.5\n1.0\n1.5\n2.0\n2.5\n3.0\n",
+    "# clicks from the DAW\n0.5\tbeat\n1.0\tbeat\n\n1.5 x\n2.0\n2.5\n3.0\n",
+    "[0.5, 1.0, 1.5, 2.0, 2.5, 3.0]",
+    '{"beats": [0.5, 1.0, 1.5, 2.0, 2.5, 3.0]}',
+])
+def test_read_beats_takes_lines_labels_or_json(tmp_path, text):
+    path = tmp_path / "beats.txt"
+    path.write_text(text)
+    np.testing.assert_allclose(music.read_beats(path), [0.5, 1.0, 1.5, 2.0, 2.5, 3.0])
+
+
+@pytest.mark.parametrize("text, match", [
+    ("0.5\nabc\n", "line 2"),
+    ("[0.5, \"x\"]", "JSON list"),
+    ("[0.5, 1.0", "not valid JSON"),
+])
+def test_read_beats_names_the_bad_line(tmp_path, text, match):
+    path = tmp_path / "beats.txt"
+    path.write_text(text)
+    with pytest.raises(AudioError, match=match):
+        music.read_beats(path)
+
+
+def test_given_beats_replace_tracking_and_bad_ones_are_refused(song):
+    given = song.beats[2:-2]
+    a = analyze(song.y, sr=song.sr, beats=given)
+    np.testing.assert_allclose(a.beats, given)
+    assert a.beat_source == "file" and a.tempo == pytest.approx(song.tempo, rel=0.02)
+    assert a.eight_counts[0, 0] >= given[0] - 1e-9
+    for bad, match in (([1.0, 2.0, 3.0], "too few"), ([0.0, 1.0, 1.0, 2.0, 3.0, 4.0], "increase"),
+                       ([0.0, 1.0, 2.0, 3.0, 4.0, 1e4], "inside the song"), ([0.0, np.nan, 1, 2, 3], "NaN")):
+        with pytest.raises(AudioError, match=match):
+            analyze(song.y, sr=song.sr, beats=np.array(bad))
+    with pytest.raises(AudioError, match="not both"):
+        analyze(song.y, sr=song.sr, beats=given, tempo=120.0)
+    with pytest.raises(AudioError, match="outside"):
+        analyze(song.y, sr=song.sr, tempo=1000.0)
+
+
+def test_a_tempo_hint_moves_the_beats_to_that_level(song):
+    half = analyze(song.y, sr=song.sr, tempo=song.tempo / 2)
+    assert half.tempo == pytest.approx(song.tempo / 2, rel=0.04)
+    assert "tempo hint" in half.beat_source
+
+
+def test_uncovered_music_is_reported_with_its_reason(song):
+    silence = np.zeros(int(3.0 * song.sr), dtype=np.float32)
+    a = analyze(np.concatenate([song.y, silence]), sr=song.sr)
+    assert a.uncovered == [] or all(start >= a.eight_counts[-1, 1] - 1e-6 or end <= a.eight_counts[0, 0] + 1e-6
+                                    for start, end, _ in a.uncovered)
+    music_end = len(song.y) / song.sr
+    assert all(end <= music_end + 0.1 for _, end, _ in a.uncovered)  # the silence after the music is not music
+    gap = music.uncovered(np.array([[4.0, 8.0]]), np.arange(3.0, 9.0, 0.5), (0.0, 10.0))
+    assert [g[:2] for g in gap] == [(0.0, 4.0), (8.0, 10.0)]
+    assert "before the first downbeat" in gap[0][2] and "after the last whole eight-count" in gap[1][2]

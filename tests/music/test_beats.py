@@ -1,4 +1,4 @@
-"""The beat tracker on generated songs with known beats (short clips, through librosa)."""
+"""Both beat trackers (learned and rule-based) on generated songs with known beats (short clips)."""
 
 import librosa
 import mir_eval
@@ -30,12 +30,14 @@ CASES = {
 }
 
 
-@pytest.fixture(scope="module")
-def tracked():
+@pytest.fixture(scope="module", params=["rules", "learned"])
+def tracked(request):
+    if request.param == "learned" and beat_tracker.learned_model() is None:
+        pytest.skip("no committed beat model (python -m bench.train_beat_model trains one)")
     out = {}
     for i, (name, spec) in enumerate(CASES.items()):
         song = synthesize(spec, seed=10 + i)
-        out[name] = (song, beat_tracker.track(song.y, song.sr))
+        out[name] = (song, beat_tracker.track(song.y, song.sr, method=request.param))
     return out
 
 
@@ -84,15 +86,16 @@ def test_local_tempo_follows_ramp_and_step(tracked):
 
 def test_tracking_is_deterministic(tracked):
     song, result = tracked["funk-swing-syncopated"]
-    again = beat_tracker.track(song.y.copy(), song.sr)
+    again = beat_tracker.track(song.y.copy(), song.sr, method=result.method)
     np.testing.assert_array_equal(result.beats, again.beats)
     assert result.tempo == again.tempo
 
 
 def test_silence_and_tiny_inputs_give_no_beats():
-    for y in (np.zeros(22050 * 3, dtype=np.float32), np.zeros(500, dtype=np.float32)):
-        result = beat_tracker.track(y, 22050)
-        assert len(result.beats) == 0 and result.tempo == 0.0
+    for method in ("rules", "auto"):
+        for y in (np.zeros(22050 * 3, dtype=np.float32), np.zeros(500, dtype=np.float32)):
+            result = beat_tracker.track(y, 22050, method=method)
+            assert len(result.beats) == 0 and result.tempo == 0.0
 
 
 def test_onset_bands_peak_at_a_click():
@@ -104,3 +107,24 @@ def test_onset_bands_peak_at_a_click():
     bands = beat_tracker.onset_bands(y, sr)
     peak_time = librosa.frames_to_time(np.argmax(bands.sum(axis=0)), sr=sr, hop_length=beat_tracker.HOP)
     assert abs(peak_time - 1.0) <= beat_tracker.HOP / sr
+
+
+def test_a_tempo_hint_sets_the_level_and_bad_methods_are_refused():
+    song = synthesize(CASES["rock-120"], seed=3)
+    for method in ("rules", "auto"):
+        halved = beat_tracker.track(song.y, song.sr, tempo=60.0, method=method)
+        assert halved.tempo == pytest.approx(60.0, rel=0.04)
+    with pytest.raises(ValueError, match="method"):
+        beat_tracker.track(song.y, song.sr, method="madmom")
+
+
+def test_dancer_level_halves_fast_and_doubles_slow_tempi_keeping_bar_lines():
+    fast = np.arange(0.0, 10.0, 60 / 200)  # 200 BPM
+    bars = fast[1::4]
+    half = beat_tracker.dancer_level(fast, bars)
+    assert beat_tracker.median_tempo(half) == pytest.approx(100, rel=0.01)
+    assert set(np.round(bars, 6)) <= set(np.round(half, 6))
+    slow = np.arange(0.0, 20.0, 60 / 50)  # 50 BPM
+    assert beat_tracker.median_tempo(beat_tracker.dancer_level(slow, slow[::4])) == pytest.approx(100, rel=0.01)
+    steady = np.arange(0.0, 10.0, 0.5)
+    np.testing.assert_array_equal(beat_tracker.dancer_level(steady, steady[::4]), steady)
