@@ -7,6 +7,14 @@ from typing import ClassVar as _ClassVar, Optional as _Optional, Union as _Union
 
 DESCRIPTOR: _descriptor.FileDescriptor
 
+class BeatAdjustment(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
+    __slots__ = ()
+    BEAT_ADJUSTMENT_UNSPECIFIED: _ClassVar[BeatAdjustment]
+    BEAT_ADJUSTMENT_SHIFT_HALF_BEAT: _ClassVar[BeatAdjustment]
+    BEAT_ADJUSTMENT_DOUBLE_TEMPO: _ClassVar[BeatAdjustment]
+    BEAT_ADJUSTMENT_HALVE_TEMPO: _ClassVar[BeatAdjustment]
+    BEAT_ADJUSTMENT_REPLACE: _ClassVar[BeatAdjustment]
+
 class JobKind(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     __slots__ = ()
     JOB_KIND_UNSPECIFIED: _ClassVar[JobKind]
@@ -29,6 +37,11 @@ class JobState(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     JOB_STATE_FAILED: _ClassVar[JobState]
     JOB_STATE_CANCELLED: _ClassVar[JobState]
     JOB_STATE_INTERRUPTED: _ClassVar[JobState]
+BEAT_ADJUSTMENT_UNSPECIFIED: BeatAdjustment
+BEAT_ADJUSTMENT_SHIFT_HALF_BEAT: BeatAdjustment
+BEAT_ADJUSTMENT_DOUBLE_TEMPO: BeatAdjustment
+BEAT_ADJUSTMENT_HALVE_TEMPO: BeatAdjustment
+BEAT_ADJUSTMENT_REPLACE: BeatAdjustment
 JOB_KIND_UNSPECIFIED: JobKind
 JOB_KIND_VOCABULARY: JobKind
 JOB_KIND_DISCOVERY: JobKind
@@ -180,6 +193,18 @@ class Analysis(_message.Message):
     json: str
     def __init__(self, song_id: _Optional[str] = ..., duration: _Optional[float] = ..., tempo: _Optional[float] = ..., beats: _Optional[_Iterable[float]] = ..., eight_counts: _Optional[_Iterable[_Union[EightCount, _Mapping]]] = ..., melody_line: _Optional[_Iterable[float]] = ..., segments: _Optional[_Iterable[int]] = ..., json: _Optional[str] = ...) -> None: ...
 
+class AdjustBeatsRequest(_message.Message):
+    __slots__ = ("choreography_id", "version", "adjustment", "beats")
+    CHOREOGRAPHY_ID_FIELD_NUMBER: _ClassVar[int]
+    VERSION_FIELD_NUMBER: _ClassVar[int]
+    ADJUSTMENT_FIELD_NUMBER: _ClassVar[int]
+    BEATS_FIELD_NUMBER: _ClassVar[int]
+    choreography_id: str
+    version: int
+    adjustment: BeatAdjustment
+    beats: _containers.RepeatedScalarFieldContainer[float]
+    def __init__(self, choreography_id: _Optional[str] = ..., version: _Optional[int] = ..., adjustment: _Optional[_Union[BeatAdjustment, str]] = ..., beats: _Optional[_Iterable[float]] = ...) -> None: ...
+
 class RecommendRequest(_message.Message):
     __slots__ = ("song_id", "character", "beam_width", "seed")
     SONG_ID_FIELD_NUMBER: _ClassVar[int]
@@ -264,7 +289,7 @@ class AlternativesResponse(_message.Message):
     def __init__(self, version: _Optional[int] = ..., alternatives: _Optional[_Iterable[_Union[Choice, _Mapping]]] = ...) -> None: ...
 
 class Choreography(_message.Message):
-    __slots__ = ("id", "song_id", "character", "version", "moves", "locked", "choices", "total_score", "vocabulary_size", "can_undo", "can_redo")
+    __slots__ = ("id", "song_id", "character", "version", "moves", "locked", "choices", "total_score", "vocabulary_size", "can_undo", "can_redo", "beats", "count_starts", "beat_source")
     ID_FIELD_NUMBER: _ClassVar[int]
     SONG_ID_FIELD_NUMBER: _ClassVar[int]
     CHARACTER_FIELD_NUMBER: _ClassVar[int]
@@ -276,6 +301,9 @@ class Choreography(_message.Message):
     VOCABULARY_SIZE_FIELD_NUMBER: _ClassVar[int]
     CAN_UNDO_FIELD_NUMBER: _ClassVar[int]
     CAN_REDO_FIELD_NUMBER: _ClassVar[int]
+    BEATS_FIELD_NUMBER: _ClassVar[int]
+    COUNT_STARTS_FIELD_NUMBER: _ClassVar[int]
+    BEAT_SOURCE_FIELD_NUMBER: _ClassVar[int]
     id: str
     song_id: str
     character: str
@@ -287,7 +315,10 @@ class Choreography(_message.Message):
     vocabulary_size: int
     can_undo: bool
     can_redo: bool
-    def __init__(self, id: _Optional[str] = ..., song_id: _Optional[str] = ..., character: _Optional[str] = ..., version: _Optional[int] = ..., moves: _Optional[_Iterable[int]] = ..., locked: _Optional[_Iterable[int]] = ..., choices: _Optional[_Iterable[_Union[Choice, _Mapping]]] = ..., total_score: _Optional[float] = ..., vocabulary_size: _Optional[int] = ..., can_undo: _Optional[bool] = ..., can_redo: _Optional[bool] = ...) -> None: ...
+    beats: _containers.RepeatedScalarFieldContainer[float]
+    count_starts: _containers.RepeatedScalarFieldContainer[float]
+    beat_source: str
+    def __init__(self, id: _Optional[str] = ..., song_id: _Optional[str] = ..., character: _Optional[str] = ..., version: _Optional[int] = ..., moves: _Optional[_Iterable[int]] = ..., locked: _Optional[_Iterable[int]] = ..., choices: _Optional[_Iterable[_Union[Choice, _Mapping]]] = ..., total_score: _Optional[float] = ..., vocabulary_size: _Optional[int] = ..., can_undo: _Optional[bool] = ..., can_redo: _Optional[bool] = ..., beats: _Optional[_Iterable[float]] = ..., count_starts: _Optional[_Iterable[float]] = ..., beat_source: _Optional[str] = ...) -> None: ...
 
 class PerformRequest(_message.Message):
     __slots__ = ("choreography_id", "version", "fps", "controller")

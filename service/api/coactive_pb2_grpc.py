@@ -373,6 +373,11 @@ class ChoreographiesStub:
                 request_serializer=coactive_dot_v1_dot_coactive__pb2.EditRequest.SerializeToString,
                 response_deserializer=coactive_dot_v1_dot_coactive__pb2.Choreography.FromString,
                 _registered_method=True)
+        self.AdjustBeats = channel.unary_unary(
+                '/coactive.v1.Choreographies/AdjustBeats',
+                request_serializer=coactive_dot_v1_dot_coactive__pb2.AdjustBeatsRequest.SerializeToString,
+                response_deserializer=coactive_dot_v1_dot_coactive__pb2.Choreography.FromString,
+                _registered_method=True)
 
 
 class ChoreographiesServicer:
@@ -435,6 +440,15 @@ class ChoreographiesServicer:
         context.set_details('Method not implemented!')
         raise NotImplementedError('Method not implemented!')
 
+    def AdjustBeats(self, request, context):
+        """Correct the beats the choreography stands on (shift by half a beat, double or halve the
+        tempo, or replace them), then rebuild it on the new grid: locked counts that still exist
+        keep their moves, the rest are searched again. The undo history starts afresh.
+        """
+        context.set_code(grpc.StatusCode.UNIMPLEMENTED)
+        context.set_details('Method not implemented!')
+        raise NotImplementedError('Method not implemented!')
+
 
 def add_ChoreographiesServicer_to_server(servicer, server):
     rpc_method_handlers = {
@@ -481,6 +495,11 @@ def add_ChoreographiesServicer_to_server(servicer, server):
             'Redo': grpc.unary_unary_rpc_method_handler(
                     servicer.Redo,
                     request_deserializer=coactive_dot_v1_dot_coactive__pb2.EditRequest.FromString,
+                    response_serializer=coactive_dot_v1_dot_coactive__pb2.Choreography.SerializeToString,
+            ),
+            'AdjustBeats': grpc.unary_unary_rpc_method_handler(
+                    servicer.AdjustBeats,
+                    request_deserializer=coactive_dot_v1_dot_coactive__pb2.AdjustBeatsRequest.FromString,
                     response_serializer=coactive_dot_v1_dot_coactive__pb2.Choreography.SerializeToString,
             ),
     }
@@ -728,6 +747,33 @@ class Choreographies:
             target,
             '/coactive.v1.Choreographies/Redo',
             coactive_dot_v1_dot_coactive__pb2.EditRequest.SerializeToString,
+            coactive_dot_v1_dot_coactive__pb2.Choreography.FromString,
+            options,
+            channel_credentials,
+            insecure,
+            call_credentials,
+            compression,
+            wait_for_ready,
+            timeout,
+            metadata,
+            _registered_method=True)
+
+    @staticmethod
+    def AdjustBeats(request,
+            target,
+            options=(),
+            channel_credentials=None,
+            call_credentials=None,
+            insecure=False,
+            compression=None,
+            wait_for_ready=None,
+            timeout=None,
+            metadata=None):
+        return grpc.experimental.unary_unary(
+            request,
+            target,
+            '/coactive.v1.Choreographies/AdjustBeats',
+            coactive_dot_v1_dot_coactive__pb2.AdjustBeatsRequest.SerializeToString,
             coactive_dot_v1_dot_coactive__pb2.Choreography.FromString,
             options,
             channel_credentials,

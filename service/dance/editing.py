@@ -125,6 +125,33 @@ def _unchain(diffs: list[dict], top: State) -> tuple[State, ...]:
     return tuple(out[::-1])
 
 
+def carried_locks(old_spans: np.ndarray, new_spans: np.ndarray, moves, locked) -> dict[int, int]:
+    """Locked counts that still exist on a new beat grid, as {new count: move}.
+
+    A locked count survives where a new count starts within a quarter of its length of
+    where it started (the same bar, found again); the others are released.
+    """
+    old_spans, new_spans = np.asarray(old_spans, float), np.asarray(new_spans, float)
+    out: dict[int, int] = {}
+    if len(new_spans) == 0:
+        return out
+    for k in locked:
+        start, end = old_spans[k]
+        j = int(np.argmin(np.abs(new_spans[:, 0] - start)))
+        if abs(new_spans[j, 0] - start) <= 0.25 * (end - start) and j not in out:
+            out[j] = int(moves[k])
+    return out
+
+
+def regrid(session: Session, version: int, moves, locked: dict[int, int]) -> Session:
+    """The session on a new beat grid: its moves and carried locks, one version up, history cleared.
+
+    Undo steps are differences between states of one grid, so they cannot cross a change of grid.
+    """
+    check_version(session, version)
+    return Session(session.version + 1, State(tuple(int(m) for m in moves), tuple(sorted(locked))))
+
+
 def start(ctx: Context) -> Session:
     """Version 1: the recommended dance, nothing locked."""
     chor = choreograph(ctx.count_melody, ctx.count_segment, ctx.features, ctx.graph,

@@ -340,6 +340,35 @@ def check_beats(beats: np.ndarray, duration: float) -> np.ndarray:
     return beats
 
 
+ADJUSTMENTS = ("shift_half_beat", "double_tempo", "halve_tempo", "replace")
+
+
+def adjust_beats(beats: np.ndarray, adjustment: str, replacement=None, duration: float | None = None) -> np.ndarray:
+    """The beat grid after an animator's correction.
+
+    "shift_half_beat" moves every beat to the middle of its period (a tracker locked to
+    the off-beat); "double_tempo" adds the midpoints; "halve_tempo" keeps every other
+    beat from the first; "replace" takes `replacement` as it is (checked by `check_beats`).
+    """
+    beats = np.asarray(beats, dtype=float)
+    if adjustment == "replace":
+        return check_beats(np.asarray(replacement if replacement is not None else [], dtype=float),
+                           duration if duration is not None else float("inf"))
+    if adjustment not in ADJUSTMENTS:
+        raise AudioError(f"unknown beat adjustment {adjustment!r}; use one of {', '.join(ADJUSTMENTS)}")
+    if len(beats) < 2:
+        raise AudioError("there are too few beats to adjust; replace them instead")
+    mids = (beats[1:] + beats[:-1]) / 2
+    if adjustment == "shift_half_beat":
+        after = beats[-1] + (beats[-1] - beats[-2]) / 2
+        out = np.concatenate([mids, [after]] if duration is None or after <= duration else [mids])
+    elif adjustment == "double_tempo":
+        out = np.sort(np.concatenate([beats, mids]))
+    else:
+        out = beats[0::2]
+    return out
+
+
 def music_span(y: np.ndarray, sr: int, floor_db: float = -40.0) -> tuple[float, float]:
     """Where the music plays: from the first to the last 50 ms frame within `floor_db` of the loudest."""
     frame = max(1, int(0.05 * sr))
@@ -373,7 +402,7 @@ def uncovered(spans: np.ndarray, beats: np.ndarray, music: tuple[float, float],
 
 
 def analyze(path_or_audio, sr: int | None = None, seed: int = 0, tempo: float | None = None,
-            beats: np.ndarray | None = None) -> MusicAnalysis:
+            beats: np.ndarray | None = None, first_bar: float | None = None) -> MusicAnalysis:
     """Analyse a song file or samples; the same input and seed give the same analysis.
 
     Parameters
@@ -391,6 +420,8 @@ def analyze(path_or_audio, sr: int | None = None, seed: int = 0, tempo: float | 
         double where that is what the song plays).
     beats : np.ndarray, optional
         Beat times (s) to use instead of tracking (a DAW's or a click track's); see `read_beats`.
+    first_bar : float, optional
+        With `beats`: a bar line (s) the eight-counts keep to, instead of finding the bars.
 
     Returns
     -------
@@ -420,6 +451,8 @@ def analyze(path_or_audio, sr: int | None = None, seed: int = 0, tempo: float | 
         raise AudioError(f"tempo hint {tempo:g} BPM is outside {lo:g}-{hi:g} BPM; give the tempo you tap along to")
     if beats is not None:
         track = beat_tracker.given(check_beats(beats, duration), len(y), sr)
+        if first_bar is not None:
+            track.downbeat_index = int(np.argmin(np.abs(track.beats - first_bar))) % BEATS_PER_COUNT
         source = "file"
     else:
         track = beat_tracker.track(y, sr, tempo=tempo)

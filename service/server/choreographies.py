@@ -9,14 +9,20 @@ from __future__ import annotations
 import threading
 from collections import OrderedDict
 
+import numpy as np
+
+from service import store
 from service.api import coactive_pb2 as pb
 from service.api import coactive_pb2_grpc as rpc
 from service.dance import editing
+from service.music.analysis import adjust_beats
 from service.server import worker
 from service.server.engine import Engine
 from service.server.errors import NotFound, handled
 
 SESSIONS = 4096  # parsed sessions kept in memory, the least recently used dropped first
+ADJUSTMENTS = {pb.BEAT_ADJUSTMENT_SHIFT_HALF_BEAT: "shift_half_beat", pb.BEAT_ADJUSTMENT_DOUBLE_TEMPO: "double_tempo",
+               pb.BEAT_ADJUSTMENT_HALVE_TEMPO: "halve_tempo", pb.BEAT_ADJUSTMENT_REPLACE: "replace"}
 
 
 class ChoreographyBook:
@@ -62,15 +68,17 @@ class Choreographies(rpc.ChoreographiesServicer):
 
     def _ctx(self, chor: dict) -> editing.Context:
         o = chor["options"]
-        return self.engine.context(chor["song_id"], chor["character"], o["beam_width"], o["seed"])
+        return self.engine.context(chor["song_id"], chor["character"], o["beam_width"], o["seed"], o.get("analysis"))
 
     def _message(self, chor: dict, ctx: editing.Context, session: editing.Session) -> pb.Choreography:
         scored = editing.scored(session, ctx)
+        analysis = self.engine.analysis(chor["song_id"], chor["options"].get("analysis"))
         message = pb.Choreography(
             id=chor["id"], song_id=chor["song_id"], character=chor["character"], version=session.version,
             moves=session.state.moves, locked=session.state.locked,
             total_score=scored.total_score, vocabulary_size=len(ctx.features),
-            can_undo=bool(session.undo), can_redo=bool(session.redo))
+            can_undo=bool(session.undo), can_redo=bool(session.redo), beats=analysis["beats"],
+            count_starts=[a for a, _ in analysis["eight_counts"]], beat_source=analysis.get("beat_source", ""))
         for c in scored.choices:  # add() and item writes rather than Choice(terms=...): the faster way to build it
             terms = message.choices.add(move=c.move, score=c.score).terms
             for k, v in c.terms.items():
@@ -94,7 +102,7 @@ class Choreographies(rpc.ChoreographiesServicer):
     def _search(self, chor: dict, beam: int, seed: int, locked: dict[int, int] | None = None) -> list[int]:
         """The beam search on one of the executor's long-lived processes, so it holds their GIL, not the server's."""
         engine = self.engine
-        search = (engine.db.analysis_path(chor["song_id"]),
+        search = (chor.get("options", {}).get("analysis") or engine.db.analysis_path(chor["song_id"]),
                   str(worker.vocabulary_folder(engine.character(chor["character"]), engine.options)), beam, seed,
                   locked or {})
         return engine.executor.map(worker.recommend_moves, [search])[0]
@@ -151,6 +159,39 @@ class Choreographies(rpc.ChoreographiesServicer):
     @handled
     def Redo(self, request, context):
         return self._edit(request, "redo", {}, lambda s, ctx: editing.redo(s, request.version))
+
+    @handled
+    def AdjustBeats(self, request, context):
+        engine, book = self.engine, self.book
+        chor = book.load(request.choreography_id, session=False)
+        editing.require_version(chor["version"], request.version)
+        adjustment = ADJUSTMENTS.get(request.adjustment)
+        if adjustment is None:
+            raise ValueError("adjustment must be SHIFT_HALF_BEAT, DOUBLE_TEMPO, HALVE_TEMPO or REPLACE (with beats)")
+        if adjustment != "replace" and len(request.beats):
+            raise ValueError(f"beats are given only with REPLACE, not with {adjustment.upper()}")
+        old = engine.analysis(chor["song_id"], chor["options"].get("analysis"))
+        song = engine.song(chor["song_id"])
+        beats = adjust_beats(old["beats"], adjustment, list(request.beats), old["duration"])
+        first_bar = old["eight_counts"][0][0] if old["eight_counts"] and adjustment != "replace" else None
+        if first_bar is not None and adjustment == "shift_half_beat":  # the bar lines move with the beats
+            first_bar = float(beats[int(np.argmin(np.abs(np.asarray(beats) - first_bar)))])
+        fresh = engine.run(context, "the analysis", worker.analyze_song, song["path"], [float(b) for b in beats],
+                           first_bar)
+        fresh["beat_source"] = f"adjusted: {adjustment.replace('_', ' ')} of {old.get('beat_source', 'the tracker')}"
+        path = engine.db.artifact("analyses", f"{chor['id']}-v{chor['version'] + 1}.json")
+        store.write_json(path, fresh)
+        session = book.session(chor["id"], chor["version"])
+        locked = editing.carried_locks(old["eight_counts"], fresh["eight_counts"], session.state.moves,
+                                       session.state.locked)
+        new_chor = {**chor, "options": {**chor["options"], "analysis": str(path)}}
+        moves = self._search(new_chor, chor["options"]["beam_width"], chor["options"]["seed"], locked)
+        new = editing.regrid(session, request.version, moves, locked)
+        if not engine.db.commit_grid(chor["id"], request.version, new.to_dict(), str(path)):
+            raise editing.StaleVersion(f"another edit of version {request.version} was accepted first; fetch the "
+                                       "choreography again and adjust its beats again")
+        book.remember(chor["id"], new)
+        return self._message(new_chor, self._ctx(new_chor), new)
 
     @handled
     def Alternatives(self, request, context):

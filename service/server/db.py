@@ -266,6 +266,21 @@ class Store:
             db.execute("INSERT INTO edits VALUES (?, ?, ?, ?, ?)", (chor_id, session["version"], op, json.dumps(args), now))
         return True
 
+    def commit_grid(self, chor_id: str, version: int, session: dict, analysis_path: str) -> bool:
+        """Store a choreography rebuilt on a new beat grid (its own analysis file), only if still at `version`."""
+        now = time.time()
+        with self.transaction() as db:
+            row = db.execute("SELECT options FROM choreographies WHERE id = ? AND version = ?",
+                             (chor_id, version)).fetchone()
+            if row is None:
+                return False
+            options = {**json.loads(row["options"]), "analysis": analysis_path}
+            db.execute("UPDATE choreographies SET session = ?, version = ?, options = ?, updated = ? WHERE id = ?",
+                       (json.dumps(session), session["version"], json.dumps(options), now, chor_id))
+            db.execute("INSERT INTO edits VALUES (?, ?, ?, ?, ?)",
+                       (chor_id, session["version"], "adjust_beats", json.dumps({"analysis": analysis_path}), now))
+        return True
+
     def edits(self, chor_id: str) -> list[dict]:
         with self._lock:
             rows = self._db.execute("SELECT * FROM edits WHERE choreography_id = ? ORDER BY version", (chor_id,)).fetchall()

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from service import store
 from service.body.character import builtin_names
 from service.body.character import load as load_character
 from service.dance import editing
@@ -33,6 +34,7 @@ class Engine:
         self._vocabularies: dict[str, object] = {}
         self._characters: dict[str, object] = {}
         self._contexts: dict[tuple, editing.Context] = {}
+        self._analyses: dict[str, dict] = {}
         self.tasks: dict[str, object] = {}  # job id -> running Task
 
     def resolve(self, ref: str) -> tuple[str, str]:
@@ -79,15 +81,28 @@ class Engine:
         with self._lock:
             return self._vocabularies.setdefault(name, vocab)
 
-    def context(self, song_id: str, name: str, beam_width: int, seed: int) -> editing.Context:
-        k = (song_id, name, beam_width, seed)
+    def analysis(self, song_id: str, path: str | None = None) -> dict:
+        """The song's stored analysis, or the one at `path` (a choreography's adjusted beats), read once."""
+        path = path or self.db.analysis_path(song_id)
+        if path is None:
+            self.song(song_id)
+            raise Precondition(f"song {song_id} is not analysed yet; call Songs.AnalyzeSong first")
+        with self._lock:
+            if path in self._analyses:
+                return self._analyses[path]
+        analysis = store.read_json(path)
+        with self._lock:
+            if len(self._analyses) >= 256:
+                self._analyses.clear()
+            return self._analyses.setdefault(path, analysis)
+
+    def context(self, song_id: str, name: str, beam_width: int, seed: int,
+                analysis_path: str | None = None) -> editing.Context:
+        k = (song_id, name, beam_width, seed, analysis_path)
         with self._lock:
             if k in self._contexts:
                 return self._contexts[k]
-        analysis = self.db.analysis(song_id)
-        if analysis is None:
-            self.song(song_id)
-            raise Precondition(f"song {song_id} is not analysed yet; call Songs.AnalyzeSong first")
+        analysis = self.analysis(song_id, analysis_path)
         vocab = self.vocabulary(name)
         ctx = editing.Context(np.asarray(analysis["count_melody"]), np.asarray(analysis["count_segments"]),
                               vocab.features, vocab.graph, beam_width=beam_width, seed=seed)

@@ -64,7 +64,7 @@ class Performances(rpc.PerformancesServicer):
         if not 1 <= fps <= 240:
             raise ValueError(f"fps must be 1 to 240 (0 for 30), got {fps}")
         song = engine.song(chor["song_id"])
-        analysis = engine.db.analysis(song["id"])
+        analysis = engine.analysis(song["id"], chor["options"].get("analysis"))
         engine.vocabulary(chor["character"])
         policy, controller = self._controller(chor["character"], request.controller or "auto")
         folder = engine.db.artifact("performances", f"{chor['id']}-v{session.version}-{fps:g}-{controller}")

@@ -53,8 +53,10 @@ def vocabulary_ready(character, options: ServiceOptions) -> bool:
     return (vocabulary_folder(character, options) / "complete").exists()
 
 
-def analyze_song(path: str, progress: Progress = silent) -> dict:
-    return analyze(path).to_dict()
+def analyze_song(path: str, beats: list[float] | None = None, first_bar: float | None = None,
+                 progress: Progress = silent) -> dict:
+    """The song's analysis as plain data; with `beats`, on those beats (counts from `first_bar`) instead of tracked ones."""
+    return analyze(path, beats=None if beats is None else np.asarray(beats, dtype=float), first_bar=first_bar).to_dict()
 
 
 def build_vocabulary(character: str, options: ServiceOptions, checkpoints: str = "", progress: Progress = silent) -> dict:

@@ -90,3 +90,20 @@ def test_the_cached_score_equals_score_choreography(ctx):
     s = editing.set_move(editing.start(ctx), ctx, 1, 0, 5)
     assert editing.scored(s, ctx).to_dict() == score_choreography(list(s.state.moves), ctx.count_melody,
                                                                   ctx.count_segment, ctx.features).to_dict()
+
+
+def test_locks_survive_a_new_grid_only_where_their_count_still_starts():
+    old = np.array([[0.0, 2.0], [2.0, 4.0], [4.0, 6.0]])
+    doubled = np.array([[0.0, 1.0], [1.0, 2.0], [2.0, 3.0], [3.0, 4.0], [4.0, 5.0]])
+    assert editing.carried_locks(old, doubled, (7, 8, 9), (0, 2)) == {0: 7, 4: 9}
+    late = old + 0.9  # every count now starts most of a beat later: nothing is the same count
+    assert editing.carried_locks(old, late, (7, 8, 9), (0, 1)) == {}
+    assert editing.carried_locks(old, np.zeros((0, 2)), (7, 8, 9), (0,)) == {}
+
+
+def test_regrid_raises_the_version_and_clears_the_history():
+    s = editing.Session(3, editing.State((1, 2), (0,)), undo=(editing.State((0, 2)),))
+    new = editing.regrid(s, 3, [5, 6, 7], {2: 7})
+    assert new.version == 4 and new.state == editing.State((5, 6, 7), (2,)) and not new.undo and not new.redo
+    with pytest.raises(editing.StaleVersion):
+        editing.regrid(s, 2, [5], {})

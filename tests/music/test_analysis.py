@@ -277,3 +277,15 @@ def test_uncovered_music_is_reported_with_its_reason(song):
     gap = music.uncovered(np.array([[4.0, 8.0]]), np.arange(3.0, 9.0, 0.5), (0.0, 10.0))
     assert [g[:2] for g in gap] == [(0.0, 4.0), (8.0, 10.0)]
     assert "before the first downbeat" in gap[0][2] and "after the last whole eight-count" in gap[1][2]
+
+
+def test_adjust_beats_shifts_doubles_halves_and_replaces():
+    beats = np.arange(0.0, 4.01, 0.5)
+    np.testing.assert_allclose(music.adjust_beats(beats, "shift_half_beat", duration=10.0), np.arange(0.25, 4.3, 0.5))
+    np.testing.assert_allclose(music.adjust_beats(beats, "double_tempo"), np.arange(0.0, 4.01, 0.25))
+    np.testing.assert_allclose(music.adjust_beats(beats, "halve_tempo"), np.arange(0.0, 4.01, 1.0))
+    np.testing.assert_allclose(music.adjust_beats(beats, "replace", [1, 2, 3, 4, 5], duration=10.0), [1, 2, 3, 4, 5])
+    with pytest.raises(AudioError, match="unknown beat adjustment"):
+        music.adjust_beats(beats, "triple")
+    with pytest.raises(AudioError, match="increase"):
+        music.adjust_beats(beats, "replace", [1, 3, 2, 4, 5], duration=10.0)

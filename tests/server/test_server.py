@@ -327,6 +327,51 @@ def test_perform_streams_the_usd_clip_and_the_report(client, chor, code_of):
     assert code == grpc.StatusCode.ABORTED
 
 
+def test_adjust_beats_rebuilds_the_choreography_on_the_new_grid_keeping_locks(client, song, vocabulary, code_of):
+    c = client.choreographies
+    ch = c.Recommend(pb.RecommendRequest(song_id=song.id, character="salamander", seed=11), timeout=60)
+    assert len(ch.beats) > 16 and len(ch.count_starts) == len(ch.moves) and "tracker" in ch.beat_source
+    ch = c.Lock(pb.LockRequest(choreography_id=ch.id, version=ch.version, count=0), timeout=30)
+    doubled = c.AdjustBeats(pb.AdjustBeatsRequest(choreography_id=ch.id, version=ch.version,
+                                                  adjustment=pb.BEAT_ADJUSTMENT_DOUBLE_TEMPO), timeout=120)
+    assert doubled.version == ch.version + 1 and not doubled.can_undo
+    assert len(doubled.beats) == 2 * len(ch.beats) - 1 and doubled.beat_source.startswith("adjusted: double tempo")
+    assert len(doubled.moves) > 1.5 * len(ch.moves)  # about twice the counts on twice the beats
+    assert list(doubled.locked) == [0] and doubled.moves[0] == ch.moves[0]  # the first count starts where it did
+    fetched = c.GetChoreography(pb.GetChoreographyRequest(choreography_id=ch.id), timeout=30)
+    assert list(fetched.beats) == list(doubled.beats) and list(fetched.moves) == list(doubled.moves)
+
+    shifted = c.AdjustBeats(pb.AdjustBeatsRequest(choreography_id=ch.id, version=doubled.version,
+                                                  adjustment=pb.BEAT_ADJUSTMENT_SHIFT_HALF_BEAT), timeout=120)
+    assert shifted.beats[0] == pytest.approx((doubled.beats[0] + doubled.beats[1]) / 2)
+    assert list(shifted.locked) == [0]  # half a beat later is the same count, moved: its lock is kept
+
+    grid = [0.5 + 0.5 * i for i in range(20)]
+    replaced = c.AdjustBeats(pb.AdjustBeatsRequest(choreography_id=ch.id, version=shifted.version,
+                                                   adjustment=pb.BEAT_ADJUSTMENT_REPLACE, beats=grid), timeout=120)
+    assert list(replaced.beats) == grid and replaced.beat_source.startswith("adjusted: replace")
+    parts = list(client.performances.Perform(pb.PerformRequest(choreography_id=ch.id, version=replaced.version),
+                                             timeout=300))
+    report = json.loads(parts[-1].report_json)
+    assert report["beats"] == grid and [c["move"] for c in report["eight_counts"]] == list(replaced.moves)
+
+    for request, code in (
+        (pb.AdjustBeatsRequest(choreography_id=ch.id, version=replaced.version), grpc.StatusCode.INVALID_ARGUMENT),
+        (pb.AdjustBeatsRequest(choreography_id=ch.id, version=replaced.version,
+                               adjustment=pb.BEAT_ADJUSTMENT_REPLACE, beats=[1.0, 0.5, 2.0, 3.0, 4.0]),
+         grpc.StatusCode.INVALID_ARGUMENT),
+        (pb.AdjustBeatsRequest(choreography_id=ch.id, version=replaced.version,
+                               adjustment=pb.BEAT_ADJUSTMENT_HALVE_TEMPO, beats=[1.0]),
+         grpc.StatusCode.INVALID_ARGUMENT),
+        (pb.AdjustBeatsRequest(choreography_id=ch.id, version=1, adjustment=pb.BEAT_ADJUSTMENT_HALVE_TEMPO),
+         grpc.StatusCode.ABORTED),
+        (pb.AdjustBeatsRequest(choreography_id="nope", version=1, adjustment=pb.BEAT_ADJUSTMENT_HALVE_TEMPO),
+         grpc.StatusCode.NOT_FOUND),
+    ):
+        assert code_of(c.AdjustBeats, request, timeout=60)[0] == code
+    assert c.GetChoreography(pb.GetChoreographyRequest(choreography_id=ch.id), timeout=30).version == replaced.version
+
+
 def test_an_uploaded_character_gets_a_vocabulary_a_choreography_and_a_performance(client, quad, song):
     job = client.jobs.StartJob(pb.StartJobRequest(kind=pb.JOB_KIND_VOCABULARY, character=quad.id), timeout=30)
     assert job.character == "quad"
