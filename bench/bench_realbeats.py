@@ -142,6 +142,14 @@ continuity (AMLt accepts double, half and off-beat tempo). Metrical-level error:
 analysis' bar lines (every fourth beat from its downbeat) against the true ones; 0 for a tracker
 that gives none. Goal (issue 24): beat F >= 0.85 on real music, |bias| <= 10 ms, no off-beat locking,
 a 3-minute song analysed in under 10 s.
+
+Why a tracker of our own: the installable trackers that could be measured side by side on these
+songs without breaking the licence rule were librosa's (above). The others were ruled out before
+measuring: madmom's RNN+DBN (its weights are licensed for non-commercial use only), Beat This!
+(MIT, but its wheel fetches its weights at run time, which cannot work offline), BeatNet (CC BY 4.0,
+pins an old numba), essentia (AGPL), BTrack and aubio (GPL); issue 24 reports their F on other
+renders (0.77, none, 0.65-0.70, 0.69, 0.65, 0.57), not rerun here. The learned tracker uses
+madmom-infer (BSD) for the DBN decoder only.
 """
     write_section("realbeats", "Beat tracking on real music", body)
     print(body)

@@ -456,6 +456,10 @@ def analyze(path_or_audio, sr: int | None = None, seed: int = 0, tempo: float | 
         source = "file"
     else:
         track = beat_tracker.track(y, sr, tempo=tempo)
+        start, end = music_span(y, sr)  # a decoder keeps its pulse through a fade-out; dance only while music plays
+        track.beats = track.beats[(track.beats >= start - 0.05) & (track.beats <= end + 0.05)]
+        if len(track.downbeats):
+            track.downbeat_index = beat_tracker.bar_phase(track.beats, track.downbeats, BEATS_PER_COUNT)
         source = {"learned": "learned tracker", "rules": "rule-based tracker"}[track.method]
         source += "" if tempo is None else f", tempo hint {tempo:g} BPM"
     beats = track.beats

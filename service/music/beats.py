@@ -31,6 +31,8 @@ TIGHTNESS = 400.0
 
 
 TEMPO_HINT_RANGE = (30.0, 300.0)
+SILENT = 1e-4  # peak amplitude below which a signal has no beats (-80 dBFS)
+WEAK_END = 0.4  # end beats weaker than this share of the median activation are not the song's
 HINT_SLACK = 1.2  # a hinted tempo may drift this factor either way
 DANCER_RANGE = (70.0, 185.0)  # BPM a dancer steps to; outside it the double or the half is danced
 
@@ -301,19 +303,39 @@ def track_learned(y: np.ndarray, sr: int, model: beat_model.BeatModel, tempo: fl
                   dancer: bool = True) -> BeatTrack:
     """Beats and bars from the learned activations, decoded by Viterbi over tempo and bar position."""
     y = np.asarray(y, dtype=np.float32)
+    if len(y) < beat_model.N_FFT or not np.any(np.abs(y) > SILENT):  # the decoder would find a pulse in silence
+        return BeatTrack(tempo=0.0, beats=np.zeros(0), local_tempo=np.zeros(1 + len(y) // HOP), hop_length=HOP,
+                         sr=sr, method="learned")
     if sr != beat_model.SR:
         y, sr = librosa.resample(y, orig_sr=sr, target_sr=beat_model.SR), beat_model.SR
     act = model.activations(beat_model.features(y, sr))
     lo, hi = (tempo / HINT_SLACK, tempo * HINT_SLACK) if tempo else (beat_model.MIN_BPM, beat_model.MAX_BPM)
     times, downbeats = beat_model.decode(act, lo, hi)
+    times = strong_ends(times, act)
+    downbeats = downbeats[(downbeats >= times[0] - 1e-6) & (downbeats <= times[-1] + 1e-6)] if len(times) else downbeats[:0]
     if dancer:
         times = dancer_level(times, downbeats)
     frames = 1 + len(y) // HOP
-    first_bar = np.flatnonzero(np.isin(np.round(times, 6), np.round(downbeats, 6)))
     return BeatTrack(tempo=median_tempo(times) if len(times) > 1 else 0.0, beats=times,
                      local_tempo=curve_of(times, frames, sr), hop_length=HOP, sr=sr,
-                     downbeat_index=int(first_bar[0] % 4) if len(first_bar) else None, method="learned",
-                     downbeats=downbeats)
+                     downbeat_index=bar_phase(times, downbeats), method="learned", downbeats=downbeats)
+
+
+def strong_ends(times: np.ndarray, act: np.ndarray, share: float = WEAK_END) -> np.ndarray:
+    """The beats without the weak ones at either end: the decoder carries its pulse into an intro's
+    silence or a chord's decay, where the network hears no beat (activation below `share` of the median)."""
+    if len(times) < 3:
+        return times
+    frames = np.clip(np.round(times * beat_model.FPS).astype(int), 0, len(act) - 1)
+    strength = np.array([act[max(0, f - 2):f + 3, 1:].sum(axis=1).max() for f in frames])
+    strong = np.flatnonzero(strength >= share * np.median(strength))
+    return times[strong[0]:strong[-1] + 1] if len(strong) else times[:0]
+
+
+def bar_phase(times: np.ndarray, downbeats: np.ndarray, beats_per_count: int = 4) -> int | None:
+    """The phase (0..beats_per_count-1) of the first beat that is a bar line; None without bar lines."""
+    on_bar = np.flatnonzero(np.isin(np.round(times, 6), np.round(downbeats, 6)))
+    return int(on_bar[0] % beats_per_count) if len(on_bar) else None
 
 
 def dancer_level(times: np.ndarray, downbeats: np.ndarray, bpm_range: tuple[float, float] | None = None) -> np.ndarray:
