@@ -67,7 +67,12 @@ def stock_librosa(y: np.ndarray, sr: int) -> tuple[float, np.ndarray]:
 
 
 def ours(y: np.ndarray, sr: int) -> tuple[float, np.ndarray]:
-    result = beat_tracker.track(y, sr)
+    result = beat_tracker.track(y, sr)  # the default: the learned tracker when its model is committed
+    return result.tempo, result.beats
+
+
+def rules(y: np.ndarray, sr: int) -> tuple[float, np.ndarray]:
+    result = beat_tracker.track_rules(y, sr)
     return result.tempo, result.beats
 
 
@@ -150,18 +155,22 @@ def main() -> None:
     specs = bench_specs()
     if args.quick:
         specs = specs[::5]
-    trackers = {"librosa": stock_librosa, "ours": ours}
+    trackers = {"librosa": stock_librosa, "rules": rules, "ours": ours}
     results = run_trackers(specs, trackers, seed=0, analysis=not args.quick)
     base, new = summary(results["librosa"]), summary(results["ours"])
-    rows = [("librosa `beat_track` (stock)", base), ("service.music.beats.track", new)]
+    rows = [("librosa `beat_track` (stock)", base), ("rule-based `track_rules` (tuned on these songs)",
+                                                      summary(results["rules"])),
+            ("`track`, the default (learned; never trained on generated songs)", new)]
     if not args.quick:
-        # The tracker's constants were chosen on seed 0; other seeds re-draw every random choice.
+        # The rule tracker's constants were chosen on seed 0; other seeds re-draw every random choice.
         held = run_trackers(specs, trackers, seed=2000)
-        rows += [("stock, held-out seeds", summary(held["librosa"])), ("ours, held-out seeds", summary(held["ours"]))]
+        rows += [("stock, held-out seeds", summary(held["librosa"])), ("rule-based, held-out seeds",
+                                                                       summary(held["rules"])),
+                 ("default (learned), held-out seeds", summary(held["ours"]))]
     body = [
         f"{len(specs)} generated songs with known beats (`bench_specs()` in bench/bench_beats.py: "
         "70-180 BPM, ramps, step changes, swing, syncopation, rock/disco/funk/ballad, 12-120 s, noise and reverb). "
-        "The tracker's constants were tuned on these songs with seed 0; the held-out rows synthesize the same "
+        "The rule-based tracker's constants were tuned on these songs with seed 0 (the learned one never saw them); the held-out rows synthesize the same "
         "specs with seeds 2000+ (new humanization, syncopated bars, melody, noise), never looked at while tuning.",
         "F-measure: mir_eval, 70 ms window, first seconds not trimmed. Bias: mean signed error of matched beats "
         "(positive = late). Octave: tempo off by 2, 3, 1/2, 1/3, 3/2 or 2/3. Off-beat: right tempo, most beats "
@@ -173,7 +182,7 @@ def main() -> None:
     for name, sm in rows:
         body.append(f"| {name} | {sm['f']:.3f} | {sm['bias_ms']:+.1f} | {sm['octave']:.0%} | {sm['off']:.0%} |")
     body.append("")
-    body.append(f"F-measure ratio (ours / stock): {new['f'] / base['f']:.2f}x. Goal (F >= 0.80, |bias| <= 10 ms, "
+    body.append(f"F-measure ratio (default / stock): {new['f'] / base['f']:.2f}x. Goal (F >= 0.80, |bias| <= 10 ms, "
                 f"no systematic off-beat locking): {'met' if new['f'] >= 0.80 and abs(new['bias_ms']) <= 10 and new['off'] < 0.1 else 'not met'}.")
     print("\n".join(body[3:]))
     if args.quick:
@@ -188,7 +197,8 @@ def main() -> None:
     body += ["", "| `music.analyze` on a generated song (22050 Hz, median of 5 after a warm-up) | seconds |",
              "| --- | ---: |", f"| 60 s | {t60:.2f} |", f"| 3 min | {t180:.2f} |"]
     body += ["", "Per song (seed 0):", "",
-             "| song | stock F | ours F | ours median-tempo ratio | counts on bar lines |", "| --- | ---: | ---: | ---: | ---: |"]
+             "| song | stock F | default F | default median-tempo ratio | counts on bar lines |",
+             "| --- | ---: | ---: | ---: | ---: |"]
     for (song_name, _), a, b, q in zip(specs, results["librosa"], results["ours"], quality):
         body.append(f"| {song_name} | {a['f']:.2f} | {b['f']:.2f} | {b['ratio']:.2f} | {q['on_bar']:.2f} |")
     print("\n".join(body[-(len(specs) + 12):]))
