@@ -363,7 +363,7 @@ def adjust_beats(beats: np.ndarray, adjustment: str, replacement=None, duration:
         after = beats[-1] + (beats[-1] - beats[-2]) / 2
         out = np.concatenate([mids, [after]] if duration is None or after <= duration else [mids])
     elif adjustment == "double_tempo":
-        out = np.sort(np.concatenate([beats, mids]))
+        out = beat_tracker.doubled(beats)
     else:
         out = beats[0::2]
     return out
@@ -449,6 +449,7 @@ def analyze(path_or_audio, sr: int | None = None, seed: int = 0, tempo: float | 
     if tempo is not None and not (beat_tracker.TEMPO_HINT_RANGE[0] <= tempo <= beat_tracker.TEMPO_HINT_RANGE[1]):
         lo, hi = beat_tracker.TEMPO_HINT_RANGE
         raise AudioError(f"tempo hint {tempo:g} BPM is outside {lo:g}-{hi:g} BPM; give the tempo you tap along to")
+    span = music_span(y, sr)
     if beats is not None:
         track = beat_tracker.given(check_beats(beats, duration), len(y), sr)
         if first_bar is not None:
@@ -456,7 +457,7 @@ def analyze(path_or_audio, sr: int | None = None, seed: int = 0, tempo: float | 
         source = "file"
     else:
         track = beat_tracker.track(y, sr, tempo=tempo)
-        start, end = music_span(y, sr)  # a decoder keeps its pulse through a fade-out; dance only while music plays
+        start, end = span  # a decoder keeps its pulse through a fade-out; dance only while music plays
         track.beats = track.beats[(track.beats >= start - 0.05) & (track.beats <= end + 0.05)]
         if len(track.downbeats):
             track.downbeat_index = beat_tracker.bar_phase(track.beats, track.downbeats, BEATS_PER_COUNT)
@@ -498,5 +499,5 @@ def analyze(path_or_audio, sr: int | None = None, seed: int = 0, tempo: float | 
         segment_bounds=segment_bounds(segments, beats, duration),
         half_beat_melody=half_melody,
         beat_source=source,
-        uncovered=uncovered(spans, beats, music_span(y, sr)),
+        uncovered=uncovered(spans, beats, span),
     )

@@ -332,9 +332,20 @@ def strong_ends(times: np.ndarray, act: np.ndarray, share: float = WEAK_END) -> 
     return times[strong[0]:strong[-1] + 1] if len(strong) else times[:0]
 
 
+def on_bar_lines(times: np.ndarray, downbeats: np.ndarray) -> np.ndarray:
+    """Which beats are bar lines (the decoder gives both from the same frames, so they match exactly)."""
+    return np.isin(np.round(times, 6), np.round(downbeats, 6))
+
+
+def doubled(times: np.ndarray) -> np.ndarray:
+    """The beats at twice the tempo: each period's midpoint added."""
+    times = np.asarray(times, dtype=float)
+    return np.sort(np.concatenate([times, (times[1:] + times[:-1]) / 2]))
+
+
 def bar_phase(times: np.ndarray, downbeats: np.ndarray, beats_per_count: int = 4) -> int | None:
     """The phase (0..beats_per_count-1) of the first beat that is a bar line; None without bar lines."""
-    on_bar = np.flatnonzero(np.isin(np.round(times, 6), np.round(downbeats, 6)))
+    on_bar = np.flatnonzero(on_bar_lines(times, downbeats))
     return int(on_bar[0] % beats_per_count) if len(on_bar) else None
 
 
@@ -349,12 +360,11 @@ def dancer_level(times: np.ndarray, downbeats: np.ndarray, bpm_range: tuple[floa
         return times
     bpm = median_tempo(times)
     if bpm > hi and bpm / 2 >= lo / 1.2:
-        on_bar = np.isin(np.round(times, 6), np.round(downbeats, 6))
+        on_bar = on_bar_lines(times, downbeats)
         phase = int(np.argmax([on_bar[0::2].sum(), on_bar[1::2].sum()]))
         return times[phase::2]
     if bpm < lo and bpm * 2 <= hi * 1.2:
-        mids = (times[1:] + times[:-1]) / 2
-        return np.sort(np.concatenate([times, mids]))
+        return doubled(times)
     return times
 
 
