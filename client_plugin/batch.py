@@ -37,7 +37,7 @@ class BatchError(RuntimeError):
 
 @dataclass
 class Client:
-    """The five stubs on one channel, the call metadata and the retry policy."""
+    """The six stubs on one channel, the call metadata and the retry policy."""
 
     channel: grpc.Channel
     metadata: tuple = ()
@@ -45,6 +45,7 @@ class Client:
     backoff: float = 0.5  # seconds before the first retry; doubles each time
 
     def __post_init__(self):
+        self.server = rpc.ServerStub(self.channel)
         self.characters = rpc.CharactersStub(self.channel)
         self.songs = rpc.SongsStub(self.channel)
         self.choreographies = rpc.ChoreographiesStub(self.channel)
@@ -141,7 +142,7 @@ def dance_song(client: Client, song: Path, character: str, out: Path) -> dict:
                             pb.PerformRequest(choreography_id=chor.id, version=chor.version), timeout=3600):
         if part.HasField("usda_chunk"):
             usda += part.usda_chunk
-        else:
+        elif part.HasField("report_json"):
             report = json.loads(part.report_json)
     if report is None:
         raise BatchError(f"{song.name}: the performance stream ended without its report")

@@ -23,7 +23,7 @@ from service.dance.performance import Performance, beat_alignment_score, kinemat
 from service.dance.preparation import DanceOptions, prepare
 from service.dance.vocabulary import Vocabulary, VocabularyError, load_saved
 from service.music.analysis import analyze
-from service.progress import Progress, Timings, silent
+from service.progress import Progress, Timings, counter, silent
 from service.seeing.plots import plot_profile
 from service.seeing.preview import PreviewError, check_preview_path, check_size, write_preview
 from service.store import write_json
@@ -123,7 +123,7 @@ def perform_dance(character: Character, vocabulary: Vocabulary, vocabulary_key: 
     fps : float
         Frames per second of the clip.
     progress : Progress
-        Gets ("performance", seconds danced since the last call, song duration).
+        Gets ("performance", seconds danced so far, song duration).
     timings : Timings, optional
         Gets the seconds of the "performance" and "export" stages.
     cached : bool
@@ -144,7 +144,7 @@ def perform_dance(character: Character, vocabulary: Vocabulary, vocabulary_key: 
     except ControllerError as e:
         raise DanceError(str(e)) from None
     with timings.stage("performance"):
-        play = lambda dt: progress("performance", dt, duration)  # noqa: E731
+        play = counter(progress, "performance", duration)
         if chosen is None:
             perf = perform(character, score, lead=vocabulary.lag, fps=fps, progress=play)
         else:

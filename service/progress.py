@@ -34,8 +34,7 @@ def progress_bar(quiet: bool = False) -> Progress:
     Returns
     -------
     Progress
-        `performance` counts the seconds danced since the last call; every other stage
-        reports its running total.
+        Every stage reports its running total.
     """
     if quiet:
         return silent
@@ -47,10 +46,7 @@ def progress_bar(quiet: bool = False) -> Progress:
             bar = bars[stage] = tqdm(total=round(total, 1), desc=stage, unit=UNITS.get(stage, "moves"), leave=False,
                                      file=sys.stderr,
                                      bar_format="{desc:>12} {bar} {n:.0f}/{total:.0f} {unit} [{elapsed}<{remaining}]")
-        if stage == "performance":
-            bar.update(done)
-        else:
-            bar.update(done - bar.n)
+        bar.update(done - bar.n)
 
     return update
 
@@ -70,11 +66,12 @@ class Timings:
             self.stages[name] = self.stages.get(name, 0.0) + time.perf_counter() - t
 
 
-def counter(progress: Progress, stage: str, total: float) -> Callable[[int], None]:
-    """A callback taking counts of newly finished items, reported to `progress` as a running total of `stage`."""
-    done = [0]
+def counter(progress: Progress, stage: str, total: float) -> Callable[[float], None]:
+    """A callback taking amounts of newly finished work (items, seconds), reported to `progress` as a
+    running total of `stage`."""
+    done = [0.0]
 
-    def tick(n: int) -> None:
+    def tick(n: float) -> None:
         done[0] += n
         progress(stage, done[0], total)
 

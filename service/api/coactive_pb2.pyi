@@ -57,6 +57,24 @@ JOB_STATE_FAILED: JobState
 JOB_STATE_CANCELLED: JobState
 JOB_STATE_INTERRUPTED: JobState
 
+class GetServerInfoRequest(_message.Message):
+    __slots__ = ()
+    def __init__(self) -> None: ...
+
+class ServerInfo(_message.Message):
+    __slots__ = ("version", "api", "workers", "controllers", "fps")
+    VERSION_FIELD_NUMBER: _ClassVar[int]
+    API_FIELD_NUMBER: _ClassVar[int]
+    WORKERS_FIELD_NUMBER: _ClassVar[int]
+    CONTROLLERS_FIELD_NUMBER: _ClassVar[int]
+    FPS_FIELD_NUMBER: _ClassVar[int]
+    version: str
+    api: str
+    workers: int
+    controllers: _containers.RepeatedScalarFieldContainer[str]
+    fps: float
+    def __init__(self, version: _Optional[str] = ..., api: _Optional[str] = ..., workers: _Optional[int] = ..., controllers: _Optional[_Iterable[str]] = ..., fps: _Optional[float] = ...) -> None: ...
+
 class ListCharactersRequest(_message.Message):
     __slots__ = ()
     def __init__(self) -> None: ...
@@ -332,13 +350,25 @@ class PerformRequest(_message.Message):
     controller: str
     def __init__(self, choreography_id: _Optional[str] = ..., version: _Optional[int] = ..., fps: _Optional[float] = ..., controller: _Optional[str] = ...) -> None: ...
 
+class PerformProgress(_message.Message):
+    __slots__ = ("stage", "done", "total")
+    STAGE_FIELD_NUMBER: _ClassVar[int]
+    DONE_FIELD_NUMBER: _ClassVar[int]
+    TOTAL_FIELD_NUMBER: _ClassVar[int]
+    stage: str
+    done: float
+    total: float
+    def __init__(self, stage: _Optional[str] = ..., done: _Optional[float] = ..., total: _Optional[float] = ...) -> None: ...
+
 class PerformResponse(_message.Message):
-    __slots__ = ("usda_chunk", "report_json")
+    __slots__ = ("usda_chunk", "report_json", "progress")
     USDA_CHUNK_FIELD_NUMBER: _ClassVar[int]
     REPORT_JSON_FIELD_NUMBER: _ClassVar[int]
+    PROGRESS_FIELD_NUMBER: _ClassVar[int]
     usda_chunk: bytes
     report_json: str
-    def __init__(self, usda_chunk: _Optional[bytes] = ..., report_json: _Optional[str] = ...) -> None: ...
+    progress: PerformProgress
+    def __init__(self, usda_chunk: _Optional[bytes] = ..., report_json: _Optional[str] = ..., progress: _Optional[_Union[PerformProgress, _Mapping]] = ...) -> None: ...
 
 class StartJobRequest(_message.Message):
     __slots__ = ("kind", "character", "method", "count", "budget", "seed", "steps", "checkpoint_every", "validation_episodes", "validation_beats", "validation_moves", "balance_guard", "balance_reflex")

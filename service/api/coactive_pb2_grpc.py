@@ -25,6 +25,86 @@ if _version_not_supported:
     )
 
 
+class ServerStub:
+    """---------------------------------------------------------------- server
+
+    """
+
+    def __init__(self, channel):
+        """Constructor.
+
+        Args:
+            channel: A grpc.Channel.
+        """
+        self.GetServerInfo = channel.unary_unary(
+                '/coactive.v1.Server/GetServerInfo',
+                request_serializer=coactive_dot_v1_dot_coactive__pb2.GetServerInfoRequest.SerializeToString,
+                response_deserializer=coactive_dot_v1_dot_coactive__pb2.ServerInfo.FromString,
+                _registered_method=True)
+
+
+class ServerServicer:
+    """---------------------------------------------------------------- server
+
+    """
+
+    def GetServerInfo(self, request, context):
+        """What a client shows when it connects: the server's version and what it offers. Needs the
+        token like every call but health checks, so a client learns here whether its token is right.
+        """
+        context.set_code(grpc.StatusCode.UNIMPLEMENTED)
+        context.set_details('Method not implemented!')
+        raise NotImplementedError('Method not implemented!')
+
+
+def add_ServerServicer_to_server(servicer, server):
+    rpc_method_handlers = {
+            'GetServerInfo': grpc.unary_unary_rpc_method_handler(
+                    servicer.GetServerInfo,
+                    request_deserializer=coactive_dot_v1_dot_coactive__pb2.GetServerInfoRequest.FromString,
+                    response_serializer=coactive_dot_v1_dot_coactive__pb2.ServerInfo.SerializeToString,
+            ),
+    }
+    generic_handler = grpc.method_handlers_generic_handler(
+            'coactive.v1.Server', rpc_method_handlers)
+    server.add_generic_rpc_handlers((generic_handler,))
+    server.add_registered_method_handlers('coactive.v1.Server', rpc_method_handlers)
+
+
+ # This class is part of an EXPERIMENTAL API.
+class Server:
+    """---------------------------------------------------------------- server
+
+    """
+
+    @staticmethod
+    def GetServerInfo(request,
+            target,
+            options=(),
+            channel_credentials=None,
+            call_credentials=None,
+            insecure=False,
+            compression=None,
+            wait_for_ready=None,
+            timeout=None,
+            metadata=None):
+        return grpc.experimental.unary_unary(
+            request,
+            target,
+            '/coactive.v1.Server/GetServerInfo',
+            coactive_dot_v1_dot_coactive__pb2.GetServerInfoRequest.SerializeToString,
+            coactive_dot_v1_dot_coactive__pb2.ServerInfo.FromString,
+            options,
+            channel_credentials,
+            insecure,
+            call_credentials,
+            compression,
+            wait_for_ready,
+            timeout,
+            metadata,
+            _registered_method=True)
+
+
 class CharactersStub:
     """---------------------------------------------------------------- characters
 
@@ -810,7 +890,9 @@ class PerformancesServicer:
     """
 
     def Perform(self, request, context):
-        """Simulate the choreography; the stream carries the USD clip in chunks, then the report.
+        """Simulate the choreography; the stream carries progress while the physics runs (none when the
+        performance is stored already), then the USD clip in chunks, then the report. Cancelling the
+        call cancels the simulation.
         """
         context.set_code(grpc.StatusCode.UNIMPLEMENTED)
         context.set_details('Method not implemented!')

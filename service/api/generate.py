@@ -1,8 +1,10 @@
-"""Regenerate the Python stubs in service/api/ from protos/ with grpc_tools.protoc.
+"""Regenerate both copies of the Python stubs from protos/ with grpc_tools.protoc.
 
-protoc writes `from coactive.v1 import coactive_pb2`; the stubs live in the package
-service.api, so that import is rewritten. tests/server/test_api_stubs.py fails when the
-committed stubs drift from the proto.
+protoc writes `from coactive.v1 import coactive_pb2`. The service's copy lives in the
+package service.api, so that import becomes `from service.api import coactive_pb2`; the
+Blender add-on's copy (client_plugin/core/api/) travels inside the extension, where no
+`service` package exists, so its import is relative. tests/server/test_api_stubs.py fails
+when either committed copy drifts from the proto.
 """
 
 from __future__ import annotations
@@ -14,10 +16,15 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[2]
 PROTO = "coactive/v1/coactive.proto"
 FILES = ("coactive_pb2.py", "coactive_pb2.pyi", "coactive_pb2_grpc.py")
+# Where each copy lives and how its grpc module imports the messages.
+COPIES = {
+    ROOT / "service" / "api": "from service.api import coactive_pb2",
+    ROOT / "client_plugin" / "core" / "api": "from . import coactive_pb2",
+}
 
 
-def generate(out: Path) -> list[Path]:
-    """Write the stubs into folder `out`; returns their paths."""
+def generate(out: Path, package_import: str = COPIES[ROOT / "service" / "api"]) -> list[Path]:
+    """Write the stubs into folder `out`, importing the messages with `package_import`; returns their paths."""
     import grpc_tools
     from grpc_tools import protoc
 
@@ -32,12 +39,17 @@ def generate(out: Path) -> list[Path]:
         written = []
         for name in FILES:
             text = (Path(tmp) / "coactive" / "v1" / name).read_text()
-            text = text.replace("from coactive.v1 import coactive_pb2", "from service.api import coactive_pb2")
+            text = text.replace("from coactive.v1 import coactive_pb2", package_import)
             (out / name).write_text(text)
             written.append(out / name)
     return written
 
 
 if __name__ == "__main__":
-    for path in generate(Path(sys.argv[1]) if len(sys.argv) > 1 else ROOT / "service" / "api"):
-        print(f"wrote {path}")
+    if len(sys.argv) > 1:
+        copies = {Path(sys.argv[1]): COPIES[ROOT / "service" / "api"]}
+    else:
+        copies = COPIES
+    for folder, package_import in copies.items():
+        for path in generate(folder, package_import):
+            print(f"wrote {path}")

@@ -25,11 +25,12 @@ from service.server.choreographies import Choreographies, ChoreographyBook
 from service.server.config import MAX_MESSAGE, Config, ConfigError, check_config
 from service.server.db import Store
 from service.server.engine import Engine
+from service.server.info import Server
 from service.server.jobs import Jobs
 from service.server.performances import Performances
 from service.server.songs import Songs
 
-SERVICES = ("Characters", "Songs", "Choreographies", "Performances", "Jobs")
+SERVICES = ("Server", "Characters", "Songs", "Choreographies", "Performances", "Jobs")
 
 
 class TokenInterceptor(grpc.ServerInterceptor):
@@ -67,6 +68,7 @@ class TokenInterceptor(grpc.ServerInterceptor):
 
 def add_servicers(engine: Engine, server: grpc.Server) -> None:
     book = ChoreographyBook(engine)  # the choreographies' sessions, shared by editing and performing
+    rpc.add_ServerServicer_to_server(Server(engine), server)
     rpc.add_CharactersServicer_to_server(Characters(engine), server)
     rpc.add_SongsServicer_to_server(Songs(engine), server)
     rpc.add_ChoreographiesServicer_to_server(Choreographies(engine, book), server)

@@ -116,19 +116,26 @@ class Engine:
     def wait(self, task, context, what: str):
         """The task's result, cancelling it when the call's deadline passes or the client goes away."""
         while True:
-            remaining = context.time_remaining()
-            if remaining is not None and remaining <= 0:
-                task.cancel()
-                raise Deadline(f"the deadline passed before {what} finished; give the call a longer deadline")
-            if not context.is_active():
-                task.cancel()
-                raise Cancelled(f"the client went away during {what}")
-            try:
-                return task.result(timeout=min(0.25, remaining) if remaining is not None else 0.25)
-            except futures.TimeoutError:
-                continue
-            except WorkerDied as e:
-                raise RuntimeError(f"{what} failed: {e}") from None
+            finished, result = self._poll(task, context, what)
+            if finished:
+                return result
+
+    def _poll(self, task, context, what: str, seconds: float = 0.25) -> tuple[bool, object]:
+        """Wait up to `seconds` for the task: (True, its result), or (False, None) while it runs; raises
+        Deadline or Cancelled (cancelling the task) when the call's deadline passes or its client goes away."""
+        remaining = context.time_remaining()
+        if remaining is not None and remaining <= 0:
+            task.cancel()
+            raise Deadline(f"the deadline passed before {what} finished; give the call a longer deadline")
+        if not context.is_active():
+            task.cancel()
+            raise Cancelled(f"the client went away during {what}")
+        try:
+            return True, task.result(timeout=min(seconds, remaining) if remaining is not None else seconds)
+        except futures.TimeoutError:
+            return False, None
+        except WorkerDied as e:
+            raise RuntimeError(f"{what} failed: {e}") from None
 
     def submit(self, context, fn, *args, on_progress=None):
         """Hand `fn(*args)` to the executor; refused when the call's deadline is already over."""
@@ -137,6 +144,20 @@ class Engine:
             raise Deadline("the call's deadline is already over; give it a longer deadline")
         return self.executor.submit(fn, *args, on_progress=on_progress)
 
+    def follow(self, context, what: str, fn, *args):
+        """`submit` then wait as `wait` does, yielding the task's progress `(stage, done, total)` each time
+        it changes; the generator's return value is the task's result."""
+        task = self.submit(context, fn, *args)
+        shown = None
+        while True:
+            finished, result = self._poll(task, context, what)
+            if finished:
+                return result
+            if task.progress[0] and task.progress != shown:
+                shown = task.progress
+                yield shown
+
     def run(self, context, what: str, fn, *args):
         """`submit` then `wait`: the result of heavy work the call waits for."""
         return self.wait(self.submit(context, fn, *args), context, what)
+

@@ -22,6 +22,16 @@ from service.server.errors import Precondition, handled
 from service.server.worker import ServiceOptions
 
 
+def progress_parts(following):
+    """Each `(stage, done, total)` that `following` yields as a progress part; returns what it returns."""
+    while True:
+        try:
+            stage, done, total = next(following)
+        except StopIteration as end:
+            return end.value
+        yield pb.PerformResponse(progress=pb.PerformProgress(stage=stage, done=done, total=total))
+
+
 class Performances(rpc.PerformancesServicer):
     def __init__(self, engine: Engine, book: ChoreographyBook):
         self.engine, self.book = engine, book
@@ -74,10 +84,11 @@ class Performances(rpc.PerformancesServicer):
             with engine.db.staging() as work:
                 audio = engine.db.link(song["path"], work / song["filename"])
                 options = ServiceOptions(**{**engine.options.__dict__, "fps": fps})
-                report = engine.run(context, "the performance", worker.perform_dance,
-                                    engine.resolve(chor["character"])[1], options, str(audio), analysis,
-                                    list(session.state.moves), str(work / usd.name), policy,
-                                    request.controller or "auto")
+                following = engine.follow(context, "the performance", worker.perform_dance,
+                                          engine.resolve(chor["character"])[1], options, str(audio), analysis,
+                                          list(session.state.moves), str(work / usd.name), policy,
+                                          request.controller or "auto")
+                report = yield from progress_parts(following)
                 report.update(song=song["filename"], choreography_id=chor["id"], version=session.version)
                 (work / "report.json").write_text(json.dumps(report, indent=1))
                 engine.db.publish(work, folder)  # False: another call finished the same performance first

@@ -1,11 +1,13 @@
-"""The committed gRPC stubs in service/api/ match protos/ (regenerate: python -m service.api.generate)."""
+"""Both committed copies of the gRPC stubs match protos/ (regenerate: python -m service.api.generate)."""
 
-from service.api.generate import FILES, generate
+import pytest
+
+from service.api.generate import COPIES, FILES, generate
 
 
-def test_committed_stubs_match_the_proto(tmp_path, repo_root):
-    api = repo_root / "service" / "api"
-    generate(tmp_path)
+@pytest.mark.parametrize("folder", list(COPIES), ids=lambda f: f.parent.name + "/" + f.name)
+def test_committed_stubs_match_the_proto(tmp_path, repo_root, folder):
+    generate(tmp_path, COPIES[folder])
     for name in FILES:
-        assert (tmp_path / name).read_text() == (api / name).read_text(), (
-            f"service/api/{name} drifted from protos/; run: python -m service.api.generate")
+        assert (tmp_path / name).read_text() == (folder / name).read_text(), (
+            f"{folder.relative_to(repo_root)}/{name} drifted from protos/; run: python -m service.api.generate")

@@ -68,6 +68,14 @@ def test_health_and_reflection(server):
     assert {"coactive.v1.Songs", "coactive.v1.Jobs", "grpc.health.v1.Health"} <= names
 
 
+def test_server_info_gives_the_version_and_what_perform_takes(client):
+    from importlib import metadata
+
+    info = client.server.GetServerInfo(pb.GetServerInfoRequest(), timeout=10)
+    assert info.version == metadata.version("coactive") and info.api == "coactive.v1"
+    assert list(info.controllers) == ["auto", "policy", "clock"] and info.fps == 30 and info.workers >= 1
+
+
 def test_characters_list_and_describe(client, code_of):
     listed = client.characters.ListCharacters(pb.ListCharactersRequest(), timeout=30)
     assert "salamander" in [c.name for c in listed.characters]
@@ -322,6 +330,16 @@ def test_perform_streams_the_usd_clip_and_the_report(client, chor, code_of):
     assert len(parts) >= 3 and usda.startswith(b"#usda")
     report = json.loads(parts[-1].report_json)
     assert [c["move"] for c in report["eight_counts"]] == list(chor.moves)
+    # progress comes first, as the running seconds danced out of the song's duration
+    kinds = [p.WhichOneof("part") for p in parts]
+    progress = [p.progress for p in parts if p.HasField("progress")]
+    assert progress and kinds.index("usda_chunk") > max(i for i, k in enumerate(kinds) if k == "progress")
+    assert all(p.stage == "performance" and p.total > 0 for p in progress)
+    done = [p.done for p in progress]
+    assert done == sorted(done) and 0 < done[-1] <= progress[-1].total + 1e-6
+    again = list(client.performances.Perform(pb.PerformRequest(choreography_id=chor.id, version=chor.version),
+                                             timeout=300))
+    assert not any(p.HasField("progress") for p in again)  # stored: streamed at once
     assert 0 <= report["beat_alignment_score"] <= 1 and report["version"] == chor.version
     code, _ = code_of(client.performances.Perform, pb.PerformRequest(choreography_id=chor.id, version=99), timeout=30)
     assert code == grpc.StatusCode.ABORTED
