@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test bench beat-model clean
+.PHONY: demo test bench beat-model addon clean
 
 $(STAMP): pyproject.toml
 	python3 -m venv $(VENV)
@@ -32,6 +32,10 @@ bench: $(STAMP)
 # Needs Debian's fluidsynth and two soundfonts: apt-get install fluidsynth fluid-soundfont-gm timgm6mb-soundfont
 beat-model: $(STAMP)
 	$(PY) -m bench.train_beat_model
+
+# The Blender add-on's installable zips, one per platform, into out/addon/ (README: "The Blender add-on").
+addon: $(STAMP)
+	$(VENV)/bin/coactive addon --output out/addon
 
 clean:
 	rm -rf out .pytest_cache

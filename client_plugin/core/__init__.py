@@ -1,0 +1,1 @@
+"""Coactive client core: no bpy."""
