@@ -75,6 +75,20 @@ class ServerInfo(_message.Message):
     fps: float
     def __init__(self, version: _Optional[str] = ..., api: _Optional[str] = ..., workers: _Optional[int] = ..., controllers: _Optional[_Iterable[str]] = ..., fps: _Optional[float] = ...) -> None: ...
 
+class DeleteCharacterRequest(_message.Message):
+    __slots__ = ("name",)
+    NAME_FIELD_NUMBER: _ClassVar[int]
+    name: str
+    def __init__(self, name: _Optional[str] = ...) -> None: ...
+
+class Deleted(_message.Message):
+    __slots__ = ("id", "freed_bytes")
+    ID_FIELD_NUMBER: _ClassVar[int]
+    FREED_BYTES_FIELD_NUMBER: _ClassVar[int]
+    id: str
+    freed_bytes: int
+    def __init__(self, id: _Optional[str] = ..., freed_bytes: _Optional[int] = ...) -> None: ...
+
 class ListCharactersRequest(_message.Message):
     __slots__ = ()
     def __init__(self) -> None: ...
@@ -146,6 +160,12 @@ class CharacterInfo(_message.Message):
     builtin: bool
     warnings: _containers.RepeatedScalarFieldContainer[str]
     def __init__(self, name: _Optional[str] = ..., description: _Optional[str] = ..., links: _Optional[_Iterable[str]] = ..., joints: _Optional[_Iterable[str]] = ..., dofs: _Optional[_Iterable[_Union[Dof, _Mapping]]] = ..., total_mass: _Optional[float] = ..., vocabulary_ready: _Optional[bool] = ..., id: _Optional[str] = ..., builtin: _Optional[bool] = ..., warnings: _Optional[_Iterable[str]] = ...) -> None: ...
+
+class DeleteSongRequest(_message.Message):
+    __slots__ = ("song_id",)
+    SONG_ID_FIELD_NUMBER: _ClassVar[int]
+    song_id: str
+    def __init__(self, song_id: _Optional[str] = ...) -> None: ...
 
 class UploadHeader(_message.Message):
     __slots__ = ("filename", "size")

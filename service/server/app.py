@@ -20,9 +20,10 @@ from grpc_reflection.v1alpha import reflection
 from service.api import coactive_pb2 as pb
 from service.api import coactive_pb2_grpc as rpc
 from service.executor import Executor, make_executor
+from service.server.admission import Admission
 from service.server.characters import Characters
 from service.server.choreographies import Choreographies, ChoreographyBook
-from service.server.config import MAX_MESSAGE, Config, ConfigError, check_config
+from service.server.config import MAX_MESSAGE, Config, ConfigError, check_config, limits
 from service.server.db import Store
 from service.server.engine import Engine
 from service.server.info import Server
@@ -77,13 +78,20 @@ def add_servicers(engine: Engine, server: grpc.Server) -> None:
 
 
 def build_server(cfg: Config, db: Store | None = None, executor: Executor | None = None):
-    """A started grpc.Server and its bound port (cfg.port 0 picks a free one)."""
+    """A started grpc.Server and its bound port (cfg.port 0 picks a free one).
+
+    One bounded pool of `cfg.rpc_threads` request threads serves every call; `Admission`
+    keeps the long calls of each kind under their limits, so the threads beyond those
+    limits are always there for the short calls. grpc itself refuses calls beyond
+    `cfg.max_concurrent_rpcs` with RESOURCE_EXHAUSTED instead of queueing them.
+    """
     check_config(cfg)
     db = db or Store(sync="FULL" if cfg.fsync_every_edit else "NORMAL")
     db.interrupt_running_jobs()
     db.clear_temp()
     engine = Engine(cfg, db, executor or make_executor(cfg.workers, cfg.queue, cfg.ray))
-    interceptors = [TokenInterceptor(cfg.token)] if cfg.token else []
+    # the token check first, so a caller without the token takes no slot of a long call's kind
+    interceptors = ([TokenInterceptor(cfg.token)] if cfg.token else []) + [Admission(limits(cfg))]
     server = grpc.server(futures.ThreadPoolExecutor(cfg.rpc_threads, thread_name_prefix="coactive-rpc"),
                          interceptors=interceptors, maximum_concurrent_rpcs=cfg.max_concurrent_rpcs,
                          options=[("grpc.max_receive_message_length", MAX_MESSAGE)])
@@ -118,5 +126,5 @@ def serve(cfg: Config) -> int:
           f"store {server.engine.db.root}", flush=True)
     stop.wait()
     server.stop(grace=5).wait()
-    server.engine.executor.shutdown()
+    server.engine.shutdown()
     return 0

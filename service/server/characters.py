@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import hashlib
-import re
 from pathlib import Path
 
 from service.api import coactive_pb2 as pb
@@ -11,9 +10,10 @@ from service.api import coactive_pb2_grpc as rpc
 from service.body import character
 from service.body.importer import SUFFIXES, sidecar_path
 from service.server.engine import Engine
-from service.server.errors import TooLarge, handled
+from service.server.errors import NotFound, Precondition, TooLarge, handled
+from service.server.names import check_filename, check_name, shown
 
-CHARACTER_FILENAME = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]{0,127}$")
+RENAME = "rename it (the URDF robot name, the MJCF model, or the JSON's name)"
 
 
 def _range(pair) -> pb.Range:
@@ -21,11 +21,9 @@ def _range(pair) -> pb.Range:
 
 
 def check_upload(filename: str, data: bytes, sidecar: bytes) -> None:
-    """A file name without folders and with a character file's suffix, sizes within the limit."""
-    suffixes = (".json", *SUFFIXES)
-    if not filename or not CHARACTER_FILENAME.match(filename) or Path(filename).suffix.lower() not in suffixes:
-        raise ValueError(f"filename {filename!r}: name the file as it is on disk, without folders, ending in "
-                         f"{', '.join(suffixes)} (letters, digits, '.', '_' and '-' only)")
+    """A file name by the one name rule (service/server/names.py) with a character file's suffix, sizes
+    within the limit."""
+    check_filename(filename, (".json", *SUFFIXES), "name the file as it is on disk, without folders")
     for label, blob in (("the file", data), ("the sidecar", sidecar)):
         if len(blob) > character.MAX_FILE_BYTES:
             raise TooLarge(f"{filename}: {label} is {len(blob)} bytes; this server takes character files up to "
@@ -78,9 +76,29 @@ class Characters(rpc.CharactersServicer):
                 ch = character.load(path)
             except character.CharacterError as e:
                 raise character.CharacterError(str(e).replace(str(path), filename)) from None
+            except RecursionError:
+                raise character.CharacterError(f"{filename}: the file (or its sidecar) is nested too deep to read; "
+                                               "flatten it") from None
+            check_name(ch.name, f"{filename}: the character's name", RENAME)
             if ch.name in character.builtin_names():
                 raise ValueError(f"{filename}: {ch.name!r} is a built-in character's name; give yours another "
                                  "(URDF robot name, MJCF model, or the JSON's name)")
+            info = self._info(ch)  # everything that can fail, before the row is written
             digest = hashlib.sha256(data + b"\0sidecar\0" + sidecar).hexdigest()
-            row = db.add_character(ch.name, filename, folder, digest)
-        return self._info(self.engine.character(row["id"]), row["id"])
+            row = db.add_character(ch.name, filename, folder, digest, self.engine.cfg.max_store_bytes)
+        info.id, info.builtin = row["id"], False
+        return info
+
+    @handled
+    def DeleteCharacter(self, request, context):
+        ref = request.name
+        if ref in character.builtin_names():
+            raise Precondition(f"{ref} is a built-in character; only uploaded characters can be deleted")
+        row = self.engine.db.character(ref) if ref else None
+        if row is None:
+            raise NotFound(f"no uploaded character {shown(ref)}; list them with Characters.ListCharacters")
+        freed = self.engine.db.delete_character(row["id"])
+        if freed is None:
+            raise NotFound(f"character {shown(ref)} was deleted by another call")
+        self.engine.forget_character(row["name"])
+        return pb.Deleted(id=row["id"], freed_bytes=freed)

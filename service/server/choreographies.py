@@ -19,10 +19,17 @@ from service.music.analysis import adjust_beats
 from service.server import worker
 from service.server.engine import Engine
 from service.server.errors import NotFound, handled
+from service.server.names import shown
 
 SESSIONS = 4096  # parsed sessions kept in memory, the least recently used dropped first
 ADJUSTMENTS = {pb.BEAT_ADJUSTMENT_SHIFT_HALF_BEAT: "shift_half_beat", pb.BEAT_ADJUSTMENT_DOUBLE_TEMPO: "double_tempo",
                pb.BEAT_ADJUSTMENT_HALVE_TEMPO: "halve_tempo", pb.BEAT_ADJUSTMENT_REPLACE: "replace"}
+
+
+def check_seed(seed: int) -> None:
+    """A seed is 0 or more: numpy's generators take no negative one."""
+    if seed < 0:
+        raise ValueError(f"seed must be 0 or more, got {seed}")
 
 
 class ChoreographyBook:
@@ -37,7 +44,7 @@ class ChoreographyBook:
         """The stored choreography (session=False leaves its session out); NotFound for an unknown id."""
         chor = self.engine.db.choreography(chor_id, session) if chor_id else None
         if chor is None:
-            raise NotFound(f"no choreography {chor_id!r}; make one with Choreographies.Recommend")
+            raise NotFound(f"no choreography {shown(chor_id)}; make one with Choreographies.Recommend")
         return chor
 
     def session(self, chor_id: str, version: int) -> editing.Session:
@@ -50,6 +57,11 @@ class ChoreographyBook:
         session = editing.Session.from_dict(self.load(chor_id)["session"])
         self.remember(chor_id, session)
         return session
+
+    def forget(self, chor_id: str) -> None:
+        """Drop the cached session of a deleted choreography."""
+        with self._lock:
+            self._sessions.pop(chor_id, None)
 
     def remember(self, chor_id: str, session: editing.Session) -> None:
         """Keep `session` as the choreography's latest, unless a later version is kept already."""
@@ -99,13 +111,14 @@ class Choreographies(rpc.ChoreographiesServicer):
         book.remember(chor["id"], new)
         return self._message(chor, ctx, new)
 
-    def _search(self, chor: dict, beam: int, seed: int, locked: dict[int, int] | None = None) -> list[int]:
-        """The beam search on one of the executor's long-lived processes, so it holds their GIL, not the server's."""
+    def _search(self, context, chor: dict, beam: int, seed: int, locked: dict[int, int] | None = None) -> list[int]:
+        """The beam search on one of the executor's long-lived processes, so it holds their GIL, not the server's;
+        waited for no longer than the call's deadline, and cancelled when its client goes away."""
         engine = self.engine
         search = (chor.get("options", {}).get("analysis") or engine.db.analysis_path(chor["song_id"]),
                   str(worker.vocabulary_folder(engine.character(chor["character"]), engine.options)), beam, seed,
                   locked or {})
-        return engine.executor.map(worker.recommend_moves, [search])[0]
+        return engine.search(context, "the search", worker.recommend_moves, search)
 
     @handled
     def Recommend(self, request, context):
@@ -115,8 +128,9 @@ class Choreographies(rpc.ChoreographiesServicer):
         beam = request.beam_width or engine.options.beam_width
         if beam < 1 or beam > 256:
             raise ValueError(f"beam_width must be 1 to 256 (0 for the server's {engine.options.beam_width}), got {beam}")
+        check_seed(request.seed)
         ctx = engine.context(song["id"], name, beam, request.seed)
-        moves = self._search({"song_id": song["id"], "character": name}, beam, request.seed)
+        moves = self._search(context, {"song_id": song["id"], "character": name}, beam, request.seed)
         session = editing.Session(1, editing.State(tuple(moves)))
         chor = engine.db.add_choreography(song["id"], name, {"beam_width": beam, "seed": request.seed},
                                           session.to_dict())
@@ -148,7 +162,7 @@ class Choreographies(rpc.ChoreographiesServicer):
         def change(session, ctx):
             chor = self.book.load(request.choreography_id, session=False)
             return editing.rerecommend(session, ctx, request.version,
-                                       lambda locked: self._search(chor, ctx.beam_width, ctx.seed, locked))
+                                       lambda locked: self._search(context, chor, ctx.beam_width, ctx.seed, locked))
 
         return self._edit(request, "rerecommend", {}, change)
 
@@ -185,7 +199,7 @@ class Choreographies(rpc.ChoreographiesServicer):
         locked = editing.carried_locks(old["eight_counts"], fresh["eight_counts"], session.state.moves,
                                        session.state.locked)
         new_chor = {**chor, "options": {**chor["options"], "analysis": str(path)}}
-        moves = self._search(new_chor, chor["options"]["beam_width"], chor["options"]["seed"], locked)
+        moves = self._search(context, new_chor, chor["options"]["beam_width"], chor["options"]["seed"], locked)
         new = editing.regrid(session, request.version, moves, locked)
         if not engine.db.commit_grid(chor["id"], request.version, new.to_dict(), str(path)):
             raise editing.StaleVersion(f"another edit of version {request.version} was accepted first; fetch the "
@@ -200,3 +214,12 @@ class Choreographies(rpc.ChoreographiesServicer):
         alts = editing.ranked_alternatives(session, self._ctx(chor), request.count, request.top or 5)
         return pb.AlternativesResponse(version=session.version, alternatives=[
             pb.Choice(move=a.move, score=a.score, terms=a.terms) for a in alts])
+
+    @handled
+    def DeleteChoreography(self, request, context):
+        chor = self.book.load(request.choreography_id, session=False)
+        freed = self.engine.db.delete_choreography(chor["id"])
+        if freed is None:
+            raise NotFound(f"choreography {chor['id']} was deleted by another call")
+        self.book.forget(chor["id"])
+        return pb.Deleted(id=chor["id"], freed_bytes=freed)

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Callable, Iterator
 
 from service import store
+from service.server.names import is_id
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS songs (
@@ -46,6 +47,19 @@ CREATE TABLE IF NOT EXISTS jobs (
 
 class NameTaken(ValueError):
     """An upload whose name another stored upload already has."""
+
+
+class QuotaExceeded(RuntimeError):
+    """An upload that would take the store past its size limit."""
+
+
+class InUse(RuntimeError):
+    """A delete of something that a job or another stored row still uses."""
+
+
+def folder_bytes(folder: Path) -> int:
+    """Bytes of the files in `folder` (0 when it is gone)."""
+    return sum(f.stat().st_size for f in folder.iterdir() if f.is_file()) if folder.is_dir() else 0
 
 
 def new_id() -> str:
@@ -141,22 +155,82 @@ class Store:
 
     # ------------------------------------------------------------ songs and analyses
 
-    def add_song(self, filename: str, received: Path, size: int, sha256: str) -> dict:
-        """Move the fully received file into place and record it; the same bytes give the same song."""
-        same = self._one("SELECT * FROM songs WHERE sha256 = ? AND size = ?", sha256, size)
-        if same:
-            received.unlink(missing_ok=True)
-            return same
-        song_id = new_id()
-        path = self.artifact("songs", song_id + Path(filename).suffix.lower())
-        path.parent.mkdir(parents=True, exist_ok=True)
+    def stored_bytes(self) -> int:
+        """Bytes of the songs and uploaded character files the store holds: what its quota counts."""
+        with self._lock:
+            songs = self._db.execute("SELECT COALESCE(SUM(size), 0) FROM songs").fetchone()[0]
+            folders = [Path(r[0]).parent for r in self._db.execute("SELECT path FROM characters").fetchall()]
+        return int(songs) + sum(folder_bytes(f) for f in folders)
+
+    def check_quota(self, more: int, quota: int, what: str) -> None:
+        """QuotaExceeded when storing `more` bytes would take the store past `quota` bytes."""
+        used = self.stored_bytes()
+        if used + more > quota:
+            raise QuotaExceeded(f"{what} needs {more} bytes and the store holds {used} of its {quota}; delete songs "
+                                "or characters you no longer need (Songs.DeleteSong, Characters.DeleteCharacter)")
+
+    def add_song(self, filename: str, received: Path, size: int, sha256: str, quota: int | None = None) -> dict:
+        """Move the fully received file into place and record it; the same bytes give the same song.
+
+        The quota is checked in the transaction that records the song, so two uploads that
+        each fit alone cannot both be stored past it; the file is renamed into place in the
+        same transaction, so a refused song leaves no file and a stored one no half of one.
+        """
         with open(received, "rb+") as f:
             os.fsync(f.fileno())
-        os.replace(received, path)
-        row = {"id": song_id, "filename": filename, "size": size, "sha256": sha256, "path": str(path), "created": time.time()}
         with self.transaction() as db:
+            same = db.execute("SELECT * FROM songs WHERE sha256 = ? AND size = ?", (sha256, size)).fetchone()
+            if same:
+                received.unlink(missing_ok=True)
+                return dict(same)
+            if quota is not None:
+                self.check_quota(size, quota, filename)
+            song_id = new_id()
+            path = self.artifact("songs", song_id + Path(filename).suffix.lower())
+            path.parent.mkdir(parents=True, exist_ok=True)
+            row = {"id": song_id, "filename": filename, "size": size, "sha256": sha256, "path": str(path),
+                   "created": time.time()}
             db.execute("INSERT INTO songs VALUES (:id, :filename, :size, :sha256, :path, :created)", row)
+            os.replace(received, path)  # last: should it fail, the INSERT is rolled back
         return row
+
+    def delete_song(self, song_id: str) -> int | None:
+        """Remove a song's rows (the song, its analysis), then its files: the bytes freed, or None for no such id.
+
+        InUse, and nothing removed, while a choreography uses the song.
+        """
+        with self.transaction() as db:
+            row = db.execute("SELECT * FROM songs WHERE id = ?", (song_id,)).fetchone()
+            if row is None:
+                return None
+            used = db.execute("SELECT COUNT(*) FROM choreographies WHERE song_id = ?", (song_id,)).fetchone()[0]
+            if used:
+                raise InUse(f"{used} choreographies use song {song_id}; delete them first "
+                            "(Choreographies.DeleteChoreography)")
+            analysis = db.execute("SELECT path FROM analyses WHERE song_id = ?", (song_id,)).fetchone()
+            db.execute("DELETE FROM analyses WHERE song_id = ?", (song_id,))
+            db.execute("DELETE FROM songs WHERE id = ?", (song_id,))
+        for path in (row["path"], analysis["path"] if analysis else None):
+            if path:
+                Path(path).unlink(missing_ok=True)
+        return int(row["size"])
+
+    def delete_choreography(self, chor_id: str) -> int | None:
+        """Remove a choreography and its edits, then its adjusted analyses and performances: the bytes
+        freed, or None when there is no such id."""
+        with self.transaction() as db:
+            if db.execute("SELECT 1 FROM choreographies WHERE id = ?", (chor_id,)).fetchone() is None:
+                return None
+            db.execute("DELETE FROM edits WHERE choreography_id = ?", (chor_id,))
+            db.execute("DELETE FROM choreographies WHERE id = ?", (chor_id,))
+        freed = 0
+        for path in self.artifact("analyses").glob(f"{chor_id}-v*.json"):
+            freed += path.stat().st_size
+            path.unlink(missing_ok=True)
+        for folder in self.artifact("performances").glob(f"{chor_id}-v*"):
+            freed += folder_bytes(folder)
+            shutil.rmtree(folder, ignore_errors=True)
+        return freed
 
     def song(self, song_id: str) -> dict | None:
         return self._one("SELECT * FROM songs WHERE id = ?", song_id)
@@ -177,10 +251,11 @@ class Store:
 
     # ------------------------------------------------------------ uploaded characters
 
-    def add_character(self, name: str, filename: str, received: Path, sha256: str) -> dict:
+    def add_character(self, name: str, filename: str, received: Path, sha256: str, quota: int | None = None) -> dict:
         """Move a checked character's folder (the file, maybe its sidecar) into place and record it.
 
         The same name with the same bytes gives the stored character; with other bytes, a NameTaken.
+        Beyond `quota` bytes in the store, a QuotaExceeded and nothing stored.
         """
         for f in received.iterdir():
             with open(f, "rb+") as out:
@@ -193,17 +268,47 @@ class Store:
                                     "bytes; give yours another name (URDF robot name, MJCF model, or the JSON's name)")
                 shutil.rmtree(received, ignore_errors=True)
                 return dict(same)
+            if quota is not None:
+                self.check_quota(folder_bytes(received), quota, filename)
             char_id = new_id()
             folder = self.artifact("characters", char_id)
             folder.parent.mkdir(parents=True, exist_ok=True)
-            os.replace(received, folder)
             row = {"id": char_id, "name": name, "filename": filename, "sha256": sha256,
                    "path": str(folder / filename), "created": time.time()}
             db.execute("INSERT INTO characters VALUES (:id, :name, :filename, :sha256, :path, :created)", row)
+            os.replace(received, folder)  # last: should it fail, the INSERT is rolled back
         return row
 
-    def character(self, name_or_id: str) -> dict | None:
-        return self._one("SELECT * FROM characters WHERE name = ? OR id = ?", name_or_id, name_or_id)
+    def character(self, ref: str) -> dict | None:
+        """The uploaded character of this id, or of this name: ids and names are apart (names.is_id)."""
+        column = "id" if is_id(ref) else "name"
+        return self._one(f"SELECT * FROM characters WHERE {column} = ?", ref)
+
+    def delete_character(self, char_id: str) -> int | None:
+        """Remove an uploaded character's row, then its folder: the bytes freed, or None when there is no such id.
+
+        InUse, and nothing removed, while a job of it is queued or running or a choreography
+        names it. The row goes first, in one transaction: a `kill -9` after it leaves at most
+        a folder no row names, never a row without its files.
+        """
+        with self.transaction() as db:
+            row = db.execute("SELECT * FROM characters WHERE id = ?", (char_id,)).fetchone()
+            if row is None:
+                return None
+            jobs = [r[0] for r in db.execute("SELECT id FROM jobs WHERE character = ? AND state IN ('queued', "
+                                             "'running')", (row["name"],)).fetchall()]
+            if jobs:
+                raise InUse(f"{row['name']} has a job queued or running ({', '.join(jobs)}); wait for it to end or "
+                            "cancel it (Jobs.CancelJob), then delete the character")
+            used = db.execute("SELECT COUNT(*) FROM choreographies WHERE character = ?", (row["name"],)).fetchone()[0]
+            if used:
+                raise InUse(f"{used} choreographies dance {row['name']}; delete them first "
+                            "(Choreographies.DeleteChoreography)")
+            db.execute("DELETE FROM characters WHERE id = ?", (char_id,))
+        folder = Path(row["path"]).parent
+        freed = folder_bytes(folder)
+        shutil.rmtree(folder, ignore_errors=True)
+        return freed
 
     def characters(self) -> list[dict]:
         with self._lock:

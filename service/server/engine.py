@@ -7,6 +7,7 @@ than the call's deadline and no longer than its client stays.
 from __future__ import annotations
 
 import threading
+from collections import OrderedDict
 from concurrent import futures
 from pathlib import Path
 
@@ -22,6 +23,47 @@ from service.server import worker
 from service.server.config import Config
 from service.server.db import Store
 from service.server.errors import Deadline, NotFound, Precondition
+from service.server.names import shown
+
+# Entries kept per cache, the least recently used dropped first: their keys are the clients' choice
+# (songs, characters, beam widths, seeds), so without a bound they would grow with every new one.
+CHARACTERS = 256
+VOCABULARIES = 64
+CONTEXTS = 256
+ANALYSES = 256
+
+
+class Lru:
+    """A mapping of at most `size` entries that drops the least recently used one first (not thread-safe:
+    the Engine's lock guards it)."""
+
+    def __init__(self, size: int):
+        self.size = size
+        self._items: OrderedDict = OrderedDict()
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+    def get(self, key):
+        """The entry of `key` (now the most recently used), or None."""
+        if key not in self._items:
+            return None
+        self._items.move_to_end(key)
+        return self._items[key]
+
+    def setdefault(self, key, value):
+        """The entry of `key`, or `value` stored as it; beyond `size` entries the oldest goes."""
+        if key in self._items:
+            return self.get(key)
+        self._items[key] = value
+        while len(self._items) > self.size:
+            self._items.popitem(last=False)
+        return value
+
+    def drop(self, match) -> None:
+        """Drop every entry whose key `match(key)` is true."""
+        for key in [k for k in self._items if match(k)]:
+            del self._items[key]
 
 
 class Engine:
@@ -31,10 +73,13 @@ class Engine:
         self.cfg, self.db, self.executor = cfg, db, executor
         self.options = cfg.options
         self._lock = threading.Lock()
-        self._vocabularies: dict[str, object] = {}
-        self._characters: dict[str, object] = {}
-        self._contexts: dict[tuple, editing.Context] = {}
-        self._analyses: dict[str, dict] = {}
+        self.vocabularies = Lru(VOCABULARIES)
+        self.characters = Lru(CHARACTERS)
+        self.contexts = Lru(CONTEXTS)
+        self.analyses = Lru(ANALYSES)
+        self._shared: dict[tuple, list] = {}  # key -> [task, callers waiting on it]
+        # the searches' calls of executor.map, so a request thread waits for one no longer than its deadline
+        self._searches = futures.ThreadPoolExecutor(cfg.max_heavy_calls, thread_name_prefix="coactive-search")
         self.tasks: dict[str, object] = {}  # job id -> running Task
 
     def resolve(self, ref: str) -> tuple[str, str]:
@@ -46,24 +91,32 @@ class Engine:
             return ref, ref
         row = self.db.character(ref) if ref else None
         if row is None:
-            raise NotFound(f"unknown character {ref!r}; the built-ins are {', '.join(builtin_names())}, "
+            raise NotFound(f"unknown character {shown(ref)}; the built-ins are {', '.join(builtin_names())}, "
                            "or upload your own with Characters.UploadCharacter and use its name or id")
         return row["name"], row["path"]
+
+    def forget_character(self, name: str) -> None:
+        """Drop what is cached of a deleted character."""
+        with self._lock:
+            self.characters.drop(lambda k: k == name)
+            self.vocabularies.drop(lambda k: k == name)
+            self.contexts.drop(lambda k: k[1] == name)
 
     def character(self, ref: str):
         """The validated character, loaded once per server (uploaded names never change their file)."""
         name, source = self.resolve(ref)
         with self._lock:
-            if name in self._characters:
-                return self._characters[name]
+            cached = self.characters.get(name)
+        if cached is not None:
+            return cached
         ch = load_character(source)
         with self._lock:
-            return self._characters.setdefault(name, ch)
+            return self.characters.setdefault(name, ch)
 
     def song(self, song_id: str) -> dict:
         song = self.db.song(song_id) if song_id else None
         if song is None:
-            raise NotFound(f"no song {song_id!r}; upload it with Songs.UploadSong and use the id it returns")
+            raise NotFound(f"no song {shown(song_id)}; upload it with Songs.UploadSong and use the id it returns")
         return song
 
     def vocabulary_ready(self, ch) -> bool:
@@ -72,14 +125,15 @@ class Engine:
     def vocabulary(self, name: str) -> Vocabulary:
         ch = self.character(name)
         with self._lock:
-            if name in self._vocabularies:
-                return self._vocabularies[name]
+            cached = self.vocabularies.get(name)
+        if cached is not None:
+            return cached
         if not self.vocabulary_ready(ch):
             raise Precondition(f"{name} has no move vocabulary yet; start a JOB_KIND_VOCABULARY job for it "
                                "(Jobs.StartJob) and wait for it to succeed")
         vocab = Vocabulary.load(worker.vocabulary_folder(ch, self.options))
         with self._lock:
-            return self._vocabularies.setdefault(name, vocab)
+            return self.vocabularies.setdefault(name, vocab)
 
     def analysis(self, song_id: str, path: str | None = None) -> dict:
         """The song's stored analysis, or the one at `path` (a choreography's adjusted beats), read once."""
@@ -88,52 +142,89 @@ class Engine:
             self.song(song_id)
             raise Precondition(f"song {song_id} is not analysed yet; call Songs.AnalyzeSong first")
         with self._lock:
-            if path in self._analyses:
-                return self._analyses[path]
+            cached = self.analyses.get(path)
+        if cached is not None:
+            return cached
         analysis = store.read_json(path)
         with self._lock:
-            if len(self._analyses) >= 256:
-                self._analyses.clear()
-            return self._analyses.setdefault(path, analysis)
+            return self.analyses.setdefault(path, analysis)
 
     def context(self, song_id: str, name: str, beam_width: int, seed: int,
                 analysis_path: str | None = None) -> editing.Context:
         k = (song_id, name, beam_width, seed, analysis_path)
         with self._lock:
-            if k in self._contexts:
-                return self._contexts[k]
+            cached = self.contexts.get(k)
+        if cached is not None:
+            return cached
         analysis = self.analysis(song_id, analysis_path)
         vocab = self.vocabulary(name)
         ctx = editing.Context(np.asarray(analysis["count_melody"]), np.asarray(analysis["count_segments"]),
                               vocab.features, vocab.graph, beam_width=beam_width, seed=seed)
         with self._lock:
-            return self._contexts.setdefault(k, ctx)
+            return self.contexts.setdefault(k, ctx)
 
     def policy_path(self, ch) -> Path:
         """Where the server keeps the character's trained dance policy (a file that may not exist yet)."""
         return worker.policy_path(self.db.artifact(), ch, self.options)
 
     def wait(self, task, context, what: str):
-        """The task's result, cancelling it when the call's deadline passes or the client goes away."""
-        while True:
-            finished, result = self._poll(task, context, what)
-            if finished:
-                return result
+        """The task's result, cancelling it when the call's deadline passes or the client goes away.
+
+        The call's end (`context.add_callback`) cancels the task at once, so queued work whose
+        client has gone never starts; a finished task ignores the cancel.
+        """
+        context.add_callback(task.cancel)
+        try:
+            while True:
+                finished, result = self._poll(task, context, what)
+                if finished:
+                    return result
+        except (Deadline, Cancelled):
+            task.cancel()
+            raise
+
+    def shared(self, key: tuple, context, what: str, fn, *args):
+        """`run`, but calls with the same `key` while one runs wait on the same task.
+
+        Identical heavy work asked for at once (twenty clients analysing one new song) is done
+        once instead of filling the queue; the task is cancelled only when every caller waiting
+        on it has gone.
+        """
+        with self._lock:
+            entry = self._shared.get(key)
+            if entry is None or entry[0].cancelled:
+                entry = [self.submit(context, fn, *args), 0]
+                self._shared[key] = entry
+            entry[1] += 1
+        task = entry[0]
+        try:
+            while True:
+                finished, result = self._poll(task, context, what)
+                if finished:
+                    return result
+        finally:
+            with self._lock:
+                entry[1] -= 1
+                if entry[1] == 0:
+                    if self._shared.get(key) is entry:
+                        del self._shared[key]
+                    if not task.done():
+                        task.cancel()
 
     def _poll(self, task, context, what: str, seconds: float = 0.25) -> tuple[bool, object]:
         """Wait up to `seconds` for the task: (True, its result), or (False, None) while it runs; raises
-        Deadline or Cancelled (cancelling the task) when the call's deadline passes or its client goes away."""
+        Deadline or Cancelled when the call's deadline passes or its client goes away (the caller cancels)."""
         remaining = context.time_remaining()
         if remaining is not None and remaining <= 0:
-            task.cancel()
             raise Deadline(f"the deadline passed before {what} finished; give the call a longer deadline")
         if not context.is_active():
-            task.cancel()
             raise Cancelled(f"the client went away during {what}")
         try:
             return True, task.result(timeout=min(seconds, remaining) if remaining is not None else seconds)
         except futures.TimeoutError:
             return False, None
+        except futures.CancelledError:  # the call ended (its callback cancelled the search) as it was polled
+            raise Cancelled(f"the client went away during {what}") from None
         except WorkerDied as e:
             raise RuntimeError(f"{what} failed: {e}") from None
 
@@ -148,14 +239,34 @@ class Engine:
         """`submit` then wait as `wait` does, yielding the task's progress `(stage, done, total)` each time
         it changes; the generator's return value is the task's result."""
         task = self.submit(context, fn, *args)
-        shown = None
-        while True:
-            finished, result = self._poll(task, context, what)
-            if finished:
-                return result
-            if task.progress[0] and task.progress != shown:
-                shown = task.progress
-                yield shown
+        context.add_callback(task.cancel)
+        reported = None
+        try:
+            while True:
+                finished, result = self._poll(task, context, what)
+                if finished:
+                    return result
+                if task.progress[0] and task.progress != reported:
+                    reported = task.progress
+                    yield reported
+        except (Deadline, Cancelled):
+            task.cancel()
+            raise
+
+    def search(self, context, what: str, fn, item):
+        """`fn(item)` on the executor's long-lived processes (`Executor.map`), waited for as `wait` does.
+
+        The long-lived processes keep what a search loads between calls, so the search is not a
+        task of its own process. The request thread waits no longer than the call's deadline; a
+        search whose client went away before it started is dropped (a started one ends on its own).
+        """
+        future = self._searches.submit(lambda: self.executor.map(fn, [item])[0])
+        return self.wait(future, context, what)
+
+    def shutdown(self) -> None:
+        """Stop the searches' threads and the executor."""
+        self._searches.shutdown(wait=False, cancel_futures=True)
+        self.executor.shutdown()
 
     def run(self, context, what: str, fn, *args):
         """`submit` then `wait`: the result of heavy work the call waits for."""

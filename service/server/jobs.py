@@ -19,6 +19,7 @@ from service.executor import Busy, Cancelled
 from service.server import worker
 from service.server.engine import Engine
 from service.server.errors import NotFound, Precondition, handled
+from service.server.names import shown
 from service.server.worker import ServiceOptions
 
 KINDS = {"vocabulary": pb.JOB_KIND_VOCABULARY, "discovery": pb.JOB_KIND_DISCOVERY,
@@ -45,6 +46,8 @@ def job_request(request, options: ServiceOptions) -> tuple[str, dict]:
     kind = kinds[request.kind]
     if kind == "vocabulary":
         return kind, {}
+    if request.seed < 0:
+        raise ValueError(f"seed must be 0 or more, got {request.seed}")
     if kind == "discovery":
         if request.method not in METHODS:
             raise ValueError(f"unknown discovery method {request.method}; use DISCOVERY_METHOD_GAN or "
@@ -123,7 +126,7 @@ class Jobs(rpc.JobsServicer):
     def _job(self, job_id: str) -> dict:
         job = self.engine.db.job(job_id) if job_id else None
         if job is None:
-            raise NotFound(f"no job {job_id!r}; list them with Jobs.ListJobs")
+            raise NotFound(f"no job {shown(job_id)}; list them with Jobs.ListJobs")
         return job
 
     def _described(self, job: dict) -> pb.Job:

@@ -131,6 +131,11 @@ class CharactersStub:
                 request_serializer=coactive_dot_v1_dot_coactive__pb2.UploadCharacterRequest.SerializeToString,
                 response_deserializer=coactive_dot_v1_dot_coactive__pb2.CharacterInfo.FromString,
                 _registered_method=True)
+        self.DeleteCharacter = channel.unary_unary(
+                '/coactive.v1.Characters/DeleteCharacter',
+                request_serializer=coactive_dot_v1_dot_coactive__pb2.DeleteCharacterRequest.SerializeToString,
+                response_deserializer=coactive_dot_v1_dot_coactive__pb2.Deleted.FromString,
+                _registered_method=True)
 
 
 class CharactersServicer:
@@ -162,6 +167,15 @@ class CharactersServicer:
         context.set_details('Method not implemented!')
         raise NotImplementedError('Method not implemented!')
 
+    def DeleteCharacter(self, request, context):
+        """Remove an uploaded character (by name or id) and its files. FAILED_PRECONDITION while a job
+        of it is queued or running, or while choreographies use it (delete those first); built-ins
+        cannot be deleted.
+        """
+        context.set_code(grpc.StatusCode.UNIMPLEMENTED)
+        context.set_details('Method not implemented!')
+        raise NotImplementedError('Method not implemented!')
+
 
 def add_CharactersServicer_to_server(servicer, server):
     rpc_method_handlers = {
@@ -179,6 +193,11 @@ def add_CharactersServicer_to_server(servicer, server):
                     servicer.UploadCharacter,
                     request_deserializer=coactive_dot_v1_dot_coactive__pb2.UploadCharacterRequest.FromString,
                     response_serializer=coactive_dot_v1_dot_coactive__pb2.CharacterInfo.SerializeToString,
+            ),
+            'DeleteCharacter': grpc.unary_unary_rpc_method_handler(
+                    servicer.DeleteCharacter,
+                    request_deserializer=coactive_dot_v1_dot_coactive__pb2.DeleteCharacterRequest.FromString,
+                    response_serializer=coactive_dot_v1_dot_coactive__pb2.Deleted.SerializeToString,
             ),
     }
     generic_handler = grpc.method_handlers_generic_handler(
@@ -274,6 +293,33 @@ class Characters:
             metadata,
             _registered_method=True)
 
+    @staticmethod
+    def DeleteCharacter(request,
+            target,
+            options=(),
+            channel_credentials=None,
+            call_credentials=None,
+            insecure=False,
+            compression=None,
+            wait_for_ready=None,
+            timeout=None,
+            metadata=None):
+        return grpc.experimental.unary_unary(
+            request,
+            target,
+            '/coactive.v1.Characters/DeleteCharacter',
+            coactive_dot_v1_dot_coactive__pb2.DeleteCharacterRequest.SerializeToString,
+            coactive_dot_v1_dot_coactive__pb2.Deleted.FromString,
+            options,
+            channel_credentials,
+            insecure,
+            call_credentials,
+            compression,
+            wait_for_ready,
+            timeout,
+            metadata,
+            _registered_method=True)
+
 
 class SongsStub:
     """---------------------------------------------------------------- songs
@@ -296,6 +342,11 @@ class SongsStub:
                 request_serializer=coactive_dot_v1_dot_coactive__pb2.AnalyzeSongRequest.SerializeToString,
                 response_deserializer=coactive_dot_v1_dot_coactive__pb2.Analysis.FromString,
                 _registered_method=True)
+        self.DeleteSong = channel.unary_unary(
+                '/coactive.v1.Songs/DeleteSong',
+                request_serializer=coactive_dot_v1_dot_coactive__pb2.DeleteSongRequest.SerializeToString,
+                response_deserializer=coactive_dot_v1_dot_coactive__pb2.Deleted.FromString,
+                _registered_method=True)
 
 
 class SongsServicer:
@@ -311,7 +362,16 @@ class SongsServicer:
         raise NotImplementedError('Method not implemented!')
 
     def AnalyzeSong(self, request, context):
-        """Missing associated documentation comment in .proto file."""
+        """Identical analyses asked for at once run once; every caller gets its result.
+        """
+        context.set_code(grpc.StatusCode.UNIMPLEMENTED)
+        context.set_details('Method not implemented!')
+        raise NotImplementedError('Method not implemented!')
+
+    def DeleteSong(self, request, context):
+        """Remove a song, its analysis and its file. FAILED_PRECONDITION while choreographies use it
+        (delete those first).
+        """
         context.set_code(grpc.StatusCode.UNIMPLEMENTED)
         context.set_details('Method not implemented!')
         raise NotImplementedError('Method not implemented!')
@@ -328,6 +388,11 @@ def add_SongsServicer_to_server(servicer, server):
                     servicer.AnalyzeSong,
                     request_deserializer=coactive_dot_v1_dot_coactive__pb2.AnalyzeSongRequest.FromString,
                     response_serializer=coactive_dot_v1_dot_coactive__pb2.Analysis.SerializeToString,
+            ),
+            'DeleteSong': grpc.unary_unary_rpc_method_handler(
+                    servicer.DeleteSong,
+                    request_deserializer=coactive_dot_v1_dot_coactive__pb2.DeleteSongRequest.FromString,
+                    response_serializer=coactive_dot_v1_dot_coactive__pb2.Deleted.SerializeToString,
             ),
     }
     generic_handler = grpc.method_handlers_generic_handler(
@@ -386,6 +451,33 @@ class Songs:
             '/coactive.v1.Songs/AnalyzeSong',
             coactive_dot_v1_dot_coactive__pb2.AnalyzeSongRequest.SerializeToString,
             coactive_dot_v1_dot_coactive__pb2.Analysis.FromString,
+            options,
+            channel_credentials,
+            insecure,
+            call_credentials,
+            compression,
+            wait_for_ready,
+            timeout,
+            metadata,
+            _registered_method=True)
+
+    @staticmethod
+    def DeleteSong(request,
+            target,
+            options=(),
+            channel_credentials=None,
+            call_credentials=None,
+            insecure=False,
+            compression=None,
+            wait_for_ready=None,
+            timeout=None,
+            metadata=None):
+        return grpc.experimental.unary_unary(
+            request,
+            target,
+            '/coactive.v1.Songs/DeleteSong',
+            coactive_dot_v1_dot_coactive__pb2.DeleteSongRequest.SerializeToString,
+            coactive_dot_v1_dot_coactive__pb2.Deleted.FromString,
             options,
             channel_credentials,
             insecure,
@@ -458,6 +550,11 @@ class ChoreographiesStub:
                 request_serializer=coactive_dot_v1_dot_coactive__pb2.AdjustBeatsRequest.SerializeToString,
                 response_deserializer=coactive_dot_v1_dot_coactive__pb2.Choreography.FromString,
                 _registered_method=True)
+        self.DeleteChoreography = channel.unary_unary(
+                '/coactive.v1.Choreographies/DeleteChoreography',
+                request_serializer=coactive_dot_v1_dot_coactive__pb2.GetChoreographyRequest.SerializeToString,
+                response_deserializer=coactive_dot_v1_dot_coactive__pb2.Deleted.FromString,
+                _registered_method=True)
 
 
 class ChoreographiesServicer:
@@ -529,6 +626,13 @@ class ChoreographiesServicer:
         context.set_details('Method not implemented!')
         raise NotImplementedError('Method not implemented!')
 
+    def DeleteChoreography(self, request, context):
+        """Remove a choreography, its edit history, its adjusted analyses and its stored performances.
+        """
+        context.set_code(grpc.StatusCode.UNIMPLEMENTED)
+        context.set_details('Method not implemented!')
+        raise NotImplementedError('Method not implemented!')
+
 
 def add_ChoreographiesServicer_to_server(servicer, server):
     rpc_method_handlers = {
@@ -581,6 +685,11 @@ def add_ChoreographiesServicer_to_server(servicer, server):
                     servicer.AdjustBeats,
                     request_deserializer=coactive_dot_v1_dot_coactive__pb2.AdjustBeatsRequest.FromString,
                     response_serializer=coactive_dot_v1_dot_coactive__pb2.Choreography.SerializeToString,
+            ),
+            'DeleteChoreography': grpc.unary_unary_rpc_method_handler(
+                    servicer.DeleteChoreography,
+                    request_deserializer=coactive_dot_v1_dot_coactive__pb2.GetChoreographyRequest.FromString,
+                    response_serializer=coactive_dot_v1_dot_coactive__pb2.Deleted.SerializeToString,
             ),
     }
     generic_handler = grpc.method_handlers_generic_handler(
@@ -855,6 +964,33 @@ class Choreographies:
             '/coactive.v1.Choreographies/AdjustBeats',
             coactive_dot_v1_dot_coactive__pb2.AdjustBeatsRequest.SerializeToString,
             coactive_dot_v1_dot_coactive__pb2.Choreography.FromString,
+            options,
+            channel_credentials,
+            insecure,
+            call_credentials,
+            compression,
+            wait_for_ready,
+            timeout,
+            metadata,
+            _registered_method=True)
+
+    @staticmethod
+    def DeleteChoreography(request,
+            target,
+            options=(),
+            channel_credentials=None,
+            call_credentials=None,
+            insecure=False,
+            compression=None,
+            wait_for_ready=None,
+            timeout=None,
+            metadata=None):
+        return grpc.experimental.unary_unary(
+            request,
+            target,
+            '/coactive.v1.Choreographies/DeleteChoreography',
+            coactive_dot_v1_dot_coactive__pb2.GetChoreographyRequest.SerializeToString,
+            coactive_dot_v1_dot_coactive__pb2.Deleted.FromString,
             options,
             channel_credentials,
             insecure,
