@@ -4,7 +4,8 @@ Also the reference for writing a client of your own: it uses only the generated 
 (service/api) and grpc. For each song it uploads the file in chunks, asks for the
 analysis, makes sure the character has a move vocabulary (starting a job and watching
 its progress if not), asks for a recommended choreography, performs it and writes
-DIR/SONG.usda and DIR/SONG.json. Calls that find the server UNAVAILABLE are retried
+DIR/SONG.usda, the song beside it where the clip references it (every clip is checked with
+USD's validators) and DIR/SONG.json. Calls that find the server UNAVAILABLE are retried
 with exponential backoff. A character given as a file (URDF, MJCF or Coactive's JSON,
 with its NAME.coactive.json sidecar when there is one) is uploaded first.
 """
@@ -14,6 +15,7 @@ from __future__ import annotations
 import glob
 import json
 import os
+import shutil
 import sys
 import tempfile
 import time
@@ -21,7 +23,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import grpc
+from pxr import Usd, UsdMedia
 
+from exporters.validate import validate
 from service.api import coactive_pb2 as pb
 from service.api import coactive_pb2_grpc as rpc
 
@@ -131,8 +135,49 @@ def write_atomic(path: Path, data: bytes) -> None:
             os.unlink(tmp)
 
 
+def place_song(song: Path, clip: Path) -> None:
+    """Put the song where the clip's audio prims reference it, then check the clip with USD's validators.
+
+    The clip names its song by a path relative to itself (the server's clip: `./SONG.wav`
+    beside it); without the file there every DCC opens the clip silent. The song is
+    hard-linked there (copied where the file system refuses links), atomically.
+
+    Raises
+    ------
+    BatchError
+        When the clip references its song outside its own folder, or does not validate.
+    """
+    stage = Usd.Stage.Open(str(clip))
+    folder = clip.parent.resolve()
+    for prim in stage.Traverse():
+        if not prim.IsA(UsdMedia.SpatialAudio):
+            continue
+        reference = UsdMedia.SpatialAudio(prim).GetFilePathAttr().Get().path
+        target = (folder / reference).resolve()
+        if target.parent != folder:
+            raise BatchError(f"{clip.name}: its audio references {reference}, outside the clip's folder")
+        if target != song.resolve():
+            fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", dir=folder)
+            os.close(fd)
+            try:
+                os.unlink(tmp)
+                try:
+                    os.link(song, tmp)
+                except OSError:
+                    shutil.copyfile(song, tmp)
+                os.replace(tmp, target)
+            finally:
+                if os.path.exists(tmp):
+                    os.unlink(tmp)
+    del stage
+    issues = validate(clip)
+    if issues:
+        raise BatchError(f"{clip.name} does not validate: {'; '.join(issues)}")
+
+
 def dance_song(client: Client, song: Path, character: str, out: Path) -> dict:
-    """Upload, analyse, recommend and perform one song; write OUT/SONG.usda and OUT/SONG.json."""
+    """Upload, analyse, recommend and perform one song; write OUT/SONG.usda, the song beside it (where the clip
+    references it) and OUT/SONG.json."""
     uploaded = client.call(client.songs.UploadSong, lambda: upload_requests(song))
     analysis = client.call(client.songs.AnalyzeSong, pb.AnalyzeSongRequest(song_id=uploaded.id))
     chor = client.call(client.choreographies.Recommend,
@@ -147,6 +192,7 @@ def dance_song(client: Client, song: Path, character: str, out: Path) -> dict:
     if report is None:
         raise BatchError(f"{song.name}: the performance stream ended without its report")
     write_atomic(out / f"{song.stem}.usda", bytes(usda))  # the .json last: it marks the song done
+    place_song(song, out / f"{song.stem}.usda")
     write_atomic(out / f"{song.stem}.json", json.dumps(report, indent=1).encode())
     return {"tempo": analysis.tempo, "counts": len(chor.moves), "bas": report["beat_alignment_score"],
             "fell": report["fell"]}

@@ -18,6 +18,7 @@ from grpc_health.v1 import health_pb2, health_pb2_grpc
 from grpc_reflection.v1alpha import reflection_pb2, reflection_pb2_grpc
 
 from client_plugin.batch import Client, upload_requests
+from exporters.validate import validate
 from service.api import coactive_pb2 as pb
 from service.server.db import Store
 
@@ -426,8 +427,12 @@ def test_the_batch_client_turns_a_folder_of_songs_into_clips(server, songs, tmp_
            str(out), "-q"]
     first = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     assert first.returncode == 0, first.stderr + first.stdout
-    assert sorted(p.name for p in out.iterdir()) == ["song0.json", "song0.usda", "song1.json", "song1.usda"]
+    assert sorted(p.name for p in out.iterdir()) == ["song0.json", "song0.usda", "song0.wav", "song1.json",
+                                                     "song1.usda", "song1.wav"]
     assert json.loads((out / "song1.json").read_text())["character"] == "salamander"
+    for name in ("song0", "song1"):  # each clip finds its song beside it, and USD's validators find nothing
+        assert validate(out / f"{name}.usda") == []
+        assert (out / f"{name}.wav").read_bytes() == (songs[0].parent / f"{name}.wav").read_bytes()
     assert "2 of 2 songs done" in first.stdout
     again = subprocess.run(cmd + ["--resume"], capture_output=True, text=True, timeout=600)
     assert again.returncode == 0 and again.stdout.count("skipped") == 2
@@ -455,6 +460,31 @@ def test_batch_retries_then_reports_an_unreachable_server(tmp_path, songs, code_
     client.backoff = 0.01
     code, _ = code_of(client.call, client.characters.ListCharacters, pb.ListCharactersRequest(), timeout=5)
     assert code == grpc.StatusCode.UNAVAILABLE
+
+
+# ---------------------------------------------------------------- deletes
+
+
+def test_choreographies_and_songs_are_deleted_with_their_files(client, chor, home, write_song, tmp_path, code_of):
+    fresh = client.choreographies.Recommend(pb.RecommendRequest(song_id=chor.song_id, character="salamander",
+                                                                seed=11), timeout=60)
+    list(client.performances.Perform(pb.PerformRequest(choreography_id=fresh.id), timeout=300))
+    artifacts = home / "service" / "artifacts"
+    assert list(artifacts.glob(f"performances/{fresh.id}-v*"))
+    code, message = code_of(client.songs.DeleteSong, pb.DeleteSongRequest(song_id=chor.song_id), timeout=30)
+    assert code == grpc.StatusCode.FAILED_PRECONDITION and "DeleteChoreography" in message
+    deleted = client.choreographies.DeleteChoreography(pb.GetChoreographyRequest(choreography_id=fresh.id), timeout=30)
+    assert deleted.id == fresh.id and deleted.freed_bytes > 0
+    assert not list(artifacts.glob(f"performances/{fresh.id}-v*")) and not Store(home / "service").edits(fresh.id)
+    code, _ = code_of(client.choreographies.GetChoreography, pb.GetChoreographyRequest(choreography_id=fresh.id),
+                      timeout=30)
+    assert code == grpc.StatusCode.NOT_FOUND
+    alone = upload(client, write_song(tmp_path / "alone.wav", bpm=100, seed=5))
+    client.songs.AnalyzeSong(pb.AnalyzeSongRequest(song_id=alone.id), timeout=120)
+    assert client.songs.DeleteSong(pb.DeleteSongRequest(song_id=alone.id), timeout=30).freed_bytes == alone.size
+    code, _ = code_of(client.songs.AnalyzeSong, pb.AnalyzeSongRequest(song_id=alone.id), timeout=30)
+    assert code == grpc.StatusCode.NOT_FOUND
+    assert not list(artifacts.glob(f"songs/{alone.id}*")) and not list(artifacts.glob(f"analyses/{alone.id}*"))
 
 
 # ---------------------------------------------------------------- many clients, then kill -9
