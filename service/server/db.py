@@ -236,9 +236,13 @@ class Store:
         return self._one("SELECT * FROM songs WHERE id = ?", song_id)
 
     def save_analysis(self, song_id: str, analysis: dict) -> None:
+        """Store a song's analysis; nothing when the song was deleted while it was analysed."""
         path = self.artifact("analyses", f"{song_id}.json")
         store.write_json(path, analysis)
         with self.transaction() as db:
+            if db.execute("SELECT 1 FROM songs WHERE id = ?", (song_id,)).fetchone() is None:
+                path.unlink(missing_ok=True)
+                return
             db.execute("INSERT OR REPLACE INTO analyses VALUES (?, ?, ?)", (song_id, str(path), time.time()))
 
     def analysis_path(self, song_id: str) -> str | None:

@@ -176,3 +176,24 @@ def test_serve_refuses_a_public_bind_without_tls_and_reads_the_token_from_a_file
     out = subprocess.run(serve + ["--token-file", str(tmp_path / "missing")], capture_output=True, text=True,
                          timeout=120)
     assert out.returncode == 3 and "cannot read --token-file" in out.stderr
+
+
+def test_kill_9_keeps_every_acknowledged_delete_and_nothing_refused(server, client, home, salamander_json,
+                                                                    write_song, tmp_path, code_of):
+    lizard = client.characters.DescribeCharacter(pb.DescribeCharacterRequest(name="lizard"), timeout=30)
+    client.characters.DeleteCharacter(pb.DeleteCharacterRequest(name="lizard"), timeout=30)
+    code, _ = code_of(upload_song, client, write_song(tmp_path / "one-too-many.wav", seed=42))
+    assert code == grpc.StatusCode.RESOURCE_EXHAUSTED  # the store is full since the quota test
+    songs = sorted(p.name for p in (home / "service" / "artifacts" / "songs").iterdir())
+    assert leftovers(home) == []
+    server.kill()
+    server.start()
+    with server.channel() as channel:
+        again = Client(channel, retries=0)
+        code, _ = code_of(again.characters.DescribeCharacter, pb.DescribeCharacterRequest(name=lizard.id),
+                          timeout=30)
+        assert code == grpc.StatusCode.NOT_FOUND
+        names = [c.name for c in again.characters.ListCharacters(pb.ListCharactersRequest(), timeout=30).characters]
+        assert "lizard" not in names and "gecko-2" in names
+    assert not (home / "service" / "artifacts" / "characters" / lizard.id).exists()
+    assert sorted(p.name for p in (home / "service" / "artifacts" / "songs").iterdir()) == songs
