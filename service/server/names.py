@@ -13,7 +13,7 @@ import re
 
 MAX_NAME = 64
 ID = re.compile(r"[0-9a-f]{16}")
-NAME = re.compile(r"[^\W_]([\w .,+()'&!-]*[\w)])?")  # starts with a letter or digit, ends with no space or dot
+NAME = re.compile(r"[^\W_]([\w .,+()'&!-]*[\w,+()'&!-])?")  # starts with a letter or digit, ends with no space or dot
 SHOWN = 40  # characters of a refused name quoted back in a message
 
 
