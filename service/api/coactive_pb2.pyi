@@ -7,6 +7,12 @@ from typing import ClassVar as _ClassVar, Optional as _Optional, Union as _Union
 
 DESCRIPTOR: _descriptor.FileDescriptor
 
+class SearchOrder(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
+    __slots__ = ()
+    SEARCH_ORDER_UNSPECIFIED: _ClassVar[SearchOrder]
+    SEARCH_ORDER_LEFT_TO_RIGHT: _ClassVar[SearchOrder]
+    SEARCH_ORDER_HIGHLIGHTS_FIRST: _ClassVar[SearchOrder]
+
 class BeatAdjustment(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     __slots__ = ()
     BEAT_ADJUSTMENT_UNSPECIFIED: _ClassVar[BeatAdjustment]
@@ -37,6 +43,9 @@ class JobState(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     JOB_STATE_FAILED: _ClassVar[JobState]
     JOB_STATE_CANCELLED: _ClassVar[JobState]
     JOB_STATE_INTERRUPTED: _ClassVar[JobState]
+SEARCH_ORDER_UNSPECIFIED: SearchOrder
+SEARCH_ORDER_LEFT_TO_RIGHT: SearchOrder
+SEARCH_ORDER_HIGHLIGHTS_FIRST: SearchOrder
 BEAT_ADJUSTMENT_UNSPECIFIED: BeatAdjustment
 BEAT_ADJUSTMENT_SHIFT_HALF_BEAT: BeatAdjustment
 BEAT_ADJUSTMENT_DOUBLE_TEMPO: BeatAdjustment
@@ -231,6 +240,44 @@ class Analysis(_message.Message):
     json: str
     def __init__(self, song_id: _Optional[str] = ..., duration: _Optional[float] = ..., tempo: _Optional[float] = ..., beats: _Optional[_Iterable[float]] = ..., eight_counts: _Optional[_Iterable[_Union[EightCount, _Mapping]]] = ..., melody_line: _Optional[_Iterable[float]] = ..., segments: _Optional[_Iterable[int]] = ..., json: _Optional[str] = ...) -> None: ...
 
+class LearnedWeightsRequest(_message.Message):
+    __slots__ = ("user", "project")
+    USER_FIELD_NUMBER: _ClassVar[int]
+    PROJECT_FIELD_NUMBER: _ClassVar[int]
+    user: str
+    project: str
+    def __init__(self, user: _Optional[str] = ..., project: _Optional[str] = ...) -> None: ...
+
+class LearnedWeights(_message.Message):
+    __slots__ = ("user", "project", "weights", "default_weights", "preferences", "liked_transitions")
+    class WeightsEntry(_message.Message):
+        __slots__ = ("key", "value")
+        KEY_FIELD_NUMBER: _ClassVar[int]
+        VALUE_FIELD_NUMBER: _ClassVar[int]
+        key: str
+        value: float
+        def __init__(self, key: _Optional[str] = ..., value: _Optional[float] = ...) -> None: ...
+    class DefaultWeightsEntry(_message.Message):
+        __slots__ = ("key", "value")
+        KEY_FIELD_NUMBER: _ClassVar[int]
+        VALUE_FIELD_NUMBER: _ClassVar[int]
+        key: str
+        value: float
+        def __init__(self, key: _Optional[str] = ..., value: _Optional[float] = ...) -> None: ...
+    USER_FIELD_NUMBER: _ClassVar[int]
+    PROJECT_FIELD_NUMBER: _ClassVar[int]
+    WEIGHTS_FIELD_NUMBER: _ClassVar[int]
+    DEFAULT_WEIGHTS_FIELD_NUMBER: _ClassVar[int]
+    PREFERENCES_FIELD_NUMBER: _ClassVar[int]
+    LIKED_TRANSITIONS_FIELD_NUMBER: _ClassVar[int]
+    user: str
+    project: str
+    weights: _containers.ScalarMap[str, float]
+    default_weights: _containers.ScalarMap[str, float]
+    preferences: int
+    liked_transitions: int
+    def __init__(self, user: _Optional[str] = ..., project: _Optional[str] = ..., weights: _Optional[_Mapping[str, float]] = ..., default_weights: _Optional[_Mapping[str, float]] = ..., preferences: _Optional[int] = ..., liked_transitions: _Optional[int] = ...) -> None: ...
+
 class AdjustBeatsRequest(_message.Message):
     __slots__ = ("choreography_id", "version", "adjustment", "beats")
     CHOREOGRAPHY_ID_FIELD_NUMBER: _ClassVar[int]
@@ -244,16 +291,22 @@ class AdjustBeatsRequest(_message.Message):
     def __init__(self, choreography_id: _Optional[str] = ..., version: _Optional[int] = ..., adjustment: _Optional[_Union[BeatAdjustment, str]] = ..., beats: _Optional[_Iterable[float]] = ...) -> None: ...
 
 class RecommendRequest(_message.Message):
-    __slots__ = ("song_id", "character", "beam_width", "seed")
+    __slots__ = ("song_id", "character", "beam_width", "seed", "user", "project", "order")
     SONG_ID_FIELD_NUMBER: _ClassVar[int]
     CHARACTER_FIELD_NUMBER: _ClassVar[int]
     BEAM_WIDTH_FIELD_NUMBER: _ClassVar[int]
     SEED_FIELD_NUMBER: _ClassVar[int]
+    USER_FIELD_NUMBER: _ClassVar[int]
+    PROJECT_FIELD_NUMBER: _ClassVar[int]
+    ORDER_FIELD_NUMBER: _ClassVar[int]
     song_id: str
     character: str
     beam_width: int
     seed: int
-    def __init__(self, song_id: _Optional[str] = ..., character: _Optional[str] = ..., beam_width: _Optional[int] = ..., seed: _Optional[int] = ...) -> None: ...
+    user: str
+    project: str
+    order: SearchOrder
+    def __init__(self, song_id: _Optional[str] = ..., character: _Optional[str] = ..., beam_width: _Optional[int] = ..., seed: _Optional[int] = ..., user: _Optional[str] = ..., project: _Optional[str] = ..., order: _Optional[_Union[SearchOrder, str]] = ...) -> None: ...
 
 class GetChoreographyRequest(_message.Message):
     __slots__ = ("choreography_id",)
@@ -327,7 +380,7 @@ class AlternativesResponse(_message.Message):
     def __init__(self, version: _Optional[int] = ..., alternatives: _Optional[_Iterable[_Union[Choice, _Mapping]]] = ...) -> None: ...
 
 class Choreography(_message.Message):
-    __slots__ = ("id", "song_id", "character", "version", "moves", "locked", "choices", "total_score", "vocabulary_size", "can_undo", "can_redo", "beats", "count_starts", "beat_source")
+    __slots__ = ("id", "song_id", "character", "version", "moves", "locked", "choices", "total_score", "vocabulary_size", "can_undo", "can_redo", "beats", "count_starts", "beat_source", "user", "project")
     ID_FIELD_NUMBER: _ClassVar[int]
     SONG_ID_FIELD_NUMBER: _ClassVar[int]
     CHARACTER_FIELD_NUMBER: _ClassVar[int]
@@ -342,6 +395,8 @@ class Choreography(_message.Message):
     BEATS_FIELD_NUMBER: _ClassVar[int]
     COUNT_STARTS_FIELD_NUMBER: _ClassVar[int]
     BEAT_SOURCE_FIELD_NUMBER: _ClassVar[int]
+    USER_FIELD_NUMBER: _ClassVar[int]
+    PROJECT_FIELD_NUMBER: _ClassVar[int]
     id: str
     song_id: str
     character: str
@@ -356,7 +411,9 @@ class Choreography(_message.Message):
     beats: _containers.RepeatedScalarFieldContainer[float]
     count_starts: _containers.RepeatedScalarFieldContainer[float]
     beat_source: str
-    def __init__(self, id: _Optional[str] = ..., song_id: _Optional[str] = ..., character: _Optional[str] = ..., version: _Optional[int] = ..., moves: _Optional[_Iterable[int]] = ..., locked: _Optional[_Iterable[int]] = ..., choices: _Optional[_Iterable[_Union[Choice, _Mapping]]] = ..., total_score: _Optional[float] = ..., vocabulary_size: _Optional[int] = ..., can_undo: _Optional[bool] = ..., can_redo: _Optional[bool] = ..., beats: _Optional[_Iterable[float]] = ..., count_starts: _Optional[_Iterable[float]] = ..., beat_source: _Optional[str] = ...) -> None: ...
+    user: str
+    project: str
+    def __init__(self, id: _Optional[str] = ..., song_id: _Optional[str] = ..., character: _Optional[str] = ..., version: _Optional[int] = ..., moves: _Optional[_Iterable[int]] = ..., locked: _Optional[_Iterable[int]] = ..., choices: _Optional[_Iterable[_Union[Choice, _Mapping]]] = ..., total_score: _Optional[float] = ..., vocabulary_size: _Optional[int] = ..., can_undo: _Optional[bool] = ..., can_redo: _Optional[bool] = ..., beats: _Optional[_Iterable[float]] = ..., count_starts: _Optional[_Iterable[float]] = ..., beat_source: _Optional[str] = ..., user: _Optional[str] = ..., project: _Optional[str] = ...) -> None: ...
 
 class PerformRequest(_message.Message):
     __slots__ = ("choreography_id", "version", "fps", "controller")

@@ -15,7 +15,10 @@ import numpy as np
 
 from service.motion.move_graph import MoveFeatures, MoveGraph, body_distance, space_usage
 
-TERMS = ("profile", "repetition", "energy", "variety")
+TERMS = ("profile", "repetition", "energy", "variety", "transition")
+DEFAULT_WEIGHTS = {k: 1.0 for k in TERMS}
+ORDERS = ("left_to_right", "highlights_first")
+HIGHLIGHT_SPACING = 8  # counts per highlight placed first by the highlights-first search
 VARIETY_WINDOW = 4  # counts back a move's last use still costs variety
 VARIETY_DECAY = 0.7  # each count further back costs this much of the one after it
 
@@ -57,7 +60,7 @@ class _Tables:
     transition: np.ndarray  # (3, Q, Q) energy term of prev -> move, by trend + 1
     repetition: float  # the repetition bonus
     variety: float  # the cost of dancing the previous move again unasked
-
+    liking: np.ndarray  # (Q, Q) the animator's learned liking of prev -> move, in [-1, 1]
     @property
     def counts(self) -> int:
         return self.profile.shape[0]
@@ -154,10 +157,40 @@ def _adjacency(graph: MoveGraph | None, q: int) -> np.ndarray:
     return adj | adj.T
 
 
-def _tables(melody, segment, features, weights, similar_tol, energy_scale) -> _Tables:
-    w = {"profile": 1.0, "repetition": 1.0, "energy": 1.0, "variety": 1.0, **(weights or {})}
+def _check_weights(weights) -> dict[str, float]:
+    w = {**DEFAULT_WEIGHTS, **(weights or {})}
     if set(w) != set(TERMS):
         raise ValueError(f"weights are keyed by {TERMS}, got {sorted(w)}")
+    if not all(np.isfinite(float(v)) for v in w.values()):
+        raise ValueError(f"weights must be finite numbers, got {w}")
+    return {k: float(v) for k, v in w.items()}
+
+
+def _check_liking(liking, q: int) -> np.ndarray:
+    if liking is None:
+        return np.zeros((q, q))
+    liking = np.asarray(liking, dtype=float)
+    if liking.shape != (q, q) or not np.isfinite(liking).all():
+        raise ValueError(f"the transition liking must be a finite ({q}, {q}) table, got shape {liking.shape}")
+    return liking
+
+
+def weighted(raw: _Tables, weights: dict[str, float] | None = None, liking=None) -> _Tables:
+    """Unit-weight tables (`score_tables` with no weights) scaled by `weights`, with a learned `liking`.
+
+    Every term is linear in its weight, so one song's tables are built once and each
+    animator's weights only scale them; this is what lets a learned weighting be used
+    without rebuilding the correlation and transition tables per call.
+    """
+    w = _check_weights(weights)
+    return _Tables(profile=w["profile"] * raw.profile, trend=raw.trend, echo=raw.echo,
+                   opening=w["energy"] * raw.opening, transition=w["energy"] * raw.transition,
+                   repetition=w["repetition"] * raw.repetition, variety=w["variety"] * raw.variety,
+                   liking=w["transition"] * (raw.liking if liking is None else _check_liking(liking, raw.moves)))
+
+
+def _tables(melody, segment, features, weights, similar_tol, energy_scale, liking=None) -> _Tables:
+    w = _check_weights(weights)
     level = melody.mean(axis=1)
     change = np.diff(level, prepend=level[0])
     energy = np.array([f.energy for f in features])
@@ -174,11 +207,12 @@ def _tables(melody, segment, features, weights, similar_tol, energy_scale) -> _T
         transition=w["energy"] * np.stack([-rise, alike, rise]),
         repetition=w["repetition"],
         variety=w["variety"],
+        liking=w["transition"] * _check_liking(liking, len(features)),
     )
 
 
 def _terms(t: _Tables, count, history, echo_move, cand) -> tuple[np.ndarray, ...]:
-    """Weighted profile, repetition, energy and variety terms of moving to `cand` at `count`.
+    """Weighted profile, repetition, energy, variety and transition terms of moving to `cand` at `count`.
 
     count, echo_move and cand are integers or integer arrays that broadcast together;
     history (..., VARIETY_WINDOW) holds the moves of the counts before, the latest last
@@ -190,7 +224,8 @@ def _terms(t: _Tables, count, history, echo_move, cand) -> tuple[np.ndarray, ...
     energy = np.where(prev < 0, t.opening[cand], t.transition[t.trend[count] + 1, np.maximum(prev, 0), cand])
     echoed = (echo_move >= 0) & (cand == echo_move)
     repetition = t.repetition * echoed
-    return t.profile[count, cand], repetition, energy, -t.variety * _recency(history, cand) * ~echoed
+    liked = np.where(prev < 0, 0.0, t.liking[np.maximum(prev, 0), cand])
+    return t.profile[count, cand], repetition, energy, -t.variety * _recency(history, cand) * ~echoed, liked
 
 
 def _recency(history: np.ndarray, cand: np.ndarray) -> np.ndarray:
@@ -252,7 +287,8 @@ def _check_locks(locked, p: int, q: int) -> dict[int, int]:
 def choreograph(count_melody, count_segment, features: list[MoveFeatures], graph: MoveGraph,
                 beam_width: int = 8, locked: dict[int, int] | None = None, seed: int = 0,
                 weights: dict[str, float] | None = None, similar_tol: float = 0.05,
-                energy_scale: float = 0.25) -> Choreography:
+                energy_scale: float = 0.25, liking=None, order: str = "left_to_right",
+                tables: _Tables | None = None) -> Choreography:
     """Pick one move per eight-count by beam search (seed Algorithm 3), keeping locked counts.
 
     count_melody (P, K) is the melody line at each count's K half-beats, count_segment (P,)
@@ -260,15 +296,66 @@ def choreograph(count_melody, count_segment, features: list[MoveFeatures], graph
     tie, so the result is deterministic for the same inputs and seed. A count's melody is
     "level" when its mean moves less than `similar_tol` from the previous count's;
     `energy_scale` is the rise in (energy + space) / 2, as fractions of the vocabulary's
-    largest, that earns most of the energy term.
+    largest, that earns most of the energy term. `liking` (Q, Q) is the animator's learned
+    liking of one move after another (the transition term; none: zero).
+
+    `order` "left_to_right" extends the dances from the first count; "highlights_first"
+    first places the best-fitting move on the song's strongest peaks (`highlight_counts`)
+    and then fills in around them, as the seed suggests: the peaks are held like locks,
+    the lock plan steers towards them from before and the beam extends from after. Locks
+    are kept in both orders. `tables` are unit-weight tables of this song and vocabulary
+    from `score_tables`, built once and scaled here by `weights` and `liking`, so repeated
+    searches of one song skip building them.
     """
     melody, segment = _validate(count_melody, count_segment, features, graph)
     if isinstance(beam_width, bool) or not isinstance(beam_width, (int, np.integer)) or beam_width < 1:
         raise ValueError(f"beam_width must be a positive integer, got {beam_width!r}")
+    if order not in ORDERS:
+        raise ValueError(f"order must be one of {ORDERS}, got {order!r}")
     p, q = melody.shape[0], len(features)
     locks = _check_locks(locked, p, q)
-    t = _tables(melody, segment, features, weights, similar_tol, energy_scale)
+    if tables is None:
+        t = _tables(melody, segment, features, weights, similar_tol, energy_scale, liking)
+    elif tables.profile.shape != (p, q):
+        raise ValueError(f"the tables are for {tables.counts} counts and {tables.moves} moves, not {p} and {q}")
+    else:
+        t = weighted(tables, weights, liking)
     adjacency = _adjacency(graph, q)
+    if order == "highlights_first":
+        locks = {**_highlight_moves(t, adjacency, locks, melody.mean(axis=1)), **locks}
+    return _score(t, _beam(t, adjacency, locks, beam_width, seed))
+
+
+def highlight_counts(level: np.ndarray, echo: np.ndarray, spacing: int = HIGHLIGHT_SPACING) -> list[int]:
+    """The song's strongest peaks: in each run of `spacing` counts, the count of highest melody level.
+
+    Counts that repeat an earlier section (`echo_counts` >= 0) are left out: the
+    repetition term carries the moves of the first occurrence to them, so the chorus is
+    placed once, where it first plays.
+    """
+    out = []
+    for start in range(0, len(level), spacing):
+        window = np.arange(start, min(start + spacing, len(level)))
+        window = window[echo[window] < 0]
+        if window.size:
+            out.append(int(window[np.argmax(level[window])]))
+    return out
+
+
+def _highlight_moves(t: _Tables, adjacency: np.ndarray, locks: dict[int, int], level: np.ndarray) -> dict[int, int]:
+    """Each unlocked highlight's move: the best profile among the moves from which every lock stays reachable."""
+    reach, _ = _lock_plan(adjacency, locks, t.counts)
+    out = {}
+    for count in highlight_counts(level, t.echo):
+        if count not in locks:
+            fit = np.where(reach[count], t.profile[count], -np.inf)
+            out[count] = int(np.argmax(fit))
+    return out
+
+
+def _beam(t: _Tables, adjacency: np.ndarray, locks: dict[int, int], beam_width: int, seed: int) -> np.ndarray:
+    """The best dance the beam of `beam_width` finds from the first count, the locked counts kept."""
+    p, q = t.counts, t.moves
     reach, jump = _lock_plan(adjacency, locks, p)
     rank = np.empty(q, dtype=int)
     rank[np.random.default_rng(seed).permutation(q)] = np.arange(q)
@@ -292,7 +379,7 @@ def choreograph(count_melody, count_segment, features: list[MoveFeatures], graph
         paths = paths[keep // q]
         paths[:, count] = keep % q
         total = scores[keep]
-    return _score(t, paths[0])
+    return paths[0]
 
 
 def score_choreography(moves, count_melody, count_segment, features: list[MoveFeatures],
@@ -307,10 +394,13 @@ def score_choreography(moves, count_melody, count_segment, features: list[MoveFe
 
 
 def score_tables(count_melody, count_segment, features: list[MoveFeatures], weights: dict[str, float] | None = None,
-                 similar_tol: float = 0.05, energy_scale: float = 0.25) -> _Tables:
-    """The score tables of one song and vocabulary, built once to score many edited dances."""
+                 similar_tol: float = 0.05, energy_scale: float = 0.25, liking=None) -> _Tables:
+    """The score tables of one song and vocabulary, built once to score many edited dances.
+
+    With no weights and no liking they are the unit-weight tables that `weighted` scales.
+    """
     melody, segment = _validate(count_melody, count_segment, features, None)
-    return _tables(melody, segment, features, weights, similar_tol, energy_scale)
+    return _tables(melody, segment, features, weights, similar_tol, energy_scale, liking)
 
 
 def score_with_tables(tables: _Tables, moves) -> Choreography:
@@ -334,7 +424,8 @@ def _score(t: _Tables, moves) -> Choreography:
 def alternatives(count_index: int, choreography: Choreography, count_melody, count_segment,
                  features: list[MoveFeatures], graph: MoveGraph, top: int = 5,
                  weights: dict[str, float] | None = None, similar_tol: float = 0.05,
-                 energy_scale: float = 0.25, include_current: bool = False) -> list[CountChoice]:
+                 energy_scale: float = 0.25, include_current: bool = False, liking=None,
+                 tables: _Tables | None = None) -> list[CountChoice]:
     """Ranked moves that could replace the one at count_index, keeping the rest of the dance.
 
     Candidates neighbour both the previous and the next move in the graph (falling back to
@@ -342,8 +433,9 @@ def alternatives(count_index: int, choreography: Choreography, count_melody, cou
     alternative's score is the part of the dance's total that depends on this count: its
     own terms, the next count's energy term (which compares with it), the variety terms
     of the next VARIETY_WINDOW counts (which look back at it) and the repetition bonus
-    of later counts that echo it. So swapping in an alternative changes the total by the
-    difference of their scores, and the terms sum to the score.
+    of later counts that echo it (`count_terms`). So swapping in an alternative changes the
+    total by the difference of their scores, and the terms sum to the score. `tables` and
+    `liking` are as `choreograph` takes them.
     """
     melody, segment = _validate(count_melody, count_segment, features, graph)
     p, q = melody.shape[0], len(features)
@@ -354,7 +446,10 @@ def alternatives(count_index: int, choreography: Choreography, count_melody, cou
         raise ValueError(f"count_index {count_index!r} is out of range: the song has {p} eight-counts")
     if top < 1:
         raise ValueError(f"top must be at least 1, got {top}")
-    t = _tables(melody, segment, features, weights, similar_tol, energy_scale)
+    if tables is None:
+        t = _tables(melody, segment, features, weights, similar_tol, energy_scale, liking)
+    else:
+        t = weighted(tables, weights, liking)
     adjacency = _adjacency(graph, q)
     l = int(count_index)
     near_prev = adjacency[moves[l - 1]] if l > 0 else np.ones(q, dtype=bool)
@@ -366,23 +461,39 @@ def alternatives(count_index: int, choreography: Choreography, count_melody, cou
             break
     if cand.size == 0:
         return []
+    own = count_terms(t, moves, l, cand)
+    score = own.sum(axis=0)
+    order = np.lexsort((cand, -score))[:top]
+    return [CountChoice(int(cand[i]), float(score[i]), {k: float(own[j, i]) for j, k in enumerate(TERMS)})
+            for i in order]
+
+
+def count_terms(t: _Tables, moves, count: int, cand) -> np.ndarray:
+    """(len(TERMS), len(cand)) the weighted terms of the dance's total that depend on `count`, for each candidate there.
+
+    A candidate's terms are its own, the next count's energy and transition terms (which
+    compare with it), the variety terms of the next VARIETY_WINDOW counts (which look back
+    at it) and the repetition bonus of later counts that echo it; the rest of the dance
+    stays as `moves` has it. What `alternatives` ranks by, and what a preference compares.
+    """
+    moves = [int(m) for m in moves]
+    cand = np.asarray(cand, dtype=int)
+    p, l = len(moves), int(count)
     dances = np.tile(np.array(moves, dtype=int), (cand.size, 1))
     dances[:, l] = cand
     histories = _histories(dances)
     echo = moves[t.echo[l]] if t.echo[l] >= 0 else -1
-    own = _stacked(_terms(t, l, histories[:, l], echo, cand))
+    own = _stacked(_terms(t, l, histories[:, l], echo, cand)).astype(float)
     for k in range(l + 1, min(p, l + 1 + VARIETY_WINDOW)):
         echo_k = dances[:, t.echo[k]] if t.echo[k] >= 0 else -1
         following = _terms(t, k, histories[:, k], echo_k, dances[:, k])
         if k == l + 1:
             own[2] += following[2]
+            own[4] += following[4]
         own[3] += following[3]
     echoes = np.array([moves[k] for k in np.flatnonzero(t.echo == l)], dtype=int)
     own[1] += t.repetition * (cand[:, None] == echoes[None, :]).sum(axis=1)
-    score = own.sum(axis=0)
-    order = np.lexsort((cand, -score))[:top]
-    return [CountChoice(int(cand[i]), float(score[i]), {k: float(own[j, i]) for j, k in enumerate(TERMS)})
-            for i in order]
+    return own
 
 
 def choreograph_song(music, features: list[MoveFeatures], graph: MoveGraph, **kwargs) -> Choreography:

@@ -22,6 +22,7 @@ from service.dance.choreography import (
     choreograph,
     score_tables,
     score_with_tables,
+    weighted,
 )
 from service.motion.move_graph import MoveFeatures, MoveGraph
 
@@ -54,6 +55,7 @@ class Context:
     graph: MoveGraph
     beam_width: int = 8
     seed: int = 0
+    order: str = "left_to_right"  # the search order, as `choreograph` takes it
 
     @property
     def counts(self) -> int:
@@ -61,8 +63,16 @@ class Context:
 
     @cached_property
     def tables(self):
-        """The choreographer's score tables for this song and vocabulary, built once: every edit rescores."""
+        """The choreographer's unit-weight score tables for this song and vocabulary, built once: every edit
+        rescores, and every animator's weights only scale them (`choreography.weighted`)."""
         return score_tables(self.count_melody, self.count_segment, self.features)
+
+    def search(self, locked: dict[int, int] | None = None, weights: dict[str, float] | None = None,
+               liking=None) -> list[int]:
+        """The beam search of this song and vocabulary with its cached tables, the locked counts kept."""
+        return choreograph(self.count_melody, self.count_segment, self.features, self.graph,
+                           beam_width=self.beam_width, locked=locked, seed=self.seed, weights=weights,
+                           liking=liking, order=self.order, tables=self.tables).moves
 
 
 @dataclass(frozen=True)
@@ -152,11 +162,9 @@ def regrid(session: Session, version: int, moves, locked: dict[int, int]) -> Ses
     return Session(session.version + 1, State(tuple(int(m) for m in moves), tuple(sorted(locked))))
 
 
-def start(ctx: Context) -> Session:
-    """Version 1: the recommended dance, nothing locked."""
-    chor = choreograph(ctx.count_melody, ctx.count_segment, ctx.features, ctx.graph,
-                       beam_width=ctx.beam_width, seed=ctx.seed)
-    return Session(1, State(tuple(chor.moves)))
+def start(ctx: Context, weights: dict[str, float] | None = None, liking=None) -> Session:
+    """Version 1: the recommended dance (with the animator's learned `weights` and `liking`), nothing locked."""
+    return Session(1, State(tuple(ctx.search(weights=weights, liking=liking))))
 
 
 def check_version(session: Session, version: int) -> None:
@@ -212,17 +220,17 @@ def unlock(session: Session, ctx: Context, version: int, count: int) -> Session:
     return _commit(session, replace(session.state, locked=tuple(c for c in session.state.locked if c != count)))
 
 
-def rerecommend(session: Session, ctx: Context, version: int, search=None) -> Session:
+def rerecommend(session: Session, ctx: Context, version: int, search=None, weights: dict[str, float] | None = None,
+                liking=None) -> Session:
     """Search again for the unlocked counts; the locked ones keep their moves.
 
     `search(locked)` (count -> move) returns one move per count; by default the beam search
-    runs here, the server hands it to a worker process instead.
+    runs here with `weights` and `liking`, the server hands it to a worker process instead.
     """
     check_version(session, version)
     locked = {c: session.state.moves[c] for c in session.state.locked}
     if search is None:
-        moves = choreograph(ctx.count_melody, ctx.count_segment, ctx.features, ctx.graph,
-                            beam_width=ctx.beam_width, locked=locked, seed=ctx.seed).moves
+        moves = ctx.search(locked, weights, liking)
     else:
         moves = search(locked)
         if any(moves[c] != m for c, m in locked.items()):
@@ -248,15 +256,18 @@ def redo(session: Session, version: int) -> Session:
                    (undo + (_diff(session.state, session.redo[-1]),), redo[:-1]))
 
 
-def scored(session: Session, ctx: Context) -> Choreography:
-    """The current dance with each count's score broken into its terms."""
-    return score_with_tables(ctx.tables, list(session.state.moves))
+def scored(session: Session, ctx: Context, weights: dict[str, float] | None = None, liking=None) -> Choreography:
+    """The current dance with each count's score broken into its terms, under the animator's weights and liking."""
+    tables = ctx.tables if weights is None and liking is None else weighted(ctx.tables, weights, liking)
+    return score_with_tables(tables, list(session.state.moves))
 
 
-def ranked_alternatives(session: Session, ctx: Context, count: int, top: int = 5) -> list[CountChoice]:
+def ranked_alternatives(session: Session, ctx: Context, count: int, top: int = 5,
+                        weights: dict[str, float] | None = None, liking=None) -> list[CountChoice]:
     """Moves that could replace the one at `count`, best first, each score with its terms."""
     count = _check_count(ctx, count)
     if top < 1:
         raise EditError(f"top must be at least 1, got {top}")
-    return alternatives(count, scored(session, ctx), ctx.count_melody, ctx.count_segment, ctx.features,
-                        ctx.graph, top=top)
+    return alternatives(count, Choreography(list(session.state.moves), [], 0.0), ctx.count_melody,
+                        ctx.count_segment, ctx.features, ctx.graph, top=top, weights=weights, liking=liking,
+                        tables=ctx.tables)

@@ -36,6 +36,10 @@ CREATE TABLE IF NOT EXISTS edits (
     choreography_id TEXT NOT NULL REFERENCES choreographies (id), version INTEGER NOT NULL,
     op TEXT NOT NULL, args TEXT NOT NULL, created REAL NOT NULL,
     PRIMARY KEY (choreography_id, version));
+CREATE TABLE IF NOT EXISTS preferences (
+    user TEXT NOT NULL, project TEXT NOT NULL, character TEXT NOT NULL, choreography_id TEXT NOT NULL,
+    version INTEGER NOT NULL, data TEXT NOT NULL, created REAL NOT NULL);
+CREATE INDEX IF NOT EXISTS preferences_user ON preferences (user, project);
 CREATE TABLE IF NOT EXISTS characters (
     id TEXT PRIMARY KEY, name TEXT NOT NULL UNIQUE, filename TEXT NOT NULL, sha256 TEXT NOT NULL,
     path TEXT NOT NULL, created REAL NOT NULL);
@@ -360,11 +364,14 @@ class Store:
         return {**dict(row), "options": json.loads(row["options"]), "session": new, "version": new["version"],
                 "updated": now}
 
-    def commit_edit(self, chor_id: str, op: str, args: dict, version: int, session: dict) -> bool:
+    def commit_edit(self, chor_id: str, op: str, args: dict, version: int, session: dict,
+                    preferences: tuple[str, str, str, list[dict]] | None = None) -> bool:
         """Store `session` as the edit of `version`, only if the choreography is still at `version`.
 
         One UPDATE guarded by the version and the edit's row, in one transaction: of two
-        edits of the same version exactly one is committed; the other gets False.
+        edits of the same version exactly one is committed; the other gets False. The
+        preferences the edit expresses, (user, project, character, [preference dicts]), are
+        stored in the same transaction, so a refused edit teaches nothing.
         """
         now = time.time()
         with self.transaction() as db:
@@ -373,7 +380,29 @@ class Store:
             if cur.rowcount == 0:
                 return False
             db.execute("INSERT INTO edits VALUES (?, ?, ?, ?, ?)", (chor_id, session["version"], op, json.dumps(args), now))
+            if preferences is not None:
+                user, project, character, rows = preferences
+                db.executemany("INSERT INTO preferences VALUES (?, ?, ?, ?, ?, ?, ?)",
+                               [(user, project, character, chor_id, session["version"], json.dumps(r), now)
+                                for r in rows])
         return True
+
+    def preferences(self, user: str, project: str | None = None) -> list[tuple[str, dict]]:
+        """(character, preference dict) learned from `user`'s edits, in `project` or in all when None, oldest first."""
+        sql, args = "SELECT character, data FROM preferences WHERE user = ?", [user]
+        if project is not None:
+            sql, args = sql + " AND project = ?", args + [project]
+        with self._lock:
+            rows = self._db.execute(sql + " ORDER BY rowid", args).fetchall()
+        return [(r["character"], json.loads(r["data"])) for r in rows]
+
+    def reset_preferences(self, user: str, project: str | None = None) -> int:
+        """Forget `user`'s preferences (in `project`, or all when None); how many were dropped."""
+        sql, args = "DELETE FROM preferences WHERE user = ?", [user]
+        if project is not None:
+            sql, args = sql + " AND project = ?", args + [project]
+        with self.transaction() as db:
+            return db.execute(sql, args).rowcount
 
     def commit_grid(self, chor_id: str, version: int, session: dict, analysis_path: str) -> bool:
         """Store a choreography rebuilt on a new beat grid (its own analysis file), only if still at `version`."""

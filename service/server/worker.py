@@ -17,7 +17,7 @@ import numpy as np
 
 from service import pipeline, store
 from service.body import character as characters
-from service.dance.choreography import choreograph
+from service.dance.choreography import choreograph, score_tables
 from service.dance.controller import ControlConfig
 from service.dance.preparation import DanceOptions, artifact_folder, prepare
 from service.dance.vocabulary import Vocabulary
@@ -209,23 +209,31 @@ def _yield_to_the_server() -> None:
 
 
 def recommend_moves(search: tuple) -> list[int]:
-    """The beam search of a recommend: (analysis file, vocabulary folder, beam width, seed, locked counts) -> one
-    move per count, the locked counts (count -> move) kept.
+    """The beam search of a recommend: (analysis file, vocabulary folder, beam width, seed, locked counts, term
+    weights, liked transitions [(prev, move, liking)], search order) -> one move per count, the locked counts
+    (count -> move) kept.
 
     Runs on the executor's long-lived processes (`Executor.map`), so the search holds their
-    GIL and not the server's; each process loads a song's analysis and a vocabulary once.
+    GIL and not the server's; each process loads a song's analysis and a vocabulary once, and
+    builds their unit-weight score tables once, which each animator's weights then only scale.
     """
-    analysis_path, vocabulary, beam_width, seed, locked = search
+    analysis_path, vocabulary, beam_width, seed, locked, weights, liked, order = search
     key = (analysis_path, vocabulary)
     if key not in _SEARCHES:
         _yield_to_the_server()
         if len(_SEARCHES) >= 32:
             _SEARCHES.clear()
         analysis, vocab = store.read_json(analysis_path), Vocabulary.load(Path(vocabulary))
-        _SEARCHES[key] = (np.asarray(analysis["count_melody"]), np.asarray(analysis["count_segments"]),
-                          vocab.features, vocab.graph)
-    melody, segments, features, graph = _SEARCHES[key]
-    chor = choreograph(melody, segments, features, graph, beam_width=beam_width, locked=locked, seed=seed)
+        melody, segments = np.asarray(analysis["count_melody"]), np.asarray(analysis["count_segments"])
+        _SEARCHES[key] = (melody, segments, vocab.features, vocab.graph, score_tables(melody, segments, vocab.features))
+    melody, segments, features, graph, tables = _SEARCHES[key]
+    liking = None
+    if liked:
+        liking = np.zeros((len(features), len(features)))
+        for a, b, v in liked:
+            liking[a, b] = v
+    chor = choreograph(melody, segments, features, graph, beam_width=beam_width, locked=locked, seed=seed,
+                       weights=weights, liking=liking, order=order, tables=tables)
     return [int(m) for m in chor.moves]
 
 

@@ -176,7 +176,7 @@ def test_scores_add_up(random_vocabulary):
     c = choreograph(melody, segment, feats, build_move_graph(feats))
     for ch in c.choices:
         assert ch.score == pytest.approx(sum(ch.terms.values()))
-        assert set(ch.terms) == {"profile", "repetition", "energy", "variety"}
+        assert set(ch.terms) == {"profile", "repetition", "energy", "variety", "transition"}
     assert c.total_score == pytest.approx(sum(ch.score for ch in c.choices))
     rescored = score_choreography(c.moves, melody, segment, feats)
     assert rescored.total_score == pytest.approx(c.total_score)

@@ -282,7 +282,7 @@ def test_edits_locks_alternatives_undo_redo_and_their_errors(client, song, vocab
     alts = c.Alternatives(pb.AlternativesRequest(choreography_id=ch.id, count=1), timeout=30)
     assert alts.version == 4 and alts.alternatives
     for a in alts.alternatives:
-        assert set(a.terms) == {"profile", "repetition", "energy", "variety"}
+        assert set(a.terms) == {"profile", "repetition", "energy", "variety", "transition"}
         assert sum(a.terms.values()) == pytest.approx(a.score)
     code, _ = code_of(c.Alternatives, pb.AlternativesRequest(choreography_id=ch.id, count=-1), timeout=30)
     assert code == grpc.StatusCode.INVALID_ARGUMENT

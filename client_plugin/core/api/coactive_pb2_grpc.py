@@ -555,6 +555,16 @@ class ChoreographiesStub:
                 request_serializer=coactive_dot_v1_dot_coactive__pb2.GetChoreographyRequest.SerializeToString,
                 response_deserializer=coactive_dot_v1_dot_coactive__pb2.Deleted.FromString,
                 _registered_method=True)
+        self.GetLearnedWeights = channel.unary_unary(
+                '/coactive.v1.Choreographies/GetLearnedWeights',
+                request_serializer=coactive_dot_v1_dot_coactive__pb2.LearnedWeightsRequest.SerializeToString,
+                response_deserializer=coactive_dot_v1_dot_coactive__pb2.LearnedWeights.FromString,
+                _registered_method=True)
+        self.ResetLearnedWeights = channel.unary_unary(
+                '/coactive.v1.Choreographies/ResetLearnedWeights',
+                request_serializer=coactive_dot_v1_dot_coactive__pb2.LearnedWeightsRequest.SerializeToString,
+                response_deserializer=coactive_dot_v1_dot_coactive__pb2.LearnedWeights.FromString,
+                _registered_method=True)
 
 
 class ChoreographiesServicer:
@@ -633,6 +643,20 @@ class ChoreographiesServicer:
         context.set_details('Method not implemented!')
         raise NotImplementedError('Method not implemented!')
 
+    def GetLearnedWeights(self, request, context):
+        """The score-term weights learned from a user's edits (in a project, when one is named), next to the defaults.
+        """
+        context.set_code(grpc.StatusCode.UNIMPLEMENTED)
+        context.set_details('Method not implemented!')
+        raise NotImplementedError('Method not implemented!')
+
+    def ResetLearnedWeights(self, request, context):
+        """Forget the preferences learned from a user's edits (in a project, or everywhere when none is named).
+        """
+        context.set_code(grpc.StatusCode.UNIMPLEMENTED)
+        context.set_details('Method not implemented!')
+        raise NotImplementedError('Method not implemented!')
+
 
 def add_ChoreographiesServicer_to_server(servicer, server):
     rpc_method_handlers = {
@@ -690,6 +714,16 @@ def add_ChoreographiesServicer_to_server(servicer, server):
                     servicer.DeleteChoreography,
                     request_deserializer=coactive_dot_v1_dot_coactive__pb2.GetChoreographyRequest.FromString,
                     response_serializer=coactive_dot_v1_dot_coactive__pb2.Deleted.SerializeToString,
+            ),
+            'GetLearnedWeights': grpc.unary_unary_rpc_method_handler(
+                    servicer.GetLearnedWeights,
+                    request_deserializer=coactive_dot_v1_dot_coactive__pb2.LearnedWeightsRequest.FromString,
+                    response_serializer=coactive_dot_v1_dot_coactive__pb2.LearnedWeights.SerializeToString,
+            ),
+            'ResetLearnedWeights': grpc.unary_unary_rpc_method_handler(
+                    servicer.ResetLearnedWeights,
+                    request_deserializer=coactive_dot_v1_dot_coactive__pb2.LearnedWeightsRequest.FromString,
+                    response_serializer=coactive_dot_v1_dot_coactive__pb2.LearnedWeights.SerializeToString,
             ),
     }
     generic_handler = grpc.method_handlers_generic_handler(
@@ -991,6 +1025,60 @@ class Choreographies:
             '/coactive.v1.Choreographies/DeleteChoreography',
             coactive_dot_v1_dot_coactive__pb2.GetChoreographyRequest.SerializeToString,
             coactive_dot_v1_dot_coactive__pb2.Deleted.FromString,
+            options,
+            channel_credentials,
+            insecure,
+            call_credentials,
+            compression,
+            wait_for_ready,
+            timeout,
+            metadata,
+            _registered_method=True)
+
+    @staticmethod
+    def GetLearnedWeights(request,
+            target,
+            options=(),
+            channel_credentials=None,
+            call_credentials=None,
+            insecure=False,
+            compression=None,
+            wait_for_ready=None,
+            timeout=None,
+            metadata=None):
+        return grpc.experimental.unary_unary(
+            request,
+            target,
+            '/coactive.v1.Choreographies/GetLearnedWeights',
+            coactive_dot_v1_dot_coactive__pb2.LearnedWeightsRequest.SerializeToString,
+            coactive_dot_v1_dot_coactive__pb2.LearnedWeights.FromString,
+            options,
+            channel_credentials,
+            insecure,
+            call_credentials,
+            compression,
+            wait_for_ready,
+            timeout,
+            metadata,
+            _registered_method=True)
+
+    @staticmethod
+    def ResetLearnedWeights(request,
+            target,
+            options=(),
+            channel_credentials=None,
+            call_credentials=None,
+            insecure=False,
+            compression=None,
+            wait_for_ready=None,
+            timeout=None,
+            metadata=None):
+        return grpc.experimental.unary_unary(
+            request,
+            target,
+            '/coactive.v1.Choreographies/ResetLearnedWeights',
+            coactive_dot_v1_dot_coactive__pb2.LearnedWeightsRequest.SerializeToString,
+            coactive_dot_v1_dot_coactive__pb2.LearnedWeights.FromString,
             options,
             channel_credentials,
             insecure,
