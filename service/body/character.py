@@ -20,7 +20,21 @@ import numpy as np
 
 import characters as _builtin
 from service.body.importer import SUFFIXES, import_file
-from service.body.rules import MAX_FILE_BYTES, MAX_LINKS, SPHERICAL_AXES, CharacterError
+from service.body.rules import (
+    MAX_FILE_BYTES,
+    MAX_FRICTION,
+    MAX_GAIN,
+    MAX_LENGTH,
+    MAX_LINKS,
+    MAX_MASS,
+    MAX_TORQUE,
+    MIN_MASS,
+    MIN_SIZE,
+    SPHERICAL_AXES,
+    CharacterError,
+)
+
+MAX_ANGLE = 100.0  # rad (or rad/s) at either end of a joint or babble range: past that it is a typo
 
 __all__ = ["SPHERICAL_AXES", "SHAPES", "JOINT_TYPES", "MAX_LINKS", "MAX_FILE_BYTES", "CharacterError", "Link", "Joint",
            "Character", "CAPSULE_RPY", "builtin_names", "resolve", "load", "parse", "inertia", "to_urdf"]
@@ -211,22 +225,26 @@ def load(name_or_path: str | os.PathLike) -> Character:
         raise CharacterError(f"{path}: {e}") from None
 
 
-def _num(v, where: str, positive=False) -> float:
+def _num(v, where: str, positive=False, within: tuple[float, float] | None = None, unit: str = "") -> float:
+    """A finite number; with `within`, one inside that closed range (the ranges of rules.py)."""
     if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
         raise CharacterError(f"{where}: expected a finite number, got {v!r}")
     if positive and v <= 0:
         raise CharacterError(f"{where}: must be positive, got {v!r}")
+    if within is not None and not within[0] <= v <= within[1]:
+        raise CharacterError(f"{where}: {v:g}{unit} lies outside {within[0]:g} to {within[1]:g}{unit}")
     return float(v)
 
 
-def _vec(v, n: int, where: str, positive=False) -> tuple[float, ...]:
+def _vec(v, n: int, where: str, positive=False, within: tuple[float, float] | None = None,
+         unit: str = "") -> tuple[float, ...]:
     if not isinstance(v, (list, tuple)) or len(v) != n:
         raise CharacterError(f"{where}: expected a list of {n} numbers, got {v!r}")
-    return tuple(_num(x, f"{where}[{i}]", positive) for i, x in enumerate(v))
+    return tuple(_num(x, f"{where}[{i}]", positive, within, unit) for i, x in enumerate(v))
 
 
 def _range(v, where: str) -> tuple[float, float]:
-    lo, hi = _vec(v, 2, where)
+    lo, hi = _vec(v, 2, where, within=(-MAX_ANGLE, MAX_ANGLE))
     if lo > hi:
         raise CharacterError(f"{where}: lower bound {lo} is above upper bound {hi}")
     return lo, hi
@@ -252,7 +270,7 @@ def _parse_link(d, i: int) -> Link:
     if shape not in SHAPES:
         raise CharacterError(f"{where}: shape must be one of {SHAPES}, got {shape!r}")
     n = {"box": 3, "capsule": 2, "sphere": 1}[shape]
-    size = _vec(d.get("size"), n, f"{where}.size", positive=True)
+    size = _vec(d.get("size"), n, f"{where}.size", positive=True, within=(MIN_SIZE, MAX_LENGTH), unit=" m")
     axis = d.get("axis", "x")
     if axis not in ("x", "y", "z"):
         raise CharacterError(f"{where}.axis: must be 'x', 'y' or 'z', got {axis!r}")
@@ -260,10 +278,10 @@ def _parse_link(d, i: int) -> Link:
         name=name,
         shape=shape,
         size=size,
-        mass=_num(d.get("mass"), f"{where}.mass", positive=True),
+        mass=_num(d.get("mass"), f"{where}.mass", positive=True, within=(MIN_MASS, MAX_MASS), unit=" kg"),
         axis=axis,
-        offset=_vec(d.get("offset", [0, 0, 0]), 3, f"{where}.offset"),
-        friction=_num(d.get("friction", 0.8), f"{where}.friction", positive=True),
+        offset=_vec(d.get("offset", [0, 0, 0]), 3, f"{where}.offset", within=(-MAX_LENGTH, MAX_LENGTH), unit=" m"),
+        friction=_num(d.get("friction", 0.8), f"{where}.friction", positive=True, within=(0, MAX_FRICTION)),
     )
 
 
@@ -312,13 +330,14 @@ def _parse_joint(d, i: int, warnings: list[str]) -> Joint:
         type=jtype,
         parent=_name(d.get("parent"), f"{where}.parent"),
         child=_name(d.get("child"), f"{where}.child"),
-        origin=_vec(d.get("origin"), 3, f"{where}.origin"),
+        origin=_vec(d.get("origin"), 3, f"{where}.origin", within=(-MAX_LENGTH, MAX_LENGTH), unit=" m"),
         axis=axis,
         lower=tuple(lo for lo, _ in limits),
         upper=tuple(hi for _, hi in limits),
-        max_torque=_num(d.get("max_torque"), f"{where}.max_torque", positive=True),
-        kp=_num(d.get("kp"), f"{where}.kp", positive=True),
-        kd=_num(d.get("kd"), f"{where}.kd", positive=True),
+        max_torque=_num(d.get("max_torque"), f"{where}.max_torque", positive=True, within=(0, MAX_TORQUE),
+                        unit=" N m"),
+        kp=_num(d.get("kp"), f"{where}.kp", positive=True, within=(0, MAX_GAIN)),
+        kd=_num(d.get("kd"), f"{where}.kd", positive=True, within=(0, MAX_GAIN)),
         babble_angle=angle,
         babble_velocity=velocity,
         follow_parent=bool(d.get("follow_parent", False)),
@@ -390,7 +409,8 @@ def parse(data, source_hash: str = "") -> Character:
         links=links,
         joints=joints,
         root=roots[0],
-        root_height=_num(data.get("root_height", 0.1), "root_height", positive=True),
+        root_height=_num(data.get("root_height", 0.1), "root_height", positive=True, within=(0, MAX_LENGTH),
+                         unit=" m"),
         forbidden_ground_links=tuple(forbidden),
         mirror_joints=full_mirror,
         source_hash=source_hash,

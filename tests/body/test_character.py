@@ -81,6 +81,13 @@ def _data():
         (lambda d: d.update(mirror={"fl_limb": "spine_3x"}), "mirror: unknown joint"),
         (lambda d: d["links"].extend(copy.deepcopy(d["links"][:1]) * 200), "at most 128"),
         (lambda d: d["links"][1].update(name="../../etc"), "name must be letters"),
+        # JSON characters keep the physical ranges URDF and MJCF imports keep (issue 26)
+        (lambda d: d["links"][3].update(mass=1e300), r"spine3'?\.mass: 1e\+300 kg lies outside 1e-06 to 100000 kg"),
+        (lambda d: d["links"][3].update(size=[0.02, 1e9]), r"spine3'?\.size\[1\]: 1e\+09 m lies outside"),
+        (lambda d: d["joints"][2].update(kp=1e300), r"\.kp: 1e\+300 lies outside 0 to 10"),
+        (lambda d: d["joints"][2].update(max_torque=1e12), r"\.max_torque: 1e\+12 N m lies outside"),
+        (lambda d: d["joints"][2].update(origin=[1e300, 0, 0]), r"\.origin\[0\]: 1e\+300 m lies outside"),
+        (lambda d: d["joints"][4]["limits"].update(yaw=[-1e300, 1]), r"limits\.yaw\[0\].*lies outside -100 to 100"),
     ],
 )
 def test_bad_character_files_name_the_offending_element(tmp_path, mutate, message):

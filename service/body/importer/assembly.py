@@ -12,12 +12,10 @@ import math
 import numpy as np
 
 from characters.build import GRAVITY, tune_pd
-from service.body.importer.shapes import MAX_LENGTH
-from service.body.rules import CharacterError
+from service.body.rules import MAX_LENGTH, MAX_TORQUE, CharacterError
 
 SIDECAR_KEYS = ("description", "root_height", "forbidden_ground_links", "mirror", "support", "joints")
 SIDECAR_JOINT_KEYS = ("babble", "limits", "follow_parent")
-MAX_TORQUE = 1e6  # N m
 TORQUE_MARGIN = 3.0
 
 

@@ -6,12 +6,10 @@ import math
 
 import numpy as np
 
-from service.body.rules import CharacterError
+from service.body.rules import MAX_LENGTH, MAX_MASS, MIN_MASS, MIN_SIZE, CharacterError
 
 MIN_CAPSULE_LENGTH = 1e-3
 # sane physical ranges: finite values far outside them still break the simulation
-MIN_SIZE, MAX_LENGTH = 1e-4, 100.0  # m
-MIN_MASS, MAX_MASS = 1e-6, 1e5  # kg
 
 
 def rpy_matrix(r: float, p: float, y: float) -> np.ndarray:
