@@ -8,7 +8,7 @@ import atexit
 from pathlib import Path
 
 import bpy
-from bpy.props import IntProperty, StringProperty
+from bpy.props import BoolProperty, IntProperty, StringProperty
 from bpy_extras.io_utils import ExportHelper, ImportHelper
 
 from ..core.connection import CoactiveError
@@ -209,8 +209,33 @@ class COACTIVE_OT_recommend(Operator):
     bl_label = "Recommend"
 
     def run(self, context):
-        seed = context.scene.coactive.seed
-        _rows_task(context, "choreography", "recommending", lambda work: runner.SESSION.recommend(seed, work))
+        props = context.scene.coactive
+        seed, order = props.seed, props.order
+        _who(context)
+        _rows_task(context, "choreography", "recommending", lambda work: runner.SESSION.recommend(seed, work, order))
+
+
+def _who(context) -> None:
+    """The session's user (the add-on's preferences) and project (the scene's, else the .blend's name)."""
+    project = context.scene.coactive.project.strip()
+    if not project and bpy.data.filepath:
+        project = Path(bpy.data.filepath).stem
+    runner.SESSION.user, runner.SESSION.project = preferences(context).user.strip(), project
+
+
+class COACTIVE_OT_learned(Operator):
+    """Show the score-term weights the server learned from your edits in this project (or reset them)"""
+
+    bl_idname = "coactive.learned"
+    bl_label = "Learned Weights"
+    reset: BoolProperty(default=False, description="forget what was learned: back to the default weights")
+
+    def run(self, context):
+        _who(context)
+        learned = runner.SESSION.learned(self.reset)
+        shown = ", ".join(f"{k} {v:.2f}" for k, v in sorted(learned.weights.items()))
+        context.scene.coactive.learned = f"{shown} ({learned.preferences} preferences)"
+        self.report({"INFO"}, ("reset: " if self.reset else "learned: ") + context.scene.coactive.learned)
 
 
 class COACTIVE_OT_rerecommend(Operator):
@@ -376,5 +401,5 @@ class COACTIVE_OT_export(Operator, ExportHelper):
 CLASSES = (COACTIVE_OT_report, COACTIVE_OT_connect, COACTIVE_OT_start_server, COACTIVE_OT_stop_server,
            COACTIVE_OT_send_armature, COACTIVE_OT_choose_song, COACTIVE_OT_analyse, COACTIVE_OT_recommend,
            COACTIVE_OT_rerecommend, COACTIVE_OT_set_move, COACTIVE_OT_toggle_lock, COACTIVE_OT_undo,
-           COACTIVE_OT_redo, COACTIVE_OT_rank, COACTIVE_OT_perform, COACTIVE_OT_cancel, COACTIVE_OT_bake,
+           COACTIVE_OT_redo, COACTIVE_OT_rank, COACTIVE_OT_learned, COACTIVE_OT_perform, COACTIVE_OT_cancel, COACTIVE_OT_bake,
            COACTIVE_OT_export)

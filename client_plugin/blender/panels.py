@@ -93,6 +93,7 @@ class COACTIVE_PT_choreography(Panel):
         layout, props = self.layout, context.scene.coactive
         row = layout.row(align=True)
         row.prop(props, "seed")
+        row.prop(props, "order", text="")
         row.operator("coactive.recommend", icon="SHADERFX")
         layout.template_list("COACTIVE_UL_counts", "", props, "rows", props, "row_index", rows=6)
         if props.rows:
@@ -112,6 +113,13 @@ class COACTIVE_PT_choreography(Panel):
         sub.operator("coactive.redo", text="", icon="LOOP_FORWARDS")
         if props.version:
             layout.label(text=f"version {props.version}")
+        box = layout.box()
+        row = box.row(align=True)
+        row.prop(props, "project")
+        row.operator("coactive.learned", text="", icon="INFO")
+        row.operator("coactive.learned", text="", icon="TRASH").reset = True
+        if props.learned:
+            box.label(text=props.learned)
 
 
 class COACTIVE_PT_perform(Panel):

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import getpass
+
 import bpy
 from bpy.props import (
     BoolProperty,
@@ -34,11 +36,14 @@ class CoactivePreferences(bpy.types.AddonPreferences):
                             description="the `coactive` program that Start Local Server runs")
     local_home: StringProperty(name="Local store", subtype="DIR_PATH", default="",
                                description="where a local server keeps its store (empty: ~/.coactive)")
+    user: StringProperty(name="User", default=getpass.getuser(),
+                         description="whose edits teach the recommender (empty: learn nothing, use the defaults)")
 
     def draw(self, context):
         col = self.layout.column()
         col.prop(self, "address")
         col.prop(self, "token")
+        col.prop(self, "user")
         col.separator()
         col.label(text="A local server runs the coactive command on a free loopback port and stops with Blender.")
         col.prop(self, "command")
@@ -104,6 +109,12 @@ class CoactiveScene(bpy.types.PropertyGroup):
     tempo: FloatProperty()
     every_beat: BoolProperty(name="Every beat", description="a marker on every beat, not only every eight-count")
     seed: IntProperty(name="Seed", default=0, min=0)
+    project: StringProperty(name="Project", default="",
+                            description="the project your edits teach (empty: the .blend file's name)")
+    order: EnumProperty(name="Order", items=[("left_to_right", "Left to right", "the beam search from the first count"),
+                                             ("highlights_first", "Highlights first",
+                                              "the song's strongest peaks first, then the counts around them")])
+    learned: StringProperty(description="the learned score-term weights, as last read from the server")
     rows: CollectionProperty(type=CoactiveRow)
     row_index: IntProperty(update=_row_selected)
     alternative: EnumProperty(name="Alternative", items=_alternatives)

@@ -78,10 +78,30 @@ def choreography_of(m: pb.Choreography) -> Choreography:
                         m.can_redo, m.beat_source)
 
 
+ORDERS = {"left_to_right": pb.SEARCH_ORDER_LEFT_TO_RIGHT, "highlights_first": pb.SEARCH_ORDER_HIGHLIGHTS_FIRST}
+
+
+@dataclass(frozen=True)
+class Learned:
+    """The score-term weights the server learned from a user's edits (in a project), beside the defaults."""
+
+    user: str
+    project: str
+    weights: dict[str, float]
+    default_weights: dict[str, float]
+    preferences: int
+    liked_transitions: int
+
+
 def recommend(conn: Connection, song_id: str, character: str, seed: int = 0, beam_width: int = 0,
-              work: Work | None = None) -> Choreography:
-    """A new choreography of the song for the character (the beam search over its move graph)."""
-    request = pb.RecommendRequest(song_id=song_id, character=character, seed=seed, beam_width=beam_width)
+              work: Work | None = None, user: str = "", project: str = "",
+              order: str = "left_to_right") -> Choreography:
+    """A new choreography of the song for the character (the beam search over its move graph), scored
+    with what the server learned from `user`'s edits in `project` ("" user: the default weights)."""
+    if order not in ORDERS:
+        raise CoactiveError(f"search order must be one of {', '.join(ORDERS)}, got {order!r}", "INVALID_ARGUMENT")
+    request = pb.RecommendRequest(song_id=song_id, character=character, seed=seed, beam_width=beam_width,
+                                  user=user, project=project, order=ORDERS[order])
     return choreography_of(conn.call(conn.choreographies.Recommend, request, "recommending a choreography",
                                      timeout=HEAVY_DEADLINE, work=work))
 
@@ -137,3 +157,11 @@ def alternatives(conn: Connection, chor: Choreography, count: int, top: int = 5)
     request = pb.AlternativesRequest(choreography_id=chor.id, count=count, top=top)
     answer = conn.call(conn.choreographies.Alternatives, request, f"ranking moves for count {count + 1}")
     return [Choice(c.move, c.score, dict(c.terms)) for c in answer.alternatives]
+
+
+def learned(conn: Connection, user: str, project: str = "", reset: bool = False) -> Learned:
+    """The weights learned from the user's edits; with `reset`, forgotten first (back to the defaults)."""
+    request = pb.LearnedWeightsRequest(user=user, project=project)
+    method = conn.choreographies.ResetLearnedWeights if reset else conn.choreographies.GetLearnedWeights
+    m = conn.call(method, request, "resetting the learned weights" if reset else "reading the learned weights")
+    return Learned(m.user, m.project, dict(m.weights), dict(m.default_weights), m.preferences, m.liked_transitions)

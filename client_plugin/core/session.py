@@ -31,6 +31,8 @@ class Session:
     chor: Choreography | None = None
     alternatives: dict[int, list[Choice]] = field(default_factory=dict)  # per eight-count, for this version
     take: Take | None = None
+    user: str = ""  # whose edits teach the recommender ("" learns nothing)
+    project: str = ""
 
     # ------------------------------------------------------------ connection and character
 
@@ -105,8 +107,9 @@ class Session:
             raise CoactiveError("no choreography yet; press Recommend first", "FAILED_PRECONDITION")
         return self.chor
 
-    def recommend(self, seed: int = 0, work: Work | None = None) -> Choreography:
-        """A new choreography; builds the character's move vocabulary first when the server has none."""
+    def recommend(self, seed: int = 0, work: Work | None = None, order: str = "left_to_right") -> Choreography:
+        """A new choreography, scored with what the server learned from this user's edits in this project;
+        builds the character's move vocabulary first when the server has none."""
         if not self.character:
             raise CoactiveError("no character chosen; pick one first", "FAILED_PRECONDITION")
         if self.analysis is None:
@@ -114,7 +117,15 @@ class Session:
         characters.ensure_vocabulary(self.need(), self.character, work)
         if work is not None:
             work.progress("choreography", 0, 1)
-        return self._set(choreography.recommend(self.need(), self.song_id, self.character, seed, work=work))
+        return self._set(choreography.recommend(self.need(), self.song_id, self.character, seed, work=work,
+                                                user=self.user, project=self.project, order=order))
+
+    def learned(self, reset: bool = False) -> choreography.Learned:
+        """What the server learned from this user's edits in this project (reset: forget it)."""
+        if not self.user:
+            raise CoactiveError("no user set; set one in the add-on's preferences to learn from your edits",
+                                "FAILED_PRECONDITION")
+        return choreography.learned(self.need(), self.user, self.project, reset)
 
     def _edit(self, fn, *args, **kwargs) -> Choreography:
         try:

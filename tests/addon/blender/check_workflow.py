@@ -155,6 +155,8 @@ def test_analyse_adds_a_marker_per_eight_count_named_by_section():
 
 
 def test_recommend_fills_one_row_per_eight_count():
+    bpy.context.preferences.addons[MODULE].preferences.user = "animator"
+    bpy.context.scene.coactive.project = "workflow"
     run(bpy.ops.coactive.recommend)  # builds the salamander's moves first (a vocabulary job)
     props, session = bpy.context.scene.coactive, STATE["runner"].SESSION
     assert len(props.rows) == len(session.analysis.count_starts) >= 2
@@ -189,6 +191,18 @@ def test_rerecommend_keeps_the_locked_row_and_undo_reaches_the_server():
     (OUT / "edited.json").write_text(json.dumps({"id": session.chor.id, "version": session.chor.version,
                                                  "moves": list(session.chor.moves),
                                                  "locked": sorted(session.chor.locked)}))
+
+
+def test_the_edits_taught_the_recommender_and_reset_forgets_them():
+    props = bpy.context.scene.coactive
+    run(bpy.ops.coactive.learned)
+    learned = STATE["runner"].SESSION.learned()
+    assert learned.user == "animator" and learned.project == "workflow" and learned.preferences >= 1
+    assert learned.weights != learned.default_weights and "preferences" in props.learned
+    run(bpy.ops.coactive.learned, reset=True)
+    after = STATE["runner"].SESSION.learned()
+    assert after.preferences == 0 and after.weights == pytest.approx(after.default_weights)
+    draw_panels()
 
 
 def test_a_stale_version_is_reported_and_the_list_refreshed():
