@@ -211,13 +211,14 @@ def _tables(melody, segment, features, weights, similar_tol, energy_scale, likin
     )
 
 
-def _terms(t: _Tables, count, history, echo_move, cand) -> tuple[np.ndarray, ...]:
+def _terms(t: _Tables, count, history, echo_move, cand, recency=None) -> tuple[np.ndarray, ...]:
     """Weighted profile, repetition, energy, variety and transition terms of moving to `cand` at `count`.
 
     count, echo_move and cand are integers or integer arrays that broadcast together;
     history (..., VARIETY_WINDOW) holds the moves of the counts before, the latest last
     (-1 before the first count), its leading axes broadcasting with them too. echo_move
-    is the move danced at the count this one echoes (-1 for none).
+    is the move danced at the count this one echoes (-1 for none). `recency` is
+    `_recency(history, cand)` when the caller has it already (the beam's `_recency_table`).
     """
     count, history, echo_move, cand = (np.asarray(x) for x in (count, history, echo_move, cand))
     prev = history[..., -1]
@@ -225,7 +226,8 @@ def _terms(t: _Tables, count, history, echo_move, cand) -> tuple[np.ndarray, ...
     echoed = (echo_move >= 0) & (cand == echo_move)
     repetition = t.repetition * echoed
     liked = np.where(prev < 0, 0.0, t.liking[np.maximum(prev, 0), cand])
-    return t.profile[count, cand], repetition, energy, -t.variety * _recency(history, cand) * ~echoed, liked
+    recency = _recency(history, cand) if recency is None else recency
+    return t.profile[count, cand], repetition, energy, -t.variety * recency * ~echoed, liked
 
 
 def _recency(history: np.ndarray, cand: np.ndarray) -> np.ndarray:
@@ -233,6 +235,19 @@ def _recency(history: np.ndarray, cand: np.ndarray) -> np.ndarray:
     w = history.shape[-1]
     last = np.where(history == cand[..., None], np.arange(w), -1).max(axis=-1)
     return np.where(last >= 0, VARIETY_DECAY ** (w - 1 - last), 0.0)
+
+
+def _recency_table(history: np.ndarray, moves: int) -> np.ndarray:
+    """`_recency` of every move (B, moves) for B histories (B, VARIETY_WINDOW): the same values, written only
+    where a history holds a move rather than compared against every candidate, since a beam's
+    histories hold a handful of the vocabulary's moves and every step of the search needs this."""
+    w = history.shape[-1]
+    out = np.zeros((len(history), moves))
+    rows = np.arange(len(history))
+    for k in range(w):  # oldest first, so the latest use of a move is the one that stays
+        used = history[:, k] >= 0
+        out[rows[used], history[used, k]] = VARIETY_DECAY ** (w - 1 - k)
+    return out
 
 
 def _histories(moves: np.ndarray) -> np.ndarray:
@@ -369,7 +384,8 @@ def _beam(t: _Tables, adjacency: np.ndarray, locks: dict[int, int], beam_width: 
         recent = paths[:, max(0, count - VARIETY_WINDOW):count]
         history[:, VARIETY_WINDOW - recent.shape[1]:] = recent
         echo = paths[:, t.echo[count], None] if t.echo[count] >= 0 else none
-        scores = total[:, None] + sum(_terms(t, count, history[:, None, :], echo, cand))
+        recency = _recency_table(history, q)
+        scores = total[:, None] + sum(_terms(t, count, history[:, None, :], echo, cand, recency))
         allowed = reach[count] if count == 0 or jump[count] else adjacency[history[:, -1]] & reach[count]
         scores = np.where(allowed, scores, -np.inf).ravel()
         n_keep = min(beam_width, int(np.isfinite(scores).sum()))
