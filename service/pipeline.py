@@ -19,7 +19,8 @@ from service.body import character as character_files
 from service.body.character import Character
 from service.dance.choreography import choreograph, score_choreography
 from service.dance.controller import ControllerError, choose_controller, perform_with_policy
-from service.dance.performance import Performance, beat_alignment_score, kinematic_beats, perform
+from service.dance.evaluation import evaluate
+from service.dance.performance import Performance, perform
 from service.dance.preparation import DanceOptions, prepare
 from service.dance.vocabulary import Vocabulary, VocabularyError, load_saved
 from service.music.analysis import analyze
@@ -41,8 +42,11 @@ class DanceReport:
 
     Times are in seconds. `eight_counts` has one entry per count (index, start, end, move,
     lead); `choreography` the moves with their score terms; `policy` the trained policy's
-    provenance when one danced. `choreography_id` and `version` name the stored
-    choreography a service performance came from (None from the CLI).
+    provenance when one danced. `evaluation` is `evaluation.evaluate` of the dance and its
+    performance, the one measure the service and the benchmarks read too; its
+    `beat_alignment` is `beat_alignment_score`, kept at the top level for the readers that
+    came before it. `choreography_id` and `version` name the stored choreography a service
+    performance came from (None from the CLI).
     """
 
     song: str  # the song file's name
@@ -67,6 +71,7 @@ class DanceReport:
     uncovered: list[dict]  # stretches of music no eight-count covers: start, end, why
     frames: int
     fps: float
+    evaluation: dict  # distinct moves, longest repeat, section consistency, beat alignment, speed-melody correlation
     choreography_id: str | None = None
     version: int | None = None
     timings: dict[str, float] = field(default_factory=dict)
@@ -149,8 +154,8 @@ def perform_dance(character: Character, vocabulary: Vocabulary, vocabulary_key: 
             perf = perform(character, score, lead=vocabulary.lag, fps=fps, progress=play)
         else:
             perf = perform_with_policy(character, score, chosen, lead=vocabulary.lag, fps=fps, progress=play)
-    danced = beats[(beats >= eight_counts[0, 0]) & (beats <= eight_counts[-1, 1])]
-    bas = beat_alignment_score(danced, kinematic_beats(perf.speed_times, perf.body_speed), sigma=BAS_SIGMA)
+    measured = evaluate(moves, analysis["count_segments"], analysis["count_melody"], eight_counts, beats,
+                        perf.speed_times, perf.body_speed, sigma=BAS_SIGMA)
     counts = [{"index": i, "start": float(s), "end": float(e), "move": m, "lead": vocabulary.lag + float(lead)}
               for i, ((s, e), m, lead) in enumerate(zip(eight_counts, moves, score.leads))]
     chor = score_choreography(moves, analysis["count_melody"], analysis["count_segments"], vocabulary.features)
@@ -163,10 +168,11 @@ def perform_dance(character: Character, vocabulary: Vocabulary, vocabulary_key: 
         song=Path(song).name, character=character.name, character_warnings=list(character.warnings),
         tempo=float(analysis["tempo"]), duration=duration, beats=[float(b) for b in beats], eight_counts=counts,
         choreography=chor.to_dict(), fell=perf.fell, fall_time=perf.fall_time, fall_reason=perf.fall_reason,
-        beat_alignment_score=bas, beat_alignment_sigma=BAS_SIGMA, lag_compensation=vocabulary.lag,
+        beat_alignment_score=measured.beat_alignment, beat_alignment_sigma=BAS_SIGMA, lag_compensation=vocabulary.lag,
         controller=name, policy=None if chosen is None else
         {k: chosen.meta.get(k) for k in ("job", "steps", "exported_steps", "vocabulary")},
         vocabulary_size=len(vocabulary), artifacts_cached=cached, frames=len(perf.frame_times), fps=perf.fps,
+        evaluation=measured.to_dict(),
         beat_source=analysis.get("beat_source", "learned tracker"), uncovered=list(analysis.get("uncovered", [])),
         timings={k: round(v, 3) for k, v in timings.stages.items()},
     )

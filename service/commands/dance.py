@@ -87,12 +87,21 @@ def summary(report: DanceReport) -> str:
                  f"(sigma {1000 * report.beat_alignment_sigma:.0f} ms), "
                  f"lag compensation {report.lag_compensation * 1000:.0f} ms"
                  + (f" (each move its own: {1000 * min(leads):.0f}-{1000 * max(leads):.0f} ms)" if leads else ""))
+    e = report.evaluation
+    lines.append(f"  {e['distinct_moves']} distinct moves, longest repeat {e['longest_repeat']} counts, "
+                 f"section consistency {_figure(e['section_consistency'])}, "
+                 f"speed-melody correlation {_figure(e['velocity_melody_correlation'])}")
     lines.append(f"  controller: {report.controller}; beats from the {report.beat_source}")
     for part in report.uncovered:
         lines.append(f"  no eight-count {part['start']:.1f}-{part['end']:.1f} s: {part['why']}")
     lines.append("  timings: " + ", ".join(f"{k} {v:.2f} s" for k, v in report.timings.items()))
     lines.append("  wrote " + ", ".join(report.outputs.values()))
     return "\n".join(lines)
+
+
+def _figure(x: float | None) -> str:
+    """A measure to two places, or "n/a" where `evaluate` has none (no repeated section, too few half-beats)."""
+    return "n/a" if x is None else f"{x:.2f}"
 
 
 def run(args) -> int:

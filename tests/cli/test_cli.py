@@ -73,6 +73,10 @@ def test_report_says_what_happened(danced, song):
     assert report["fell"] is False, report["fall_reason"]
     assert report["character_warnings"] == [] and "warning" not in run.stderr
     assert report["beat_alignment_score"] >= 0.5
+    measured = report["evaluation"]  # evaluation.evaluate of the dance and its performance, the one measure
+    assert measured["beat_alignment"] == report["beat_alignment_score"]
+    assert measured["distinct_moves"] == len({c["move"] for c in report["eight_counts"]})
+    assert -1 <= measured["velocity_melody_correlation"] <= 1 and "distinct moves" in run.stdout
     for stage in ("music", "babble", "vocabulary", "choreography", "performance", "export"):
         assert stage in report["timings"]
     assert out.with_suffix(".png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -342,6 +342,7 @@ def test_perform_streams_the_usd_clip_and_the_report(client, chor, code_of):
                                              timeout=300))
     assert not any(p.HasField("progress") for p in again)  # stored: streamed at once
     assert 0 <= report["beat_alignment_score"] <= 1 and report["version"] == chor.version
+    assert report["evaluation"]["beat_alignment"] == report["beat_alignment_score"]
     code, _ = code_of(client.performances.Perform, pb.PerformRequest(choreography_id=chor.id, version=99), timeout=30)
     assert code == grpc.StatusCode.ABORTED
 
