@@ -3,11 +3,13 @@ and the latency of recommend, re-recommend after one lock and alternatives, in p
 
 Search quality: random songs of 7 counts and vocabularies of 5 moves, small enough to score
 every dance the graph allows; the beam's best score as a fraction of the optimum for B = 1,
-4, 8, 16, 64, left to right and highlights first. Learning: simulated animators
+4, 8, 16, 24, 32, 64, left to right and highlights first. Learning: simulated animators
 (`service.dance.animator`) with seeded hidden weights edit the recommendations of 10
 songs in turn until satisfied, with the weights re-fitted after each song or not, then 3
 held-out songs. Latency: a synthetic 3-minute song of 96 eight-counts (bench_choreography's)
-and 200 moves, the per-song tables cached as the service caches them.
+and 200 moves, the per-song tables cached as the service caches them; the dances found there are
+measured by `evaluation.evaluate`, as the dance report measures a performed one. Latency through
+gRPC is `bench_recommender_grpc`'s.
 
     python -m bench.bench_recommender            # writes BENCHMARKS.md
     python -m bench.bench_recommender --quick    # fewer runs, prints only
@@ -35,10 +37,12 @@ from service.dance.choreography import (
     score_tables,
 )
 from service.dance.editing import Context
+from service.dance.evaluation import evaluate
 from service.dance.preferences import Taste, fit_taste
 from service.motion.move_graph import build_move_graph
 
-WIDTHS = (1, 4, 8, 16, 64)
+WIDTHS = (1, 4, 8, 16, 24, 32, 64)
+WIDER = 24  # the narrowest width past the 0.99 goal on the exact instances; its latency is timed beside the default's
 
 
 def optimum(melody, segment, feats, graph) -> float:
@@ -121,18 +125,27 @@ def latency(runs: int) -> str:
     ctx = Context(melody, segment, feats, graph)
     tables = ctx.tables
     dance = choreograph(melody, segment, feats, graph, tables=tables)
-    rows = []
+    rows, judged = [], []
     for order in ORDERS:
         rec = percentiles(lambda: choreograph(melody, segment, feats, graph, tables=tables, order=order), runs)
         rerec = percentiles(lambda: choreograph(melody, segment, feats, graph, tables=tables, order=order,
                                                 locked={40: dance.moves[40]}), runs)
         cold = percentiles(lambda: choreograph(melody, segment, feats, graph, order=order), max(5, runs // 5))
         rows.append(f"| {order.replace('_', ' ')} | {rec} | {rerec} | {cold} |")
+        measured = evaluate(choreograph(melody, segment, feats, graph, tables=tables, order=order).moves, segment)
+        judged.append(f"| {order.replace('_', ' ')} | {measured.distinct_moves} | {measured.longest_repeat} | "
+                      f"{measured.section_consistency:.2f} |")
+    wide = percentiles(lambda: choreograph(melody, segment, feats, graph, tables=tables, beam_width=WIDER), runs)
+    rows.append(f"| left to right, B={WIDER} | {wide} | | |")
     alt = percentiles(lambda: alternatives(40, dance, melody, segment, feats, graph, tables=tables), runs)
     return "\n".join([f"In process, one thread: 96 eight-counts, 200 moves, B=8; ms p50 / p99 of {runs} calls.", "",
                       "| order | recommend (tables cached) | re-recommend after one lock | recommend building "
                       "the tables |", "|---|---|---|---|", *rows, "",
-                      f"`alternatives` for one count (tables cached): {alt} ms."])
+                      f"`alternatives` for one count (tables cached): {alt} ms.", "",
+                      "The recommended dances of that song, measured by `evaluation.evaluate` (the dance report's "
+                      "measures; no performance here, so no beat alignment or speed-melody correlation):", "",
+                      "| order | distinct moves | longest repeat | section consistency |", "|---|---|---|---|",
+                      *judged])
 
 
 def main() -> None:
