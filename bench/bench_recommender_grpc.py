@@ -46,14 +46,19 @@ from service.motion.babble import babble
 from service.motion.coactivation import coactivations
 from service.motion.move_graph import build_move_graph
 from service.motion.moves import random_move
+from service.executor import make_executor
 from service.music.songgen import SongSpec, synthesize
 from service.server import worker
+from service.server.choreographies import ChoreographyBook, Choreographies
+from service.server.config import Config
 from service.server.db import Store
+from service.server.engine import Engine
 from service.server.local_server import LocalServer
 
 MOVES = 200
 BABBLE = 12
 SERVER_ARGS = ("--babble-episodes", str(BABBLE), "--moves", str(MOVES))
+WORKERS = 2  # the server's worker processes, as `coactive serve` starts them by default
 CALLS = ("recommend", "lock", "re-recommend", "alternatives")
 
 
@@ -141,6 +146,55 @@ def in_process(home: Path, song_id: str, runs: int) -> dict[str, list[float]]:
     return times
 
 
+class Call:
+    """The little of a gRPC call's context the servicers read: no deadline, a client that stays."""
+
+    def time_remaining(self):
+        return None
+
+    def is_active(self) -> bool:
+        return True
+
+    def add_callback(self, callback) -> bool:
+        return True
+
+    def abort(self, code, details):
+        raise RuntimeError(f"{code}: {details}")
+
+
+def servicer_parts(song_id: str, runs: int) -> dict[str, list[float]]:
+    """One Recommend's parts, timed in the servicer called in this process on the bench's store (no gRPC):
+    the whole call, the wait for the search on a worker process, the answer (scoring and message),
+    the store's write, and serialising the answer."""
+    engine = Engine(Config(options=server_options()), Store(), make_executor(WORKERS, 16))
+    servicer = Choreographies(engine, ChoreographyBook(engine))
+    times: dict[str, list[float]] = {k: [] for k in ("call", "search", "answer", "store", "serialise")}
+
+    def timing(kind, fn):
+        def timed(*args, **kwargs):
+            t = time.perf_counter()
+            out = fn(*args, **kwargs)
+            times[kind].append(time.perf_counter() - t)
+            return out
+        return timed
+
+    servicer._search = timing("search", servicer._search)
+    servicer._message = timing("answer", servicer._message)
+    engine.db.add_choreography = timing("store", engine.db.add_choreography)
+    request = pb.RecommendRequest(song_id=song_id, character="salamander")
+    try:
+        for _ in range(runs + WORKERS):
+            t = time.perf_counter()
+            answer = servicer.Recommend(request, Call())
+            times["call"].append(time.perf_counter() - t)
+            t = time.perf_counter()
+            answer.SerializeToString()
+            times["serialise"].append(time.perf_counter() - t)
+    finally:
+        engine.shutdown()
+    return {k: v[WORKERS:] for k, v in times.items()}  # the first calls load each worker's tables
+
+
 def cpu_seconds(pid: int) -> float:
     """User and system CPU seconds of the process and its live descendants (the executor's workers), from /proc."""
     ticks = os.sysconf("SC_CLK_TCK")
@@ -187,6 +241,7 @@ def main() -> None:
             local = in_process(home, song_id, 3 if args.quick else 30)
         finally:
             server.stop()
+        parts = servicer_parts(song_id, 3 if args.quick else 30)
     load_after = os.getloadavg()[0]
     rows = []
     for kind in CALLS:
@@ -211,8 +266,12 @@ analysis and vocabulary in this process, {3 if args.quick else 30} runs. ms p50 
 {chr(10).join(rows)}
 
 Where the time goes. With 1 client, recommend spends {ms(local["recommend"], 50)} ms (in-process median) in the
-beam search on a worker process and the rest of its {ms(measured[1]["recommend"], 50)} ms in the service (the hop
-to the worker, scoring the answer, SQLite, protobuf, the loopback). CPU time of the server and its worker
+beam search and the rest of its {ms(measured[1]["recommend"], 50)} ms in the service. One Recommend in the servicer,
+called in this process on the same store without gRPC ({3 if args.quick else 30} calls, medians): {ms(parts["call"], 50)} ms in all, of
+which waiting for the search on a worker process (the search and the hop to it) {ms(parts["search"], 50)} ms,
+the answer (scoring every count under the animator's weights, the message) {ms(parts["answer"], 50)} ms and
+the store's write (SQLite) {ms(parts["store"], 50)} ms; serialising the answer {1e3 * np.median(parts["serialise"]):.2f} ms; the rest
+of the 1-client time is gRPC and the loopback. CPU time of the server and its worker
 processes per round (four calls), from /proc: {1e3 * cpu[1]:.0f} ms with 1 client, {1e3 * cpu[16]:.0f} ms with 16,
 and with 16 clients the server and its workers used {cores[16]:.2f} cores on average over the phase. With no
 think time 16 clients keep 16 rounds in flight, so each round waits for the others' CPU: 16 x
