@@ -19,7 +19,7 @@ import mir_eval
 import numpy as np
 
 from bench.realmusic import corpus
-from service.learning.beat_training import BeatTrainConfig, save, train
+from service.learning.beat_training import BeatTrainConfig, recorded, save, train
 from service.music import analysis as music
 from service.music import beat_model
 
@@ -35,26 +35,37 @@ def main() -> None:
     parser.add_argument("--epochs", type=int, default=BeatTrainConfig.epochs)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default=str(beat_model.MODEL))
+    parser.add_argument("--recorded", type=int, default=1,
+                        help="copies of each training song made to sound recorded (beat_training.recorded); "
+                             "0 trains on the clean renders alone (default: 1)")
     args = parser.parse_args()
     songs = corpus("train")
-    feats = []
-    for s in songs:
+    feats, copies = [], []
+    for i, s in enumerate(songs):
         y, sr = music.load_audio(s.path)
         feats.append((beat_model.features(y, sr), s.beats, s.downbeats))
+        rng = np.random.default_rng([args.seed, i])
+        copies.append([(beat_model.features(recorded(y, sr, rng), sr), s.beats, s.downbeats)
+                       for _ in range(args.recorded)])
     aside = [aside_for_validation(s) for s in songs]  # by piece, so no soundfont of a checked piece is fitted
-    fit = [f for f, a in zip(feats, aside) if not a]
+    fit = [f for f, a in zip(feats, aside) if not a] + [c for cs, a in zip(copies, aside) if not a for c in cs]
     check = [(f, s) for f, s, a in zip(feats, songs, aside) if a]
+    check_recorded = [(cs[0], s) for cs, s, a in zip(copies, songs, aside) if a and cs]
     config = replace(BeatTrainConfig(), epochs=args.epochs, seed=args.seed)
     t = time.perf_counter()
     weights = train(fit, config)
     print(f"trained on {len(fit)} songs in {time.perf_counter() - t:.0f} s")
     path = save(weights, Path(args.out))
     model = beat_model.load(path)
-    scores = []
-    for (X, _, _), song in check:
-        beats, _ = beat_model.decode(model.activations(X))
-        scores.append(mir_eval.beat.f_measure(song.beats, beats, 0.07))
-    print(f"validation (train split, {len(check)} songs kept aside): mean F {np.mean(scores):.3f}; wrote {path}")
+    for label, pieces in (("clean", check), ("recorded", check_recorded)):
+        if not pieces:
+            continue
+        scores = []
+        for (X, _, _), song in pieces:
+            beats, _ = beat_model.decode(model.activations(X))
+            scores.append(mir_eval.beat.f_measure(song.beats, beats, 0.07))
+        print(f"validation (train split, {len(pieces)} songs kept aside, {label}): mean F {np.mean(scores):.3f}")
+    print(f"wrote {path}")
 
 
 if __name__ == "__main__":

@@ -5,7 +5,9 @@ its weights as the numpy arrays `beat_model.BeatModel` runs; `save` writes them.
 are three classes per frame (no beat, beat, downbeat), each annotation widened to its two
 neighbouring frames at half weight, as the published TCN trackers train; every epoch sees
 each song stretched in time by a random factor, so that the network learns tempi the
-songs do not hold.
+songs do not hold. `recorded` turns a clean render into something nearer a recording (soft
+clipping, compression, a tilted spectrum, a low-pass, noise), so that a model trained on MIDI
+renders meets distorted guitars and a noise floor before it meets them in real songs.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from scipy.signal import butter, lfilter, sosfilt
 from torch import nn
 
 from service.music import beat_model
@@ -73,6 +76,56 @@ def targets(beats: np.ndarray, downbeats: np.ndarray, frames: int, fps: float = 
                 y[cls, g] = max(y[cls, g], v)
     y[0] = np.clip(1.0 - y[1] - y[2], 0.0, 1.0)
     return y
+
+
+def recorded(y: np.ndarray, sr: int, rng: np.random.Generator) -> np.ndarray:
+    """A clean render as if recorded and produced: each effect applied with probability 1/2.
+
+    Soft clipping by tanh after 6 to 24 dB of drive (distorted guitars, loud masters); a
+    compressor whose gain follows a 50 ms envelope (the pumping that smears onsets); a spectral
+    tilt of -6 to +6 dB per octave (one-pole filters); a low-pass at 2 to 8 kHz (old or
+    cheap recordings); white and brown noise 10 to 35 dB below the signal. The result is
+    scaled to the input's peak, so the features' level normalisation sees the same range.
+
+    Parameters
+    ----------
+    y : np.ndarray
+        Mono samples.
+    sr : int
+        Their rate.
+    rng : np.random.Generator
+        Chooses the effects and their settings.
+
+    Returns
+    -------
+    np.ndarray
+        float32 samples of the same length.
+    """
+    x = np.asarray(y, np.float64)
+    peak = max(float(np.abs(x).max()), 1e-9)
+    x = x / peak
+    if rng.random() < 0.5:
+        drive = 10 ** (rng.uniform(6, 24) / 20)
+        x = np.tanh(drive * x) / np.tanh(drive)
+    if rng.random() < 0.5:
+        window = max(1, int(0.05 * sr))
+        env = np.sqrt(np.convolve(x * x, np.ones(window) / window, mode="same")) + 1e-4
+        ratio = rng.uniform(2, 8)
+        x = x * (env / env.max()) ** (1 / ratio - 1)
+    if rng.random() < 0.5:
+        b, a = butter(1, rng.uniform(200, 2000) / (sr / 2), btype="high" if rng.random() < 0.5 else "low")
+        x = x + rng.uniform(0.3, 1.0) * (lfilter(b, a, x) - x)
+    if rng.random() < 0.5:
+        x = sosfilt(butter(4, rng.uniform(2000, 8000) / (sr / 2), output="sos"), x)
+    if rng.random() < 0.5:
+        rms = float(np.sqrt(np.mean(x * x))) + 1e-9
+        noise = rng.standard_normal(len(x))
+        if rng.random() < 0.5:
+            noise = np.cumsum(noise)
+            noise -= np.convolve(noise, np.ones(2048) / 2048, mode="same")
+        noise *= rms / (float(np.sqrt(np.mean(noise * noise))) + 1e-9) * 10 ** (-rng.uniform(10, 35) / 20)
+        x = x + noise
+    return (x / max(float(np.abs(x).max()), 1e-9) * peak).astype(np.float32)
 
 
 def stretch(X: np.ndarray, Y: np.ndarray, factor: float) -> tuple[np.ndarray, np.ndarray]:

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from service.learning.beat_training import TCN, BeatTrainConfig, stretch, targets
+from service.learning.beat_training import TCN, BeatTrainConfig, recorded, stretch, targets
 from service.music import beat_model
 from service.music.songgen import SongSpec, synthesize
 
@@ -72,3 +72,15 @@ def test_the_compiled_viterbi_finds_madmom_infers_path():
     beats, downbeats = beat_model.decode(act, 80.0, 180.0)
     np.testing.assert_allclose(beats, expected[:, 0])
     np.testing.assert_allclose(downbeats, expected[expected[:, 1] == 1, 0])
+
+
+def test_recorded_copies_are_seeded_keep_length_and_peak_and_change_the_sound():
+    song = synthesize(SongSpec(bpm=120, duration=6), seed=0)
+    copies = [recorded(song.y, song.sr, np.random.default_rng(seed)) for seed in range(6)]
+    again = recorded(song.y, song.sr, np.random.default_rng(0))
+    assert np.array_equal(copies[0], again)  # the same seed, the same copy
+    for c in copies:
+        assert c.dtype == np.float32 and c.shape == song.y.shape and np.isfinite(c).all()
+        assert np.abs(c).max() == pytest.approx(np.abs(song.y).max(), rel=1e-4)
+    changed = [not np.allclose(c, song.y, atol=1e-3) for c in copies]
+    assert sum(changed) >= 5  # each effect is drawn with probability 1/2, so almost every copy differs
