@@ -51,7 +51,7 @@ class COACTIVE_PT_character(Panel):
         col.scale_y = 0.7
         col.label(text="Bones become capsules; mass shared by length.")
         col.label(text="Bone rotation limits become joint limits;")
-        col.label(text="no limit: ±45°. Torques from the body's weight.")
+        col.label(text="no limit: 45° either way. Torques from the body's weight.")
         box.operator("coactive.send_armature", icon="ARMATURE_DATA")
 
 

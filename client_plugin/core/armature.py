@@ -12,7 +12,7 @@ limits, the rest height). The rules, stated in the UI too:
 - a bone's rotation limits (a Limit Rotation constraint, else its IK limits) become its joint's
   roll, pitch and yaw limits about the world x, y and z axes, each taken from the bone axis that
   lies nearest that world axis; an axis without a limit gets the importer's default for
-  spherical joints, ±45°.
+  spherical joints, 45° either way.
 """
 
 from __future__ import annotations
@@ -163,7 +163,7 @@ def to_character(name: str, bones: list[Bone], total_mass: float = DEFAULT_MASS,
                       f'  </joint>')
         sidecar_joints[joint] = {"limits": joint_limits(b)}
         if not b.limits:
-            notes.append(f"bone {b.name}: no rotation limits; ±45° per axis")
+            notes.append(f"bone {b.name}: no rotation limits; 45° either way per axis")
     character = safe_name(name)
     urdf = f'<?xml version="1.0"?>\n<robot name="{character}">\n' + "\n".join(links + joints) + "\n</robot>\n"
     sidecar = {"description": f"{character}: made from a Blender armature of {len(bones)} bones, "
