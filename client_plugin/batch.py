@@ -25,6 +25,7 @@ from pathlib import Path
 import grpc
 from pxr import Usd, UsdMedia
 
+from client_plugin.core.performance import write_atomic
 from exporters.validate import validate
 from service.api import coactive_pb2 as pb
 from service.api import coactive_pb2_grpc as rpc
@@ -121,18 +122,6 @@ def ensure_vocabulary(client: Client, character: str, on_progress=None) -> None:
                 on_progress(job)
     if job.state != pb.JOB_STATE_SUCCEEDED:
         raise BatchError(f"the vocabulary job {job.id} of {character} ended {pb.JobState.Name(job.state)}: {job.message}")
-
-
-def write_atomic(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
 
 
 def place_song(song: Path, clip: Path) -> None:

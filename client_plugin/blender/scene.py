@@ -11,7 +11,6 @@ from ..core.performance import Take
 from ..core.song import SongAnalysis, markers
 
 TAKE = "Coactive Take"
-MARKER_PREFIX = ""  # eight-count markers are named by section alone ("A1")
 STRIP = "Coactive Song"
 
 
@@ -28,7 +27,7 @@ def place_song(scene, path: str, duration: float | None = None, fps: float = 30.
         existing.remove(strip)
     strip = existing.new_sound(STRIP, path, 1, 0)
     set_rate(scene, fps)
-    frames = math.ceil((duration if duration else strip.frame_final_duration / fps) * fps)
+    frames = math.ceil(duration * fps) if duration else strip.frame_final_duration
     scene.frame_start, scene.frame_end = 0, max(1, frames - 1)
 
 

@@ -30,11 +30,13 @@ class Take:
 
 
 def write_atomic(path: Path, data: bytes) -> None:
-    """Write `data` to `path` whole or not at all (a temporary file renamed into place)."""
+    """Write `data` to `path` whole or not at all (a temporary file renamed into place), readable by all
+    as an ordinary file would be (mkstemp alone makes it the owner's only)."""
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(data)
+        os.chmod(tmp, 0o644)
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):

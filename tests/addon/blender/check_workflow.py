@@ -220,7 +220,7 @@ def test_a_stale_version_is_reported_and_the_list_refreshed():
     STATE["version"] = props.version
 
 
-def test_perform_imports_the_take_at_the_songs_rate_and_range(tmp_path_factory):
+def test_perform_imports_the_take_at_the_songs_rate_and_range():
     props, scene = bpy.context.scene.coactive, bpy.context.scene
     props.take_folder = str(OUT / "takes")
     scene.render.fps = 24  # what a new scene has; the take must set the clip's rate
