@@ -1,0 +1,490 @@
+"""Locomotion in coactivation space (seed §3.2): the body, reward and rules a gait is learned and played with.
+
+A gait acts through k selected coactivations C(k) (rows of the babble's ranked ΣVᵀ): a
+control step's action in [-1, 1]^k is scaled per coactivation into excitations a and
+turned into PD target joint angles u = a·C(k), clipped to the joint limits. The full
+joint space is the same thing with C = identity. `GaitBody` steps one character in its
+own `World` at the gait's physics rate and control rate, observes it, scores each step
+with the seed's reward r = w_e·r_e + w_v·r_v and says when an episode must end.
+`GaitPolicy` is the exported actor (plain NumPy, no SB3) and `play_gait` the run-time
+player that `coactive walk` and the benchmark use. docs/design/gait.md explains the
+choices (scaling, observation, clock, rates).
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from service.body.character import Character
+from service.body.physics import World, rotate
+from service.motion.coactivation import Coactivations
+
+SELECTION_KINDS = ("manual", "top", "random", "joints")
+MAX_JOINT_VELOCITY = 80.0  # rad/s: past this the simulation has blown up (as in babble)
+
+
+class GaitError(ValueError):
+    """A gait that cannot be set up or a policy file that is not a gait; the message says what to do."""
+
+
+@dataclass(frozen=True)
+class Selection:
+    """Which control space a gait acts in.
+
+    kind "manual" takes `indices` (1-based, as `coactive coactivations` numbers them),
+    "top" the top `k` by singular value, "random" `k` of the coactivations drawn with
+    `seed` (from those with a non-zero singular value), "joints" the full joint space
+    (C = identity; the baseline).
+    """
+
+    kind: str = "top"
+    k: int = 4
+    indices: tuple[int, ...] = ()
+    seed: int = 0
+
+    def label(self) -> str:
+        """A short name for files and reports: c1-2-5, top4, random4s0, joints."""
+        if self.kind == "manual":
+            return "c" + "-".join(str(i) for i in self.indices)
+        if self.kind == "top":
+            return f"top{self.k}"
+        if self.kind == "random":
+            return f"random{self.k}s{self.seed}"
+        return "joints"
+
+
+def parse_indices(text: str) -> tuple[int, ...]:
+    """'1,2,5' -> (1, 2, 5); GaitError naming the bad item otherwise."""
+    items = [t.strip() for t in str(text).split(",") if t.strip()]
+    if not items:
+        raise GaitError(f"--coactivations needs 1-based indices such as 1,2,5, got {text!r}")
+    out = []
+    for t in items:
+        try:
+            out.append(int(t))
+        except ValueError:
+            raise GaitError(f"--coactivations: {t!r} is not an index; give 1-based indices such as 1,2,5") from None
+    if len(set(out)) != len(out):
+        raise GaitError(f"--coactivations lists an index twice: {text!r}")
+    return tuple(out)
+
+
+def select_rows(selection: Selection, coacts: Coactivations | None, dof_count: int) -> np.ndarray:
+    """0-based rows of the basis a selection takes (for "joints", the DOFs themselves).
+
+    Raises GaitError for indices outside 1..n, a k outside 1..n, or a random draw from
+    fewer usable coactivations than k.
+    """
+    n = dof_count
+    if selection.kind not in SELECTION_KINDS:
+        raise GaitError(f"selection must be one of {SELECTION_KINDS}, got {selection.kind!r}")
+    if selection.kind == "joints":
+        return np.arange(n)
+    if coacts is None:
+        raise GaitError("a coactivation selection needs the character's coactivations")
+    if selection.kind == "manual":
+        bad = [i for i in selection.indices if not 1 <= i <= n]
+        if bad or not selection.indices:
+            raise GaitError(f"coactivation indices must be from 1 to {n} for this character (1 is the "
+                            f"strongest, as `coactive coactivations` shows them), got {list(selection.indices)}")
+        return np.array(selection.indices) - 1
+    if not 1 <= selection.k <= n:
+        raise GaitError(f"k must be from 1 to {n} for this character, got {selection.k}")
+    if selection.kind == "top":
+        return np.arange(selection.k)
+    usable = np.flatnonzero(coacts.singular_values > 1e-9 * coacts.singular_values[0])
+    if selection.k > len(usable):
+        raise GaitError(f"only {len(usable)} coactivations have a non-zero singular value; ask for k <= {len(usable)}")
+    rng = np.random.default_rng(np.random.SeedSequence(selection.seed, spawn_key=(selection.k,)))
+    return np.sort(rng.choice(usable, selection.k, replace=False))
+
+
+@dataclass(frozen=True)
+class GaitConfig:
+    """The task and the simulation of a gait; the reward, the rules and the rates.
+
+    Rewards: r_v = exp(-(|v - v̂|/σ)²) of the centre of mass's horizontal velocity v
+    (forward x, lateral y) against the target v̂, σ = `velocity_tolerance`·max(speed, 0.5);
+    r_e = exp(-`energy_scale`·P/m), P the joints' mechanical power |τ·ω| summed, m the
+    body's mass. With `acceleration`, the forward target ramps up from rest at that rate.
+    """
+
+    speed: float = 1.0  # target forward velocity, m/s
+    lateral_speed: float = 0.0  # target lateral velocity, m/s
+    acceleration: float | None = 1.0  # m/s²; None: the full target from the first step
+    velocity_weight: float = 0.5
+    energy_weight: float = 0.5
+    velocity_tolerance: float = 0.5
+    energy_scale: float = 0.1  # per W/kg
+    flight_rule: bool = True  # end an episode when no link has touched the ground for max_flight seconds
+    max_flight: float = 0.3
+    min_up: float = 0.0  # root up-axis z under which the body has flipped over
+    rho: float = 0.1  # end when the reward summed so far is under rho * R_max (R_max = 1 a step) ...
+    rho_grace: float = 1.0  # ... after this many seconds
+    episode_seconds: float = 5.0
+    control_hz: float = 30.0
+    physics_hz: float = 120.0
+    solver_iterations: int = 10
+    clock_hz: float = 1.0  # a sine/cosine clock in the observation; 0 leaves it out
+    start_noise: float = 0.05  # rad of uniform noise on the rest pose at a training reset
+    axial_friction: float = 1.0  # share of each link's friction along its own x axis (belly scales); 1: isotropic
+
+    def problems(self) -> list[str]:
+        """What is wrong with these settings, as sentences; empty when they are usable."""
+        out = []
+        if not (np.isfinite(self.speed) and self.speed > 0):
+            out.append(f"the target speed must be a positive number of m/s, got {self.speed}")
+        if self.acceleration is not None and not self.acceleration > 0:
+            out.append(f"the initial acceleration must be positive (or none), got {self.acceleration}")
+        if not (self.control_hz > 0 and self.physics_hz >= self.control_hz):
+            out.append(f"need 0 < control rate <= physics rate, got {self.control_hz} and {self.physics_hz}")
+        if not 0 < self.axial_friction <= 1:
+            out.append(f"the axial friction share must be in (0, 1], got {self.axial_friction}")
+        if self.episode_seconds <= 0:
+            out.append(f"episodes must last a positive time, got {self.episode_seconds}")
+        return out
+
+    @property
+    def substeps(self) -> int:
+        return max(1, round(self.physics_hz / self.control_hz))
+
+
+def control_space(character: Character, coacts: Coactivations | None, selection: Selection) -> tuple[np.ndarray, np.ndarray]:
+    """C(k) (k, n) and the per-coactivation excitation gains g (k,).
+
+    An action of ±1 on coactivation i alone excites it by ±g_i, which puts its largest
+    joint just at half the joint's range: g_i = 1 / max_j |C_ij| / h_j, h the half-ranges.
+    So every coactivation, and every joint of the identity, spans the same share of the
+    body's range whatever its singular value, and the policy's actions are all of one scale.
+    """
+    rows = select_rows(selection, coacts, character.dof_count)
+    basis = np.eye(character.dof_count)[rows] if selection.kind == "joints" else coacts.basis[rows]
+    half = np.maximum((character.upper - character.lower) / 2, 1e-6)
+    reach = np.abs(basis / half).max(axis=1)
+    if (reach <= 1e-12).any():
+        dead = [int(r) + 1 for r, z in zip(rows, reach <= 1e-12) if z]
+        raise GaitError(f"coactivations {dead} are zero (the babble never moved along them); choose others")
+    return np.asarray(basis, dtype=float), 1.0 / reach
+
+
+def excitations_to_targets(action: np.ndarray, basis: np.ndarray, gains: np.ndarray, lower: np.ndarray,
+                           upper: np.ndarray) -> np.ndarray:
+    """u = a·C(k) with a = action ⊙ g, clipped to the joint limits (the seed's transformation)."""
+    a = np.clip(np.asarray(action, dtype=float), -1.0, 1.0) * gains
+    return np.clip(a @ basis, lower, upper)
+
+
+def feet(character: Character) -> list[str]:
+    """The links a footfall diagram shows: the leaves of the body's tree beside its spine, or every link of a chain.
+
+    A leaf is a link no joint hangs from; a chain (two leaves or fewer: the snake) shows all links.
+    """
+    parents = {j.parent for j in character.joints}
+    leaves = [l.name for l in character.links if l.name not in parents and l.name != character.root]
+    return leaves if len(leaves) > 2 else [l.name for l in character.links]
+
+
+class GaitBody:
+    """One character in its own world, acting through a control space; see the module docstring."""
+
+    def __init__(self, character: Character, basis: np.ndarray, gains: np.ndarray, config: GaitConfig = GaitConfig()):
+        problems = config.problems()
+        if problems:
+            raise GaitError("; ".join(problems))
+        self.character, self.config = character, config
+        self.basis, self.gains = np.asarray(basis, dtype=float), np.asarray(gains, dtype=float)
+        if self.basis.ndim != 2 or self.basis.shape[1] != character.dof_count or len(self.gains) != len(self.basis):
+            raise GaitError(f"a control space of {character.name} must be (k, {character.dof_count}) with k gains, "
+                            f"got {self.basis.shape} and {self.gains.shape}")
+        self.k = len(self.basis)
+        self.world = World(character, dt=1.0 / config.physics_hz, solver_iterations=config.solver_iterations)
+        if config.axial_friction != 1.0:  # scales along the link frames' x, the spine of a chain body
+            for link in [-1] + self.world.joint_ids:
+                self.world.client.changeDynamics(self.world.body, link,
+                                                 anisotropicFriction=[config.axial_friction, 1.0, 1.0])
+        self.world.set_pose(np.zeros(character.dof_count))
+        self.rest_state = self.world.save()
+        self.dt = config.substeps / config.physics_hz
+        self._mass = np.array([l.mass for l in character.links])
+        self._offset = np.array([l.offset for l in character.links])
+        self.total_mass = float(self._mass.sum())
+        self.link_names = [l.name for l in character.links]
+        self.rest_height = character.root_height
+        self.reset()
+
+    def close(self) -> None:
+        self.world.close()
+
+    # --- state ---------------------------------------------------------------------------
+
+    def reset(self, rng: np.random.Generator | None = None) -> np.ndarray:
+        """Back to rest (with `start_noise` on the pose when a generator is given); returns the observation."""
+        w = self.world
+        w.restore(self.rest_state)
+        if rng is not None and self.config.start_noise > 0:
+            n = self.config.start_noise
+            w.set_pose(rng.uniform(-n, n, self.character.dof_count))
+        self.t, self.steps, self.total_reward = 0.0, 0, 0.0
+        self.last_contact_t = 0.0
+        self.action = np.zeros(self.k)
+        self.power = 0.0
+        self.com = self._com()
+        self.velocity = np.zeros(3)
+        self._read()
+        return self.observation()
+
+    def _com(self) -> np.ndarray:
+        pos, orn = self.world.link_frames()
+        centres = pos + rotate(orn, self._offset)
+        return (self._mass[:, None] * centres).sum(axis=0) / self.total_mass
+
+    def _read(self) -> None:
+        self.angles, self.joint_velocities = self.world.joint_state()
+        self.root_pos, self.root_orn = self.world.root_pose()
+        self.angular_velocity = np.array(self.world.client.getBaseVelocity(self.world.body)[1])
+        self.contacts = self.world.ground_contacts().links
+        if self.contacts:
+            self.last_contact_t = self.t
+
+    def _joint_power(self) -> float:
+        states = self.world.client.getJointStatesMultiDof(self.world.body, self.world.joint_ids)
+        return float(sum(abs(float(np.dot(s[1], s[3]))) for s in states if len(s[1]) == len(s[3])))
+
+    def target_velocity(self, t: float | None = None) -> np.ndarray:
+        """(forward, lateral) target at time t: ramped from rest at `acceleration`, else the full target."""
+        t = self.t if t is None else t
+        c = self.config
+        forward = c.speed if c.acceleration is None else min(c.speed, c.acceleration * t)
+        return np.array([forward, c.lateral_speed])
+
+    def observation(self) -> np.ndarray:
+        """Joint angles and velocities, root height, up and forward axes, angular velocity, centre-of-mass
+        velocity, the target velocity, the clock and the last action, as float32."""
+        up = rotate(self.root_orn, np.array([0.0, 0.0, 1.0]))
+        fwd = rotate(self.root_orn, np.array([1.0, 0.0, 0.0]))
+        parts = [self.angles, 0.1 * self.joint_velocities, [self.root_pos[2] - self.rest_height], up, fwd,
+                 0.1 * self.angular_velocity, self.velocity, self.target_velocity()]
+        if self.config.clock_hz > 0:
+            ph = 2 * np.pi * self.config.clock_hz * self.t
+            parts.append([np.sin(ph), np.cos(ph)])
+        parts.append(self.action)
+        return np.concatenate([np.ravel(p) for p in parts]).astype(np.float32)
+
+    # --- acting --------------------------------------------------------------------------
+
+    def targets(self, action: np.ndarray) -> np.ndarray:
+        return excitations_to_targets(action, self.basis, self.gains, self.world.lower, self.world.upper)
+
+    def advance(self, action: np.ndarray) -> None:
+        """One control step: drive the PD to u = a·C(k), step the physics, read the body back."""
+        self.action = np.clip(np.asarray(action, dtype=float).reshape(self.k), -1.0, 1.0)
+        self.world.drive(self.targets(self.action))
+        energy = 0.0
+        sub = self.config.substeps
+        for _ in range(sub):
+            self.world.step(1)
+            energy += self._joint_power()
+        self.power = energy / sub
+        self.t += self.dt
+        self.steps += 1
+        com = self._com()
+        self.velocity = (com - self.com) / self.dt
+        self.com = com
+        self._read()
+
+    def reward(self) -> tuple[float, dict]:
+        """r = w_e·r_e + w_v·r_v and its terms (seed §3.2)."""
+        c = self.config
+        err = self.velocity[:2] - self.target_velocity()
+        sigma = c.velocity_tolerance * max(c.speed, 0.5)
+        r_v = float(np.exp(-float(err @ err) / sigma**2))
+        r_e = float(np.exp(-c.energy_scale * self.power / self.total_mass))
+        return c.velocity_weight * r_v + c.energy_weight * r_e, {"velocity": r_v, "energy": r_e}
+
+    def failure(self) -> str:
+        """Why the episode must end now, or "" while the gait goes on (the seed's termination rules)."""
+        v = self.joint_velocities
+        if not (np.all(np.isfinite(v)) and np.isfinite(self.root_pos).all()) or np.abs(v).max() > MAX_JOINT_VELOCITY:
+            return "the simulation blew up"
+        if self.world.forbidden_contact():
+            return "a forbidden link touched the ground"
+        if float(rotate(self.root_orn, np.array([0.0, 0.0, 1.0]))[2]) < self.config.min_up:
+            return "the body flipped over"
+        c = self.config
+        if c.flight_rule and self.t - self.last_contact_t > c.max_flight:
+            return f"no link touched the ground for {c.max_flight:g} s (flight phase)"
+        total = c.velocity_weight + c.energy_weight
+        if self.t > c.rho_grace and self.total_reward < c.rho * total * self.steps:
+            return "the reward summed so far is under rho * R_max"
+        return ""
+
+
+# --- the exported policy and the player --------------------------------------------------------
+
+@dataclass
+class GaitPolicy:
+    """A trained gait's actor: tanh MLP layers, observation normaliser, its control space and settings."""
+
+    layers: list  # [(W (out, in), b (out,)), ...], the action layer last
+    obs_mean: np.ndarray
+    obs_var: np.ndarray
+    clip_obs: float
+    basis: np.ndarray  # C(k)
+    gains: np.ndarray
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def config(self) -> GaitConfig:
+        return GaitConfig(**self.meta["config"])
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """The mean action (the deterministic policy) for one raw observation, clipped to [-1, 1]."""
+        x = np.clip((np.asarray(obs, dtype=np.float64) - self.obs_mean) / np.sqrt(self.obs_var + 1e-8),
+                    -self.clip_obs, self.clip_obs)
+        for w, b in self.layers[:-1]:
+            x = np.tanh(w @ x + b)
+        w, b = self.layers[-1]
+        return np.clip(w @ x + b, -1.0, 1.0)
+
+
+def load_gait_policy(path: str | os.PathLike) -> GaitPolicy:
+    """A gait policy file written by `learning.gait_training.export_gait_policy`; GaitError when it is not one."""
+    import torch  # heavy, and needed only when a gait is played
+
+    path = Path(path)
+    if not path.is_file():
+        raise GaitError(f"no gait policy at {path}; train one with `coactive walk`")
+    try:
+        blob = torch.load(path, weights_only=True)
+        layers = [(w.numpy().astype(np.float64), b.numpy().astype(np.float64)) for w, b in blob["layers"]]
+        meta = blob["meta"]
+        if meta.get("kind") != "gait":
+            raise KeyError("kind")
+        return GaitPolicy(layers, blob["obs_mean"].numpy(), blob["obs_var"].numpy(), float(blob["clip_obs"]),
+                          blob["basis"].numpy().astype(np.float64), blob["gains"].numpy().astype(np.float64), meta)
+    except (KeyError, RuntimeError, ValueError, TypeError, EOFError, pickle.UnpicklingError) as e:
+        raise GaitError(f"{path} is not a gait policy file ({e}); retrain it with `coactive walk`") from None
+
+
+@dataclass
+class GaitRun:
+    """A played gait: per control step, the link frames, centre of mass, contacts, power, actions and angles."""
+
+    fps: float
+    link_names: list[str]
+    link_positions: np.ndarray  # (F, L, 3), frame 0 the start
+    link_orientations: np.ndarray  # (F, L, 4)
+    com: np.ndarray  # (F, 3)
+    contacts: np.ndarray  # (F, L) bool
+    power: np.ndarray  # (F,) W, frame 0 zero
+    angles: np.ndarray  # (F, n)
+    actions: np.ndarray  # (F, k), frame 0 zero
+    fell: bool
+    fall_time: float | None
+    fall_reason: str
+
+
+def play_gait(character: Character, policy: GaitPolicy, seconds: float, config: GaitConfig | None = None,
+              on_step=None) -> GaitRun:
+    """Play a gait policy deterministically from rest for `seconds` (or until a termination rule ends it).
+
+    The flight rule and the reward rule are the training's; `config` (default: the
+    policy's own) may switch them. The same policy, character and settings give the same run.
+    """
+    if policy.meta.get("source_hash") not in (None, character.source_hash):
+        raise GaitError(f"this gait policy was trained on another {policy.meta.get('character')} character file; "
+                        f"retrain it with `coactive walk`")
+    config = config or policy.config
+    body = GaitBody(character, policy.basis, policy.gains, config)
+    frames = int(round(seconds / body.dt))
+    pos, orn, com, contacts, power, angles, actions = [], [], [], [], [], [], []
+    index = {n: i for i, n in enumerate(body.link_names)}
+    fell, fall_time, reason = False, None, ""
+
+    def record():
+        p, o = body.world.link_frames()
+        pos.append(p)
+        orn.append(o)
+        com.append(body.com.copy())
+        row = np.zeros(len(index), dtype=bool)
+        row[[index[n] for n in body.contacts]] = True
+        contacts.append(row)
+        power.append(body.power)
+        angles.append(body.angles.copy())
+        actions.append(body.action.copy())
+
+    try:
+        obs = body.observation()
+        record()
+        for _ in range(frames):
+            body.advance(policy.act(obs))
+            r, _ = body.reward()
+            body.total_reward += r
+            obs = body.observation()
+            record()
+            if on_step:
+                on_step(body)
+            why = body.failure()
+            if why:
+                fell, fall_time, reason = True, body.t, why
+                break
+    finally:
+        body.close()
+    return GaitRun(fps=1.0 / body.dt, link_names=list(body.link_names), link_positions=np.array(pos),
+                   link_orientations=np.array(orn), com=np.array(com), contacts=np.array(contacts),
+                   power=np.array(power), angles=np.array(angles), actions=np.array(actions),
+                   fell=fell, fall_time=fall_time, fall_reason=reason)
+
+
+def gait_measures(run: GaitRun, config: GaitConfig, feet_links: list[str] | None = None) -> dict:
+    """What a gait did: speed, its error to the target, energy per metre, joint jerk, survival, footfalls.
+
+    The speed error is the mean |v_x - v̂_x| of the centre of mass's velocity over 1 s
+    windows (a stride's undulation averaged out) once the ramp to the target is over;
+    energy per metre is the joints' work over the forward distance; jerk the mean squared
+    third difference of the joint angles over the control step cubed.
+    """
+    dt = 1.0 / run.fps
+    t = np.arange(len(run.com)) * dt
+    ramp = 0.0 if config.acceleration is None else config.speed / config.acceleration
+    window = max(1, int(round(1.0 / dt)))
+    x = run.com[:, 0]
+    speeds = (x[window:] - x[:-window]) / (window * dt) if len(x) > window else np.array([])
+    after = t[window:] >= ramp + 1.0 if len(x) > window else np.array([], dtype=bool)
+    err = np.abs(speeds[after] - config.speed) if after.any() else np.abs(speeds - config.speed)
+    distance = float(x[-1] - x[0])
+    work = float(np.sum(run.power) * dt)
+    jerk = np.diff(run.angles, n=3, axis=0) / dt**3 if len(run.angles) > 3 else np.zeros((1, 1))
+    names = feet_links or run.link_names
+    idx = [run.link_names.index(n) for n in names]
+    c = run.contacts[:, idx]
+    touchdowns = []  # (time, foot) of each contact that begins
+    for j, n in enumerate(names):
+        starts = np.flatnonzero(c[1:, j] & ~c[:-1, j]) + 1
+        touchdowns += [(float(t[s]), n) for s in starts]
+    touchdowns.sort()
+    return {
+        "seconds": float(t[-1]),
+        "survived": not run.fell,
+        "fall_time": run.fall_time,
+        "fall_reason": run.fall_reason,
+        "target_speed": config.speed,
+        "mean_speed": float(np.mean(speeds[after])) if after.any() else (float(np.mean(speeds)) if len(speeds) else 0.0),
+        "mean_abs_speed_error": float(np.mean(err)) if len(err) else float(config.speed),
+        "distance": distance,
+        "lateral_drift": float(run.com[-1, 1] - run.com[0, 1]),
+        "work": work,
+        "energy_per_metre": work / distance if distance > 1e-3 else None,  # None: it went nowhere forward
+        "mean_squared_jerk": float(np.mean(jerk**2)),
+        "duty_factor": {n: float(c[:, j].mean()) for j, n in enumerate(names)},
+        "touchdown_order": [n for _, n in touchdowns[-8:]],
+    }
+
+
+def config_dict(config: GaitConfig) -> dict:
+    return asdict(config)
