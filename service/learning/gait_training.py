@@ -1,0 +1,227 @@
+"""Training a gait with PPO in a coactivation space (seed §3.2), with checkpoints, export and resume.
+
+`train_gait` runs Stable-Baselines3's PPO on `GaitEnv` episodes with a Gaussian policy of
+fixed diagonal covariance, as the seed has it: SB3's state-independent `log_std` is set
+to `log_std` and frozen (requires_grad off, so Adam never updates it), so only the mean
+is learned. Every `checkpoint_every` steps the model and its observation normaliser are
+saved and judged by a deterministic play of `judge_seconds`; the best-judged one is
+exported by `export_gait_policy` as one small torch file that
+`service.motion.gait.load_gait_policy` reads without SB3.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import pickle
+import shutil
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from service.body.character import Character
+from service.learning.gait_env import GaitEnv
+from service.motion.gait import GaitConfig, GaitPolicy, gait_measures, play_gait
+from service.store import atomic_path, read_json, write_json
+
+
+class GaitTrainingError(RuntimeError):
+    """Gait training that cannot start or resume; the message says what to do."""
+
+
+@dataclass(frozen=True)
+class GaitTrainConfig:
+    steps: int = 100_000
+    seed: int = 0
+    checkpoint_every: int = 20_000
+    n_steps: int = 1024  # steps per rollout (one environment)
+    batch_size: int = 256
+    epochs: int = 5
+    learning_rate: float = 3e-4
+    gamma: float = 0.97
+    gae_lambda: float = 0.95
+    net: tuple[int, ...] = (64, 64)
+    log_std: float = -1.2  # the fixed log standard deviation of every excitation (σ ≈ 0.3 of the action range)
+    judge_seconds: float = 10.0
+
+
+def _frozen_log_std(model) -> None:
+    """Make the policy's Gaussian a fixed diagonal covariance: log_std gets no gradient, so Adam never moves it.
+
+    Adam skips a parameter whose gradient is None, so the optimiser keeps its parameter
+    groups as SB3 built them and saved models load back as any PPO model does.
+    """
+    model.policy.log_std.requires_grad_(False)
+
+
+def _judge(character: Character, basis, gains, gait: GaitConfig, seconds: float):
+    def judge(model, normalizer) -> dict:
+        policy = policy_from_model(model, normalizer, basis, gains, {"kind": "gait", "config": asdict(gait),
+                                                                     "source_hash": character.source_hash})
+        m = gait_measures(play_gait(character, policy, seconds), gait)
+        # surviving counts first, then the speed error as a share of the target
+        value = (m["seconds"] / seconds) * max(0.0, 1.0 - m["mean_abs_speed_error"] / gait.speed)
+        return {"value": float(value), "seconds": m["seconds"], "mean_speed": m["mean_speed"],
+                "mean_abs_speed_error": m["mean_abs_speed_error"], "fall_reason": m["fall_reason"]}
+
+    return judge
+
+
+def train_gait(character: Character, basis: np.ndarray, gains: np.ndarray, folder: Path,
+               gait: GaitConfig = GaitConfig(), config: GaitTrainConfig = GaitTrainConfig(), resume: bool = False,
+               progress: Callable[[int, int], None] | None = None) -> dict:
+    """Train (or resume) a gait policy in the control space (basis C(k), gains g); returns the final state.
+
+    The state holds the judged checkpoints and, under "best_policy", the best one as a `GaitPolicy`.
+    """
+    import torch  # heavy: only training loads it
+    from stable_baselines3 import PPO  # heavy: only training loads it
+    from stable_baselines3.common.callbacks import (
+        BaseCallback,  # heavy: only training loads it
+    )
+    from stable_baselines3.common.logger import Logger  # heavy: only training loads it
+    from stable_baselines3.common.monitor import (
+        Monitor,  # heavy: only training loads it
+    )
+    from stable_baselines3.common.vec_env import (  # heavy: only training loads it
+        DummyVecEnv,
+        VecNormalize,
+    )
+
+    torch.set_num_threads(1)
+    folder = Path(folder)
+    latest = folder / "latest.json"
+    if resume and not latest.exists():
+        raise GaitTrainingError(f"nothing to resume in {folder}: no checkpoint there yet (train without --resume)")
+    venv = DummyVecEnv([lambda: Monitor(GaitEnv(character, basis, gains, gait, seed=config.seed),
+                                        info_keywords=("survived",))])
+    if resume:
+        state = read_json(folder / read_json(latest)["checkpoint"] / "state.json")
+        if state["source_hash"] != character.source_hash or state["gait"] != json.loads(json.dumps(asdict(gait))):
+            raise GaitTrainingError(f"the checkpoint in {folder} is of another character file or gait; "
+                                    f"use another folder or train without --resume")
+        ck = folder / read_json(latest)["checkpoint"]
+        venv = VecNormalize.load(str(ck / "vecnormalize.pkl"), venv)
+        model = PPO.load(ck / "model.zip", env=venv, device="cpu")
+        model.num_timesteps = int(state["steps"])
+    else:
+        shutil.rmtree(folder, ignore_errors=True)
+        folder.mkdir(parents=True)
+        state = {"character": character.name, "source_hash": character.source_hash, "steps": 0,
+                 "gait": asdict(gait), "train": asdict(config), "wall_seconds": 0.0, "validations": []}
+        venv = VecNormalize(venv, norm_obs=True, norm_reward=True, gamma=config.gamma)
+        model = PPO("MlpPolicy", venv, n_steps=config.n_steps, batch_size=config.batch_size, n_epochs=config.epochs,
+                    learning_rate=config.learning_rate, gamma=config.gamma, gae_lambda=config.gae_lambda,
+                    policy_kwargs={"net_arch": list(config.net), "log_std_init": config.log_std},
+                    seed=config.seed, device="cpu", verbose=0)
+    _frozen_log_std(model)
+    model.set_logger(Logger(folder=None, output_formats=[]))
+    judge = _judge(character, basis, gains, gait, config.judge_seconds)
+    started, base_wall = time.perf_counter(), float(state["wall_seconds"])
+
+    def check() -> None:
+        state["wall_seconds"] = base_wall + time.perf_counter() - started
+        result = {"steps": int(model.num_timesteps), **judge(model, venv)}
+        state["validations"].append(result)
+        better = result["value"] > state.get("best", {}).get("value", -1.0)
+        if better:
+            state["best"] = result
+        target = _save(folder, model, venv, state)
+        if better:
+            tmp = folder / ".best.tmp"
+            shutil.rmtree(tmp, ignore_errors=True)
+            shutil.copytree(target, tmp)
+            shutil.rmtree(folder / "best", ignore_errors=True)
+            os.replace(tmp, folder / "best")
+
+    class Checkpoints(BaseCallback):
+        def __init__(self):
+            super().__init__()
+            self.next = (state["steps"] // config.checkpoint_every + 1) * config.checkpoint_every
+
+        def _on_step(self) -> bool:
+            state["steps"] = int(self.num_timesteps)
+            if progress:
+                progress(self.num_timesteps, config.steps)
+            if self.num_timesteps >= self.next:
+                check()
+                while self.next <= self.num_timesteps:
+                    self.next += config.checkpoint_every
+            return True
+
+    try:
+        remaining = config.steps - state["steps"]
+        if remaining > 0:
+            model.learn(remaining, callback=Checkpoints(), reset_num_timesteps=False)
+        state["steps"] = int(model.num_timesteps)
+        if not state["validations"] or state["validations"][-1]["steps"] != state["steps"]:
+            check()
+    finally:
+        venv.close()
+    best = PPO.load(folder / "best" / "model.zip", device="cpu")
+    with open(folder / "best" / "vecnormalize.pkl", "rb") as f:
+        normalizer = pickle.load(f)
+    state["best_model"], state["best_normalizer"] = best, normalizer
+    return state
+
+
+def _save(folder: Path, model, venv, state: dict) -> Path:
+    steps = int(model.num_timesteps)
+    target = folder / f"checkpoint-{steps:09d}"
+    tmp = folder / f".{target.name}.tmp"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    model.save(tmp / "model.zip")
+    venv.save(str(tmp / "vecnormalize.pkl"))
+    write_json(tmp / "state.json", {k: v for k, v in state.items() if not k.startswith("best_")} | {"steps": steps})
+    shutil.rmtree(target, ignore_errors=True)
+    os.replace(tmp, target)
+    write_json(folder / "latest.json", {"checkpoint": target.name, "steps": steps})
+    for old in sorted(folder.glob("checkpoint-*"))[:-2]:
+        shutil.rmtree(old, ignore_errors=True)
+    return target
+
+
+def _actor(model) -> list:
+    """The actor's (weight, bias) tensors, input layer first, the action layer last."""
+    sd = model.policy.state_dict()
+    linear = sorted({k.rsplit(".", 1)[0] for k in sd if k.startswith("mlp_extractor.policy_net.")},
+                    key=lambda k: int(k.split(".")[-1]))
+    return [[sd[f"{n}.weight"].float().clone(), sd[f"{n}.bias"].float().clone()] for n in linear + ["action_net"]]
+
+
+def policy_from_model(model, normalizer, basis, gains, meta: dict) -> GaitPolicy:
+    """The run-time `GaitPolicy` of an SB3 model and its VecNormalize."""
+    layers = [(w.numpy().astype(np.float64), b.numpy().astype(np.float64)) for w, b in _actor(model)]
+    return GaitPolicy(layers, np.array(normalizer.obs_rms.mean), np.array(normalizer.obs_rms.var),
+                      float(normalizer.clip_obs), np.asarray(basis, dtype=float), np.asarray(gains, dtype=float),
+                      dict(meta))
+
+
+def export_gait_policy(path: Path, model, normalizer, basis, gains, meta: dict) -> Path:
+    """Write the actor, normaliser, control space C(k) and gains, with `meta`, atomically to one torch file."""
+    import torch  # heavy: only training loads it
+
+    blob = {
+        "layers": _actor(model),
+        "obs_mean": torch.tensor(normalizer.obs_rms.mean, dtype=torch.float64),
+        "obs_var": torch.tensor(normalizer.obs_rms.var, dtype=torch.float64),
+        "clip_obs": float(normalizer.clip_obs),
+        "basis": torch.tensor(np.asarray(basis), dtype=torch.float64),
+        "gains": torch.tensor(np.asarray(gains), dtype=torch.float64),
+        "meta": json.loads(json.dumps({"kind": "gait", **meta}, default=_plain)),
+    }
+    with atomic_path(Path(path), suffix=".pt") as tmp:
+        torch.save(blob, tmp)
+    return Path(path)
+
+
+def _plain(v):
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    if isinstance(v, (np.integer, np.floating)):
+        return v.item()
+    raise TypeError(f"cannot store {type(v).__name__} in a policy file")
