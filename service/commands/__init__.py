@@ -6,6 +6,6 @@ module defines `register(subparsers)` and may list in `ERRORS` the exception typ
 message the user should see as the one-line error (exit status 3) instead of a traceback.
 """
 
-from service.commands import addon, analyze, characters, dance, demo_song, gallery, moves, service, train_dance
+from service.commands import addon, analyze, characters, dance, demo_song, gallery, moves, service, train_dance, walk
 
-COMMANDS = (dance, analyze, demo_song, characters, gallery, moves, service, train_dance, addon)
+COMMANDS = (dance, analyze, demo_song, characters, gallery, moves, service, train_dance, walk, addon)

@@ -1,0 +1,130 @@
+"""`coactive walk` and `coactive gait-plot`: a learned gait in coactivation space, and its footfall diagram."""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+from pathlib import Path
+
+from service.body.character import CharacterError
+from service.learning.gait_training import GaitTrainConfig, GaitTrainingError
+from service.learning.walking import walk
+from service.motion.babble import PREFERRED_AXES, BabbleConfig
+from service.motion.gait import GaitError, Selection, parse_indices
+from service.progress import progress_bar
+from service.seeing.gait_plot import GaitPlotError, gait_plot
+
+ERRORS = (CharacterError, GaitError, GaitTrainingError, GaitPlotError)
+
+
+def _on_off(text: str) -> bool:
+    if text.lower() in ("on", "yes", "true", "1"):
+        return True
+    if text.lower() in ("off", "no", "false", "0"):
+        return False
+    raise argparse.ArgumentTypeError(f"expected on or off, got {text!r}")
+
+
+def register(sub) -> None:
+    t = GaitTrainConfig()
+    p = sub.add_parser(
+        "walk", help="learn (or reuse) a gait in coactivation space and write it as a USD clip",
+        description="Make CHARACTER move forward at --speed m/s: PPO learns the excitations of a few of its babble "
+                    "coactivations (seed §3.2), the PD targets being u = a·C(k). A committed (policies/gaits/) or "
+                    "cached policy for the same character file, control space and gait settings is reused; "
+                    "otherwise one is trained (--train-steps) and cached under $COACTIVE_HOME/gaits. Writes "
+                    "OUT.usda (the dance's USD conventions, link contacts in its layer data) and OUT.json.")
+    p.add_argument("character", help="built-in name (see `coactive characters`) or path to a character file")
+    p.add_argument("--speed", type=float, required=True, metavar="V", help="target forward speed, m/s")
+    space = p.add_mutually_exclusive_group()
+    space.add_argument("--coactivations", metavar="I,J,...",
+                       help="1-based coactivation indices, as `coactive coactivations` numbers them")
+    space.add_argument("--top", type=int, metavar="K", help="the top K coactivations by singular value (default: 4)")
+    space.add_argument("--random", type=int, metavar="K", help="K coactivations drawn at random with --selection-seed")
+    space.add_argument("--joint-space", action="store_true", help="the full joint space (C = identity), the baseline")
+    p.add_argument("--selection-seed", type=int, default=0, help="seed of --random (default: %(default)s)")
+    p.add_argument("--seconds", type=float, default=20.0, metavar="T", help="length of the clip (default: %(default)s)")
+    p.add_argument("--output", "-o", type=Path, default=Path("out/walk.usda"), metavar="OUT.usda",
+                   help="the clip; OUT.json goes beside it (default: %(default)s)")
+    p.add_argument("--lateral-speed", type=float, default=None, metavar="V", help="target lateral speed, m/s (default: 0)")
+    p.add_argument("--acceleration", type=float, default=None, metavar="A",
+                   help="initial acceleration, m/s², of the target from rest (default: 1)")
+    p.add_argument("--no-acceleration", action="store_true",
+                   help="the full target speed from the first step (overrides --acceleration)")
+    p.add_argument("--flight-rule", type=_on_off, default=None, metavar="on|off",
+                   help="end training episodes after 0.3 s with no ground contact (default: on; off for the "
+                        "salamander, as in the seed)")
+    p.add_argument("--axial-friction", type=float, default=None, metavar="S",
+                   help="share of each link's friction along its spine axis, belly scales (default: 1, the snake "
+                        "and caterpillar 0.2)")
+    p.add_argument("--clock-hz", type=float, default=None, metavar="F",
+                   help="frequency of the clock in the policy's observation, 0 for none (default: 1, the snake and "
+                        "caterpillar 1.5)")
+    p.add_argument("--preferred-axis", choices=PREFERRED_AXES, default=BabbleConfig().preferred_axis,
+                   help="the babble's preferred axis of motion, which shapes the coactivations (default: %(default)s)")
+    p.add_argument("--babble-episodes", type=int, default=BabbleConfig().episodes,
+                   help="motor babble episodes (default: %(default)s)")
+    p.add_argument("--policy", type=Path, default=None, metavar="FILE", help="play this gait policy file")
+    p.add_argument("--retrain", action="store_true", help="train even when a committed or cached policy matches")
+    p.add_argument("--train-steps", type=int, default=t.steps, metavar="N",
+                   help="PPO environment steps when a policy is trained (default: %(default)s)")
+    p.add_argument("--seed", type=int, default=t.seed, help="seed of PPO and its episodes (default: %(default)s)")
+    p.add_argument("--quiet", "-q", action="store_true", help="no progress bars")
+    p.set_defaults(func=run)
+
+    g = sub.add_parser("gait-plot", help="draw the foot-contact diagram of a gait clip",
+                       description="Draw when each foot (each link, for a chain body) of a `coactive walk` clip "
+                                   "touches the ground (seed Figure 3.10).")
+    g.add_argument("clip", type=Path, help="a clip written by `coactive walk`")
+    g.add_argument("--output", "-o", type=Path, default=None, metavar="OUT.png", help="default: CLIP.png")
+    g.add_argument("--links", default=None, metavar="A,B,...", help="rows to draw (default: the feet)")
+    g.add_argument("--start", type=float, default=0.0, metavar="S", help="first second drawn (default: 0)")
+    g.add_argument("--seconds", type=float, default=None, metavar="T", help="seconds drawn (default: all)")
+    g.set_defaults(func=run_plot)
+
+
+def selection_of(args) -> Selection:
+    """The control space the flags ask for."""
+    if args.joint_space:
+        return Selection("joints")
+    if args.coactivations is not None:
+        return Selection("manual", indices=parse_indices(args.coactivations))
+    if args.random is not None:
+        return Selection("random", k=args.random, seed=args.selection_seed)
+    return Selection("top", k=4 if args.top is None else args.top)
+
+
+def run(args) -> int:
+    if args.train_steps < 1:
+        raise GaitTrainingError(f"--train-steps must be at least 1, got {args.train_steps}")
+    if args.babble_episodes < 2:
+        raise GaitError(f"--babble-episodes must be at least 2, got {args.babble_episodes}")
+    selection = selection_of(args)
+    d = GaitTrainConfig()
+    rollout = min(d.n_steps, max(64, args.train_steps))  # a short run is not padded to a whole default rollout
+    train = GaitTrainConfig(steps=args.train_steps, seed=args.seed, n_steps=rollout,
+                            batch_size=min(d.batch_size, rollout),
+                            checkpoint_every=max(rollout, min(d.checkpoint_every, args.train_steps // 5)))
+    babble = BabbleConfig(episodes=args.babble_episodes, preferred_axis=args.preferred_axis)
+    report = walk(args.character, args.speed, args.output, selection, seconds=args.seconds, policy=args.policy,
+                  retrain=args.retrain, train=train, babble=babble, progress=progress_bar(args.quiet),
+                  command="coactive " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
+                  lateral_speed=args.lateral_speed, flight_rule=args.flight_rule,
+                  axial_friction=args.axial_friction, clock_hz=args.clock_hz,
+                  acceleration=args.acceleration, ramp=not args.no_acceleration)
+    m = report.measures
+    space = "the joint space" if not report.coactivations else "coactivations " + ",".join(map(str, report.coactivations))
+    print(f"{report.character}: {report.policy['origin']} gait in {space} ({report.policy['path']})")
+    print(f"  target {report.speed:g} m/s, mean {m['mean_speed']:.2f} m/s (mean abs error {m['mean_abs_speed_error']:.2f}); "
+          + ("stayed up" if m["survived"] else f"ended at {m['fall_time']:.1f} s: {m['fall_reason']}")
+          + f" over {report.seconds:.1f} s; " + ("no forward progress" if m['energy_per_metre'] is None else f"{m['energy_per_metre']:.3g} J/m"))
+    print(f"  wrote {report.outputs['usd']} and {report.outputs['json']}")
+    return 0
+
+
+def run_plot(args) -> int:
+    links = [s.strip() for s in args.links.split(",") if s.strip()] if args.links else None
+    out = gait_plot(args.clip, args.output or args.clip.with_suffix(".png"), links, args.start, args.seconds)
+    print(f"wrote {out}")
+    return 0

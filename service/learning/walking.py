@@ -1,0 +1,238 @@
+"""The walk job: a character and a target speed in, a USD clip of its learned gait and a report out.
+
+`walk` is what `coactive walk` runs, and what a service job is to call: it resolves the
+control space (the babble's coactivations, cached), reuses a gait policy for the same
+character file, control space and gait settings (committed under `policies/gaits/`,
+else cached under $COACTIVE_HOME/gaits), or trains one with PPO and caches it, plays
+it in physics with the run-time player and exports the clip with the dance's USD
+conventions, the link contacts in its layer data for `coactive gait-plot`.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from exporters.usd import Clip, write_clip
+from service import store
+from service.body import character as character_files
+from service.body.character import Character
+from service.dance.coactivation_cache import prepared_coactivations
+from service.learning.gait_training import (
+    GaitTrainConfig,
+    export_gait_policy,
+    train_gait,
+)
+from service.motion.babble import BabbleConfig
+from service.motion.gait import (
+    GaitConfig,
+    GaitError,
+    GaitPolicy,
+    Selection,
+    control_space,
+    feet,
+    gait_measures,
+    load_gait_policy,
+    play_gait,
+    select_rows,
+)
+from service.progress import Progress, silent
+
+GAITS = Path(__file__).resolve().parents[2] / "policies" / "gaits"
+
+# What a body needs beyond the defaults to move as the seed's gaits do: the snake and the
+# caterpillar slither on belly scales (friction along the spine a fifth of across it) and
+# the salamander trains without the flight rule (seed §3.3).
+CHARACTER_GAITS = {
+    "snake": {"axial_friction": 0.2, "clock_hz": 1.5},
+    "caterpillar": {"axial_friction": 0.2, "clock_hz": 1.5},
+    "salamander": {"flight_rule": False},
+}
+
+
+@dataclass
+class WalkReport:
+    """What a walk did, as OUT.json holds it: the gait asked for, the policy that walked, and its measures."""
+
+    character: str
+    speed: float
+    selection: dict
+    coactivations: list[int]  # 1-based rows of C(k), empty for the full joint space
+    gait: dict
+    policy: dict  # where it came from: "committed", "cached", "trained" or "file", its path and training
+    measures: dict
+    seconds: float
+    frames: int
+    fps: float
+    outputs: dict[str, str] = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def gait_settings(character: Character, speed: float, ramp: bool = True, **overrides) -> GaitConfig:
+    """The gait config of a character at a speed: defaults, then `CHARACTER_GAITS`, then what the caller set
+    (None: not set); `ramp` False gives the full target from the first step (no initial acceleration)."""
+    given = {k: v for k, v in overrides.items() if v is not None}
+    unknown = sorted(set(given) - set(GaitConfig.__dataclass_fields__))
+    if unknown:
+        raise GaitError(f"unknown gait settings {unknown}")
+    config = {**CHARACTER_GAITS.get(character.name, {}), **given, "speed": float(speed)}
+    if not ramp:
+        config["acceleration"] = None
+    return GaitConfig(**config)
+
+
+def gait_key(character: Character, basis: np.ndarray, gains: np.ndarray, gait: GaitConfig) -> str:
+    """What a reusable gait policy must match: the character file, the control space and the gait settings."""
+    return store.key(character.source_hash, np.round(basis, 9).tolist(), np.round(gains, 9).tolist(), asdict(gait))
+
+
+def find_policy(character: Character, key: str) -> tuple[Path, str] | None:
+    """A committed (policies/gaits/) or cached gait policy with this key, with where it came from."""
+    for path in sorted(GAITS.glob(f"{character.name}-*.pt")):
+        try:
+            if load_gait_policy(path).meta.get("key") == key:
+                return path, "committed"
+        except GaitError:
+            continue
+    cached = store.entry("gaits", character.name, key) / "policy.pt"
+    return (cached, "cached") if cached.is_file() else None
+
+
+def _check_output(out: Path) -> None:
+    if out.suffix.lower() not in (".usda", ".usdc", ".usd"):
+        raise GaitError(f"output {out} must end in .usda, .usdc or .usd")
+    folder = out.parent if str(out.parent) else Path(".")
+    if not folder.is_dir():
+        raise GaitError(f"cannot write {out}: folder {folder} does not exist (create it or choose another -o)")
+    if not os.access(folder, os.W_OK):
+        raise GaitError(f"cannot write {out}: folder {folder} is not writable (choose another -o)")
+
+
+def walk(character: str | os.PathLike | Character, speed: float, out: str | os.PathLike,
+         selection: Selection = Selection(), seconds: float = 20.0, policy: str | os.PathLike | None = None,
+         retrain: bool = False, train: GaitTrainConfig = GaitTrainConfig(), babble: BabbleConfig = BabbleConfig(),
+         progress: Progress = silent, command: str = "", ramp: bool = True, **gait_overrides) -> WalkReport:
+    """Make a character walk (slither, crawl) at `speed` m/s for `seconds`, and write OUT.usda and OUT.json.
+
+    Parameters
+    ----------
+    character : str, path or Character
+        A built-in name or a character file.
+    speed : float
+        Target forward speed, m/s (> 0).
+    out : path
+        The USD clip; the report goes beside it as OUT.json.
+    selection : Selection
+        The control space: manual 1-based indices, top k, a seeded random k, or the joints.
+    seconds : float
+        Length of the played clip (the gait may end earlier by a termination rule; the report says so).
+    policy : path, optional
+        A gait policy file to play instead of finding or training one; its own control space and settings rule.
+    retrain : bool
+        Train even when a committed or cached policy matches.
+    train : GaitTrainConfig
+        PPO's budget and settings when a policy is trained.
+    babble : BabbleConfig
+        The babble whose coactivations make the control space (its preferred axis among them).
+    progress : Progress
+        Gets ("babble", done, total) and ("train", steps, total).
+    command : str
+        The command line, kept in a trained policy's provenance.
+    ramp : bool
+        Ramp the target up from rest (the initial acceleration); False: the full target at once.
+    **gait_overrides
+        GaitConfig fields (None: the character's default, see `gait_settings`).
+
+    Returns
+    -------
+    WalkReport
+        Also written to OUT.json. Both files are written, or none.
+    """
+    out = Path(out)
+    if not (isinstance(speed, (int, float)) and np.isfinite(speed) and speed > 0):
+        raise GaitError(f"--speed must be a positive number of m/s, got {speed}")
+    if not (np.isfinite(seconds) and seconds > 0):
+        raise GaitError(f"--seconds must be positive, got {seconds}")
+    _check_output(out)
+    ch = character if isinstance(character, Character) else character_files.load(character)
+    if policy is not None:
+        chosen = load_gait_policy(policy)
+        if chosen.meta.get("source_hash") != ch.source_hash:
+            raise GaitError(f"gait policy {policy} was trained on another character file "
+                            f"({chosen.meta.get('character')}); train one for {ch.name} without --policy")
+        gait, origin, path, rows = chosen.config, "file", Path(policy), chosen.meta.get("coactivations", [])
+        selection = Selection(**chosen.meta["selection"]) if "selection" in chosen.meta else selection
+    else:
+        gait = gait_settings(ch, speed, ramp, **gait_overrides)
+        problems = gait.problems()
+        if problems:
+            raise GaitError("; ".join(problems))
+        coacts = None
+        if selection.kind != "joints":
+            coacts, _ = prepared_coactivations(ch, babble, progress)
+        basis, gains = control_space(ch, coacts, selection)
+        rows = [] if selection.kind == "joints" else [int(r) + 1 for r in select_rows(selection, coacts, ch.dof_count)]
+        key = gait_key(ch, basis, gains, gait)
+        found = None if retrain else find_policy(ch, key)
+        if found is not None:
+            path, origin = found
+            chosen = load_gait_policy(path)
+        else:
+            chosen, path = _train(ch, basis, gains, gait, train, selection, rows, key, babble, progress, command)
+            origin = "trained"
+    run = play_gait(ch, chosen, seconds, gait)
+    foot_links = feet(ch)
+    measures = gait_measures(run, gait, foot_links)
+    contacts = {"links": run.link_names, "feet": foot_links, "fps": run.fps,
+                "frames": ["".join("1" if c else "0" for c in run.contacts[:, j]) for j in range(len(run.link_names))]}
+    info = {"character": ch.name, "speed": float(speed), "selection": asdict(selection), "coactivations": rows,
+            "gait": asdict(gait), "policy": {"origin": origin, "path": str(path), **_provenance(chosen)}}
+    clip = Clip(fps=run.fps, link_names=run.link_names, positions=run.link_positions,
+                orientations=run.link_orientations)
+    write_clip(out, ch, clip, layer_data={"gait": {**info, "measures": measures}, "contacts": contacts})
+    report = WalkReport(**info, measures=measures, seconds=float(len(run.com) - 1) / run.fps, frames=len(run.com),
+                        fps=run.fps, outputs={"usd": str(out), "json": str(out.with_suffix(".json"))})
+    try:
+        store.write_json(out.with_suffix(".json"), report.to_dict())
+    except BaseException:
+        out.unlink(missing_ok=True)
+        raise
+    return report
+
+
+def _provenance(policy: GaitPolicy) -> dict:
+    return {k: policy.meta.get(k) for k in ("steps", "exported_steps", "wall_seconds", "seed", "command", "validation")
+            if k in policy.meta}
+
+
+def _train(ch: Character, basis, gains, gait: GaitConfig, train: GaitTrainConfig, selection: Selection, rows: list,
+           key: str, babble: BabbleConfig, progress: Progress, command: str) -> tuple[GaitPolicy, Path]:
+    """Train a gait policy in the cache's folder for this key, export it there, and load it back."""
+    folder = store.entry("gaits", ch.name, key)
+    bar: Callable[[int, int], None] = lambda done, total: progress("train", done, total)
+    state = train_gait(ch, basis, gains, folder / "training", gait, train, progress=bar)
+    meta = {"character": ch.name, "source_hash": ch.source_hash, "key": key, "config": asdict(gait),
+            "selection": asdict(selection), "coactivations": rows, "babble": asdict(babble), "train": asdict(train),
+            "steps": state["steps"], "exported_steps": state["best"]["steps"], "seed": train.seed,
+            "wall_seconds": round(state["wall_seconds"], 1), "validation": state["validations"],
+            "command": command}
+    path = export_gait_policy(folder / "policy.pt", state["best_model"], state["best_normalizer"], basis, gains, meta)
+    return load_gait_policy(path), path
+
+
+def selection_command(selection: Selection) -> str:
+    """The walk flags that ask for a selection."""
+    if selection.kind == "manual":
+        return "--coactivations " + ",".join(str(i) for i in selection.indices)
+    if selection.kind == "top":
+        return f"--top {selection.k}"
+    if selection.kind == "random":
+        return f"--random {selection.k} --selection-seed {selection.seed}"
+    return "--joint-space"
+
