@@ -119,8 +119,8 @@ class GaitConfig:
     acceleration: float | None = 1.0  # m/s²; None: the full target from the first step
     velocity_weight: float = 0.5
     energy_weight: float = 0.5
-    velocity_tolerance: float = 0.5
-    energy_scale: float = 0.1  # per W/kg
+    velocity_tolerance: float = 1.0
+    energy_scale: float = 0.02  # per W/kg
     flight_rule: bool = True  # end an episode when no link has touched the ground for max_flight seconds
     max_flight: float = 0.3
     min_up: float = 0.0  # root up-axis z under which the body has flipped over
@@ -253,7 +253,8 @@ class GaitBody:
 
     def _joint_power(self) -> float:
         states = self.world.client.getJointStatesMultiDof(self.world.body, self.world.joint_ids)
-        return float(sum(abs(float(np.dot(s[1], s[3]))) for s in states if len(s[1]) == len(s[3])))
+        # plain floats: a handful of 3-vectors a substep, where numpy's per-call cost outweighs the arithmetic
+        return sum(abs(sum(w * t for w, t in zip(s[1], s[3]))) for s in states)
 
     def target_velocity(self, t: float | None = None) -> np.ndarray:
         """(forward, lateral) target at time t: ramped from rest at `acceleration`, else the full target."""
