@@ -1,0 +1,57 @@
+"""`coactive walk` and `coactive gait-plot` through the command's own entry point, on real physics."""
+
+import json
+
+import pytest
+
+from exporters.usd import read_layer_data
+from exporters.validate import validate
+from service.cli import main
+
+SHORT = ["--train-steps", "64", "--babble-episodes", "8", "--seconds", "2", "--quiet"]
+
+
+@pytest.mark.slow
+def test_walk_trains_then_reuses_a_gait_and_writes_a_valid_clip(tmp_path, capsys):
+    out = tmp_path / "slither.usda"
+    assert main(["walk", "snake", "--speed", "1", "--coactivations", "1,2,3", *SHORT, "-o", str(out)]) == 0
+    first = capsys.readouterr().out
+    assert "trained gait in coactivations 1,2,3" in first
+    assert validate(out) == []
+    data = read_layer_data(out)
+    assert data["gait"]["coactivations"] == [1, 2, 3] and data["gait"]["gait"]["speed"] == 1.0
+    assert len(data["contacts"]["frames"]) == 10 and len(data["contacts"]["frames"][0]) == 61  # 2 s at 30 Hz
+    report = json.loads(out.with_suffix(".json").read_text())
+    assert report["measures"]["seconds"] == pytest.approx(2.0)
+    again = tmp_path / "again.usda"
+    assert main(["walk", "snake", "--speed", "1", "--coactivations", "1,2,3", *SHORT, "-o", str(again)]) == 0
+    assert "cached gait" in capsys.readouterr().out
+    assert read_layer_data(again)["contacts"] == data["contacts"]  # the same policy replays the same gait
+    png = tmp_path / "feet.png"
+    assert main(["gait-plot", str(out), "-o", str(png)]) == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.parametrize("args, words", [
+    (["walk", "dragon", "--speed", "1"], "dragon"),
+    (["walk", "snake", "--speed", "0"], "--speed must be a positive"),
+    (["walk", "snake", "--speed", "-2"], "--speed must be a positive"),
+    (["walk", "snake", "--speed", "1", "--coactivations", "0,99"], "from 1 to 27"),
+    (["walk", "snake", "--speed", "1", "--coactivations", "1,a"], "'a' is not an index"),
+    (["walk", "snake", "--speed", "1", "--seconds", "0"], "--seconds must be positive"),
+    (["walk", "snake", "--speed", "1", "-o", "nowhere/x.usda"], "does not exist"),
+    (["walk", "snake", "--speed", "1", "-o", "x.txt"], "must end in .usda"),
+    (["walk", "snake", "--speed", "1", "--axial-friction", "2"], "axial friction"),
+])
+def test_bad_walk_input_is_one_clear_error(args, words, tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    # a writable -o first, so that each case meets its own error (a later -o wins)
+    assert main([args[0], "-o", "w.usda", *args[1:], "--babble-episodes", "8", "--train-steps", "64", "-q"]) == 3
+    err = capsys.readouterr().err
+    assert err.startswith("coactive: error:") and words in err
+    assert not list(tmp_path.glob("*.usda")) and not list(tmp_path.glob("*.json"))
+
+
+def test_gait_plot_refuses_what_is_no_gait_clip(tmp_path, capsys):
+    assert main(["gait-plot", str(tmp_path / "none.usda")]) == 3
+    assert "no gait clip" in capsys.readouterr().err

@@ -1,0 +1,76 @@
+"""Gait training end to end on a real snake: PPO with a fixed covariance, export, a player without SB3, resume."""
+
+import numpy as np
+import pytest
+
+from service.body import character as characters
+from service.dance.coactivation_cache import prepared_coactivations
+from service.learning.gait_training import (
+    GaitTrainConfig,
+    GaitTrainingError,
+    export_gait_policy,
+    policy_from_model,
+    train_gait,
+)
+from service.motion.babble import BabbleConfig
+from service.motion.gait import GaitConfig, GaitError, Selection, control_space, load_gait_policy, play_gait
+
+TINY = GaitTrainConfig(steps=256, n_steps=128, batch_size=64, epochs=2, checkpoint_every=128, judge_seconds=1.0,
+                       log_std=-1.0)
+GAIT = GaitConfig(speed=0.5, episode_seconds=1.0, axial_friction=0.2)
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    snake = characters.load("snake")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("COACTIVE_HOME", str(tmp_path_factory.mktemp("home")))
+        coacts, _ = prepared_coactivations(snake, BabbleConfig(episodes=8))
+    basis, gains = control_space(snake, coacts, Selection("top", k=2))
+    folder = tmp_path_factory.mktemp("gait") / "training"
+    state = train_gait(snake, basis, gains, folder, GAIT, TINY)
+    return snake, basis, gains, folder, state
+
+
+@pytest.mark.slow
+def test_training_keeps_the_covariance_fixed_and_exports_a_player(trained, tmp_path):
+    snake, basis, gains, folder, state = trained
+    model = state["best_model"]
+    assert np.allclose(model.policy.log_std.detach().numpy(), -1.0)  # fixed diagonal covariance, never learned
+    assert [v["steps"] for v in state["validations"]] == [128, 256]
+    assert (folder / "best" / "model.zip").is_file() and (folder / "latest.json").is_file()
+    path = export_gait_policy(tmp_path / "snake.pt", model, state["best_normalizer"], basis, gains,
+                              {"character": "snake", "source_hash": snake.source_hash, "config": GAIT.__dict__})
+    policy = load_gait_policy(path)
+    assert np.array_equal(policy.basis, basis)
+    # the NumPy player acts as SB3's deterministic policy does on the same normalised observations
+    norm = state["best_normalizer"]
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        obs = rng.normal(size=policy.obs_mean.shape).astype(np.float32)
+        sb3, _ = model.predict(norm.normalize_obs(obs[None]), deterministic=True)
+        assert np.allclose(policy.act(obs), np.clip(sb3[0], -1, 1), atol=1e-5)
+    first, again = play_gait(snake, policy, 1.0), play_gait(snake, policy, 1.0)
+    assert len(first.com) == 31
+    assert np.array_equal(first.link_positions, again.link_positions)  # deterministic replay
+    assert np.array_equal(policy_from_model(model, norm, basis, gains, {}).act(obs), policy.act(obs))
+
+
+@pytest.mark.slow
+def test_training_resumes_from_its_checkpoint(trained):
+    snake, basis, gains, folder, state = trained
+    more = train_gait(snake, basis, gains, folder, GAIT, GaitTrainConfig(**{**TINY.__dict__, "steps": 384}),
+                      resume=True)
+    assert more["steps"] == 384
+    assert [v["steps"] for v in more["validations"]] == [128, 256, 384]
+    with pytest.raises(GaitTrainingError, match="another character file or gait"):
+        train_gait(snake, basis, gains, folder, GaitConfig(speed=2.0), TINY, resume=True)
+
+
+def test_a_file_that_is_no_gait_policy_is_refused(tmp_path):
+    bad = tmp_path / "x.pt"
+    bad.write_bytes(b"not torch")
+    with pytest.raises(GaitError, match="not a gait policy"):
+        load_gait_policy(bad)
+    with pytest.raises(GaitError, match="no gait policy"):
+        load_gait_policy(tmp_path / "missing.pt")

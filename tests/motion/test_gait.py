@@ -1,0 +1,158 @@
+"""The gait's control space, reward and termination rules, on real pybullet bodies."""
+
+import numpy as np
+import pytest
+
+from service.body import character as characters
+from service.dance.coactivation_cache import prepared_coactivations
+from service.motion.babble import BabbleConfig
+from service.motion.gait import (
+    GaitBody,
+    GaitConfig,
+    GaitError,
+    Selection,
+    control_space,
+    excitations_to_targets,
+    feet,
+    parse_indices,
+    select_rows,
+)
+
+BABBLE = BabbleConfig(episodes=8)
+
+
+@pytest.fixture(scope="module")
+def snake():
+    return characters.load("snake")
+
+
+@pytest.fixture(scope="module")
+def snake_coacts(snake, tmp_path_factory):
+    with pytest.MonkeyPatch.context() as mp:  # module-scoped: set up before the per-test store
+        mp.setenv("COACTIVE_HOME", str(tmp_path_factory.mktemp("home")))
+        return prepared_coactivations(snake, BABBLE)[0]
+
+
+def test_targets_are_excitations_times_the_selected_coactivations(snake, snake_coacts):
+    basis, gains = control_space(snake, snake_coacts, Selection("manual", indices=(1, 3)))
+    assert np.array_equal(basis, snake_coacts.basis[[0, 2]])  # 1-based, as the gallery numbers them
+    action = np.array([0.7, -0.4])
+    u = excitations_to_targets(action, basis, gains, snake.lower, snake.upper)
+    expected = np.clip((action * gains) @ snake_coacts.basis[[0, 2]], snake.lower, snake.upper)
+    assert np.allclose(u, expected)
+    # one coactivation at full excitation reaches exactly half the range of its largest joint
+    half = (snake.upper - snake.lower) / 2
+    assert np.isclose(np.abs(gains[0] * basis[0] / half).max(), 1.0)
+    body = GaitBody(snake, basis, gains)
+    try:
+        assert np.allclose(body.targets(action), expected)
+    finally:
+        body.close()
+
+
+def test_selections_top_random_and_the_joint_space(snake, snake_coacts):
+    n = snake.dof_count
+    assert list(select_rows(Selection("top", k=3), snake_coacts, n)) == [0, 1, 2]
+    a = select_rows(Selection("random", k=3, seed=1), snake_coacts, n)
+    assert np.array_equal(a, select_rows(Selection("random", k=3, seed=1), snake_coacts, n))
+    draws = {tuple(select_rows(Selection("random", k=3, seed=s), snake_coacts, n)) for s in range(6)}
+    assert len(draws) > 1
+    usable = snake_coacts.singular_values > 1e-9 * snake_coacts.singular_values[0]
+    assert all(usable[list(d)].all() for d in draws)  # never a direction the babble never moved along
+    basis, gains = control_space(snake, None, Selection("joints"))
+    assert np.array_equal(basis, np.eye(n))
+    assert np.allclose(gains, (snake.upper - snake.lower) / 2)
+
+
+@pytest.mark.parametrize("selection, words", [
+    (Selection("manual", indices=(0, 2)), "from 1 to 27"),
+    (Selection("manual", indices=(28,)), "from 1 to 27"),
+    (Selection("top", k=0), "k must be from 1 to 27"),
+    (Selection("random", k=28), "k must be from 1 to 27"),
+])
+def test_bad_selections_are_refused_by_name(snake, snake_coacts, selection, words):
+    with pytest.raises(GaitError, match=words):
+        control_space(snake, snake_coacts, selection)
+
+
+def test_index_lists_parse_or_say_what_is_wrong():
+    assert parse_indices("1, 2,5") == (1, 2, 5)
+    for bad, words in (("1,x", "'x' is not an index"), ("", "1-based"), ("2,2", "twice")):
+        with pytest.raises(GaitError, match=words):
+            parse_indices(bad)
+
+
+def test_reward_pays_for_the_target_velocity_and_for_low_power(snake):
+    basis, gains = control_space(snake, None, Selection("joints"))
+    body = GaitBody(snake, basis, gains, GaitConfig(speed=1.0, acceleration=None))
+    try:
+        body.velocity = np.array([1.0, 0.0, 0.0])
+        body.power = 0.0
+        assert body.reward()[0] == pytest.approx(1.0)
+        body.velocity = np.array([0.0, 0.0, 0.0])
+        still = body.reward()[1]["velocity"]
+        body.velocity = np.array([0.5, 0.0, 0.0])
+        assert body.reward()[1]["velocity"] > still
+        body.velocity = np.array([1.0, 0.8, 0.0])  # lateral drift costs too
+        assert body.reward()[1]["velocity"] < 1.0
+        body.power = 5.0 * body.total_mass
+        assert body.reward()[1]["energy"] < 1.0
+    finally:
+        body.close()
+
+
+def test_target_ramps_up_at_the_initial_acceleration(snake):
+    basis, gains = control_space(snake, None, Selection("joints"))
+    body = GaitBody(snake, basis, gains, GaitConfig(speed=2.0, acceleration=1.0))
+    try:
+        assert body.target_velocity(0.5)[0] == pytest.approx(0.5)
+        assert body.target_velocity(3.0)[0] == pytest.approx(2.0)
+    finally:
+        body.close()
+
+
+def _airborne(body, height):
+    c, w = body.world.client, body.world
+    c.resetBasePositionAndOrientation(w.body, [0, 0, height], [0, 0, 0, 1])
+    body._read()
+
+
+@pytest.mark.parametrize("flight_rule", [True, False])
+def test_the_flight_rule_is_switchable(snake, flight_rule):
+    basis, gains = control_space(snake, None, Selection("joints"))
+    body = GaitBody(snake, basis, gains, GaitConfig(flight_rule=flight_rule, max_flight=0.2, rho=0.0))
+    try:
+        _airborne(body, 2.0)  # 2 m up: still falling after 0.4 s
+        reasons = []
+        for _ in range(12):
+            body.advance(np.zeros(body.k))
+            reasons.append(body.failure())
+        assert any("flight" in r for r in reasons) == flight_rule
+        assert not any(r and "flight" not in r for r in reasons)
+    finally:
+        body.close()
+
+
+def test_a_body_upside_down_has_flipped_over(snake):
+    basis, gains = control_space(snake, None, Selection("joints"))
+    body = GaitBody(snake, basis, gains)
+    try:
+        assert body.failure() == ""
+        body.world.client.resetBasePositionAndOrientation(body.world.body, [0, 0, 0.05], [1, 0, 0, 0])
+        body.advance(np.zeros(body.k))
+        assert body.failure() == "the body flipped over"
+    finally:
+        body.close()
+
+
+def test_observation_size_and_feet():
+    sal = characters.load("salamander")
+    basis, gains = control_space(sal, None, Selection("joints"))
+    body = GaitBody(sal, basis, gains, GaitConfig(clock_hz=1.0))
+    try:
+        n = sal.dof_count
+        assert body.observation().shape == (2 * n + 1 + 3 + 3 + 3 + 3 + 2 + 2 + n,)
+    finally:
+        body.close()
+    assert set(feet(sal)) >= {"fl_limb", "fr_limb", "hl_limb", "hr_limb"}
+    assert feet(characters.load("snake")) == [link.name for link in characters.load("snake").links]
