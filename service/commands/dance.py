@@ -49,7 +49,8 @@ def register(sub) -> None:
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1,
                    help="processes for motor babble; the corpus is the same for any count "
                         "(default: this machine's cores, %(default)s)")
-    p.add_argument("--beam-width", type=int, default=8, help="beam width of the choreography search (default: 8)")
+    p.add_argument("--beam-width", type=int, default=DanceOptions().beam_width,
+                   help="beam width of the choreography search (default: %(default)s)")
     p.add_argument("--fps", type=float, default=30.0, help="frame rate of the USD clip (default: 30)")
     p.add_argument("--preview", metavar="OUT.mp4", type=Path, default=None,
                    help="also render the performance to this video (H.264 with the song, .mp4/.mov/.mkv); checked "

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from service.motion.move_graph import MoveFeatures, MoveGraph, body_distance, space_usage
@@ -19,6 +20,7 @@ TERMS = ("profile", "repetition", "energy", "variety", "transition")
 DEFAULT_WEIGHTS = {k: 1.0 for k in TERMS}
 ORDERS = ("left_to_right", "highlights_first")
 HIGHLIGHT_SPACING = 8  # counts per highlight placed first by the highlights-first search
+DEFAULT_BEAM_WIDTH = 24  # the narrowest width the recommender benchmark finds within 0.99 of the exact optimum
 VARIETY_WINDOW = 4  # counts back a move's last use still costs variety
 VARIETY_DECAY = 0.7  # each count further back costs this much of the one after it
 
@@ -300,7 +302,7 @@ def _check_locks(locked, p: int, q: int) -> dict[int, int]:
 
 
 def choreograph(count_melody, count_segment, features: list[MoveFeatures], graph: MoveGraph,
-                beam_width: int = 8, locked: dict[int, int] | None = None, seed: int = 0,
+                beam_width: int = DEFAULT_BEAM_WIDTH, locked: dict[int, int] | None = None, seed: int = 0,
                 weights: dict[str, float] | None = None, similar_tol: float = 0.05,
                 energy_scale: float = 0.25, liking=None, order: str = "left_to_right",
                 tables: _Tables | None = None) -> Choreography:
@@ -372,28 +374,71 @@ def _beam(t: _Tables, adjacency: np.ndarray, locks: dict[int, int], beam_width: 
     """The best dance the beam of `beam_width` finds from the first count, the locked counts kept."""
     p, q = t.counts, t.moves
     reach, jump = _lock_plan(adjacency, locks, p)
-    rank = np.empty(q, dtype=int)
+    rank = np.empty(q, dtype=np.int64)
     rank[np.random.default_rng(seed).permutation(q)] = np.arange(q)
-    cand = np.arange(q)[None, :]
+    return _beam_kernel(
+        np.ascontiguousarray(t.profile, dtype=float), np.ascontiguousarray(t.trend, dtype=np.int64),
+        np.ascontiguousarray(t.echo, dtype=np.int64), np.ascontiguousarray(t.opening, dtype=float),
+        np.ascontiguousarray(t.transition, dtype=float), float(t.repetition), float(t.variety),
+        np.ascontiguousarray(np.broadcast_to(t.liking, (q, q)), dtype=float), np.ascontiguousarray(adjacency),
+        reach, jump, np.argsort(rank), int(beam_width), VARIETY_WINDOW, VARIETY_DECAY)
 
-    paths = np.zeros((1, p), dtype=int)
+
+@numba.njit(cache=True)
+def _beam_kernel(profile, trend, echo, opening, transition, repetition, variety, liking, adjacency,
+                 reach, jump, by_rank, beam_width, window, decay):  # pragma: no cover - compiled
+    """`_beam`'s search, compiled: the terms of `_terms`, summed in its order, for every path and move.
+
+    The beam keeps the `beam_width` best extensions, ties ordered by the parent path, then by
+    the seeded rank of the move, as a sort on (-score, parent, rank) would.
+    """
+    p, q = profile.shape
+    paths = np.zeros((1, p), dtype=np.int64)
     total = np.zeros(1)
+    recency = np.zeros(q)
     for count in range(p):
-        none = np.full((len(total), 1), -1)
-        history = np.full((len(total), VARIETY_WINDOW), -1)
-        recent = paths[:, max(0, count - VARIETY_WINDOW):count]
-        history[:, VARIETY_WINDOW - recent.shape[1]:] = recent
-        echo = paths[:, t.echo[count], None] if t.echo[count] >= 0 else none
-        recency = _recency_table(history, q)
-        scores = total[:, None] + sum(_terms(t, count, history[:, None, :], echo, cand, recency))
-        allowed = reach[count] if count == 0 or jump[count] else adjacency[history[:, -1]] & reach[count]
-        scores = np.where(allowed, scores, -np.inf).ravel()
-        n_keep = min(beam_width, int(np.isfinite(scores).sum()))
-        cut = np.partition(scores, scores.size - n_keep)[scores.size - n_keep]
-        pool = np.flatnonzero(scores >= cut)
-        keep = pool[np.lexsort((rank[pool % q], pool // q, -scores[pool]))][:n_keep]
-        paths = paths[keep // q]
-        paths[:, count] = keep % q
+        n = len(total)
+        scores = np.full(n * q, -np.inf)
+        for b in range(n):
+            prev = paths[b, count - 1] if count > 0 else -1
+            echo_move = paths[b, echo[count]] if echo[count] >= 0 else -1
+            recency[:] = 0.0
+            for k in range(window):  # oldest first, so the latest use of a move is the one that stays
+                c = count - window + k
+                if c >= 0:
+                    recency[paths[b, c]] = decay ** (window - 1 - k)
+            for m in range(q):
+                if count == 0 or jump[count]:
+                    if not reach[count, m]:
+                        continue
+                elif not (adjacency[prev, m] and reach[count, m]):
+                    continue
+                echoed = echo_move >= 0 and m == echo_move
+                energy = opening[m] if prev < 0 else transition[trend[count] + 1, prev, m]
+                liked = 0.0 if prev < 0 else liking[prev, m]
+                step = profile[count, m] + (repetition if echoed else 0.0) + energy
+                step = step + (0.0 if echoed else -variety * recency[m]) + liked
+                scores[b * q + m] = total[b] + step
+        finite = 0
+        for i in range(n * q):
+            if np.isfinite(scores[i]):
+                finite += 1
+        n_keep = min(beam_width, finite)
+        cut = np.partition(scores, n * q - n_keep)[n * q - n_keep]
+        pool = np.empty(n * q, dtype=np.int64)
+        size = 0
+        for b in range(n):
+            for r in range(q):
+                i = b * q + by_rank[r]
+                if scores[i] >= cut:
+                    pool[size] = i
+                    size += 1
+        pool = pool[:size]
+        keep = pool[np.argsort(-scores[pool], kind="mergesort")[:n_keep]]
+        new_paths = paths[keep // q].copy()
+        for j in range(n_keep):
+            new_paths[j, count] = keep[j] % q
+        paths = new_paths
         total = scores[keep]
     return paths[0]
 
@@ -448,8 +493,8 @@ def alternatives(count_index: int, choreography: Choreography, count_melody, cou
     the previous move's neighbours, then to the whole vocabulary, where none do). An
     alternative's score is the part of the dance's total that depends on this count: its
     own terms, the next count's energy term (which compares with it), the variety terms
-    of the next VARIETY_WINDOW counts (which look back at it) and the repetition bonus
-    of later counts that echo it (`count_terms`). So swapping in an alternative changes the
+    of the next VARIETY_WINDOW counts (which look back at it) and of later counts that
+    echo it, and their repetition bonus (`count_terms`). So swapping in an alternative changes the
     total by the difference of their scores, and the terms sum to the score. `tables` and
     `liking` are as `choreograph` takes them.
     """
@@ -489,7 +534,8 @@ def count_terms(t: _Tables, moves, count: int, cand) -> np.ndarray:
 
     A candidate's terms are its own, the next count's energy and transition terms (which
     compare with it), the variety terms of the next VARIETY_WINDOW counts (which look back
-    at it) and the repetition bonus of later counts that echo it; the rest of the dance
+    at it) and of the later counts that echo it (an echoed move costs no variety), and the
+    repetition bonus of those counts; the rest of the dance
     stays as `moves` has it. What `alternatives` ranks by, and what a preference compares.
     """
     moves = [int(m) for m in moves]
@@ -500,14 +546,15 @@ def count_terms(t: _Tables, moves, count: int, cand) -> np.ndarray:
     histories = _histories(dances)
     echo = moves[t.echo[l]] if t.echo[l] >= 0 else -1
     own = _stacked(_terms(t, l, histories[:, l], echo, cand)).astype(float)
-    for k in range(l + 1, min(p, l + 1 + VARIETY_WINDOW)):
+    echoing = np.flatnonzero(t.echo == l)
+    for k in sorted(set(range(l + 1, min(p, l + 1 + VARIETY_WINDOW))) | set(echoing.tolist())):
         echo_k = dances[:, t.echo[k]] if t.echo[k] >= 0 else -1
         following = _terms(t, k, histories[:, k], echo_k, dances[:, k])
         if k == l + 1:
             own[2] += following[2]
             own[4] += following[4]
         own[3] += following[3]
-    echoes = np.array([moves[k] for k in np.flatnonzero(t.echo == l)], dtype=int)
+    echoes = np.array([moves[k] for k in echoing], dtype=int)
     own[1] += t.repetition * (cand[:, None] == echoes[None, :]).sum(axis=1)
     return own
 

@@ -16,6 +16,7 @@ from functools import cached_property
 import numpy as np
 
 from service.dance.choreography import (
+    DEFAULT_BEAM_WIDTH,
     Choreography,
     CountChoice,
     alternatives,
@@ -53,7 +54,7 @@ class Context:
     count_segment: np.ndarray  # (P,)
     features: list[MoveFeatures]
     graph: MoveGraph
-    beam_width: int = 8
+    beam_width: int = DEFAULT_BEAM_WIDTH
     seed: int = 0
     order: str = "left_to_right"  # the search order, as `choreograph` takes it
 

@@ -17,6 +17,7 @@ import numpy as np
 
 from service import store
 from service.body.character import Character
+from service.dance.choreography import DEFAULT_BEAM_WIDTH
 from service.dance.vocabulary import Vocabulary, build_vocabulary
 from service.motion.babble import BabbleConfig, BabbleCorpus, babble, corpus_from_episodes, run_episodes
 from service.motion.coactivation import Coactivations, coactivations
@@ -32,7 +33,7 @@ class DanceOptions:
 
     babble: BabbleConfig = BabbleConfig()
     exploration: ExplorationConfig = ExplorationConfig()
-    beam_width: int = 8
+    beam_width: int = DEFAULT_BEAM_WIDTH
     fps: float = 30.0
     seed: int = 0
 

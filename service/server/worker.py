@@ -17,7 +17,7 @@ import numpy as np
 
 from service import pipeline, store
 from service.body import character as characters
-from service.dance.choreography import choreograph, score_tables
+from service.dance.choreography import DEFAULT_BEAM_WIDTH, choreograph, score_tables
 from service.dance.controller import ControlConfig
 from service.dance.preparation import DanceOptions, artifact_folder, prepare
 from service.dance.vocabulary import Vocabulary
@@ -33,7 +33,7 @@ class ServiceOptions:
     """The service's knobs for the pipeline; tests and benchmarks make them small."""
     babble_episodes: int = 200
     moves: int = 24
-    beam_width: int = 8
+    beam_width: int = DEFAULT_BEAM_WIDTH
     seed: int = 0
     fps: float = 30.0
 
