@@ -9,7 +9,7 @@ choreography it already holds, so the CLI, the service and the batch client writ
 from __future__ import annotations
 
 import os
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +19,7 @@ from service.body import character as character_files
 from service.body.character import Character
 from service.dance.choreography import choreograph, score_choreography
 from service.dance.controller import ControllerError, choose_controller, perform_with_policy
+from service.dance.energy import EnergyError, check_energy, energy_vocabulary, space_of
 from service.dance.evaluation import evaluate
 from service.dance.performance import Performance, perform
 from service.dance.preparation import DanceOptions, prepare
@@ -46,7 +47,8 @@ class DanceReport:
     performance, the one measure the service and the benchmarks read too; its
     `beat_alignment` is `beat_alignment_score`, kept at the top level for the readers that
     came before it. `choreography_id` and `version` name the stored choreography a service
-    performance came from (None from the CLI).
+    performance came from (None from the CLI). `energy` is the energy the vocabulary was
+    limited to, `tiers` the eight-counts danced per energy tier.
     """
 
     song: str  # the song file's name
@@ -74,6 +76,8 @@ class DanceReport:
     evaluation: dict  # distinct moves, longest repeat, section consistency, beat alignment, speed-melody correlation
     choreography_id: str | None = None
     version: int | None = None
+    energy: str = "calm"  # the energy the choreography was limited to (its tier and the calmer ones)
+    tiers: dict[str, int] = field(default_factory=dict)  # moves danced per energy tier
     timings: dict[str, float] = field(default_factory=dict)
     outputs: dict[str, str] = field(default_factory=dict)
 
@@ -105,7 +109,8 @@ def _check_preview(path, fps: float, size: tuple[int, int]) -> Path:
 def perform_dance(character: Character, vocabulary: Vocabulary, vocabulary_key: str, analysis: dict, moves,
                   song: str | os.PathLike, out: str | os.PathLike, controller: str = "auto",
                   policy: str | os.PathLike | None = None, fps: float = 30.0, progress: Progress = silent,
-                  timings: Timings | None = None, cached: bool = True) -> tuple[DanceReport, Performance]:
+                  timings: Timings | None = None, cached: bool = True,
+                  energy: str = "calm") -> tuple[DanceReport, Performance]:
     """Play one move per eight-count in physics, write the USD clip to `out`, and report.
 
     Parameters
@@ -133,10 +138,14 @@ def perform_dance(character: Character, vocabulary: Vocabulary, vocabulary_key: 
         Gets the seconds of the "performance" and "export" stages.
     cached : bool
         Whether the vocabulary came from the cache (reported as `artifacts_cached`).
+    energy : str
+        The energy the vocabulary was limited to (`energy.energy_vocabulary`), reported as it is.
 
     Returns
     -------
     DanceReport, Performance
+        DanceError, before anything is danced, when the open-loop clock would dance a move only
+        the trained policy holds.
     """
     timings = timings or Timings()
     beats, eight_counts = np.asarray(analysis["beats"]), np.asarray(analysis["eight_counts"])
@@ -145,9 +154,15 @@ def perform_dance(character: Character, vocabulary: Vocabulary, vocabulary_key: 
     score = vocabulary.score(beats, analysis["count_beats"], moves, duration)
     try:
         name, chosen = choose_controller(character, vocabulary_key, controller,
-                                         path=Path(policy) if policy else None)
+                                         path=Path(policy) if policy else None, judged_with=vocabulary.judged_with)
     except ControllerError as e:
         raise DanceError(str(e)) from None
+    holders = vocabulary.holders or ["clock"] * len(vocabulary)
+    held = sorted({m for m in moves if holders[m] != "clock"})
+    if chosen is None and held:
+        raise DanceError(f"moves {', '.join(map(str, held))} are held only by the trained policy, and the open-loop "
+                         "clock would dance them; dance with --controller policy or choose them out")
+    tiers = vocabulary.tiers or ["calm"] * len(vocabulary)
     with timings.stage("performance"):
         play = counter(progress, "performance", duration)
         if chosen is None:
@@ -175,15 +190,32 @@ def perform_dance(character: Character, vocabulary: Vocabulary, vocabulary_key: 
         evaluation=measured.to_dict(),
         beat_source=analysis.get("beat_source", "learned tracker"), uncovered=list(analysis.get("uncovered", [])),
         timings={k: round(v, 3) for k, v in timings.stages.items()},
+        energy=energy, tiers={t: sum(tiers[m] == t for m in moves) for t in ("calm", "lively", "bold")},
     )
     return report, perf
+
+
+def limit_energy(character: Character, vocabulary: Vocabulary, vocabulary_key: str, energy: str,
+                 controller: str = "auto", policy: str | os.PathLike | None = None) -> tuple[Vocabulary, np.ndarray]:
+    """The vocabulary a choreography of this energy may use, and its moves' indices in `vocabulary`.
+
+    The controller that will dance is chosen first (`controller.choose_controller`, as
+    `perform_dance` chooses it), so that a move only the trained policy holds is left out
+    whenever the open-loop clock will dance. The CLI and the service cut their vocabularies here.
+    """
+    try:
+        _, chosen = choose_controller(character, vocabulary_key, controller, path=Path(policy) if policy else None,
+                                      judged_with=vocabulary.judged_with)
+        return energy_vocabulary(vocabulary, energy, clock=chosen is None)
+    except (ControllerError, EnergyError) as e:
+        raise DanceError(str(e)) from None
 
 
 def dance(song: str | os.PathLike, character: str | os.PathLike = "salamander", out: str | os.PathLike = "out/dance.usda",
           options: DanceOptions = DanceOptions(), progress: Progress = silent, preview: str | os.PathLike | None = None,
           preview_fps: float = 30.0, preview_size: tuple[int, int] = (640, 360), controller: str = "auto",
           vocabulary: str | os.PathLike | None = None, tempo: float | None = None,
-          beats=None) -> DanceReport:
+          beats=None, energy: str = "calm") -> DanceReport:
     """Make the dance and write OUT.usda, OUT.json and OUT.png, and the video `preview` if given.
 
     Parameters
@@ -210,6 +242,10 @@ def dance(song: str | os.PathLike, character: str | os.PathLike = "salamander", 
         A tempo hint (BPM) for the beat tracker.
     beats : array of float, optional
         Beat times (s) to dance to instead of tracked ones.
+    energy : {"calm", "lively", "bold"}
+        The liveliest tier of moves the choreography may use (`energy.energy_vocabulary`): calm
+        dances today's vocabulary; lively and bold the character's bold vocabulary (built on
+        first use), cut down to their tiers and, when the clock dances, to the moves it holds.
 
     Returns
     -------
@@ -218,6 +254,10 @@ def dance(song: str | os.PathLike, character: str | os.PathLike = "salamander", 
     """
     out = Path(out)
     _check_output(out)
+    try:
+        check_energy(energy)
+    except EnergyError as e:
+        raise DanceError(str(e)) from None
     if preview is not None:
         preview = _check_preview(preview, preview_fps, preview_size)
     timings = Timings()
@@ -231,14 +271,16 @@ def dance(song: str | os.PathLike, character: str | os.PathLike = "salamander", 
     with timings.stage("music"):
         music = analyze(song, tempo=tempo, beats=beats)
     if vocabulary is None:
+        options = replace(options, exploration=replace(options.exploration, space=space_of(energy)))
         artifacts = prepare(ch, options, progress, timings)
         vocab, vocab_key, cached = artifacts.vocabulary, artifacts.folder.name, artifacts.cached
     analysis = music.to_dict()
+    danced, _ = limit_energy(ch, vocab, vocab_key, energy, controller)
     with timings.stage("choreography"):
-        moves = choreograph(music.count_melody(), music.count_segment(), vocab.features, vocab.graph,
+        moves = choreograph(music.count_melody(), music.count_segment(), danced.features, danced.graph,
                             beam_width=options.beam_width, seed=options.seed).moves
-    report, perf = perform_dance(ch, vocab, vocab_key, analysis, moves, song, out, controller, fps=options.fps,
-                                 progress=progress, timings=timings, cached=cached)
+    report, perf = perform_dance(ch, danced, vocab_key, analysis, moves, song, out, controller, fps=options.fps,
+                                 progress=progress, timings=timings, cached=cached, energy=energy)
     json_path, png_path = out.with_suffix(".json"), out.with_suffix(".png")
     with timings.stage("export"):
         try:

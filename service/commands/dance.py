@@ -10,6 +10,7 @@ from pathlib import Path
 from service.body.character import CharacterError
 from service.commands.analyze import add_beat_options, beat_options
 from service.dance.controller import CONTROLLERS
+from service.dance.energy import ENERGIES
 from service.dance.preparation import DanceOptions
 from service.motion.babble import BabbleConfig
 from service.motion.moves import ExplorationConfig
@@ -63,6 +64,11 @@ def register(sub) -> None:
                    help="who keeps the character on the beat: its trained policy (policies/CHARACTER.pt, from "
                         "`coactive train-dance`), the open-loop beat clock, or auto: the policy when one was trained "
                         "on this vocabulary, else the clock (default: auto)")
+    p.add_argument("--energy", choices=ENERGIES, default="calm",
+                   help="the liveliest moves the choreography may use: calm (today's vocabulary), lively or bold "
+                        "(the character's bold vocabulary, built and judged by its controller on first use, cut "
+                        "down to that tier and the calmer ones; moves only a trained policy holds are left out "
+                        "when the open-loop clock dances) (default: calm)")
     p.add_argument("--vocabulary", type=Path, default=None, metavar="FOLDER",
                    help="dance with a vocabulary saved by `coactive moves` instead of the cached one (no babble)")
     add_beat_options(p)
@@ -76,7 +82,8 @@ def summary(report: DanceReport) -> str:
     lines = [
         f"{report.character} dancing to {report.song}",
         f"  tempo {report.tempo:.1f} BPM, {report.duration:.1f} s, {len(report.eight_counts)} eight-counts, "
-        f"vocabulary of {report.vocabulary_size} moves{' (cached)' if report.artifacts_cached else ''}",
+        f"vocabulary of {report.vocabulary_size} moves{' (cached)' if report.artifacts_cached else ''}, "
+        f"energy {report.energy} (" + ", ".join(f"{n} {t}" for t, n in report.tiers.items() if n) + " counts)",
         "  moves per eight-count: " + " ".join(str(c["move"]) for c in report.eight_counts),
     ]
     if report.fell:
@@ -115,7 +122,7 @@ def run(args) -> int:
     )
     report = dance(args.song, args.character, args.output, options, progress_bar(args.quiet), preview=args.preview,
                    preview_fps=args.preview_fps, preview_size=args.preview_size, controller=args.controller,
-                   vocabulary=args.vocabulary, **beat_options(args))
+                   vocabulary=args.vocabulary, energy=args.energy, **beat_options(args))
     for warning in report.character_warnings:
         print(f"coactive: warning: {warning}", file=sys.stderr)
     print(summary(report))

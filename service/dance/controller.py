@@ -9,6 +9,7 @@ training lives in `service.learning` (docs/design/dance.md has the design).
 
 from __future__ import annotations
 
+import hashlib
 import os
 import pickle
 from dataclasses import dataclass, replace
@@ -450,6 +451,11 @@ def committed_policy(character: Character) -> Path | None:
 CONTROLLERS = ("auto", "policy", "clock")
 
 
+def policy_hash(path: str | os.PathLike) -> str:
+    """The first 16 hex digits of a policy file's SHA-256: what a bold vocabulary records of the policy that judged it."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
+
+
 MIN_GAIN = 0.01  # validation BAS a committed policy must gain over the clock before `auto` dances with it
 
 
@@ -467,7 +473,7 @@ def training_gain(meta: dict) -> float:
 
 
 def choose_controller(character: Character, vocabulary_key: str, mode: str = "auto",
-                      path: Path | None = None) -> tuple[str, DancePolicy | None]:
+                      path: Path | None = None, judged_with: str | None = None) -> tuple[str, DancePolicy | None]:
     """The controller a dance uses and how the report names it.
 
     `auto` takes the character's committed policy only when it was trained on this very
@@ -484,6 +490,10 @@ def choose_controller(character: Character, vocabulary_key: str, mode: str = "au
     mode : {"auto", "policy", "clock"}
     path : Path, optional
         A policy file to use instead of the committed one.
+    judged_with : str, optional
+        The hash of the policy file that judged a bold vocabulary's moves (`policy_hash`):
+        that very policy counts as trained on the vocabulary, since it holds the moves it was
+        judged to hold.
 
     Returns
     -------
@@ -502,7 +512,8 @@ def choose_controller(character: Character, vocabulary_key: str, mode: str = "au
                                   f"`coactive train-dance {character.name}` or use --controller clock")
         return "open-loop beat clock", None
     policy = load_policy(path)
-    same = policy.meta.get("vocabulary") == vocabulary_key
+    same = policy.meta.get("vocabulary") == vocabulary_key or (
+        judged_with is not None and policy_hash(path) == judged_with)
     if mode == "auto" and not same:
         return f"open-loop beat clock (policy {path} practised another vocabulary)", None
     if mode == "auto" and committed and policy.meta.get("exported_steps") == 0 and not closed_loop(policy.control):

@@ -20,7 +20,7 @@ from scipy.signal import argrelmin
 from service.body.character import Character
 from service.body.physics import World
 from service.executor import fork_map
-from service.motion.moves import peak_frequency
+from service.motion.moves import base_frequency
 
 
 def beat_position(beats: np.ndarray, t) -> np.ndarray:
@@ -37,9 +37,10 @@ def beat_position(beats: np.ndarray, t) -> np.ndarray:
 
 
 def move_phase(beat_pos, move: np.ndarray, peak: float | None = None) -> np.ndarray:
-    """Global phase ψ that puts the move's highest-frequency DOFs at an extreme on each whole beat
-    (`peak`, that frequency, when the caller already knows it)."""
-    return np.pi / (peak_frequency(move) if peak is None else peak) * (np.asarray(beat_pos) + 0.5)
+    """Global phase ψ that puts the move's base-frequency DOFs at an extreme on each whole beat
+    (`moves.base_frequency`; `peak`, that frequency, when the caller already knows it). Slower DOFs
+    take the shift of `moves.dance_pose`, which `Score` applies."""
+    return np.pi / (base_frequency(move) if peak is None else peak) * (np.asarray(beat_pos) + 0.5)
 
 
 SWITCH_BEATS = 1.0  # a move fades into the next over the last beat of its count
@@ -112,11 +113,12 @@ class Score:
                     own = np.where(rows if whole else rows[near], own, bi)
                 bi = own
             phase = move_phase(bi, move, self._peak_frequencies[i])
+            shift = self._shifts[i]
             if whole:
-                out += w * (move[:, 0] * np.sin(phase * move[:, 1]))
+                out += w * (move[:, 0] * np.sin(phase * move[:, 1] + shift))
                 continue
             dof = np.nonzero(near)[1]
-            out[near] += w * (move[dof, 0] * np.sin(phase * move[dof, 1]))
+            out[near] += w * (move[dof, 0] * np.sin(phase * move[dof, 1] + shift[dof]))
         # ease in over the beat before the first count and out over the song's last beat (or the last count's next)
         end_b = self._end_beat
         if b_min >= starts[0] and b_max <= end_b - 1:
@@ -129,7 +131,14 @@ class Score:
 
     @cached_property
     def _peak_frequencies(self) -> list[float]:
-        return [peak_frequency(m) for m in self.moves]
+        return [base_frequency(m) for m in self.moves]
+
+    @cached_property
+    def _shifts(self) -> list[np.ndarray]:
+        """Each move's phase shift per DOF (`moves.dance_pose`): 0 at the base frequency, so a half-time DOF
+        too is at an extreme on a beat (every even one)."""
+        return [np.where(m[:, 1] > 0, (1.0 - m[:, 1] / f) * (np.pi / 2), 0.0)
+                for m, f in zip(self.moves, self._peak_frequencies)]
 
     @cached_property
     def _end_beat(self) -> float:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import os
 import shutil
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +18,7 @@ import numpy as np
 from service import store
 from service.body.character import Character
 from service.dance.choreography import DEFAULT_BEAM_WIDTH
+from service.dance.energy import bold_vocabulary, judging_policy
 from service.dance.vocabulary import Vocabulary, build_vocabulary
 from service.motion.babble import BabbleConfig, BabbleCorpus, babble, corpus_from_episodes, run_episodes
 from service.motion.coactivation import Coactivations, coactivations
@@ -53,11 +54,17 @@ class Artifacts:
 def artifact_folder(character: Character, options: DanceOptions = DanceOptions()) -> Path:
     """Where a character's artifacts for these options live: a new folder whenever the file or options change.
 
-    The worker count is left out: babble and the lags come out the same on any number of workers.
+    The worker count is left out: babble and the lags come out the same on any number of workers. The
+    calm space is left out too, so today's vocabularies keep their folders (and the policies trained on
+    them their keys); a bold vocabulary's key holds the hash of the policy that judged its moves.
     """
     babble_key = {k: v for k, v in asdict(options.babble).items() if k != "workers"}
+    exploration = asdict(options.exploration)
+    if exploration["space"] == "calm":
+        del exploration["space"]
+        return store.entry("characters", character.name, store.key(character.source_hash, babble_key, exploration))
     return store.entry("characters", character.name,
-                       store.key(character.source_hash, babble_key, asdict(options.exploration)))
+                       store.key(character.source_hash, babble_key, exploration, judging_policy(character)[1]))
 
 
 def is_prepared(character: Character, options: DanceOptions = DanceOptions()) -> bool:
@@ -74,7 +81,8 @@ def prepare(character: Character, options: DanceOptions = DanceOptions(), progre
     character : Character
         The body to prepare.
     options : DanceOptions
-        Babble and exploration settings; they key the cache.
+        Babble and exploration settings; they key the cache. A bold exploration space prepares the
+        calm artifacts first, then adds the bold moves (`energy.bold_vocabulary`).
     progress : Progress
         Called with ("babble", episodes done, total) and ("moves", moves found, count).
     timings : Timings, optional
@@ -92,6 +100,15 @@ def prepare(character: Character, options: DanceOptions = DanceOptions(), progre
     if (folder / "complete").exists():
         return Artifacts(BabbleCorpus.load(folder / "babble.npz"), Coactivations.load(folder / "coactivations.npz"),
                          Vocabulary.load(folder), True, folder)
+    if options.exploration.space != "calm":
+        calm = prepare(character, replace(options, exploration=replace(options.exploration, space="calm")), progress,
+                       timings, checkpoints)
+        with timings.stage("bold vocabulary"):
+            vocab = bold_vocabulary(character, calm.vocabulary, options.exploration,
+                                    progress=counter(progress, "bold moves", options.exploration.count),
+                                    workers=options.babble.workers)
+        save_artifacts(folder, character, options, calm.corpus, calm.coactivations, vocab)
+        return Artifacts(calm.corpus, calm.coactivations, vocab, False, folder, calm.resumed)
     folder.mkdir(parents=True, exist_ok=True)
     resumed: dict = {}
     cp = None if checkpoints is None else _checkpoint_folder(Path(checkpoints), folder)

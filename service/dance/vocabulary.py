@@ -33,6 +33,12 @@ class Vocabulary:
     lag: float  # seconds the body trails its PD targets, over all the moves: the clock's lead
     attempts: int  # physics validations spent finding the moves
     lags: np.ndarray | None = None  # (n,) seconds the body trails each move's targets
+    # the bold vocabulary's (service.dance.energy); None for a calm one, whose moves are all calm and the clock's
+    tiers: list[str] | None = None  # each move's energy tier: "calm", "lively" or "bold"
+    holders: list[str] | None = None  # who keeps each move up: "clock", or "policy" (the clock must not dance it)
+    excursions: list[float] | None = None  # each move's median body excursion when judged, in body lengths
+    judged_with: str | None = None  # hash of the policy file that judged the moves (`energy.policy_hash`)
+    space: str = "calm"  # the move space explored: "calm" or "bold"
 
     def __len__(self) -> int:
         return len(self.moves)
@@ -58,6 +64,8 @@ class Vocabulary:
             "lag": self.lag,
             "lags": None if self.lags is None else [float(x) for x in self.lags],
             "attempts": self.attempts,
+            **({} if self.space == "calm" else {"space": self.space, "tiers": self.tiers, "holders": self.holders,
+                                               "excursions": self.excursions, "judged_with": self.judged_with}),
         })
 
     @classmethod
@@ -70,6 +78,8 @@ class Vocabulary:
             lag=float(meta["lag"]),
             attempts=int(meta["attempts"]),
             lags=None if meta.get("lags") is None else np.array(meta["lags"], dtype=float),
+            tiers=meta.get("tiers"), holders=meta.get("holders"), excursions=meta.get("excursions"),
+            judged_with=meta.get("judged_with"), space=meta.get("space", "calm"),
         )
 
 
@@ -87,21 +97,22 @@ def build_vocabulary(character: Character, config: ExplorationConfig = Explorati
 
 
 def vocabulary_of(character: Character, moves: list[np.ndarray], trajectories: list, attempts: int,
-                  workers: int = 1) -> Vocabulary:
-    """Features (from each move's validation run), move graph and PD lags of found moves."""
+                  workers: int = 1, lags: bool = True) -> Vocabulary:
+    """Features (from each move's validation run), move graph and PD lags of found moves (`lags` False: the
+    caller measures them, and the vocabulary gets none)."""
     features = [
         move_features(t.joint_velocities, t.link_positions, t.root_positions, t.forward, t.dt,
                       active_dofs(m), joints=character.dof_slices)
         for m, t in zip(moves, trajectories)
     ]
-    lag, lags = measure_lags(character, moves, workers=workers)
+    lag, per_move = measure_lags(character, moves, workers=workers) if lags else (0.0, None)
     return Vocabulary(
         moves=np.array(moves),
         features=features,
         graph=build_move_graph(features),
         lag=lag,
         attempts=attempts,
-        lags=lags,
+        lags=per_move,
     )
 
 

@@ -1,9 +1,12 @@
 """Dance moves (seed §4.1.1, §4.2.1): one sinusoid per DOF, and random exploration (Algorithm 1).
 
 A move is a (d, 2) array of (amplitude, frequency) per DOF; frequency 0 keeps the DOF
-still. At global phase ψ the target pose is A·sin(f·ψ) (`move_pose`). `is_valid_move`
-is the physics oracle and `random_exploration` finds a vocabulary; exploration gives
-every active DOF of a move the same frequency (docs/design/motion.md says why).
+still. At global phase ψ the target pose is A·sin(f·ψ) (`move_pose`); a dance plays a DOF
+slower than its move's base frequency shifted so that it too is at an extreme on the first
+beat (`dance_pose`, `base_frequency`). `is_valid_move` is the physics oracle and
+`random_exploration` finds a vocabulary. The calm move space (today's) gives every active DOF
+of a move the same frequency (docs/design/motion.md says why); the bold one (`MOVE_SPACES`)
+reaches the joint limits, plays DOFs at half time and moves mirror partners together.
 """
 
 from __future__ import annotations
@@ -24,6 +27,20 @@ def move_pose(move: np.ndarray, phase) -> np.ndarray:
     return amp * np.sin(np.multiply.outer(phase, freq))
 
 
+def dance_pose(move: np.ndarray, phase) -> np.ndarray:
+    """Target pose(s) of a move as a dance plays it at global phase ψ (scalar or (T,) array) -> (d,) or (T, d).
+
+    A DOF at the move's base frequency plays A·sin(f·ψ), as `move_pose`; one at a share r of it
+    (r = ½: half time) is shifted by (1 - r)·π/2, so that it is at an extreme on the first beat
+    and every 1/r beats after it: a half-time DOF reaches its extreme every other beat. For a
+    move whose DOFs all play at its base frequency this is `move_pose` exactly.
+    """
+    amp, freq = move[:, 0], move[:, 1]
+    shift = np.where(freq > 0, (1.0 - freq / base_frequency(move)) * (np.pi / 2), 0.0)
+    phase = np.asarray(phase, dtype=float)
+    return amp * np.sin(np.multiply.outer(phase, freq) + shift)
+
+
 def active_dofs(move: np.ndarray) -> np.ndarray:
     return (move[:, 1] > 0) & (np.abs(move[:, 0]) > 1e-6)
 
@@ -31,6 +48,15 @@ def active_dofs(move: np.ndarray) -> np.ndarray:
 def peak_frequency(move: np.ndarray) -> float:
     act = active_dofs(move)
     return float(move[act, 1].max()) if act.any() else 1.0
+
+
+def base_frequency(move: np.ndarray) -> float:
+    """The frequency a dance puts on the beat: the move's highest, but at least 1 (the exploration's one frequency).
+
+    So a move whose DOFs all play at ½ is a half-time move, reaching its extremes every
+    other beat, instead of the same move as at 1 played at the beat's rate.
+    """
+    return max(peak_frequency(move), 1.0)
 
 
 def mirror_move(character: Character, move: np.ndarray) -> np.ndarray:
@@ -68,6 +94,8 @@ class Trajectory:
     forward: np.ndarray  # (3,)
     valid: bool
     reason: str = ""
+    holder: str = "clock"  # who kept the body up: "clock" (the open-loop beat clock) or "policy" (only the trained one)
+    excursion: float = 0.0  # the bodies' median RMS excursion about their mean position, in body lengths (0: unmeasured)
 
 
 def settle_at_rest(world: World, seconds: float) -> None:
@@ -94,7 +122,7 @@ def simulate_move(world: World, move: np.ndarray, config: ValidityConfig = Valid
     vels, links, roots = [], [], []
     valid, reason = True, ""
     for i in range(n):
-        world.drive(move_pose(move, rate * (i + 1) * world.dt))
+        world.drive(dance_pose(move, rate * (i + 1) * world.dt))
         world.step()
         if i % record_every == 0:
             vels.append(world.joint_state()[1])
@@ -169,32 +197,122 @@ def amplitude_limits(character: Character, scale: float = 0.8) -> np.ndarray:
 
 
 @dataclass(frozen=True)
+class MoveSpace:
+    """Where exploration draws moves from.
+
+    `reach` "smaller" keeps each amplitude within `scale` times the smaller side of its
+    joint's range, so the sinusoid never meets a limit; "larger" lets it reach the larger
+    side, the PD target clipped to the range, so a knee that bends one way only bends fully
+    on one beat and straightens on the other. `half_time` is the chance that every active
+    DOF of a random move plays at ½ (extremes every other beat), `mixed_time` that a random
+    share of them do; `coupled` the chance that its DOFs move with their mirror partners, in
+    phase (the move equals its mirror image: hops, rears, both hind limbs together) or in
+    antiphase (the mirror image is the move half a period on: steps, weight shifts), even odds.
+    """
+
+    name: str
+    reach: str = "smaller"
+    scale: float = 0.8
+    half_time: float = 0.0
+    mixed_time: float = 0.0
+    coupled: float = 0.0
+    least: float = 0.0  # a random amplitude's smallest share of its limit, so bold moves are not mostly small
+
+
+MOVE_SPACES = {
+    "calm": MoveSpace("calm"),
+    "bold": MoveSpace("bold", reach="larger", scale=1.0, half_time=0.25, mixed_time=0.2, coupled=0.5, least=0.5),
+}
+
+
+def space_limits(character: Character, space: MoveSpace) -> np.ndarray:
+    """Largest amplitude per DOF in a move space (see `MoveSpace.reach`)."""
+    lower, upper = np.abs(character.lower), np.abs(character.upper)
+    side = np.minimum(lower, upper) if space.reach == "smaller" else np.maximum(lower, upper)
+    return space.scale * side
+
+
+def in_calm_space(character: Character, move: np.ndarray) -> bool:
+    """Whether a move lies in the calm space: every active DOF at the base frequency 1, within 0.8 x the smaller side."""
+    act = active_dofs(move)
+    limit = space_limits(character, MOVE_SPACES["calm"])
+    return bool(np.all(move[act, 1] == 1.0) and np.all(np.abs(move[act, 0]) <= limit[act] + 1e-9))
+
+
+@dataclass(frozen=True)
 class ExplorationConfig:
     count: int = 24  # target number of moves m
     max_tries: int = 40  # consecutive failures before giving up
     active_probability: float = 0.3
     perturb: float = 0.15  # rad, std of amplitude perturbations
     seed: int = 0
+    space: str = "calm"  # a key of MOVE_SPACES; "bold" adds its moves to the calm ones (service.dance.energy)
+
+
+def exploration_space(config: ExplorationConfig) -> MoveSpace:
+    if config.space not in MOVE_SPACES:
+        raise ValueError(f"unknown move space {config.space!r}: use one of {', '.join(MOVE_SPACES)}")
+    return MOVE_SPACES[config.space]
+
+
+def couple(character: Character, move: np.ndarray, in_phase: bool) -> np.ndarray:
+    """The move with each active DOF's mirror partner set to follow it: in phase, the move becomes its own
+    mirror image (a midline DOF that would break it is muted); in antiphase, its mirror image negated."""
+    index, sign = character.mirror_permutation()
+    out = move.copy()
+    done: set[int] = set()
+    for j in np.flatnonzero(active_dofs(move)):
+        if j in done:
+            continue
+        k = int(index[j])
+        done.update((int(j), k))
+        a = sign[k] * move[j, 0] * (1.0 if in_phase else -1.0)
+        if k == j:
+            if not np.isclose(a, move[j, 0]):
+                out[j] = 0.0
+        else:
+            out[k] = (a, move[j, 1])
+    if not active_dofs(out).any():
+        return move.copy()
+    return out
 
 
 def random_move(character: Character, rng: np.random.Generator, config: ExplorationConfig) -> np.ndarray:
+    space = exploration_space(config)
     d = character.dof_count
-    limit = amplitude_limits(character)
+    limit = space_limits(character, space)
     active = (rng.random(d) < config.active_probability) & (limit > 1e-3)
     if not active.any():
         active[rng.choice(np.flatnonzero(limit > 1e-3))] = True
     move = np.zeros((d, 2))
-    move[active, 0] = rng.uniform(-1, 1, active.sum()) * limit[active]
+    if space.least > 0:
+        share = rng.uniform(space.least, 1.0, active.sum()) * rng.choice([-1.0, 1.0], active.sum())
+    else:
+        share = rng.uniform(-1, 1, active.sum())
+    move[active, 0] = share * limit[active]
     move[active, 1] = 1.0
+    if space.coupled > 0 and rng.random() < space.coupled:
+        move = couple(character, move, in_phase=bool(rng.random() < 0.5))
+    if space.half_time > 0 or space.mixed_time > 0:
+        u, act = rng.random(), np.flatnonzero(active_dofs(move))
+        if u < space.half_time:
+            move[act, 1] = 0.5
+        elif u < space.half_time + space.mixed_time and len(act) > 1:
+            move[rng.choice(act, size=rng.integers(1, len(act)), replace=False), 1] = 0.5
     return move
 
 
 def vary_move(character: Character, base: np.ndarray, rng: np.random.Generator, config: ExplorationConfig) -> np.ndarray:
-    """Mirror, perturb or mute a found move."""
-    limit = amplitude_limits(character)
-    kind = rng.integers(3)
+    """Mirror, perturb or mute a found move (in the bold space, also switch it between full and half time)."""
+    space = exploration_space(config)
+    limit = space_limits(character, space)
+    kind = rng.integers(4 if space.half_time > 0 else 3)
     if kind == 0:
         move = mirror_move(character, base)
+    elif kind == 3:
+        move = base.copy()
+        act = active_dofs(move)
+        move[act, 1] = 1.5 - move[act, 1]  # 1 <-> 0.5
     else:
         move = base.copy()
         act = np.flatnonzero(active_dofs(move))
@@ -227,6 +345,8 @@ def random_exploration(
     config: ExplorationConfig = ExplorationConfig(),
     validity: ValidityConfig = ValidityConfig(),
     progress: Callable[[int], None] | None = None,
+    oracle: Callable[[np.ndarray], Trajectory] | None = None,
+    known: list[np.ndarray] | None = None,
 ) -> ExplorationResult:
     """Algorithm 1: random moves and variants of found ones, kept when valid and unique.
 
@@ -241,6 +361,11 @@ def random_exploration(
         How each move is checked in physics (`is_valid_move`).
     progress : callable, optional
         Called with 1 for each move found.
+    oracle : callable, optional
+        Judges a move instead of `simulate_move` (the bold space's is the controller that will
+        dance it, `service.dance.energy.judge_move`); it returns the move's Trajectory.
+    known : list of moves, optional
+        Moves found before (the calm ones, for the bold space): new moves must be unique against them too.
 
     Returns
     -------
@@ -249,18 +374,19 @@ def random_exploration(
     """
     rng = np.random.default_rng(config.seed)
     moves, trajs, failures = [], [], {}
+    known = list(known or [])
     tries = attempts = 0
     with World(character) as world:
         settle_at_rest(world, validity.settle)
         rest = world.save()
         while len(moves) < config.count and tries < config.max_tries:
             move = propose_move(character, moves, rng, config)
-            if not is_unique(move, moves):
+            if not is_unique(move, moves) or not is_unique(move, known):
                 tries += 1
                 failures["not unique"] = failures.get("not unique", 0) + 1
                 continue
             attempts += 1
-            traj = simulate_move(world, move, validity, rest_state=rest)
+            traj = oracle(move) if oracle is not None else simulate_move(world, move, validity, rest_state=rest)
             if traj.valid:
                 moves.append(move)
                 trajs.append(traj)

@@ -1,0 +1,229 @@
+"""Energy: bold moves judged by the controller that will dance them, their tiers, and the vocabulary an energy allows.
+
+The bold vocabulary of a character is its calm vocabulary (today's moves) and the moves
+that random exploration finds in the bold move space (`moves.MOVE_SPACES["bold"]`). Every
+move of it is judged as it will be danced: a practice score of the move at each tempo of
+`HOLD_TEMPOS`, played from rest by the open-loop beat clock and, where the clock lets the
+body fall, by the character's trained policy. A move enters when one of them keeps the body
+up for the whole judged count at every tempo; `holders` says which (a move only the policy
+holds is never given to the clock). `energy_vocabulary` is the one way the CLI and the
+service cut a vocabulary down to an energy (docs/move-discovery.md has the rules).
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import Callable
+
+import numpy as np
+
+from service.body.character import Character
+from service.body.physics import rotate
+from service.dance.controller import Performer, committed_policy, load_policy, perform_with_policy, policy_hash
+from service.dance.performance import Score, measure_lags
+from service.dance.vocabulary import Vocabulary, VocabularyError, vocabulary_of
+from service.motion.move_graph import build_move_graph
+from service.motion.moves import (
+    ExplorationConfig,
+    Trajectory,
+    body_length_cache,
+    in_calm_space,
+    random_exploration,
+)
+from service.music.analysis import BEATS_PER_COUNT
+
+ENERGIES = ("calm", "lively", "bold")
+# the reference tempo first (its run gives the move's features, as the calm oracle's 1 s period does),
+# then the practice range's ends: a song is danced anywhere between them
+HOLD_TEMPOS = (120.0, 80.0, 160.0)
+BOLD_FACTOR = 2.0  # a bold move moves the bodies at least this many times as far as the character's typical calm move
+
+
+class EnergyError(VocabularyError):
+    """An energy that cannot be danced (unknown, or no move of the vocabulary allowed); the message says what to do."""
+
+
+def check_energy(energy: str) -> str:
+    """The energy itself, or EnergyError naming the allowed ones."""
+    if energy not in ENERGIES:
+        raise EnergyError(f"unknown energy {energy!r}: choose one of {', '.join(ENERGIES)}")
+    return energy
+
+
+def space_of(energy: str) -> str:
+    """The move space whose vocabulary an energy dances: calm dances today's, lively and bold the bold vocabulary."""
+    return "calm" if check_energy(energy) == "calm" else "bold"
+
+
+def practice_score(move: np.ndarray, tempo: float) -> Score:
+    """The move for two counts from rest at `tempo`: the first to set the body dancing, the second judged whole."""
+    interval = 60.0 / tempo
+    beats = interval * np.arange(1, 3 * BEATS_PER_COUNT)
+    counts = np.array([[0, BEATS_PER_COUNT], [BEATS_PER_COUNT, 2 * BEATS_PER_COUNT]])
+    return Score(beats=beats, count_beats=counts, moves=[move, move], duration=float(beats[2 * BEATS_PER_COUNT + 1]))
+
+
+def excursions(link_positions: np.ndarray, body_length: float) -> np.ndarray:
+    """(L,) each body's RMS distance from its mean position over the frames, in body lengths."""
+    p = np.asarray(link_positions, dtype=float)
+    d = p - p.mean(axis=0, keepdims=True)
+    return np.sqrt((d * d).sum(axis=2).mean(axis=0)) / body_length
+
+
+def play(character: Character, move: np.ndarray, tempo: float, policy=None, lead: float = 0.0) -> Trajectory:
+    """One practice score of the move under the open-loop clock (`policy` None) or a policy, as a Trajectory.
+
+    The trajectory is sampled at the controller's rate over the whole score; `excursion` is
+    measured over the judged (second) count, and `valid` is whether the body stayed up.
+    """
+    score = practice_score(move, tempo)
+    vels, links = [], []
+    times = []
+
+    def record(stage: Performer) -> None:
+        times.append(stage.t)
+        vels.append(stage.sensed["ang_vel"].copy())
+        links.append(stage.sensed["pos"].copy())
+
+    perf = perform_with_policy(character, score, policy, lead=lead, on_step=record)
+    links_a, times_a = np.array(links), np.array(times)
+    judged = (times_a >= score.beats[BEATS_PER_COUNT]) & (times_a <= score.beats[2 * BEATS_PER_COUNT])
+    moved = excursions(links_a[judged], body_length_cache(character)) if judged.sum() > 1 else np.zeros(1)
+    forward = rotate(perf.link_orientations[0, 0], np.array([1.0, 0.0, 0.0]))
+    return Trajectory(dt=1.0 / 30.0 if len(times_a) < 2 else float(np.median(np.diff(times_a))),
+                      joint_velocities=np.array(vels), link_positions=links_a, root_positions=links_a[:, 0],
+                      forward=forward, valid=not perf.fell,
+                      reason="" if not perf.fell else f"{perf.fall_reason} at {tempo:g} BPM",
+                      holder="policy" if policy is not None else "clock", excursion=float(np.median(moved)))
+
+
+def judge_move(character: Character, move: np.ndarray, policy=None, lead: float = 0.0,
+               tempos: tuple[float, ...] = HOLD_TEMPOS) -> Trajectory:
+    """Does the controller that will dance the move keep the body up for a whole count at every tempo?
+
+    The open-loop clock is tried first; where it lets the body fall at any tempo and a policy
+    is given, the policy is tried at every tempo. The Trajectory returned is the holder's run
+    at the first tempo (`holder` "clock" or "policy"), or the clock's failed run (`valid`
+    False) when neither holds.
+    """
+    failed = None
+    for who in (None, policy) if policy is not None else (None,):
+        runs = []
+        for tempo in tempos:
+            run = play(character, move, tempo, who, lead)
+            if not run.valid:
+                failed = failed or run
+                break
+            runs.append(run)
+        if len(runs) == len(tempos):
+            return runs[0]
+    return failed
+
+
+def judging_policy(character: Character):
+    """(the committed policy, its hash) that judges the character's bold moves, or (None, None) without one."""
+    path = committed_policy(character)
+    if path is None:
+        return None, None
+    return load_policy(path), policy_hash(path)
+
+
+def energy_tiers(character: Character, moves: list[np.ndarray], moved: list[float]) -> list[str]:
+    """Each move's tier by the rule of docs/move-discovery.md.
+
+    calm: the move lies in the calm space (every active DOF at the base frequency, within
+    0.8 of the smaller side of its range: today's moves). bold: outside it, and its bodies'
+    median excursion at least `BOLD_FACTOR` times the median of the calm moves' (the
+    character's typical calm move). lively: the rest. The rule is relative to the character
+    because bodies of different build move different shares of their length.
+    """
+    calm = [in_calm_space(character, m) for m in moves]
+    typical = float(np.median([x for x, c in zip(moved, calm) if c])) if any(calm) else 0.0
+    return ["calm" if c else ("bold" if x >= BOLD_FACTOR * typical else "lively") for c, x in zip(calm, moved)]
+
+
+def bold_vocabulary(character: Character, calm: Vocabulary, config: ExplorationConfig = ExplorationConfig(),
+                    progress: Callable[[int], None] | None = None, workers: int = 1,
+                    judge: tuple | None = None) -> Vocabulary:
+    """The calm vocabulary's moves and `config.count` more from the bold space, each judged by `judge_move`.
+
+    Parameters
+    ----------
+    character : Character
+    calm : Vocabulary
+        The character's calm vocabulary (its moves come first, in order, where a controller holds them).
+    config : ExplorationConfig
+        Count, tries, seed of the bold exploration (its space is taken as "bold").
+    progress : callable, optional
+        Called with 1 for each bold move found.
+    workers : int
+        Processes for the new moves' PD lags.
+    judge : (policy, hash), optional
+        The policy that may hold what the clock cannot, and its file's hash; by default the
+        character's committed policy (`judging_policy`), none for a character without one.
+
+    Returns
+    -------
+    Vocabulary
+        With `tiers`, `holders` and `judged_with` set; `lag` is the calm vocabulary's.
+    """
+    policy, digest = judge if judge is not None else judging_policy(character)
+    lead = calm.lag
+
+    def oracle(move: np.ndarray) -> Trajectory:
+        return judge_move(character, move, policy, lead)
+
+    kept_moves, kept_trajs, kept_lags = [], [], []
+    for i, move in enumerate(calm.moves):
+        traj = oracle(move)
+        if traj.valid:
+            kept_moves.append(move)
+            kept_trajs.append(traj)
+            kept_lags.append(float(calm.lags[i]) if calm.lags is not None else calm.lag)
+    found = random_exploration(character, replace(config, space="bold"), progress=progress, oracle=oracle,
+                               known=list(calm.moves))
+    new_clock = [m for m, t in zip(found.moves, found.trajectories) if t.holder == "clock"]
+    _, lags = measure_lags(character, new_clock, workers=workers) if new_clock else (0.0, np.zeros(0))
+    by_clock = iter(lags)
+    for move, traj in zip(found.moves, found.trajectories):
+        kept_moves.append(move)
+        kept_trajs.append(traj)
+        kept_lags.append(float(next(by_clock)) if traj.holder == "clock" else calm.lag)
+    if not kept_moves:
+        raise VocabularyError(f"no move of {character.name!r} is held by its controller at "
+                              f"{', '.join(f'{t:g}' for t in HOLD_TEMPOS)} BPM; check its joint limits")
+    vocab = vocabulary_of(character, kept_moves, kept_trajs, calm.attempts + found.attempts, workers, lags=False)
+    vocab.lag, vocab.lags = calm.lag, np.array(kept_lags)
+    vocab.tiers = energy_tiers(character, kept_moves, [t.excursion for t in kept_trajs])
+    vocab.holders = [t.holder for t in kept_trajs]
+    vocab.excursions = [t.excursion for t in kept_trajs]
+    vocab.judged_with, vocab.space = digest, "bold"
+    return vocab
+
+
+def energy_vocabulary(vocab: Vocabulary, energy: str, clock: bool) -> tuple[Vocabulary, np.ndarray]:
+    """The moves an energy allows, as a vocabulary of their own, and their indices in `vocab`.
+
+    An energy allows its own tier and the calmer ones (calm: calm; lively: calm and lively;
+    bold: all). With `clock` (the open-loop clock will dance) a move only the policy holds
+    is left out. A vocabulary without tiers (today's calm one) is calm throughout. The
+    graph is built again on the moves kept, so that the choreography walks only them.
+    """
+    allowed = ENERGIES[:ENERGIES.index(check_energy(energy)) + 1]
+    tiers = vocab.tiers or ["calm"] * len(vocab)
+    holders = vocab.holders or ["clock"] * len(vocab)
+    index = np.array([i for i, (t, h) in enumerate(zip(tiers, holders))
+                      if t in allowed and not (clock and h != "clock")], dtype=int)
+    if len(index) == 0:
+        raise EnergyError(f"no move of the vocabulary is {energy} or calmer"
+                          + (" and held by the open-loop clock; dance with a trained policy (--controller policy)"
+                             if clock else "") + ", or choose another energy")
+    if len(index) == len(vocab):
+        return vocab, index
+    features = [vocab.features[i] for i in index]
+    sub = Vocabulary(moves=vocab.moves[index], features=features, graph=build_move_graph(features), lag=vocab.lag,
+                     attempts=vocab.attempts, lags=None if vocab.lags is None else np.asarray(vocab.lags)[index],
+                     tiers=[tiers[i] for i in index], holders=[holders[i] for i in index],
+                     excursions=None if vocab.excursions is None else [vocab.excursions[i] for i in index],
+                     judged_with=vocab.judged_with, space=vocab.space)
+    return sub, index

@@ -1,0 +1,144 @@
+"""Energy tiers: the bold move space, moves judged by the controller that dances them, and the vocabulary an
+energy allows (real pybullet where a body moves)."""
+
+import numpy as np
+import pytest
+
+from service.body.character import load
+from service.cli import main
+from service.dance.energy import (
+    EnergyError,
+    check_energy,
+    energy_tiers,
+    energy_vocabulary,
+    judge_move,
+    play,
+    practice_score,
+)
+from service.dance.vocabulary import Vocabulary
+from service.motion.move_graph import MoveFeatures, build_move_graph
+from service.motion.moves import (
+    MOVE_SPACES,
+    ExplorationConfig,
+    active_dofs,
+    couple,
+    in_calm_space,
+    mirror_move,
+    random_move,
+    space_limits,
+)
+from service.pipeline import DanceError, limit_energy, perform_dance
+
+
+def test_a_half_time_dof_is_at_an_extreme_every_other_beat_and_full_time_ones_every_beat():
+    move = np.array([[0.4, 1.0], [0.3, 0.5], [0.0, 0.0]])
+    half = np.array([[0.4, 0.5], [0.3, 0.5], [0.0, 0.0]])
+    score = practice_score(move, 120.0)
+    beats = score.beats[4:8]
+    poses = score.targets(beats, led=False)
+    np.testing.assert_allclose(np.abs(poses[:, 0]), 0.4, atol=1e-9)  # every beat
+    np.testing.assert_allclose(np.abs(poses[[0, 2], 1]), 0.3, atol=1e-9)  # every other beat
+    np.testing.assert_allclose(poses[[1, 3], 1], 0.0, atol=1e-9)
+    assert poses[0, 1] == pytest.approx(-poses[2, 1])
+    # a move whose DOFs all play at 1/2 is half time, not the full-time move played at the beat's rate
+    p = practice_score(half, 120.0).targets(beats, led=False)
+    np.testing.assert_allclose(p[[1, 3]], 0.0, atol=1e-9)
+    np.testing.assert_allclose(np.abs(p[[0, 2], 0]), 0.4, atol=1e-9)
+
+
+def test_the_bold_space_reaches_the_larger_side_and_couples_mirror_partners(salamander):
+    cheetah = load("cheetah")  # knees bend one way: the larger side is far past the smaller one
+    calm, bold = space_limits(cheetah, MOVE_SPACES["calm"]), space_limits(cheetah, MOVE_SPACES["bold"])
+    assert np.all(bold >= calm) and np.any(bold > 10 * calm)
+    rng = np.random.default_rng(0)
+    moves = [random_move(salamander, rng, ExplorationConfig(space="bold")) for _ in range(60)]
+    assert any(not in_calm_space(salamander, m) for m in moves)
+    assert any(np.all(m[active_dofs(m), 1] == 0.5) for m in moves)
+    calm_moves = [random_move(salamander, rng, ExplorationConfig()) for _ in range(20)]
+    assert all(in_calm_space(salamander, m) for m in calm_moves)
+    one = calm_moves[0]
+    np.testing.assert_allclose(couple(salamander, one, in_phase=True), mirror_move(salamander, couple(salamander, one, True)))
+    anti = couple(salamander, one, in_phase=False)
+    np.testing.assert_allclose(mirror_move(salamander, anti)[active_dofs(anti), 0], -anti[active_dofs(anti), 0])
+
+
+def test_a_bold_move_moves_the_body_further_than_its_calm_version():
+    cheetah = load("cheetah")  # its knees bend one way: the calm space moves them a hair, the bold one far
+    knees = [i for i, n in enumerate(cheetah.dof_names) if "knee" in n]
+    calm = np.zeros((cheetah.dof_count, 2))
+    bold = calm.copy()
+    for i in knees:
+        big = cheetah.upper[i] if abs(cheetah.upper[i]) > abs(cheetah.lower[i]) else cheetah.lower[i]
+        calm[i] = (np.sign(big) * space_limits(cheetah, MOVE_SPACES["calm"])[i], 1.0)
+        bold[i] = (0.5 * big, 1.0)
+    assert in_calm_space(cheetah, calm) and not in_calm_space(cheetah, bold)
+    a, b = play(cheetah, calm, 120.0), play(cheetah, bold, 120.0)
+    assert a.valid and b.valid and b.holder == "clock"
+    assert b.excursion > 2 * a.excursion > 0
+
+
+def test_a_move_that_topples_the_body_is_held_by_no_controller(salamander):
+    wild = np.zeros((salamander.dof_count, 2))
+    wild[:, 0] = space_limits(salamander, MOVE_SPACES["bold"])
+    wild[:, 1] = 0.5
+    judged = judge_move(salamander, wild, tempos=(160.0,))
+    assert not judged.valid and "BPM" in judged.reason
+
+
+def test_tiers_follow_the_rule(salamander):
+    limits = space_limits(salamander, MOVE_SPACES["calm"])
+    calm = np.zeros((salamander.dof_count, 2))
+    calm[0] = (0.5 * limits[0], 1.0)
+    half = calm.copy()
+    half[0, 1] = 0.5
+    assert energy_tiers(salamander, [calm, calm, half, half], [0.01, 0.03, 0.019, 0.04]) == \
+        ["calm", "calm", "lively", "bold"]
+
+
+def _features(n: int, d: int) -> list[MoveFeatures]:
+    rng = np.random.default_rng(0)
+    return [MoveFeatures(rng.random(8), float(rng.random()), float(rng.random()), 0.0, "still", np.ones(d, bool))
+            for _ in range(n)]
+
+
+def _vocabulary(character, tiers, holders) -> Vocabulary:
+    n, d = len(tiers), character.dof_count
+    moves = np.zeros((n, d, 2))
+    moves[:, 0] = (0.1, 1.0)
+    features = _features(n, d)
+    return Vocabulary(moves=moves, features=features, graph=build_move_graph(features), lag=0.05, attempts=n,
+                      lags=np.full(n, 0.05), tiers=list(tiers), holders=list(holders), judged_with=None, space="bold")
+
+
+def test_an_energy_keeps_its_tier_and_the_calmer_ones_and_the_clock_never_gets_a_policy_only_move(salamander):
+    vocab = _vocabulary(salamander, ["calm", "lively", "bold", "bold", "calm"],
+                        ["clock", "clock", "clock", "policy", "clock"])
+    for energy, clock, kept in (("calm", True, [0, 4]), ("lively", True, [0, 1, 4]), ("bold", True, [0, 1, 2, 4]),
+                                ("bold", False, [0, 1, 2, 3, 4])):
+        cut, index = energy_vocabulary(vocab, energy, clock)
+        assert list(index) == kept and len(cut) == len(kept) and cut.graph.n == len(kept)
+        assert cut.tiers == [vocab.tiers[i] for i in kept]
+    cut, index = limit_energy(salamander, vocab, "key", "bold", controller="clock")
+    assert "policy" not in cut.holders and 3 not in index
+    with pytest.raises(EnergyError, match="choose one of calm, lively, bold"):
+        check_energy("wild")
+    # a calm vocabulary (no tiers) is calm throughout: every energy dances all of it
+    calm = Vocabulary(vocab.moves, vocab.features, vocab.graph, 0.05, 5)
+    assert len(energy_vocabulary(calm, "bold", True)[0]) == 5
+
+
+def test_the_clock_is_never_asked_to_dance_a_policy_only_move(salamander, tmp_path):
+    vocab = _vocabulary(salamander, ["calm", "bold"], ["clock", "policy"])
+    beats = 0.5 * np.arange(1, 12)
+    analysis = {"beats": beats.tolist(), "eight_counts": [[0.5, 2.5], [2.5, 4.5]], "count_beats": [[0, 4], [4, 8]],
+                "duration": 5.0, "count_melody": [[0.0] * 8, [1.0] * 8], "count_segments": [0, 1]}
+    with pytest.raises(DanceError, match="held only by the trained policy"):
+        perform_dance(salamander, vocab, "key", analysis, [0, 1], "song.wav", tmp_path / "x.usda", controller="clock")
+    assert not (tmp_path / "x.usda").exists()
+
+
+def test_dance_refuses_an_unknown_energy_by_name(capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["dance", "song.wav", "--energy", "wild"])
+    assert e.value.code == 2
+    assert "invalid choice: 'wild'" in capsys.readouterr().err
