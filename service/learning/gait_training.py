@@ -39,12 +39,12 @@ class GaitTrainConfig:
     checkpoint_every: int = 20_000
     n_steps: int = 1024  # steps per rollout (one environment)
     batch_size: int = 256
-    epochs: int = 5
-    learning_rate: float = 3e-4
+    epochs: int = 10
+    learning_rate: float = 1e-3
     gamma: float = 0.97
     gae_lambda: float = 0.95
     net: tuple[int, ...] = (64, 64)
-    log_std: float = -1.2  # the fixed log standard deviation of every excitation (σ ≈ 0.3 of the action range)
+    log_std: float = -0.5  # the fixed log standard deviation of every excitation (σ ≈ 0.6 of the action range)
     judge_seconds: float = 10.0
 
 
