@@ -26,6 +26,7 @@ import numpy as np
 from bench.bench_choreography import synthetic_song, synthetic_vocabulary
 from service.dance.animator import Animator, edit_until_satisfied
 from service.dance.choreography import (
+    DEFAULT_BEAM_WIDTH,
     ORDERS,
     TERMS,
     _adjacency,
@@ -42,7 +43,7 @@ from service.dance.preferences import Taste, fit_taste
 from service.motion.move_graph import build_move_graph
 
 WIDTHS = (1, 4, 8, 16, 24, 32, 64)
-WIDER = 24  # the narrowest width past the 0.99 goal on the exact instances; its latency is timed beside the default's
+NARROW = 8  # the default width before the search was compiled; its latency is timed beside the default's
 
 
 def optimum(melody, segment, feats, graph) -> float:
@@ -135,10 +136,10 @@ def latency(runs: int) -> str:
         measured = evaluate(choreograph(melody, segment, feats, graph, tables=tables, order=order).moves, segment)
         judged.append(f"| {order.replace('_', ' ')} | {measured.distinct_moves} | {measured.longest_repeat} | "
                       f"{measured.section_consistency:.2f} |")
-    wide = percentiles(lambda: choreograph(melody, segment, feats, graph, tables=tables, beam_width=WIDER), runs)
-    rows.append(f"| left to right, B={WIDER} | {wide} | | |")
+    narrow = percentiles(lambda: choreograph(melody, segment, feats, graph, tables=tables, beam_width=NARROW), runs)
+    rows.append(f"| left to right, B={NARROW} | {narrow} | | |")
     alt = percentiles(lambda: alternatives(40, dance, melody, segment, feats, graph, tables=tables), runs)
-    return "\n".join([f"In process, one thread: 96 eight-counts, 200 moves, B=8; ms p50 / p99 of {runs} calls.", "",
+    return "\n".join([f"In process, one thread: 96 eight-counts, 200 moves, the default B={DEFAULT_BEAM_WIDTH}; ms p50 / p99 of {runs} calls.", "",
                       "| order | recommend (tables cached) | re-recommend after one lock | recommend building "
                       "the tables |", "|---|---|---|---|", *rows, "",
                       f"`alternatives` for one count (tables cached): {alt} ms.", "",
