@@ -30,6 +30,7 @@ from service.dance.choreography import (
     ORDERS,
     TERMS,
     _adjacency,
+    _highlight_moves,
     _histories,
     _stacked,
     _terms,
@@ -46,33 +47,45 @@ WIDTHS = (1, 4, 8, 16, 24, 32, 64)
 NARROW = 8  # the default width before the search was compiled; its latency is timed beside the default's
 
 
-def optimum(melody, segment, feats, graph) -> float:
-    """The best total score over every dance the graph allows, by enumeration."""
+def optimum(melody, segment, feats, graph, held: dict[int, int] | None = None) -> float:
+    """The best total score over every dance the graph allows, by enumeration; `held` counts keep their move."""
     t = score_tables(melody, segment, feats)
     p, q = melody.shape[0], len(feats)
     adj = _adjacency(graph, q)
     dances = np.array(list(itertools.product(range(q), repeat=p)))
     dances = dances[adj[dances[:, :-1], dances[:, 1:]].all(axis=1)]
+    for count, move in (held or {}).items():
+        dances = dances[dances[:, count] == move]
     echo = np.where(t.echo >= 0, dances[:, np.maximum(t.echo, 0)], -1)
     total = _stacked(_terms(t, np.arange(p)[None, :], _histories(dances), echo, dances)).sum(axis=(0, 2))
     return float(total.max())
 
 
 def search_quality(instances: int) -> str:
-    ratios = {(o, b): [] for o in ORDERS for b in WIDTHS}
+    ratios = {(o, b): [] for o in (*ORDERS, "held") for b in WIDTHS}
     for i in range(instances):
         rng = np.random.default_rng(i)
         feats = synthetic_vocabulary(5, seed=i)
         graph = build_move_graph(feats, k=2)
         melody, segment = rng.random((7, 8)), rng.integers(0, 2, 7)
         best = optimum(melody, segment, feats, graph)
+        t = score_tables(melody, segment, feats)
+        held = _highlight_moves(t, _adjacency(graph, len(feats)), {}, melody.mean(axis=1))
+        best_held = optimum(melody, segment, feats, graph, held)
         for o, b in ratios:
-            found = choreograph(melody, segment, feats, graph, beam_width=b, order=o).total_score
-            ratios[(o, b)].append(found / best if best > 0 else float(found >= best))
-    rows = [f"| {o.replace('_', ' ')} | " + " | ".join(f"{np.mean(ratios[(o, b)]):.3f} ({np.min(ratios[(o, b)]):.3f})"
-                                                       for b in WIDTHS) + " |" for o in ORDERS]
+            order = "highlights_first" if o == "held" else o
+            found = choreograph(melody, segment, feats, graph, beam_width=b, order=order).total_score
+            top = best_held if o == "held" else best
+            ratios[(o, b)].append(found / top if top > 0 else float(found >= top))
+    names = {"left_to_right": "left to right", "highlights_first": "highlights first",
+             "held": "highlights first, against the optimum with its highlights held"}
+    rows = [f"| {names[o]} | " + " | ".join(f"{np.mean(ratios[(o, b)]):.3f} ({np.min(ratios[(o, b)]):.3f})"
+                                            for b in WIDTHS) + " |" for o in names]
     return "\n".join([f"Beam score / exact optimum, mean (worst) over {instances} random instances of 7 counts and "
-                      "5 moves (every dance the graph allows enumerated).", "",
+                      f"5 moves (every dance the graph allows enumerated); the default width is {DEFAULT_BEAM_WIDTH}. "
+                      "Highlights first holds the best-fitting move on each peak before it searches, which the "
+                      "unconstrained optimum need not dance; the third row compares it with the best dance that "
+                      "holds the same highlights, the search's own shortfall.", "",
                       "| order | " + " | ".join(f"B={b}" for b in WIDTHS) + " |",
                       "|---|" + "---|" * len(WIDTHS), *rows])
 
