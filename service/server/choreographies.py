@@ -16,6 +16,7 @@ from service.api import coactive_pb2 as pb
 from service.api import coactive_pb2_grpc as rpc
 from service.dance import editing
 from service.dance.choreography import DEFAULT_WEIGHTS
+from service.dance.energy import check_energy
 from service.dance.preferences import Preference, Taste, fit_user_and_project, preferences_from_edit
 from service.music.analysis import adjust_beats
 from service.server import worker
@@ -134,7 +135,8 @@ class Choreographies(rpc.ChoreographiesServicer):
 
     def _ctx(self, chor: dict) -> editing.Context:
         o = chor["options"]
-        return self.engine.context(chor["song_id"], chor["character"], o["beam_width"], o["seed"], o.get("analysis"))
+        return self.engine.context(chor["song_id"], chor["character"], o["beam_width"], o["seed"], o.get("analysis"),
+                                   o.get("energy", "calm"))
 
     def _taste(self, chor: dict) -> Taste:
         o = chor["options"]
@@ -150,7 +152,8 @@ class Choreographies(rpc.ChoreographiesServicer):
             total_score=scored.total_score, vocabulary_size=len(ctx.features),
             can_undo=bool(session.undo), can_redo=bool(session.redo), beats=analysis["beats"],
             count_starts=[a for a, _ in analysis["eight_counts"]], beat_source=analysis.get("beat_source", ""),
-            user=chor["options"].get("user", ""), project=chor["options"].get("project", ""))
+            user=chor["options"].get("user", ""), project=chor["options"].get("project", ""),
+            energy=chor["options"].get("energy", "calm"))
         for c in scored.choices:  # add() and item writes rather than Choice(terms=...): the faster way to build it
             terms = message.choices.add(move=c.move, score=c.score).terms
             for k, v in c.terms.items():
@@ -186,7 +189,8 @@ class Choreographies(rpc.ChoreographiesServicer):
         options = chor.get("options", {})
         taste = self.tastes.get(options.get("user", ""), options.get("project", ""))
         search = (options.get("analysis") or engine.db.analysis_path(chor["song_id"]),
-                  str(worker.vocabulary_folder(engine.character(chor["character"]), engine.options)), beam, seed,
+                  str(worker.vocabulary_folder(engine.character(chor["character"]), engine.options,
+                                               options.get("energy", "calm"))), beam, seed,
                   locked or {}, taste.weights, taste.liked(chor["character"]), options.get("order", "left_to_right"))
         return engine.search(context, "the search", worker.recommend_moves, search)
 
@@ -203,9 +207,10 @@ class Choreographies(rpc.ChoreographiesServicer):
         order = ORDERS.get(request.order)
         if order is None:
             raise ValueError("order must be LEFT_TO_RIGHT or HIGHLIGHTS_FIRST (or unspecified for left to right)")
-        ctx = engine.context(song["id"], name, beam, request.seed)
+        energy = check_energy(request.energy or "calm")
+        ctx = engine.context(song["id"], name, beam, request.seed, energy=energy)
         options = {"beam_width": beam, "seed": request.seed, "user": request.user, "project": request.project,
-                   "order": order}
+                   "order": order, "energy": energy}
         moves = self._search(context, {"song_id": song["id"], "character": name, "options": options}, beam,
                              request.seed)
         session = editing.Session(1, editing.State(tuple(moves)))

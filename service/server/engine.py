@@ -99,7 +99,7 @@ class Engine:
         """Drop what is cached of a deleted character."""
         with self._lock:
             self.characters.drop(lambda k: k == name)
-            self.vocabularies.drop(lambda k: k == name)
+            self.vocabularies.drop(lambda k: k[0] == name)
             self.contexts.drop(lambda k: k[1] == name)
 
     def character(self, ref: str):
@@ -119,21 +119,24 @@ class Engine:
             raise NotFound(f"no song {shown(song_id)}; upload it with Songs.UploadSong and use the id it returns")
         return song
 
-    def vocabulary_ready(self, ch) -> bool:
-        return worker.vocabulary_ready(ch, self.options)
+    def vocabulary_ready(self, ch, energy: str = "calm") -> bool:
+        return worker.vocabulary_ready(ch, self.options, energy)
 
-    def vocabulary(self, name: str) -> Vocabulary:
+    def vocabulary(self, name: str, energy: str = "calm") -> Vocabulary:
         ch = self.character(name)
         with self._lock:
-            cached = self.vocabularies.get(name)
+            cached = self.vocabularies.get((name, energy))
         if cached is not None:
             return cached
-        if not self.vocabulary_ready(ch):
+        if not self.vocabulary_ready(ch, energy):
+            if energy != "calm":
+                raise Precondition(f"{name} has no {energy} vocabulary yet; start a JOB_KIND_VOCABULARY job for it "
+                                   f"with energy {energy!r} (Jobs.StartJob) and wait for it to succeed")
             raise Precondition(f"{name} has no move vocabulary yet; start a JOB_KIND_VOCABULARY job for it "
                                "(Jobs.StartJob) and wait for it to succeed")
-        vocab = Vocabulary.load(worker.vocabulary_folder(ch, self.options))
+        vocab = Vocabulary.load(worker.vocabulary_folder(ch, self.options, energy))
         with self._lock:
-            return self.vocabularies.setdefault(name, vocab)
+            return self.vocabularies.setdefault((name, energy), vocab)
 
     def analysis(self, song_id: str, path: str | None = None) -> dict:
         """The song's stored analysis, or the one at `path` (a choreography's adjusted beats), read once."""
@@ -150,14 +153,14 @@ class Engine:
             return self.analyses.setdefault(path, analysis)
 
     def context(self, song_id: str, name: str, beam_width: int, seed: int,
-                analysis_path: str | None = None) -> editing.Context:
-        k = (song_id, name, beam_width, seed, analysis_path)
+                analysis_path: str | None = None, energy: str = "calm") -> editing.Context:
+        k = (song_id, name, beam_width, seed, analysis_path, energy)
         with self._lock:
             cached = self.contexts.get(k)
         if cached is not None:
             return cached
         analysis = self.analysis(song_id, analysis_path)
-        vocab = self.vocabulary(name)
+        vocab = self.vocabulary(name, energy)
         ctx = editing.Context(np.asarray(analysis["count_melody"]), np.asarray(analysis["count_segments"]),
                               vocab.features, vocab.graph, beam_width=beam_width, seed=seed)
         with self._lock:

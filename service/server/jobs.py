@@ -15,6 +15,7 @@ from pathlib import Path
 from service.api import coactive_pb2 as pb
 from service.api import coactive_pb2_grpc as rpc
 from service.dance.controller import balance_problems
+from service.dance.energy import check_energy
 from service.executor import Busy, Cancelled
 from service.server import worker
 from service.server.engine import Engine
@@ -45,7 +46,8 @@ def job_request(request, options: ServiceOptions) -> tuple[str, dict]:
                          "JOB_KIND_DANCE_POLICY (training the dance controller)")
     kind = kinds[request.kind]
     if kind == "vocabulary":
-        return kind, {}
+        energy = check_energy(request.energy or "calm")
+        return kind, ({} if energy == "calm" else {"energy": energy})
     if request.seed < 0:
         raise ValueError(f"seed must be 0 or more, got {request.seed}")
     if kind == "discovery":
@@ -189,7 +191,7 @@ class Jobs(rpc.JobsServicer):
                     params["seed"], folder)
         if job["kind"] == "dance-policy":
             return worker.train_dance_policy, source, engine.options, params, folder, str(Path(folder) / "policy.pt")
-        return worker.build_vocabulary, source, engine.options, folder
+        return worker.build_vocabulary, source, engine.options, folder, params.get("energy", "calm")
 
     def _run(self, job: dict) -> None:
         """Hand the job to the executor; its progress goes to the store, at most every PROGRESS_EVERY seconds."""

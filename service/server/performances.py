@@ -75,7 +75,8 @@ class Performances(rpc.PerformancesServicer):
             raise ValueError(f"fps must be 1 to 240 (0 for 30), got {fps}")
         song = engine.song(chor["song_id"])
         analysis = engine.analysis(song["id"], chor["options"].get("analysis"))
-        engine.vocabulary(chor["character"])
+        energy = chor["options"].get("energy", "calm")
+        engine.vocabulary(chor["character"], energy)
         policy, controller = self._controller(chor["character"], request.controller or "auto")
         folder = engine.db.artifact("performances", f"{chor['id']}-v{session.version}-{fps:g}-{controller}")
         usd = folder / f"{Path(song['filename']).stem}.usda"
@@ -87,7 +88,7 @@ class Performances(rpc.PerformancesServicer):
                 following = engine.follow(context, "the performance", worker.perform_dance,
                                           engine.resolve(chor["character"])[1], options, str(audio), analysis,
                                           list(session.state.moves), str(work / usd.name), policy,
-                                          request.controller or "auto")
+                                          request.controller or "auto", energy)
                 report = yield from progress_parts(following)
                 report.update(song=song["filename"], choreography_id=chor["id"], version=session.version)
                 (work / "report.json").write_text(json.dumps(report, indent=1))

@@ -19,6 +19,7 @@ from service import pipeline, store
 from service.body import character as characters
 from service.dance.choreography import DEFAULT_BEAM_WIDTH, choreograph, score_tables
 from service.dance.controller import ControlConfig
+from service.dance.energy import space_of
 from service.dance.preparation import DanceOptions, artifact_folder, prepare
 from service.dance.vocabulary import Vocabulary
 from service.learning.search import InProcess, search, validate, vocabulary_from
@@ -37,20 +38,37 @@ class ServiceOptions:
     seed: int = 0
     fps: float = 30.0
 
-    def dance(self):
-        """The pipeline's DanceOptions for these knobs."""
+    def dance(self, energy: str = "calm"):
+        """The pipeline's DanceOptions for these knobs (and the move space an energy dances, `energy.space_of`)."""
         return DanceOptions(babble=BabbleConfig(episodes=self.babble_episodes, seed=self.seed),
-                            exploration=ExplorationConfig(count=self.moves, seed=self.seed),
+                            exploration=ExplorationConfig(count=self.moves, seed=self.seed, space=space_of(energy)),
                             beam_width=self.beam_width, fps=self.fps, seed=self.seed)
 
 
-def vocabulary_folder(character, options: ServiceOptions) -> Path:
-    """Where `pipeline.prepare` caches this character's artifacts for these options."""
-    return artifact_folder(character, options.dance())
+def vocabulary_folder(character, options: ServiceOptions, energy: str = "calm") -> Path:
+    """Where the vocabulary a choreography of this energy dances lives: for calm, where `pipeline.prepare`
+    caches the character's artifacts; for lively and bold, a folder inside the bold vocabulary's holding it
+    cut down by `pipeline.limit_energy` for the open-loop clock (made by `vocabulary_ready`)."""
+    folder = artifact_folder(character, options.dance(energy))
+    return folder if energy == "calm" else folder / f"energy-{energy}"
 
 
-def vocabulary_ready(character, options: ServiceOptions) -> bool:
-    return (vocabulary_folder(character, options) / "complete").exists()
+def vocabulary_ready(character, options: ServiceOptions, energy: str = "calm") -> bool:
+    """Whether the vocabulary of this energy is built; a bold vocabulary's cut for the energy is made here once.
+
+    The service cuts lively and bold vocabularies for the open-loop clock, so that whichever
+    controller performs a choreography it never dances a move only a trained policy holds.
+    """
+    folder = vocabulary_folder(character, options, energy)
+    if energy == "calm" or (folder / "complete").exists():
+        return (folder / "complete").exists()
+    if not (folder.parent / "complete").exists():
+        return False
+    whole = Vocabulary.load(folder.parent)
+    cut, _ = pipeline.limit_energy(character, whole, folder.parent.name, energy, controller="clock")
+    cut.save(folder)
+    store.write_json(folder / "complete", {"energy": energy, "of": folder.parent.name})
+    return True
 
 
 def analyze_song(path: str, beats: list[float] | None = None, first_bar: float | None = None,
@@ -59,14 +77,16 @@ def analyze_song(path: str, beats: list[float] | None = None, first_bar: float |
     return analyze(path, beats=None if beats is None else np.asarray(beats, dtype=float), first_bar=first_bar).to_dict()
 
 
-def build_vocabulary(character: str, options: ServiceOptions, checkpoints: str = "", progress: Progress = silent) -> dict:
+def build_vocabulary(character: str, options: ServiceOptions, checkpoints: str = "", energy: str = "calm",
+                     progress: Progress = silent) -> dict:
     """Babble, coactivations and move discovery of a character (a built-in's name or a file), or the cached result.
 
     With `checkpoints` (a folder of the job in the store) the work is resumable, as
     `preparation.prepare` makes it; the folder is removed once the vocabulary is cached.
+    `energy` "lively" or "bold" builds the bold vocabulary too (after the calm one).
     """
     ch = characters.load(character)
-    artifacts = prepare(ch, options.dance(), progress, checkpoints=checkpoints or None)
+    artifacts = prepare(ch, options.dance(energy), progress, checkpoints=checkpoints or None)
     return {"vocabulary_size": len(artifacts.vocabulary), "cached": artifacts.cached, "resumed": artifacts.resumed}
 
 
@@ -238,17 +258,18 @@ def recommend_moves(search: tuple) -> list[int]:
 
 
 def perform_dance(character: str, options: ServiceOptions, song_path: str, analysis: dict, moves: list[int],
-                  out: str, policy: str = "", controller: str = "auto", progress: Progress = silent) -> dict:
+                  out: str, policy: str = "", controller: str = "auto", energy: str = "calm",
+                  progress: Progress = silent) -> dict:
     """`pipeline.perform_dance` on the service's vocabulary of the character: the clip to `out`, the report back.
 
     `policy` is the server's trained policy file for this vocabulary ("" for none: `auto`
     then looks for the committed one); `controller` is "auto", "policy" or "clock", as
-    `coactive dance --controller` takes it.
+    `coactive dance --controller` takes it. `energy` is the choreography's, which names its vocabulary.
     """
     ch = characters.load(character)
-    folder = vocabulary_folder(ch, options)
+    folder = vocabulary_folder(ch, options, energy)
     if not (folder / "complete").exists():
-        raise RuntimeError(f"the vocabulary of {character} is not built; start a vocabulary job first")
+        raise RuntimeError(f"the {energy} vocabulary of {character} is not built; start a vocabulary job first")
     report, _ = pipeline.perform_dance(ch, Vocabulary.load(folder), folder.name, analysis, moves, song_path, out,
-                                       controller, policy or None, fps=options.fps, progress=progress)
+                                       controller, policy or None, fps=options.fps, progress=progress, energy=energy)
     return report.to_dict()

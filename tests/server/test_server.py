@@ -254,6 +254,23 @@ def test_recommend_and_get(client, chor, code_of):
     assert code == grpc.StatusCode.NOT_FOUND
 
 
+def test_recommend_keeps_its_energy_and_refuses_an_unknown_one(client, chor, song, code_of):
+    c = client.choreographies
+    assert chor.energy == "calm"  # none asked: the character's calm vocabulary
+    code, message = code_of(c.Recommend, pb.RecommendRequest(song_id=song.id, character="salamander", energy="wild"),
+                            timeout=30)
+    assert code == grpc.StatusCode.INVALID_ARGUMENT and "choose one of calm, lively, bold" in message
+    code, message = code_of(c.Recommend, pb.RecommendRequest(song_id=song.id, character="salamander", energy="bold"),
+                            timeout=30)
+    assert code == grpc.StatusCode.FAILED_PRECONDITION and "energy 'bold'" in message  # its bold vocabulary is asked for
+    calm = c.Recommend(pb.RecommendRequest(song_id=song.id, character="salamander", energy="calm"), timeout=60)
+    got = c.GetChoreography(pb.GetChoreographyRequest(choreography_id=calm.id), timeout=30)
+    assert calm.energy == got.energy == "calm" and list(calm.moves) == list(chor.moves)
+    code, message = code_of(client.jobs.StartJob, pb.StartJobRequest(kind=pb.JOB_KIND_VOCABULARY, character="salamander",
+                                                                    energy="wild"), timeout=30)
+    assert code == grpc.StatusCode.INVALID_ARGUMENT and "wild" in message
+
+
 def test_edits_locks_alternatives_undo_redo_and_their_errors(client, song, vocabulary, code_of):
     c = client.choreographies
     ch = c.Recommend(pb.RecommendRequest(song_id=song.id, character="salamander", seed=1), timeout=60)

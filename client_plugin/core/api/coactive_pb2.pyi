@@ -291,7 +291,7 @@ class AdjustBeatsRequest(_message.Message):
     def __init__(self, choreography_id: _Optional[str] = ..., version: _Optional[int] = ..., adjustment: _Optional[_Union[BeatAdjustment, str]] = ..., beats: _Optional[_Iterable[float]] = ...) -> None: ...
 
 class RecommendRequest(_message.Message):
-    __slots__ = ("song_id", "character", "beam_width", "seed", "user", "project", "order")
+    __slots__ = ("song_id", "character", "beam_width", "seed", "user", "project", "order", "energy")
     SONG_ID_FIELD_NUMBER: _ClassVar[int]
     CHARACTER_FIELD_NUMBER: _ClassVar[int]
     BEAM_WIDTH_FIELD_NUMBER: _ClassVar[int]
@@ -299,6 +299,7 @@ class RecommendRequest(_message.Message):
     USER_FIELD_NUMBER: _ClassVar[int]
     PROJECT_FIELD_NUMBER: _ClassVar[int]
     ORDER_FIELD_NUMBER: _ClassVar[int]
+    ENERGY_FIELD_NUMBER: _ClassVar[int]
     song_id: str
     character: str
     beam_width: int
@@ -306,7 +307,8 @@ class RecommendRequest(_message.Message):
     user: str
     project: str
     order: SearchOrder
-    def __init__(self, song_id: _Optional[str] = ..., character: _Optional[str] = ..., beam_width: _Optional[int] = ..., seed: _Optional[int] = ..., user: _Optional[str] = ..., project: _Optional[str] = ..., order: _Optional[_Union[SearchOrder, str]] = ...) -> None: ...
+    energy: str
+    def __init__(self, song_id: _Optional[str] = ..., character: _Optional[str] = ..., beam_width: _Optional[int] = ..., seed: _Optional[int] = ..., user: _Optional[str] = ..., project: _Optional[str] = ..., order: _Optional[_Union[SearchOrder, str]] = ..., energy: _Optional[str] = ...) -> None: ...
 
 class GetChoreographyRequest(_message.Message):
     __slots__ = ("choreography_id",)
@@ -380,7 +382,7 @@ class AlternativesResponse(_message.Message):
     def __init__(self, version: _Optional[int] = ..., alternatives: _Optional[_Iterable[_Union[Choice, _Mapping]]] = ...) -> None: ...
 
 class Choreography(_message.Message):
-    __slots__ = ("id", "song_id", "character", "version", "moves", "locked", "choices", "total_score", "vocabulary_size", "can_undo", "can_redo", "beats", "count_starts", "beat_source", "user", "project")
+    __slots__ = ("id", "song_id", "character", "version", "moves", "locked", "choices", "total_score", "vocabulary_size", "can_undo", "can_redo", "beats", "count_starts", "beat_source", "user", "project", "energy")
     ID_FIELD_NUMBER: _ClassVar[int]
     SONG_ID_FIELD_NUMBER: _ClassVar[int]
     CHARACTER_FIELD_NUMBER: _ClassVar[int]
@@ -397,6 +399,7 @@ class Choreography(_message.Message):
     BEAT_SOURCE_FIELD_NUMBER: _ClassVar[int]
     USER_FIELD_NUMBER: _ClassVar[int]
     PROJECT_FIELD_NUMBER: _ClassVar[int]
+    ENERGY_FIELD_NUMBER: _ClassVar[int]
     id: str
     song_id: str
     character: str
@@ -413,7 +416,8 @@ class Choreography(_message.Message):
     beat_source: str
     user: str
     project: str
-    def __init__(self, id: _Optional[str] = ..., song_id: _Optional[str] = ..., character: _Optional[str] = ..., version: _Optional[int] = ..., moves: _Optional[_Iterable[int]] = ..., locked: _Optional[_Iterable[int]] = ..., choices: _Optional[_Iterable[_Union[Choice, _Mapping]]] = ..., total_score: _Optional[float] = ..., vocabulary_size: _Optional[int] = ..., can_undo: _Optional[bool] = ..., can_redo: _Optional[bool] = ..., beats: _Optional[_Iterable[float]] = ..., count_starts: _Optional[_Iterable[float]] = ..., beat_source: _Optional[str] = ..., user: _Optional[str] = ..., project: _Optional[str] = ...) -> None: ...
+    energy: str
+    def __init__(self, id: _Optional[str] = ..., song_id: _Optional[str] = ..., character: _Optional[str] = ..., version: _Optional[int] = ..., moves: _Optional[_Iterable[int]] = ..., locked: _Optional[_Iterable[int]] = ..., choices: _Optional[_Iterable[_Union[Choice, _Mapping]]] = ..., total_score: _Optional[float] = ..., vocabulary_size: _Optional[int] = ..., can_undo: _Optional[bool] = ..., can_redo: _Optional[bool] = ..., beats: _Optional[_Iterable[float]] = ..., count_starts: _Optional[_Iterable[float]] = ..., beat_source: _Optional[str] = ..., user: _Optional[str] = ..., project: _Optional[str] = ..., energy: _Optional[str] = ...) -> None: ...
 
 class PerformRequest(_message.Message):
     __slots__ = ("choreography_id", "version", "fps", "controller")
@@ -448,7 +452,7 @@ class PerformResponse(_message.Message):
     def __init__(self, usda_chunk: _Optional[bytes] = ..., report_json: _Optional[str] = ..., progress: _Optional[_Union[PerformProgress, _Mapping]] = ...) -> None: ...
 
 class StartJobRequest(_message.Message):
-    __slots__ = ("kind", "character", "method", "count", "budget", "seed", "steps", "checkpoint_every", "validation_episodes", "validation_beats", "validation_moves", "balance_guard", "balance_reflex")
+    __slots__ = ("kind", "character", "method", "count", "budget", "seed", "steps", "checkpoint_every", "validation_episodes", "validation_beats", "validation_moves", "balance_guard", "balance_reflex", "energy")
     KIND_FIELD_NUMBER: _ClassVar[int]
     CHARACTER_FIELD_NUMBER: _ClassVar[int]
     METHOD_FIELD_NUMBER: _ClassVar[int]
@@ -462,6 +466,7 @@ class StartJobRequest(_message.Message):
     VALIDATION_MOVES_FIELD_NUMBER: _ClassVar[int]
     BALANCE_GUARD_FIELD_NUMBER: _ClassVar[int]
     BALANCE_REFLEX_FIELD_NUMBER: _ClassVar[int]
+    ENERGY_FIELD_NUMBER: _ClassVar[int]
     kind: JobKind
     character: str
     method: DiscoveryMethod
@@ -475,7 +480,8 @@ class StartJobRequest(_message.Message):
     validation_moves: int
     balance_guard: float
     balance_reflex: float
-    def __init__(self, kind: _Optional[_Union[JobKind, str]] = ..., character: _Optional[str] = ..., method: _Optional[_Union[DiscoveryMethod, str]] = ..., count: _Optional[int] = ..., budget: _Optional[int] = ..., seed: _Optional[int] = ..., steps: _Optional[int] = ..., checkpoint_every: _Optional[int] = ..., validation_episodes: _Optional[int] = ..., validation_beats: _Optional[int] = ..., validation_moves: _Optional[int] = ..., balance_guard: _Optional[float] = ..., balance_reflex: _Optional[float] = ...) -> None: ...
+    energy: str
+    def __init__(self, kind: _Optional[_Union[JobKind, str]] = ..., character: _Optional[str] = ..., method: _Optional[_Union[DiscoveryMethod, str]] = ..., count: _Optional[int] = ..., budget: _Optional[int] = ..., seed: _Optional[int] = ..., steps: _Optional[int] = ..., checkpoint_every: _Optional[int] = ..., validation_episodes: _Optional[int] = ..., validation_beats: _Optional[int] = ..., validation_moves: _Optional[int] = ..., balance_guard: _Optional[float] = ..., balance_reflex: _Optional[float] = ..., energy: _Optional[str] = ...) -> None: ...
 
 class GetJobRequest(_message.Message):
     __slots__ = ("job_id",)
