@@ -133,7 +133,8 @@ def walk(character: str | os.PathLike | Character, speed: float, out: str | os.P
     seconds : float
         Length of the played clip (the gait may end earlier by a termination rule; the report says so).
     policy : path, optional
-        A gait policy file to play instead of finding or training one; its own control space and settings rule.
+        A gait policy file to play instead of finding or training one; its own control space and settings
+        (its target speed among them) rule, and the report gives them.
     retrain : bool
         Train even when a committed or cached policy matches.
     train : GaitTrainConfig
@@ -191,7 +192,7 @@ def walk(character: str | os.PathLike | Character, speed: float, out: str | os.P
     measures = gait_measures(run, gait, foot_links)
     contacts = {"links": run.link_names, "feet": foot_links, "fps": run.fps,
                 "frames": ["".join("1" if c else "0" for c in run.contacts[:, j]) for j in range(len(run.link_names))]}
-    info = {"character": ch.name, "speed": float(speed), "selection": asdict(selection), "coactivations": rows,
+    info = {"character": ch.name, "speed": float(gait.speed), "selection": asdict(selection), "coactivations": rows,
             "gait": asdict(gait), "policy": {"origin": origin, "path": str(path), **_provenance(chosen)}}
     clip = Clip(fps=run.fps, link_names=run.link_names, positions=run.link_positions,
                 orientations=run.link_orientations)
