@@ -210,9 +210,10 @@ class COACTIVE_OT_recommend(Operator):
 
     def run(self, context):
         props = context.scene.coactive
-        seed, order = props.seed, props.order
+        seed, order, energy = props.seed, props.order, props.energy
         _who(context)
-        _rows_task(context, "choreography", "recommending", lambda work: runner.SESSION.recommend(seed, work, order))
+        _rows_task(context, "choreography", "recommending",
+                   lambda work: runner.SESSION.recommend(seed, work, order, energy))
 
 
 def _who(context) -> None:

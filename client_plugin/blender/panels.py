@@ -94,6 +94,7 @@ class COACTIVE_PT_choreography(Panel):
         row = layout.row(align=True)
         row.prop(props, "seed")
         row.prop(props, "order", text="")
+        row.prop(props, "energy", text="")
         row.operator("coactive.recommend", icon="SHADERFX")
         layout.template_list("COACTIVE_UL_counts", "", props, "rows", props, "row_index", rows=6)
         if props.rows:

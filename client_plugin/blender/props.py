@@ -114,6 +114,11 @@ class CoactiveScene(bpy.types.PropertyGroup):
     order: EnumProperty(name="Order", items=[("left_to_right", "Left to right", "the beam search from the first count"),
                                              ("highlights_first", "Highlights first",
                                               "the song's strongest peaks first, then the counts around them")])
+    energy: EnumProperty(name="Energy", items=[("calm", "Calm", "the character's calm moves only"),
+                                               ("lively", "Lively", "calm and lively moves of its bold vocabulary"),
+                                               ("bold", "Bold", "every move of its bold vocabulary the beat "
+                                                                "clock holds")],
+                         description="the liveliest moves the recommendation may use")
     learned: StringProperty(description="the learned score-term weights, as last read from the server")
     rows: CollectionProperty(type=CoactiveRow)
     row_index: IntProperty(update=_row_selected)

@@ -48,13 +48,18 @@ def upload(conn: Connection, filename: str, data: bytes, sidecar: bytes = b"") -
     return summary_of(conn.call(conn.characters.UploadCharacter, request, f"sending {filename}"))
 
 
-def ensure_vocabulary(conn: Connection, name: str, work: Work | None = None) -> CharacterSummary:
-    """Start the character's vocabulary job when it has none and follow it to the end (progress to `work`)."""
+def ensure_vocabulary(conn: Connection, name: str, work: Work | None = None, energy: str = "calm") -> CharacterSummary:
+    """Start the character's vocabulary job when it has none and follow it to the end (progress to `work`).
+
+    For energy lively or bold the job (with that energy) builds the bold vocabulary; the server
+    answers at once from its cache when it has it, so the job is always started.
+    """
     character = describe(conn, name)
-    if character.vocabulary_ready:
+    if character.vocabulary_ready and energy == "calm":
         return character
-    job = conn.call(conn.jobs.StartJob, pb.StartJobRequest(kind=pb.JOB_KIND_VOCABULARY, character=name),
-                    f"starting the vocabulary job of {character.label}")
+    request = pb.StartJobRequest(kind=pb.JOB_KIND_VOCABULARY, character=name,
+                                 energy="" if energy == "calm" else energy)
+    job = conn.call(conn.jobs.StartJob, request, f"starting the vocabulary job of {character.label}")
     while job.state not in ENDED:
         watch = conn.stream(conn.jobs.WatchJob, pb.GetJobRequest(job_id=job.id), timeout=HEAVY_DEADLINE)
         if work is not None:

@@ -21,6 +21,9 @@ from .song import SongAnalysis
 from .tasks import Work
 
 
+ENERGIES = ("calm", "lively", "bold")  # the server's energies (service.dance.energy.ENERGIES)
+
+
 @dataclass(frozen=True)
 class Row:
     """One eight-count of the choreography as the list shows it."""
@@ -61,6 +64,7 @@ class Choreography:
     can_undo: bool
     can_redo: bool
     beat_source: str
+    energy: str = "calm"  # the tiers of moves it may use: calm, lively or bold
 
     def rows(self, analysis: SongAnalysis | None = None) -> list[Row]:
         """One Row per eight-count; sections from `analysis` when its counts are this choreography's."""
@@ -75,7 +79,7 @@ def choreography_of(m: pb.Choreography) -> Choreography:
     return Choreography(m.id, m.song_id, m.character, m.version, tuple(m.moves), frozenset(m.locked),
                         tuple(m.count_starts), tuple(c.score for c in m.choices),
                         tuple(dict(c.terms) for c in m.choices), m.total_score, m.vocabulary_size, m.can_undo,
-                        m.can_redo, m.beat_source)
+                        m.can_redo, m.beat_source, m.energy or "calm")
 
 
 ORDERS = {"left_to_right": pb.SEARCH_ORDER_LEFT_TO_RIGHT, "highlights_first": pb.SEARCH_ORDER_HIGHLIGHTS_FIRST}
@@ -95,13 +99,16 @@ class Learned:
 
 def recommend(conn: Connection, song_id: str, character: str, seed: int = 0, beam_width: int = 0,
               work: Work | None = None, user: str = "", project: str = "",
-              order: str = "left_to_right") -> Choreography:
+              order: str = "left_to_right", energy: str = "calm") -> Choreography:
     """A new choreography of the song for the character (the beam search over its move graph), scored
-    with what the server learned from `user`'s edits in `project` ("" user: the default weights)."""
+    with what the server learned from `user`'s edits in `project` ("" user: the default weights), using
+    moves of `energy` and calmer ones (lively and bold: the character's bold vocabulary)."""
     if order not in ORDERS:
         raise CoactiveError(f"search order must be one of {', '.join(ORDERS)}, got {order!r}", "INVALID_ARGUMENT")
+    if energy not in ENERGIES:
+        raise CoactiveError(f"energy must be one of {', '.join(ENERGIES)}, got {energy!r}", "INVALID_ARGUMENT")
     request = pb.RecommendRequest(song_id=song_id, character=character, seed=seed, beam_width=beam_width,
-                                  user=user, project=project, order=ORDERS[order])
+                                  user=user, project=project, order=ORDERS[order], energy=energy)
     return choreography_of(conn.call(conn.choreographies.Recommend, request, "recommending a choreography",
                                      timeout=HEAVY_DEADLINE, work=work))
 

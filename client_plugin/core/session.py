@@ -107,18 +107,20 @@ class Session:
             raise CoactiveError("no choreography yet; press Recommend first", "FAILED_PRECONDITION")
         return self.chor
 
-    def recommend(self, seed: int = 0, work: Work | None = None, order: str = "left_to_right") -> Choreography:
-        """A new choreography, scored with what the server learned from this user's edits in this project;
-        builds the character's move vocabulary first when the server has none."""
+    def recommend(self, seed: int = 0, work: Work | None = None, order: str = "left_to_right",
+                  energy: str = "calm") -> Choreography:
+        """A new choreography, scored with what the server learned from this user's edits in this project, of
+        `energy`'s moves and calmer ones; builds the character's move vocabulary (the bold one for lively and
+        bold) first when the server has none."""
         if not self.character:
             raise CoactiveError("no character chosen; pick one first", "FAILED_PRECONDITION")
         if self.analysis is None:
             self.analyse(work)
-        characters.ensure_vocabulary(self.need(), self.character, work)
+        characters.ensure_vocabulary(self.need(), self.character, work, energy)
         if work is not None:
             work.progress("choreography", 0, 1)
         return self._set(choreography.recommend(self.need(), self.song_id, self.character, seed, work=work,
-                                                user=self.user, project=self.project, order=order))
+                                                user=self.user, project=self.project, order=order, energy=energy))
 
     def learned(self, reset: bool = False) -> choreography.Learned:
         """What the server learned from this user's edits in this project (reset: forget it)."""

@@ -157,8 +157,10 @@ def test_analyse_adds_a_marker_per_eight_count_named_by_section():
 def test_recommend_fills_one_row_per_eight_count():
     bpy.context.preferences.addons[MODULE].preferences.user = "animator"
     bpy.context.scene.coactive.project = "workflow"
+    bpy.context.scene.coactive.energy = "calm"
     run(bpy.ops.coactive.recommend)  # builds the salamander's moves first (a vocabulary job)
     props, session = bpy.context.scene.coactive, STATE["runner"].SESSION
+    assert session.chor.energy == "calm"  # the panel's energy went to the server and came back
     assert len(props.rows) == len(session.analysis.count_starts) >= 2
     assert [r.move for r in props.rows] == list(session.chor.moves) and props.version == 1
     assert [r.section for r in props.rows] == list(session.analysis.count_sections)
