@@ -22,7 +22,7 @@ from service.dance.controller import ControllerError, choose_controller, perform
 from service.dance.energy import EnergyError, check_energy, energy_vocabulary, space_of
 from service.dance.evaluation import evaluate
 from service.dance.performance import Performance, perform
-from service.dance.preparation import DanceOptions, prepare
+from service.dance.preparation import DanceOptions, check_basis, prepare
 from service.dance.vocabulary import Vocabulary, VocabularyError, load_saved
 from service.music.analysis import analyze
 from service.progress import Progress, Timings, counter, silent
@@ -262,6 +262,10 @@ def dance(song: str | os.PathLike, character: str | os.PathLike = "salamander", 
         preview = _check_preview(preview, preview_fps, preview_size)
     timings = Timings()
     ch = character_files.load(character)
+    try:
+        check_basis(options.exploration, ch.dof_count)
+    except ValueError as e:
+        raise DanceError(str(e)) from None
     if vocabulary is not None:
         try:
             saved = load_saved(ch, vocabulary)

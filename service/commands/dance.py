@@ -13,7 +13,7 @@ from service.dance.controller import CONTROLLERS
 from service.dance.energy import ENERGIES
 from service.dance.preparation import DanceOptions
 from service.motion.babble import BabbleConfig
-from service.motion.moves import ExplorationConfig
+from service.motion.moves import BASES, ExplorationConfig
 from service.music.analysis import AudioError
 from service.pipeline import DanceError, DanceReport, dance
 from service.progress import progress_bar
@@ -69,6 +69,12 @@ def register(sub) -> None:
                         "(the character's bold vocabulary, built and judged by its controller on first use, cut "
                         "down to that tier and the calmer ones; moves only a trained policy holds are left out "
                         "when the open-loop clock dances) (default: calm)")
+    p.add_argument("--basis", choices=BASES, default="joint",
+                   help="how the vocabulary's moves are drawn: a sinusoid per DOF (joint), or sinusoids on the "
+                        "excitations of the babble's top coactivations (coactivation), so a body babbled along "
+                        "another axis dances in its own style (default: joint)")
+    p.add_argument("--basis-coactivations", type=int, default=ExplorationConfig().coactivations, metavar="K",
+                   help="k of the coactivation basis (default: %(default)s)")
     p.add_argument("--vocabulary", type=Path, default=None, metavar="FOLDER",
                    help="dance with a vocabulary saved by `coactive moves` instead of the cached one (no babble)")
     add_beat_options(p)
@@ -115,7 +121,8 @@ def _figure(x: float | None) -> str:
 def run(args) -> int:
     options = DanceOptions(
         babble=BabbleConfig(episodes=args.babble_episodes, seed=args.seed, workers=args.workers),
-        exploration=ExplorationConfig(count=args.moves, seed=args.seed),
+        exploration=ExplorationConfig(count=args.moves, seed=args.seed, basis=args.basis,
+                                      coactivations=args.basis_coactivations),
         beam_width=args.beam_width,
         fps=args.fps,
         seed=args.seed,

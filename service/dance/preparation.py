@@ -22,7 +22,7 @@ from service.dance.energy import bold_vocabulary, judging_policy
 from service.dance.vocabulary import Vocabulary, build_vocabulary
 from service.motion.babble import BabbleConfig, BabbleCorpus, babble, corpus_from_episodes, run_episodes
 from service.motion.coactivation import Coactivations, coactivations
-from service.motion.moves import ExplorationConfig
+from service.motion.moves import BASES, ExplorationConfig
 from service.progress import Progress, Timings, counter, silent
 
 CHECKPOINT_EPISODES = 16  # babble episodes between two checkpoints of a resumable preparation
@@ -60,6 +60,8 @@ def artifact_folder(character: Character, options: DanceOptions = DanceOptions()
     """
     babble_key = {k: v for k, v in asdict(options.babble).items() if k != "workers"}
     exploration = asdict(options.exploration)
+    if exploration["basis"] == "joint":  # per-DOF moves keep the folders they had before the basis was an option
+        del exploration["basis"], exploration["coactivations"]
     if exploration["space"] == "calm":
         del exploration["space"]
         return store.entry("characters", character.name, store.key(character.source_hash, babble_key, exploration))
@@ -96,6 +98,7 @@ def prepare(character: Character, options: DanceOptions = DanceOptions(), progre
     Artifacts
     """
     timings = timings or Timings()
+    check_basis(options.exploration, character.dof_count)
     folder = artifact_folder(character, options)
     if (folder / "complete").exists():
         return Artifacts(BabbleCorpus.load(folder / "babble.npz"), Coactivations.load(folder / "coactivations.npz"),
@@ -124,11 +127,29 @@ def prepare(character: Character, options: DanceOptions = DanceOptions(), progre
     with timings.stage("vocabulary"):
         vocab = build_vocabulary(character, options.exploration,
                                  progress=counter(progress, "moves", options.exploration.count),
-                                 workers=options.babble.workers)
+                                 workers=options.babble.workers, basis=exploration_basis(options.exploration, coacts))
     save_artifacts(folder, character, options, corpus, coacts, vocab)
     if cp is not None:
         shutil.rmtree(cp, ignore_errors=True)
     return Artifacts(corpus, coacts, vocab, False, folder, resumed)
+
+
+def exploration_basis(exploration: ExplorationConfig, coacts: Coactivations) -> np.ndarray | None:
+    """C(k) of the babble when the moves are to be drawn in the coactivation basis, else None.
+
+    Raises ValueError for an unknown basis or a k the character's DOFs cannot give.
+    """
+    check_basis(exploration, len(coacts.singular_values))
+    return None if exploration.basis == "joint" else coacts.matrix(exploration.coactivations)
+
+
+def check_basis(exploration: ExplorationConfig, dofs: int) -> None:
+    """Raise ValueError for an unknown move basis, or a coactivation count outside 1..dofs."""
+    if exploration.basis not in BASES:
+        raise ValueError(f"unknown move basis {exploration.basis!r}: use one of {', '.join(BASES)}")
+    if exploration.basis == "coactivation" and not 1 <= exploration.coactivations <= dofs:
+        raise ValueError(f"the coactivation basis takes 1 to {dofs} coactivations for this character "
+                         f"(one per DOF at most), got {exploration.coactivations}")
 
 
 def save_artifacts(folder: Path, character: Character, options: DanceOptions, corpus: BabbleCorpus,

@@ -85,9 +85,13 @@ class Vocabulary:
 
 def build_vocabulary(character: Character, config: ExplorationConfig = ExplorationConfig(),
                      validity: ValidityConfig = ValidityConfig(),
-                     progress: Callable[[int], None] | None = None, workers: int = 1) -> Vocabulary:
-    """Algorithm 1's moves, then their features, graph and lags (the lags on up to `workers` processes)."""
-    found = random_exploration(character, config, validity, progress)
+                     progress: Callable[[int], None] | None = None, workers: int = 1,
+                     basis: np.ndarray | None = None) -> Vocabulary:
+    """Algorithm 1's moves, then their features, graph and lags (the lags on up to `workers` processes).
+
+    With a `basis` (C(k) of the character's babble) the moves are drawn in the coactivation basis.
+    """
+    found = random_exploration(character, config, validity, progress, basis=basis)
     if not found.moves:
         raise RuntimeError(
             f"no valid dance move found for {character.name!r} in {found.attempts} tries "

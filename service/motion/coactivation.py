@@ -74,3 +74,29 @@ def coactivations(poses: np.ndarray) -> Coactivations:
     flip = np.sign(vt[np.arange(n), np.abs(vt).argmax(axis=1)])
     flip[flip == 0] = 1
     return Coactivations(basis=s[:, None] * vt * flip[:, None], singular_values=s)
+
+
+def span_share(motion: np.ndarray, basis: np.ndarray) -> float:
+    """Share of a motion's joint-angle variance that lies in the span of `basis` rows.
+
+    Parameters
+    ----------
+    motion : array_like
+        (T, n) joint angles over time (a performance, or a move's poses).
+    basis : array_like
+        (k, n) coactivations, e.g. `Coactivations.matrix(k)`.
+
+    Returns
+    -------
+    float
+        |P x|² / |x|² summed over time for the motion x about its mean, P the projection onto the
+        span: 1 when the joints move only as the coactivations coordinate them, k / n on average
+        for a random k-dimensional basis and a motion spread evenly over the DOFs.
+    """
+    x = np.asarray(motion, dtype=float)
+    x = x - x.mean(axis=0)
+    total = float((x ** 2).sum())
+    if total <= 0:
+        raise ValueError("the motion does not move: no share of it lies anywhere")
+    q, _ = np.linalg.qr(np.asarray(basis, dtype=float).T)
+    return float(((x @ q) ** 2).sum() / total)

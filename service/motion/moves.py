@@ -247,6 +247,12 @@ class ExplorationConfig:
     perturb: float = 0.15  # rad, std of amplitude perturbations
     seed: int = 0
     space: str = "calm"  # a key of MOVE_SPACES; "bold" adds its moves to the calm ones (service.dance.energy)
+    basis: str = "joint"  # one of BASES: a sinusoid per DOF, or per excitation of the top `coactivations` coactivations
+    coactivations: int = 4  # k of the coactivation basis
+
+
+BASES = ("joint", "coactivation")
+BASIS_LEAST = 0.3  # a basis move's busiest DOF reaches at least this share of its limit
 
 
 def exploration_space(config: ExplorationConfig) -> MoveSpace:
@@ -275,6 +281,62 @@ def couple(character: Character, move: np.ndarray, in_phase: bool) -> np.ndarray
     if not active_dofs(out).any():
         return move.copy()
     return out
+
+
+def fit_in_limits(amplitude: np.ndarray, limit: np.ndarray) -> np.ndarray:
+    """The amplitudes scaled down as one, so the largest share of its limit is 1 (at most): scaling, unlike
+    clipping each DOF, keeps the move's direction, its coordination of the joints."""
+    share = np.max(np.abs(amplitude) / np.maximum(limit, 1e-9), initial=0.0)
+    return amplitude / share if share > 1.0 else amplitude
+
+
+def basis_move(character: Character, basis: np.ndarray, rng: np.random.Generator,
+               config: ExplorationConfig) -> np.ndarray:
+    """A random move in the coactivation basis: sinusoids on the excitations of a few coactivations.
+
+    Each of the k rows of `basis` (C(k)) is excited with probability 1/2 (one at least) by a
+    random signed excitation; the joint amplitudes are the excitations times C(k), scaled as
+    one into the space's limits and then by a random share of them. All DOFs share the
+    frequency and the phase (or its opposite: a negative amplitude), so the move's pose at
+    every instant is a·C(k) for excitations a(t) that are sinusoids, and it lies in the span
+    of the babble's top coactivations: a body babbled along another axis gets other moves.
+    """
+    space = exploration_space(config)
+    limit = space_limits(character, space)
+    k = len(basis)
+    active = rng.random(k) < 0.5
+    if not active.any():
+        active[rng.integers(k)] = True
+    excitation = np.where(active, rng.uniform(-1.0, 1.0, k), 0.0)
+    raw = excitation @ (basis / np.maximum(np.abs(basis).max(axis=1, keepdims=True), 1e-12))
+    raw[limit <= 1e-3] = 0.0  # a DOF without range cannot take its share
+    share = np.max(np.abs(raw) / np.maximum(limit, 1e-9))
+    if share <= 0:
+        return random_move(character, rng, config)
+    # the busiest DOF at a random share of its limit, at least BASIS_LEAST, so a move is seen
+    return _basis_moved(raw / share * rng.uniform(max(space.least, BASIS_LEAST), 1.0), limit)
+
+
+def _basis_moved(amplitude: np.ndarray, limit: np.ndarray) -> np.ndarray:
+    """A (d, 2) move at the base frequency from joint amplitudes, the DOFs that barely move left still."""
+    amplitude = fit_in_limits(amplitude, limit)
+    amplitude = np.where(np.abs(amplitude) > 0.02 * np.maximum(limit, 1e-9), amplitude, 0.0)
+    move = np.zeros((len(amplitude), 2))
+    move[:, 0] = amplitude
+    move[np.abs(amplitude) > 0, 1] = 1.0
+    return move
+
+
+def vary_basis_move(character: Character, base: np.ndarray, basis: np.ndarray, rng: np.random.Generator,
+                    config: ExplorationConfig) -> np.ndarray:
+    """Mirror a found basis move, or perturb its excitations (found by least squares): the variant stays in the span."""
+    limit = space_limits(character, exploration_space(config))
+    if rng.random() < 1 / 3:
+        return mirror_move(character, base)
+    excitation, *_ = np.linalg.lstsq(basis.T, base[:, 0], rcond=None)
+    scale = np.abs(excitation).max() or 1.0
+    excitation = excitation + rng.normal(0.0, config.perturb * scale, len(excitation))
+    return _basis_moved(excitation @ basis, limit)
 
 
 def random_move(character: Character, rng: np.random.Generator, config: ExplorationConfig) -> np.ndarray:
@@ -333,9 +395,17 @@ class ExplorationResult:
 
 
 def propose_move(character: Character, found: list[np.ndarray], rng: np.random.Generator,
-                 config: ExplorationConfig = ExplorationConfig()) -> np.ndarray:
-    """Algorithm 1's proposal: a random move, or with probability 0.5 a variant of one already found."""
-    if not found or rng.random() < 0.5:
+                 config: ExplorationConfig = ExplorationConfig(), basis: np.ndarray | None = None) -> np.ndarray:
+    """Algorithm 1's proposal: a random move, or with probability 0.5 a variant of one already found.
+
+    With a `basis` (C(k), (k, d)) the moves are drawn in the coactivation basis (`basis_move`).
+    """
+    fresh = not found or rng.random() < 0.5
+    if basis is not None:
+        if fresh:
+            return basis_move(character, basis, rng, config)
+        return vary_basis_move(character, found[rng.integers(len(found))], basis, rng, config)
+    if fresh:
         return random_move(character, rng, config)
     return vary_move(character, found[rng.integers(len(found))], rng, config)
 
@@ -347,6 +417,7 @@ def random_exploration(
     progress: Callable[[int], None] | None = None,
     oracle: Callable[[np.ndarray], Trajectory] | None = None,
     known: list[np.ndarray] | None = None,
+    basis: np.ndarray | None = None,
 ) -> ExplorationResult:
     """Algorithm 1: random moves and variants of found ones, kept when valid and unique.
 
@@ -366,6 +437,8 @@ def random_exploration(
         dance it, `service.dance.energy.judge_move`); it returns the move's Trajectory.
     known : list of moves, optional
         Moves found before (the calm ones, for the bold space): new moves must be unique against them too.
+    basis : np.ndarray, optional
+        C(k), (k, d): moves are drawn in this coactivation basis (`basis_move`) instead of per DOF.
 
     Returns
     -------
@@ -380,7 +453,7 @@ def random_exploration(
         settle_at_rest(world, validity.settle)
         rest = world.save()
         while len(moves) < config.count and tries < config.max_tries:
-            move = propose_move(character, moves, rng, config)
+            move = propose_move(character, moves, rng, config, basis)
             if not is_unique(move, moves) or not is_unique(move, known):
                 tries += 1
                 failures["not unique"] = failures.get("not unique", 0) + 1

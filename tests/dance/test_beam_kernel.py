@@ -58,7 +58,7 @@ def test_compiled_beam_equals_the_reference(random_vocabulary, instance, beam, k
     rng = np.random.default_rng(seed)
     melody = rng.random((counts, 8))
     liking = rng.uniform(-1, 1, (moves, moves)) if liked else None
-    kwargs = dict(beam_width=beam, locked=locks, seed=seed, liking=liking, order=order)
+    kwargs = {"beam_width": beam, "locked": locks, "seed": seed, "liking": liking, "order": order}
     found = ch.choreograph(melody, sections, feats, graph, **kwargs)
     compiled = ch._beam
     try:
