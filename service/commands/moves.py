@@ -10,6 +10,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from service.body.character import load
+from service.dance.energy import ENERGIES
 from service.executor import ExecutorError, make_executor
 from service.learning.search import DiscoveryError
 from service.store import write_json
@@ -43,6 +44,11 @@ def register(sub) -> None:
                         "cluster, or 'local' to start one on this machine")
     p.add_argument("--output-dir", "-o", type=Path, default=None, metavar="FOLDER",
                    help="folder to write, created if missing (default: out/moves/CHARACTER-METHOD)")
+    p.add_argument("--energy", choices=ENERGIES, default="calm",
+                   help="calm: the calm move space (today's); lively or bold: the calm moves, then --count more by "
+                        "the same method in the bold move space, each validated by the controller that will dance "
+                        "it and labelled calm, lively or bold (`coactive dance --vocabulary FOLDER --energy` cuts it) "
+                        "(default: calm)")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -80,7 +86,7 @@ def run(args) -> int:
         folder.mkdir(parents=True, exist_ok=True)
         checkpoint = folder / "gan.pt" if args.method == "gan" else None
         vocab, validations = discover_moves(ch, args.method, args.count, args.seed, executor, progress,
-                                            budget=args.budget, checkpoint=checkpoint)
+                                            budget=args.budget, checkpoint=checkpoint, energy=args.energy)
     finally:
         executor.shutdown()
         if bar is not None:
@@ -90,10 +96,15 @@ def run(args) -> int:
     write_json(folder / "discovery.json", {
         "character": ch.name, "source_hash": ch.source_hash, "method": args.method, "count": args.count,
         "found": len(vocab), "validations": validations, "seed": args.seed, "seconds": round(seconds, 2),
+        "energy": args.energy,
     })
     for warning in ch.warnings:
         print(f"coactive: warning: {warning}", file=sys.stderr)
     short = "" if len(vocab) == args.count else f" (of {args.count} asked; raise --budget for more)"
+    if vocab.tiers is not None:
+        tiers = {t: vocab.tiers.count(t) for t in ("calm", "lively", "bold")}
+        short = " (" + ", ".join(f"{n} {t}" for t, n in tiers.items()) + f"; {vocab.holders.count('policy')} " \
+                "held only by the policy)"
     print(f"{ch.name}: {len(vocab)} moves{short} by {args.method} in {validations} physics validations "
           f"({len(vocab) / validations:.2f} per validation, {seconds:.1f} s); wrote {folder}")
     return 0

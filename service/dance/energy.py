@@ -145,7 +145,8 @@ def energy_tiers(character: Character, moves: list[np.ndarray], moved: list[floa
 def bold_vocabulary(character: Character, calm: Vocabulary, config: ExplorationConfig = ExplorationConfig(),
                     progress: Callable[[int], None] | None = None, workers: int = 1,
                     judge: tuple | None = None) -> Vocabulary:
-    """The calm vocabulary's moves and `config.count` more from the bold space, each judged by `judge_move`.
+    """The calm vocabulary's moves and `config.count` more from the bold space by Algorithm 1, each judged by
+    `judge_move` (see `combine`).
 
     Parameters
     ----------
@@ -165,34 +166,39 @@ def bold_vocabulary(character: Character, calm: Vocabulary, config: ExplorationC
     Returns
     -------
     Vocabulary
-        With `tiers`, `holders` and `judged_with` set; `lag` is the calm vocabulary's.
+        With `tiers`, `holders`, `excursions` and `judged_with` set; `lag` is the calm vocabulary's.
     """
     policy, digest = judge if judge is not None else judging_policy(character)
-    lead = calm.lag
+    found = random_exploration(character, replace(config, space="bold"), progress=progress,
+                               oracle=lambda move: judge_move(character, move, policy, calm.lag),
+                               known=list(calm.moves))
+    return combine(character, calm, found.moves, found.trajectories, found.attempts, (policy, digest), workers)
 
-    def oracle(move: np.ndarray) -> Trajectory:
-        return judge_move(character, move, policy, lead)
 
+def combine(character: Character, calm: Vocabulary, moves: list[np.ndarray], trajectories: list[Trajectory],
+            attempts: int, judge: tuple, workers: int = 1) -> Vocabulary:
+    """The bold vocabulary: the calm moves a controller holds (judged here) and the bold-space moves found
+    (with their judged runs), their features from those runs, a PD lag per move the clock holds (a move
+    only the policy holds takes the calm vocabulary's lag), tiers by `energy_tiers` and who holds each."""
+    policy, digest = judge
     kept_moves, kept_trajs, kept_lags = [], [], []
     for i, move in enumerate(calm.moves):
-        traj = oracle(move)
+        traj = judge_move(character, move, policy, calm.lag)
         if traj.valid:
             kept_moves.append(move)
             kept_trajs.append(traj)
             kept_lags.append(float(calm.lags[i]) if calm.lags is not None else calm.lag)
-    found = random_exploration(character, replace(config, space="bold"), progress=progress, oracle=oracle,
-                               known=list(calm.moves))
-    new_clock = [m for m, t in zip(found.moves, found.trajectories) if t.holder == "clock"]
+    new_clock = [m for m, t in zip(moves, trajectories) if t.holder == "clock"]
     _, lags = measure_lags(character, new_clock, workers=workers) if new_clock else (0.0, np.zeros(0))
     by_clock = iter(lags)
-    for move, traj in zip(found.moves, found.trajectories):
+    for move, traj in zip(moves, trajectories):
         kept_moves.append(move)
         kept_trajs.append(traj)
         kept_lags.append(float(next(by_clock)) if traj.holder == "clock" else calm.lag)
     if not kept_moves:
         raise VocabularyError(f"no move of {character.name!r} is held by its controller at "
                               f"{', '.join(f'{t:g}' for t in HOLD_TEMPOS)} BPM; check its joint limits")
-    vocab = vocabulary_of(character, kept_moves, kept_trajs, calm.attempts + found.attempts, workers, lags=False)
+    vocab = vocabulary_of(character, kept_moves, kept_trajs, calm.attempts + attempts, workers, lags=False)
     vocab.lag, vocab.lags = calm.lag, np.array(kept_lags)
     vocab.tiers = energy_tiers(character, kept_moves, [t.excursion for t in kept_trajs])
     vocab.holders = [t.holder for t in kept_trajs]

@@ -18,7 +18,7 @@ from torch import nn
 
 from service.body.character import Character
 from service.learning.search import Corpora, Found, search, unique_batch
-from service.motion.moves import ValidityConfig, amplitude_limits, is_unique
+from service.motion.moves import MOVE_SPACES, ValidityConfig, amplitude_limits, is_unique, space_limits
 from service.store import atomic_path
 
 
@@ -38,6 +38,7 @@ class GanConfig:
     lr: float = 1e-3
     frequency: float = 1.0  # what random exploration gives every active DOF
     seed: int = 0
+    space: str = "calm"  # the move space (moves.MOVE_SPACES): its amplitude limits, and in the bold one half-time moves
 
 
 class Generator(nn.Module):
@@ -122,10 +123,11 @@ class GanState:
     noise: torch.Generator
     corpora: Corpora = field(default_factory=Corpora)
     step: int = 0
+    known: list = field(default_factory=list)  # moves found before (the calm ones, in the bold space): not proposed again
 
 
 def new_state(character: Character, config: GanConfig) -> GanState:
-    limits = amplitude_limits(character)
+    limits = space_limits(character, MOVE_SPACES[config.space])
     with torch.random.fork_rng():
         torch.manual_seed(config.seed)
         g = Generator(limits, config.noise, config.hidden)
@@ -185,7 +187,12 @@ def propose(state: GanState, size: int, tries: int = 8) -> list[np.ndarray]:
             out = g(torch.randn(cfg.batch * cfg.screen, cfg.noise, generator=state.noise))
             order = torch.argsort(state.discriminator(encode_generated(out, g.limits)), descending=True)
         candidates = to_moves(out[order] if cfg.screen > 1 else out, cfg.frequency)
-        taken += unique_batch(candidates, state.corpora.valid + taken, size - len(taken))
+        half = MOVE_SPACES[cfg.space].half_time
+        if half > 0:  # the bold space's half-time moves, at its odds: the discriminator does not see frequency
+            for move, u in zip(candidates, torch.rand(len(candidates), generator=state.noise).numpy()):
+                if u < half:
+                    move[move[:, 1] > 0, 1] = cfg.frequency / 2
+        taken += unique_batch(candidates, state.corpora.valid + state.known + taken, size - len(taken))
         if len(taken) == size:
             break
     return taken
@@ -205,16 +212,20 @@ def refresh(state: GanState) -> None:
 
 def gan_discovery(character: Character, count: int, budget: int, executor, config: GanConfig = GanConfig(),
                   validity: ValidityConfig = ValidityConfig(), progress: Found | None = None,
-                  checkpoint: Path | None = None, max_stall: int = 8, state: GanState | None = None) -> GanState:
+                  checkpoint: Path | None = None, max_stall: int = 8, state: GanState | None = None,
+                  judge=None, known: list | None = None) -> GanState:
     """Algorithm 2 until V+ holds `count` moves or `budget` validations are spent; returns the trained state.
 
     Given `state` (a `load_checkpoint`, its V+ runs simulated again) it goes on from there
-    instead of seeding new corpora, with the state's own config.
+    instead of seeding new corpora, with the state's own config. In the bold space (`config.space`)
+    `judge` is the oracle's controller (`search.validate`) and `known` the calm moves it must not repeat.
     """
     if state is None:
         state = new_state(character, config)
+        state.known = list(known or [])
         state.corpora = search(character, "random", count, min(config.seed_validations, budget), config.seed,
-                               executor, validity, batch=config.batch, progress=progress)
+                               executor, validity, batch=config.batch, progress=progress, space=config.space,
+                               judge=judge, known=state.known)
     else:
         config = state.config
     c = state.corpora
@@ -225,7 +236,7 @@ def gan_discovery(character: Character, count: int, budget: int, executor, confi
         moves = propose(state, min(config.batch, budget - c.validations))
         if moves:
             stall = 0
-            c.judge(character, moves, executor, validity, want=count)
+            c.judge(character, moves, executor, validity, want=count, judge=judge)
             if progress:
                 progress(len(c.valid), c.validations)
         else:

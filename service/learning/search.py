@@ -14,15 +14,18 @@ import numpy as np
 
 from service.body.character import Character
 from service.body.physics import World
+from service.dance.controller import load_policy
+from service.dance.energy import judge_move
 from service.dance.vocabulary import Vocabulary, VocabularyError, vocabulary_of
 from service.motion.moves import (
+    MOVE_SPACES,
     ExplorationConfig,
     Trajectory,
     ValidityConfig,
-    amplitude_limits,
     is_unique,
     propose_move,
     simulate_move,
+    space_limits,
 )
 
 Found = Callable[[int, int], None]  # (valid unique moves found, physics validations spent)
@@ -48,9 +51,21 @@ def _world(character: Character) -> tuple[World, int]:
     return _WORLDS[key]
 
 
-def validate(job: tuple[Character, np.ndarray, ValidityConfig]) -> Trajectory:
-    """The physics oracle for one move, on a world cached per process and per character (executor.map's fn)."""
-    character, move, validity = job
+_POLICIES: dict[str, object] = {}
+
+Judge = tuple  # (policy file or None, lead in seconds): the bold space's oracle, `energy.judge_move`
+
+
+def validate(job: tuple) -> Trajectory:
+    """The physics oracle for one move (executor.map's fn): (character, move, validity) on a world cached per
+    process and per character, or with a fourth item, a Judge, the controller that will dance it
+    (`energy.judge_move`: the open-loop clock, else the policy file when given, its policy loaded once per process)."""
+    character, move, validity, *judge = job
+    if judge and judge[0] is not None:
+        path, lead = judge[0]
+        if path is not None and path not in _POLICIES:
+            _POLICIES[path] = load_policy(path)
+        return judge_move(character, move, _POLICIES.get(path) if path is not None else None, lead)
     world, rest = _world(character)
     return simulate_move(world, move, validity, rest_state=rest)
 
@@ -83,9 +98,10 @@ class Corpora:
     failures: dict[str, int] = field(default_factory=dict)
 
     def judge(self, character: Character, moves: list[np.ndarray], executor, validity: ValidityConfig,
-              want: int | None = None) -> int:
-        """Validate moves in parallel; valid and unique go to `valid` (up to `want` in all), the rest to `invalid`."""
-        results = executor.map(validate, [(character, m, validity) for m in moves])
+              want: int | None = None, judge: Judge | None = None) -> int:
+        """Validate moves in parallel; valid and unique go to `valid` (up to `want` in all), the rest to `invalid`.
+        With a `judge` (the bold space), the controller that will dance a move validates it."""
+        results = executor.map(validate, [(character, m, validity, judge) for m in moves])
         self.validations += len(moves)
         added = 0
         for move, traj in zip(moves, results):
@@ -116,10 +132,11 @@ def exploration_moves(character: Character, found: list[np.ndarray], n: int, rng
     return [propose_move(character, found, rng, config) for _ in range(n)]
 
 
-def uniform_moves(character: Character, n: int, rng: np.random.Generator, frequency: float = 1.0) -> list[np.ndarray]:
+def uniform_moves(character: Character, n: int, rng: np.random.Generator, frequency: float = 1.0,
+                  space: str = "calm") -> list[np.ndarray]:
     """Moves drawn uniformly over the space the generator covers: each DOF muted or not with even odds,
-    amplitude uniform within `amplitude_limits`."""
-    limit = amplitude_limits(character)
+    amplitude uniform within the move space's limits (`moves.space_limits`)."""
+    limit = space_limits(character, MOVE_SPACES[space])
     movable = limit > 1e-3
     out = []
     for _ in range(n):
@@ -135,23 +152,27 @@ def uniform_moves(character: Character, n: int, rng: np.random.Generator, freque
 
 def search(character: Character, method: str, count: int, budget: int, seed: int, executor,
            validity: ValidityConfig = ValidityConfig(), batch: int = 8, progress: Found | None = None,
-           max_stall: int = 8) -> Corpora:
-    """Random discovery in batches: Algorithm 1's proposals ("random") or uniform moves ("uniform")."""
+           max_stall: int = 8, space: str = "calm", judge: Judge | None = None,
+           known: list[np.ndarray] | None = None) -> Corpora:
+    """Random discovery in batches: Algorithm 1's proposals ("random") or uniform moves ("uniform") in a move
+    space, each move unique against `known` too and validated by `judge` when given (the bold space's)."""
     rng = np.random.default_rng(seed)
     corpora = Corpora()
+    config = ExplorationConfig(space=space)
+    known = list(known or [])
     stall = 0
     while len(corpora.valid) < count and corpora.validations < budget and stall < max_stall:
         size = min(batch, budget - corpora.validations)
         if method == "random":
-            candidates = exploration_moves(character, corpora.valid, 4 * size, rng)
+            candidates = exploration_moves(character, corpora.valid, 4 * size, rng, config)
         else:
-            candidates = uniform_moves(character, 4 * size, rng)
-        moves = unique_batch(candidates, corpora.valid, size)
+            candidates = uniform_moves(character, 4 * size, rng, space=space)
+        moves = unique_batch(candidates, corpora.valid + known, size)
         if not moves:
             stall += 1
             continue
         stall = 0
-        corpora.judge(character, moves, executor, validity, want=count)
+        corpora.judge(character, moves, executor, validity, want=count, judge=judge)
         if progress:
             progress(len(corpora.valid), corpora.validations)
     return corpora

@@ -142,3 +142,16 @@ def test_dance_refuses_an_unknown_energy_by_name(capsys):
         main(["dance", "song.wav", "--energy", "wild"])
     assert e.value.code == 2
     assert "invalid choice: 'wild'" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_discovery_in_the_bold_space_judges_its_moves_by_the_controller_and_labels_them():
+    from service.learning.discovery import discover_moves
+    from service.learning.search import DiscoveryError
+
+    with pytest.raises(DiscoveryError, match="unknown energy 'wild'"):
+        discover_moves("snake", "random", count=1, energy="wild")
+    vocab, spent = discover_moves("snake", "gan", count=1, seed=0, budget=3, energy="bold")
+    assert vocab.space == "bold" and len(vocab.tiers) == len(vocab.holders) == len(vocab) >= 1
+    assert vocab.tiers[0] == "calm" and set(vocab.holders) <= {"clock", "policy"} and spent >= 2
+    assert all(x > 0 for x in vocab.excursions)
