@@ -45,12 +45,14 @@ from service.progress import Progress, silent
 GAITS = Path(__file__).resolve().parents[2] / "policies" / "gaits"
 
 # What a body needs beyond the defaults to move as the seed's gaits do: the snake and the
-# caterpillar slither on belly scales (friction along the spine a fifth of across it) and
-# the salamander trains without the flight rule (seed §3.3).
+# caterpillar slither on belly scales (friction along the spine a fifth of across it); the
+# salamander trains without the flight rule (seed §3.3) and in the dance's 240 Hz world with
+# 20 solver iterations, since at 120 Hz with 10 or 20 its limbs give way and its head lands
+# within a tenth of a second at rest (BENCHMARKS.md, *Gaits*).
 CHARACTER_GAITS = {
     "snake": {"axial_friction": 0.2, "clock_hz": 1.5},
     "caterpillar": {"axial_friction": 0.2, "clock_hz": 1.5},
-    "salamander": {"flight_rule": False},
+    "salamander": {"flight_rule": False, "physics_hz": 240.0, "solver_iterations": 20},
 }
 
 
