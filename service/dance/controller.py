@@ -571,12 +571,12 @@ def perform_with_policy(character: Character, score: Score, policy: DancePolicy 
         def sensed_frame() -> None:
             z = stage.sensed
             touched, up = stage.forbidden_touching(), stage.up()
-            rec.frame(stage.t, z["pos"], z["orn"], lambda: touched, lambda: up)
+            rec.frame(stage.t, z["pos"], z["orn"], lambda: touched, lambda: up, z["angles"])
 
         def record(i: int) -> None:
             t = i * world.dt
             if i % rec.frame_every == 0 and not sensed_frames:
-                rec.frame(t, *world.link_frames(), world.forbidden_contact, world.root_up)
+                rec.frame(t, *world.link_frames(), world.forbidden_contact, world.root_up, world.joint_state()[0])
             if i % rec.speed_every == 0 and not (sensed_speeds and i > 0 and i % stage.substeps == 0):
                 rec.speed(t, world.link_speeds().mean())
 

@@ -164,6 +164,7 @@ class Performance:
     fall_reason: str
     lead: float
     sim_seconds: float = 0.0
+    joint_angles: np.ndarray | None = None  # (F, d) the DOF vector at each frame, where the controller recorded it
 
 
 class Recorder:
@@ -178,17 +179,19 @@ class Recorder:
         self.dt, self.min_up = dt, min_up
         self.frame_every = max(1, round(1 / (fps * dt)))
         self.speed_every = max(1, round(1 / (speed_hz * dt)))
-        self.frame_times, self.positions, self.orientations = [], [], []
+        self.frame_times, self.positions, self.orientations, self.angles = [], [], [], []
         self.speed_times, self.speeds = [], []
         self.fell, self.fall_time, self.fall_reason = False, None, ""
 
     def frame(self, t: float, positions: np.ndarray, orientations: np.ndarray, touched: Callable[[], bool],
-              up: Callable[[], float]) -> None:
-        """Record the links at time t; until the first fall, ask whether a forbidden link `touched` the ground
-        and how far the root's axis is `up`."""
+              up: Callable[[], float], angles: np.ndarray | None = None) -> None:
+        """Record the links (and the joint `angles`, if given) at time t; until the first fall, ask whether a
+        forbidden link `touched` the ground and how far the root's axis is `up`."""
         self.frame_times.append(t)
         self.positions.append(positions)
         self.orientations.append(orientations)
+        if angles is not None:
+            self.angles.append(np.array(angles, dtype=float))
         if not self.fell:
             if touched():
                 self.fell, self.fall_time, self.fall_reason = True, t, "a forbidden link touched the ground"
@@ -206,6 +209,7 @@ class Recorder:
             link_positions=np.array(self.positions), link_orientations=np.array(self.orientations),
             speed_times=np.array(self.speed_times), body_speed=np.array(self.speeds), fell=self.fell,
             fall_time=self.fall_time, fall_reason=self.fall_reason, lead=lead, sim_seconds=sim_seconds,
+            joint_angles=np.array(self.angles) if len(self.angles) == len(self.frame_times) else None,
         )
 
 
@@ -247,7 +251,7 @@ def perform(
         for i in range(steps + 1):
             t = i * world.dt
             if i % rec.frame_every == 0:
-                rec.frame(t, *world.link_frames(), world.forbidden_contact, world.root_up)
+                rec.frame(t, *world.link_frames(), world.forbidden_contact, world.root_up, world.joint_state()[0])
             if i % rec.speed_every == 0:
                 rec.speed(t, world.link_speeds().mean())
             if i == steps:

@@ -140,6 +140,12 @@ def test_performance_stays_up_and_leading_the_clock_moves_the_body_onto_the_beat
         assert not perf.fell, perf.fall_reason
         assert perf.link_positions.shape == (len(perf.frame_times), 17, 3)
         assert perf.frame_times[-1] == pytest.approx(12.0, abs=1 / 30)
+        # the joint angles at each frame follow the clock's targets (behind them by the PD lag)
+        assert perf.joint_angles.shape == (len(perf.frame_times), salamander.dof_count)
+        target = sc.targets(perf.frame_times, lead)
+        moving = target.std(axis=0) > 0.05
+        follows = [np.corrcoef(perf.joint_angles[:, j], target[:, j])[0, 1] for j in np.flatnonzero(moving)]
+        assert moving.any() and np.median(follows) > 0.5
         inside = score.beats[(score.beats > score.beats[4]) & (score.beats < score.beats[score.count_beats[-1, 1] - 1])]
         scores[name] = beat_alignment_score(inside, kinematic_beats(perf.speed_times, perf.body_speed))
     assert scores["one lag"] > scores["unled"]
