@@ -1212,6 +1212,11 @@ class JobsStub:
                 request_serializer=coactive_dot_v1_dot_coactive__pb2.GetJobRequest.SerializeToString,
                 response_deserializer=coactive_dot_v1_dot_coactive__pb2.Job.FromString,
                 _registered_method=True)
+        self.GetGaitClip = channel.unary_stream(
+                '/coactive.v1.Jobs/GetGaitClip',
+                request_serializer=coactive_dot_v1_dot_coactive__pb2.GetJobRequest.SerializeToString,
+                response_deserializer=coactive_dot_v1_dot_coactive__pb2.ClipResponse.FromString,
+                _registered_method=True)
 
 
 class JobsServicer:
@@ -1262,6 +1267,16 @@ class JobsServicer:
         for the move features (not counted as validations). Random exploration starts over.
         - JOB_KIND_DANCE_POLICY saves PPO's model, normaliser and curriculum every checkpoint_every
         steps under train/ and goes on from the latest: it loses at most one checkpoint interval.
+        - JOB_KIND_GAIT trains its gait again from the start when it has to train one.
+        """
+        context.set_code(grpc.StatusCode.UNIMPLEMENTED)
+        context.set_details('Method not implemented!')
+        raise NotImplementedError('Method not implemented!')
+
+    def GetGaitClip(self, request, context):
+        """The clip of a succeeded JOB_KIND_GAIT job: the USD clip in chunks, then the report (the
+        gait's measures, where its policy came from). FAILED_PRECONDITION for a job of another kind
+        or one that has not succeeded.
         """
         context.set_code(grpc.StatusCode.UNIMPLEMENTED)
         context.set_details('Method not implemented!')
@@ -1299,6 +1314,11 @@ def add_JobsServicer_to_server(servicer, server):
                     servicer.ResumeJob,
                     request_deserializer=coactive_dot_v1_dot_coactive__pb2.GetJobRequest.FromString,
                     response_serializer=coactive_dot_v1_dot_coactive__pb2.Job.SerializeToString,
+            ),
+            'GetGaitClip': grpc.unary_stream_rpc_method_handler(
+                    servicer.GetGaitClip,
+                    request_deserializer=coactive_dot_v1_dot_coactive__pb2.GetJobRequest.FromString,
+                    response_serializer=coactive_dot_v1_dot_coactive__pb2.ClipResponse.SerializeToString,
             ),
     }
     generic_handler = grpc.method_handlers_generic_handler(
@@ -1465,6 +1485,33 @@ class Jobs:
             '/coactive.v1.Jobs/ResumeJob',
             coactive_dot_v1_dot_coactive__pb2.GetJobRequest.SerializeToString,
             coactive_dot_v1_dot_coactive__pb2.Job.FromString,
+            options,
+            channel_credentials,
+            insecure,
+            call_credentials,
+            compression,
+            wait_for_ready,
+            timeout,
+            metadata,
+            _registered_method=True)
+
+    @staticmethod
+    def GetGaitClip(request,
+            target,
+            options=(),
+            channel_credentials=None,
+            call_credentials=None,
+            insecure=False,
+            compression=None,
+            wait_for_ready=None,
+            timeout=None,
+            metadata=None):
+        return grpc.experimental.unary_stream(
+            request,
+            target,
+            '/coactive.v1.Jobs/GetGaitClip',
+            coactive_dot_v1_dot_coactive__pb2.GetJobRequest.SerializeToString,
+            coactive_dot_v1_dot_coactive__pb2.ClipResponse.FromString,
             options,
             channel_credentials,
             insecure,

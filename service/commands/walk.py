@@ -9,7 +9,7 @@ from pathlib import Path
 
 from service.body.character import CharacterError
 from service.learning.gait_training import GaitTrainConfig, GaitTrainingError
-from service.learning.walking import walk
+from service.learning.walking import train_budget, walk
 from service.motion.babble import PREFERRED_AXES, BabbleConfig
 from service.motion.gait import GaitError, Selection, parse_indices
 from service.progress import progress_bar
@@ -98,14 +98,10 @@ def selection_of(args) -> Selection:
 def run(args) -> int:
     if args.train_steps < 1:
         raise GaitTrainingError(f"--train-steps must be at least 1, got {args.train_steps}")
+    train = train_budget(args.train_steps, args.seed)
     if args.babble_episodes < 2:
         raise GaitError(f"--babble-episodes must be at least 2, got {args.babble_episodes}")
     selection = selection_of(args)
-    d = GaitTrainConfig()
-    rollout = min(d.n_steps, max(64, args.train_steps))  # a short run is not padded to a whole default rollout
-    train = GaitTrainConfig(steps=args.train_steps, seed=args.seed, n_steps=rollout,
-                            batch_size=min(d.batch_size, rollout),
-                            checkpoint_every=max(rollout, min(d.checkpoint_every, args.train_steps // 5)))
     babble = BabbleConfig(episodes=args.babble_episodes, preferred_axis=args.preferred_axis)
     report = walk(args.character, args.speed, args.output, selection, seconds=args.seconds, policy=args.policy,
                   retrain=args.retrain, train=train, babble=babble, progress=progress_bar(args.quiet),

@@ -24,6 +24,7 @@ from service.body.character import Character
 from service.dance.coactivation_cache import prepared_coactivations
 from service.learning.gait_training import (
     GaitTrainConfig,
+    GaitTrainingError,
     export_gait_policy,
     train_gait,
 )
@@ -227,6 +228,18 @@ def _train(ch: Character, basis, gains, gait: GaitConfig, train: GaitTrainConfig
             "command": command}
     path = export_gait_policy(folder / "policy.pt", state["best_model"], state["best_normalizer"], basis, gains, meta)
     return load_gait_policy(path), path
+
+
+def train_budget(steps: int, seed: int = 0) -> GaitTrainConfig:
+    """PPO's settings for a budget of `steps`: a short run is not padded to a whole default rollout, and
+    keeps about five checkpoints. What `coactive walk --train-steps` and the service's gait job train with.
+    """
+    if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1:
+        raise GaitTrainingError(f"the training budget must be at least 1 step, got {steps}")
+    d = GaitTrainConfig()
+    rollout = min(d.n_steps, max(64, int(steps)))
+    return GaitTrainConfig(steps=int(steps), seed=seed, n_steps=rollout, batch_size=min(d.batch_size, rollout),
+                           checkpoint_every=max(rollout, min(d.checkpoint_every, int(steps) // 5)))
 
 
 def selection_command(selection: Selection) -> str:

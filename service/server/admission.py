@@ -33,6 +33,7 @@ KINDS = {
     "/coactive.v1.Choreographies/AdjustBeats": "heavy",
     "/coactive.v1.Performances/Perform": "heavy",
     "/coactive.v1.Jobs/CancelJob": "heavy",
+    "/coactive.v1.Jobs/GetGaitClip": "heavy",  # a stream a slow reader can hold open
 }
 
 # What a refusal calls each kind, and the serve flag that sets its limit.
@@ -40,7 +41,7 @@ LABELS = {
     "watch": ("streams waiting on a job or a health status (Jobs.WatchJob, Health.Watch)", "--max-watch-streams"),
     "reflection": ("reflection streams", "--max-reflection-streams"),
     "upload": ("uploads (Songs.UploadSong, Characters.UploadCharacter)", "--max-uploads"),
-    "heavy": ("calls waiting on heavy work (analysis, search, performance, cancelling a job)", "--max-heavy-calls"),
+    "heavy": ("calls waiting on heavy work (analysis, search, performance, a gait clip, cancelling a job)", "--max-heavy-calls"),
 }
 
 MALFORMED = object()  # what a request that does not parse becomes, so the call can refuse it by name

@@ -24,7 +24,7 @@ from service.server.names import shown
 from service.server.worker import ServiceOptions
 
 KINDS = {"vocabulary": pb.JOB_KIND_VOCABULARY, "discovery": pb.JOB_KIND_DISCOVERY,
-         "dance-policy": pb.JOB_KIND_DANCE_POLICY}
+         "dance-policy": pb.JOB_KIND_DANCE_POLICY, "gait": pb.JOB_KIND_GAIT}
 METHODS = {pb.DISCOVERY_METHOD_UNSPECIFIED: "gan", pb.DISCOVERY_METHOD_GAN: "gan",
            pb.DISCOVERY_METHOD_RANDOM: "random"}
 JOB_STATES = {"queued": pb.JOB_STATE_QUEUED, "running": pb.JOB_STATE_RUNNING, "succeeded": pb.JOB_STATE_SUCCEEDED,
@@ -34,6 +34,10 @@ ENDED = ("succeeded", "failed", "cancelled", "interrupted")
 RESUMABLE = ("failed", "cancelled", "interrupted")
 MAX_MOVES = 256
 TRAIN_DEFAULTS = {"steps": 50_000, "checkpoint_every": 10_000, "validation_episodes": 2, "validation_beats": 32}
+GAIT_DEFAULTS = {"steps": 100_000, "seconds": 20.0}
+MAX_GAIT_SPEED = 10.0  # m/s
+MAX_GAIT_SECONDS = 120.0
+CLIP_CHUNK = 64 * 1024  # bytes of a clip per GetGaitClip message
 PROGRESS_EVERY = 0.2  # seconds between the store writes of a job's progress (its last one is always written)
 
 
@@ -43,13 +47,15 @@ def job_request(request, options: ServiceOptions) -> tuple[str, dict]:
     if request.kind not in kinds:
         raise ValueError(f"unknown job kind {request.kind}; use JOB_KIND_VOCABULARY (babble and move discovery), "
                          "JOB_KIND_DISCOVERY (move discovery by the GAN or random exploration) or "
-                         "JOB_KIND_DANCE_POLICY (training the dance controller)")
+                         "JOB_KIND_DANCE_POLICY (training the dance controller) or JOB_KIND_GAIT (a gait and its clip)")
     kind = kinds[request.kind]
     if kind == "vocabulary":
         energy = check_energy(request.energy or "calm")
         return kind, ({} if energy == "calm" else {"energy": energy})
     if request.seed < 0:
         raise ValueError(f"seed must be 0 or more, got {request.seed}")
+    if kind == "gait":
+        return kind, gait_request(request)
     if kind == "discovery":
         if request.method not in METHODS:
             raise ValueError(f"unknown discovery method {request.method}; use DISCOVERY_METHOD_GAN or "
@@ -74,6 +80,43 @@ def job_request(request, options: ServiceOptions) -> tuple[str, dict]:
         raise ValueError(f"{name} must be {rule}, got {value:g}")
     return kind, {**params, "seed": request.seed, "validation_moves": request.validation_moves,
                   "balance_guard": request.balance_guard, "balance_reflex": request.balance_reflex}
+
+
+def gait_request(request) -> dict:
+    """A gait job's parameters, defaults filled in; ValueError (INVALID_ARGUMENT) naming a bad one."""
+    speed, seconds = request.speed, request.seconds or GAIT_DEFAULTS["seconds"]
+    if not (0 < speed <= MAX_GAIT_SPEED):
+        raise ValueError(f"speed must be a target forward speed of more than 0 and at most {MAX_GAIT_SPEED:g} m/s, "
+                         f"got {speed:g}")
+    if not (0 < seconds <= MAX_GAIT_SECONDS):
+        raise ValueError(f"seconds must be more than 0 and at most {MAX_GAIT_SECONDS:g} (0 for "
+                         f"{GAIT_DEFAULTS['seconds']:g}), got {seconds:g}")
+    steps = request.steps or GAIT_DEFAULTS["steps"]
+    if steps < 1:
+        raise ValueError(f"steps must be at least 1 (0 for {GAIT_DEFAULTS['steps']}), got {steps}")
+    indices = list(request.coactivations)
+    asked = [name for name, given in (("coactivations", bool(indices)), ("top_k", request.top_k != 0),
+                                       ("random_k", request.random_k != 0), ("joint_space", request.joint_space))
+             if given]
+    if len(asked) > 1:
+        raise ValueError(f"give one control space, not {' and '.join(asked)}")
+    if any(i < 1 for i in indices) or len(set(indices)) != len(indices):
+        raise ValueError(f"coactivations must be distinct 1-based indices (1 is the strongest), got {indices}")
+    for name in ("top_k", "random_k", "selection_seed"):
+        if getattr(request, name) < 0:
+            raise ValueError(f"{name} must be 0 or more, got {getattr(request, name)}")
+    return {"speed": speed, "seconds": seconds, "steps": steps, "seed": request.seed, "coactivations": indices,
+            "top_k": request.top_k, "random_k": request.random_k, "selection_seed": request.selection_seed,
+            "joint_space": request.joint_space}
+
+
+def check_gait_space(params: dict, dof_count: int) -> None:
+    """ValueError when a gait job's control space asks for more than the character's DOFs give."""
+    big = [i for i in params["coactivations"] if i > dof_count]
+    k = max(params["top_k"], params["random_k"])
+    if big or k > dof_count:
+        raise ValueError(f"this character has {dof_count} coactivations (one per DOF); got "
+                         + (f"coactivations {big}" if big else f"k {k}"))
 
 
 def job_message(job: dict, record: dict) -> pb.Job:
@@ -103,6 +146,12 @@ def job_result(job: dict, out: dict, folder: Path) -> tuple[dict, str]:
             message += f"; resumed: {out['resumed_validations']} validations from the checkpoint"
         return {**out, "artifact": str(folder), "moves": out["found"],
                 "resumed_from": out["resumed_validations"]}, message
+    if job["kind"] == "gait":
+        m = out["measures"]
+        message = (f"{out['policy']['origin']} gait at {out['speed']:g} m/s: mean {m['mean_speed']:.2f} m/s over "
+                   f"{out['seconds']:.1f} s, " + ("stayed up" if m["survived"] else f"ended: {m['fall_reason']}")
+                   + "; Jobs.GetGaitClip streams the clip")
+        return {**out, "artifact": out["outputs"]["usd"], "steps": int(out["policy"].get("steps") or 0)}, message
     if job["kind"] == "dance-policy":
         message = (f"{out['steps']} steps; exported the checkpoint of step {out['exported_steps']} (validation "
                    f"BAS {out['validation_bas']:.3f}, {out['validation_falls']} falls); Perform dances "
@@ -147,6 +196,8 @@ class Jobs(rpc.JobsServicer):
         kind, params = job_request(request, engine.options)
         name, _ = engine.resolve(request.character)
         ch = engine.character(name)
+        if kind == "gait":
+            check_gait_space(params, ch.dof_count)
         if kind == "dance-policy" and not engine.vocabulary_ready(ch):
             raise Precondition(f"{name} has no move vocabulary yet, and a dance policy trains on it; start a "
                                "JOB_KIND_VOCABULARY job for it (Jobs.StartJob) and wait for it to succeed")
@@ -191,6 +242,8 @@ class Jobs(rpc.JobsServicer):
                     params["seed"], folder)
         if job["kind"] == "dance-policy":
             return worker.train_dance_policy, source, engine.options, params, folder, str(Path(folder) / "policy.pt")
+        if job["kind"] == "gait":
+            return worker.walk_gait, source, engine.options, params, folder
         return worker.build_vocabulary, source, engine.options, folder, params.get("energy", "calm")
 
     def _run(self, job: dict) -> None:
@@ -264,6 +317,23 @@ class Jobs(rpc.JobsServicer):
         while self.engine.db.job(job["id"])["state"] not in ENDED and time.monotonic() < deadline:
             time.sleep(0.02)
         return self._message(job["id"])
+
+    @handled
+    def GetGaitClip(self, request, context):
+        job = self._job(request.job_id)
+        if job["kind"] != "gait":
+            raise Precondition(f"job {job['id']} is a {job['kind']} job; only a JOB_KIND_GAIT job has a clip")
+        if job["state"] != "succeeded":
+            raise Precondition(f"job {job['id']} is {job['state']}; its clip comes once it has succeeded "
+                               "(Jobs.WatchJob)")
+        result = self.engine.db.job_record(job["id"])["result"]
+        path = Path(result["artifact"])
+        if not path.is_file():
+            raise NotFound(f"the clip of job {job['id']} is no longer in the store; start the job again")
+        data = path.read_bytes()
+        for start in range(0, len(data), CLIP_CHUNK):
+            yield pb.ClipResponse(usda_chunk=data[start:start + CLIP_CHUNK])
+        yield pb.ClipResponse(report_json=json.dumps(result))
 
     @handled
     def ListJobs(self, request, context):

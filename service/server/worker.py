@@ -273,3 +273,34 @@ def perform_dance(character: str, options: ServiceOptions, song_path: str, analy
     report, _ = pipeline.perform_dance(ch, Vocabulary.load(folder), folder.name, analysis, moves, song_path, out,
                                        controller, policy or None, fps=options.fps, progress=progress, energy=energy)
     return report.to_dict()
+
+
+def gait_selection(request: dict):
+    """The control space a gait job's parameters ask for (`coactive walk`'s flags, as fields)."""
+    from service.motion.gait import Selection
+
+    if request.get("joint_space"):
+        return Selection("joints")
+    if request.get("coactivations"):
+        return Selection("manual", indices=tuple(request["coactivations"]))
+    if request.get("random_k"):
+        return Selection("random", k=request["random_k"], seed=request.get("selection_seed", 0))
+    return Selection("top", k=request.get("top_k") or 4)
+
+
+def walk_gait(character: str, options: ServiceOptions, request: dict, folder: str,
+              progress: Progress = silent) -> dict:
+    """A gait job: `coactive walk`'s job (`walking.walk`), its clip and report written into FOLDER.
+
+    The control space comes from the babble the service's vocabularies use (its --babble-episodes
+    and seed). The gait policy is reused from the committed ones or the store's cache when one
+    matches, or trained (and cached, so the next job with the same settings plays it at once).
+    """
+    from service.learning.walking import train_budget, walk  # SB3 and torch: only gait jobs load them
+
+    Path(folder).mkdir(parents=True, exist_ok=True)
+    report = walk(characters.load(character), request["speed"], Path(folder) / "gait.usda", gait_selection(request),
+                  seconds=request["seconds"], train=train_budget(request["steps"], request["seed"]),
+                  babble=options.dance().babble, progress=progress,
+                  command="coactive serve, Jobs.StartJob JOB_KIND_GAIT " + " ".join(f"{k}={v}" for k, v in request.items()))
+    return report.to_dict()

@@ -27,6 +27,7 @@ class JobKind(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     JOB_KIND_VOCABULARY: _ClassVar[JobKind]
     JOB_KIND_DISCOVERY: _ClassVar[JobKind]
     JOB_KIND_DANCE_POLICY: _ClassVar[JobKind]
+    JOB_KIND_GAIT: _ClassVar[JobKind]
 
 class DiscoveryMethod(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     __slots__ = ()
@@ -55,6 +56,7 @@ JOB_KIND_UNSPECIFIED: JobKind
 JOB_KIND_VOCABULARY: JobKind
 JOB_KIND_DISCOVERY: JobKind
 JOB_KIND_DANCE_POLICY: JobKind
+JOB_KIND_GAIT: JobKind
 DISCOVERY_METHOD_UNSPECIFIED: DiscoveryMethod
 DISCOVERY_METHOD_GAN: DiscoveryMethod
 DISCOVERY_METHOD_RANDOM: DiscoveryMethod
@@ -451,8 +453,16 @@ class PerformResponse(_message.Message):
     progress: PerformProgress
     def __init__(self, usda_chunk: _Optional[bytes] = ..., report_json: _Optional[str] = ..., progress: _Optional[_Union[PerformProgress, _Mapping]] = ...) -> None: ...
 
+class ClipResponse(_message.Message):
+    __slots__ = ("usda_chunk", "report_json")
+    USDA_CHUNK_FIELD_NUMBER: _ClassVar[int]
+    REPORT_JSON_FIELD_NUMBER: _ClassVar[int]
+    usda_chunk: bytes
+    report_json: str
+    def __init__(self, usda_chunk: _Optional[bytes] = ..., report_json: _Optional[str] = ...) -> None: ...
+
 class StartJobRequest(_message.Message):
-    __slots__ = ("kind", "character", "method", "count", "budget", "seed", "steps", "checkpoint_every", "validation_episodes", "validation_beats", "validation_moves", "balance_guard", "balance_reflex", "energy")
+    __slots__ = ("kind", "character", "method", "count", "budget", "seed", "steps", "checkpoint_every", "validation_episodes", "validation_beats", "validation_moves", "balance_guard", "balance_reflex", "energy", "speed", "coactivations", "top_k", "random_k", "selection_seed", "joint_space", "seconds")
     KIND_FIELD_NUMBER: _ClassVar[int]
     CHARACTER_FIELD_NUMBER: _ClassVar[int]
     METHOD_FIELD_NUMBER: _ClassVar[int]
@@ -467,6 +477,13 @@ class StartJobRequest(_message.Message):
     BALANCE_GUARD_FIELD_NUMBER: _ClassVar[int]
     BALANCE_REFLEX_FIELD_NUMBER: _ClassVar[int]
     ENERGY_FIELD_NUMBER: _ClassVar[int]
+    SPEED_FIELD_NUMBER: _ClassVar[int]
+    COACTIVATIONS_FIELD_NUMBER: _ClassVar[int]
+    TOP_K_FIELD_NUMBER: _ClassVar[int]
+    RANDOM_K_FIELD_NUMBER: _ClassVar[int]
+    SELECTION_SEED_FIELD_NUMBER: _ClassVar[int]
+    JOINT_SPACE_FIELD_NUMBER: _ClassVar[int]
+    SECONDS_FIELD_NUMBER: _ClassVar[int]
     kind: JobKind
     character: str
     method: DiscoveryMethod
@@ -481,7 +498,14 @@ class StartJobRequest(_message.Message):
     balance_guard: float
     balance_reflex: float
     energy: str
-    def __init__(self, kind: _Optional[_Union[JobKind, str]] = ..., character: _Optional[str] = ..., method: _Optional[_Union[DiscoveryMethod, str]] = ..., count: _Optional[int] = ..., budget: _Optional[int] = ..., seed: _Optional[int] = ..., steps: _Optional[int] = ..., checkpoint_every: _Optional[int] = ..., validation_episodes: _Optional[int] = ..., validation_beats: _Optional[int] = ..., validation_moves: _Optional[int] = ..., balance_guard: _Optional[float] = ..., balance_reflex: _Optional[float] = ..., energy: _Optional[str] = ...) -> None: ...
+    speed: float
+    coactivations: _containers.RepeatedScalarFieldContainer[int]
+    top_k: int
+    random_k: int
+    selection_seed: int
+    joint_space: bool
+    seconds: float
+    def __init__(self, kind: _Optional[_Union[JobKind, str]] = ..., character: _Optional[str] = ..., method: _Optional[_Union[DiscoveryMethod, str]] = ..., count: _Optional[int] = ..., budget: _Optional[int] = ..., seed: _Optional[int] = ..., steps: _Optional[int] = ..., checkpoint_every: _Optional[int] = ..., validation_episodes: _Optional[int] = ..., validation_beats: _Optional[int] = ..., validation_moves: _Optional[int] = ..., balance_guard: _Optional[float] = ..., balance_reflex: _Optional[float] = ..., energy: _Optional[str] = ..., speed: _Optional[float] = ..., coactivations: _Optional[_Iterable[int]] = ..., top_k: _Optional[int] = ..., random_k: _Optional[int] = ..., selection_seed: _Optional[int] = ..., joint_space: _Optional[bool] = ..., seconds: _Optional[float] = ...) -> None: ...
 
 class GetJobRequest(_message.Message):
     __slots__ = ("job_id",)

@@ -1,0 +1,81 @@
+"""The gait job against a real server process (issue 29): JOB_KIND_GAIT trains a gait in the
+coactivation space with a tiny PPO budget, plays it and keeps its clip, which Jobs.GetGaitClip streams
+and USD's validators accept; the same request again reuses the cached gait; bad requests are
+INVALID_ARGUMENT naming the field, and a clip asked of the wrong job is FAILED_PRECONDITION."""
+
+import json
+
+import grpc
+import pytest
+
+from client_plugin.batch import Client
+from exporters.validate import validate
+from service.api import coactive_pb2 as pb
+
+GAIT = {"kind": pb.JOB_KIND_GAIT, "character": "snake", "speed": 0.5, "top_k": 2, "steps": 128, "seconds": 1.0}
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory, small_server_args, local_server):
+    s = local_server(tmp_path_factory.mktemp("gait-home"), *small_server_args, "--workers", "1")
+    yield s
+    s.stop()
+
+
+@pytest.fixture()
+def client(server):
+    c = Client(server.channel(), retries=0)
+    yield c
+    c.channel.close()
+
+
+def finished(client, job_id):
+    return list(client.jobs.WatchJob(pb.GetJobRequest(job_id=job_id), timeout=300))[-1]
+
+
+def clip_of(client, job_id):
+    parts = list(client.jobs.GetGaitClip(pb.GetJobRequest(job_id=job_id), timeout=60))
+    return b"".join(p.usda_chunk for p in parts[:-1]), json.loads(parts[-1].report_json)
+
+
+@pytest.mark.slow
+def test_a_gait_job_trains_plays_and_streams_a_valid_clip_then_reuses_its_gait(client, tmp_path):
+    job = client.jobs.StartJob(pb.StartJobRequest(**GAIT), timeout=30)
+    end = finished(client, job.id)
+    assert end.state == pb.JOB_STATE_SUCCEEDED, end.message
+    assert end.request.speed == 0.5 and end.request.top_k == 2 and end.request.steps == 128
+    data, report = clip_of(client, job.id)
+    assert report["policy"]["origin"] == "trained" and report["coactivations"] == [1, 2]
+    assert report["character"] == "snake" and report["measures"]["mean_abs_speed_error"] >= 0
+    clip = tmp_path / "gait.usda"
+    clip.write_bytes(data)
+    assert validate(clip) == []
+    assert data.startswith(b"#usda")
+
+    again = finished(client, client.jobs.StartJob(pb.StartJobRequest(**GAIT), timeout=30).id)
+    assert again.state == pb.JOB_STATE_SUCCEEDED and again.id != job.id
+    assert json.loads(again.result.json)["policy"]["origin"] == "cached"
+    # the same policy played from rest: the same animation (the layer's metadata says where the policy came from)
+    assert clip_of(client, again.id)[0].split(b"\n)\n", 1)[1] == data.split(b"\n)\n", 1)[1]
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"speed": 0.0}, "speed must be"),
+    ({"speed": 50.0}, "at most 10 m/s"),
+    ({"seconds": -1.0}, "seconds must be"),
+    ({"joint_space": True}, "give one control space, not top_k and joint_space"),
+    ({"top_k": 0, "coactivations": [2, 2]}, "distinct 1-based indices"),
+    ({"top_k": 999}, "this character has"),
+])
+def test_bad_gait_requests_name_the_field(client, code_of, change, message):
+    code, details = code_of(client.jobs.StartJob, pb.StartJobRequest(**{**GAIT, **change}), timeout=30)
+    assert code == grpc.StatusCode.INVALID_ARGUMENT and message in details, details
+
+
+def test_a_clip_is_only_for_a_succeeded_gait_job(client, code_of):
+    other = client.jobs.StartJob(pb.StartJobRequest(kind=pb.JOB_KIND_DISCOVERY, character="snake", count=1, budget=1,
+                                                    method=pb.DISCOVERY_METHOD_RANDOM), timeout=30)
+    code, details = code_of(client.jobs.GetGaitClip, pb.GetJobRequest(job_id=other.id), timeout=30)
+    assert code == grpc.StatusCode.FAILED_PRECONDITION and "only a JOB_KIND_GAIT job has a clip" in details
+    code, _ = code_of(client.jobs.GetGaitClip, pb.GetJobRequest(job_id="no-such-job"), timeout=30)
+    assert code == grpc.StatusCode.NOT_FOUND
