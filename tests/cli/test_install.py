@@ -32,6 +32,7 @@ def test_a_wheel_install_dances_with_its_committed_policy_and_beat_model(tmp_pat
     assert install.returncode == 0, install.stderr
     assert (site / "policies" / "salamander.pt").is_file() and (site / "characters" / "salamander.json").is_file()
     assert (site / "service" / "music" / "beat_model.npz").is_file()
+    assert (site / "policies" / "gaits" / "snake-1mps-top4.pt").is_file()  # the committed gaits ship too
 
     song = tmp_path / "song.wav"
     sample = synthesize(SongSpec(bpm=120.0, duration=12), seed=0)
