@@ -14,7 +14,7 @@ def test_the_editing_contexts_of_many_seeds_stay_within_their_bound(tmp_path):
     engine = Engine(Config(), Store(tmp_path / "store"), executor=None)
     analysis = {"count_melody": np.zeros((4, 8)).tolist(), "count_segments": [0, 0, 1, 1]}
     engine.analysis = lambda song_id, path=None: analysis
-    engine.vocabulary = lambda name: SimpleNamespace(features=[], graph=None)
+    engine.vocabulary = lambda name, energy="calm": SimpleNamespace(features=[], graph=None)
     for seed in range(3 * engine_module.CONTEXTS):
         engine.context("song", "salamander", 8, seed)
     assert len(engine.contexts) == engine_module.CONTEXTS
