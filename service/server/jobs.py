@@ -17,6 +17,7 @@ from service.api import coactive_pb2_grpc as rpc
 from service.dance.controller import balance_problems
 from service.dance.energy import check_energy
 from service.executor import Busy, Cancelled
+from service.motion.babble import PREFERRED_AXES
 from service.server import worker
 from service.server.engine import Engine
 from service.server.errors import NotFound, Precondition, handled
@@ -105,7 +106,10 @@ def gait_request(request) -> dict:
     for name in ("top_k", "random_k", "selection_seed"):
         if getattr(request, name) < 0:
             raise ValueError(f"{name} must be 0 or more, got {getattr(request, name)}")
-    return {"speed": speed, "seconds": seconds, "steps": steps, "seed": request.seed, "coactivations": indices,
+    axis = request.preferred_axis or "character"
+    if axis not in PREFERRED_AXES:
+        raise ValueError(f"preferred_axis must be one of {', '.join(PREFERRED_AXES)} (empty: character), got {axis!r}")
+    return {"speed": speed, "preferred_axis": axis, "seconds": seconds, "steps": steps, "seed": request.seed, "coactivations": indices,
             "top_k": request.top_k, "random_k": request.random_k, "selection_seed": request.selection_seed,
             "joint_space": request.joint_space}
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 import multiprocessing
 import os
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -293,7 +293,7 @@ def walk_gait(character: str, options: ServiceOptions, request: dict, folder: st
     """A gait job: `coactive walk`'s job (`walking.walk`), its clip and report written into FOLDER.
 
     The control space comes from the babble the service's vocabularies use (its --babble-episodes
-    and seed). The gait policy is reused from the committed ones or the store's cache when one
+    and seed), along the request's preferred axis. The gait policy is reused from the committed ones or the store's cache when one
     matches, or trained (and cached, so the next job with the same settings plays it at once).
     """
     from service.learning.walking import train_budget, walk  # SB3 and torch: only gait jobs load them
@@ -301,6 +301,7 @@ def walk_gait(character: str, options: ServiceOptions, request: dict, folder: st
     Path(folder).mkdir(parents=True, exist_ok=True)
     report = walk(characters.load(character), request["speed"], Path(folder) / "gait.usda", gait_selection(request),
                   seconds=request["seconds"], train=train_budget(request["steps"], request["seed"]),
-                  babble=options.dance().babble, progress=progress,
+                  babble=replace(options.dance().babble, preferred_axis=request.get("preferred_axis", "character")),
+                  progress=progress,
                   command="coactive serve, Jobs.StartJob JOB_KIND_GAIT " + " ".join(f"{k}={v}" for k, v in request.items()))
     return report.to_dict()

@@ -44,6 +44,7 @@ def test_a_gait_job_trains_plays_and_streams_a_valid_clip_then_reuses_its_gait(c
     end = finished(client, job.id)
     assert end.state == pb.JOB_STATE_SUCCEEDED, end.message
     assert end.request.speed == 0.5 and end.request.top_k == 2 and end.request.steps == 128
+    assert end.request.preferred_axis == "character"  # the default, filled in
     data, report = clip_of(client, job.id)
     assert report["policy"]["origin"] == "trained" and report["coactivations"] == [1, 2]
     assert report["character"] == "snake" and report["measures"]["mean_abs_speed_error"] >= 0
@@ -66,6 +67,7 @@ def test_a_gait_job_trains_plays_and_streams_a_valid_clip_then_reuses_its_gait(c
     ({"joint_space": True}, "give one control space, not top_k and joint_space"),
     ({"top_k": 0, "coactivations": [2, 2]}, "distinct 1-based indices"),
     ({"top_k": 999}, "this character has"),
+    ({"preferred_axis": "diagonal"}, "preferred_axis must be one of character, vertical, lateral, none"),
 ])
 def test_bad_gait_requests_name_the_field(client, code_of, change, message):
     code, details = code_of(client.jobs.StartJob, pb.StartJobRequest(**{**GAIT, **change}), timeout=30)
