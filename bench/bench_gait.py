@@ -157,6 +157,10 @@ Ratios, coactivation space / joint space (below 1: the coactivation space is low
 
 {chr(10).join(ratio)}
 
+Reading these: a policy that hardly moves has little jerk, so the jerk ratio says little where the joint-space
+policies stood still. "Blew up" is the termination rule (a joint past 80 rad/s), which counts a stiff PD's fast swing
+as well as an explosion: under random full-range targets it ends most 240 Hz episodes, few at 120 Hz.
+
 Per seed (footfalls: each foot's duty factor, or for the snake the share of its links on the ground; the last four
 touchdowns in order):
 
