@@ -48,8 +48,8 @@ GAITS = Path(__file__).resolve().parents[2] / "policies" / "gaits"
 # What a body needs beyond the defaults to move as the seed's gaits do: the snake and the
 # caterpillar slither on belly scales (friction along the spine a fifth of across it); the
 # salamander trains without the flight rule (seed §3.3) and in the dance's 240 Hz world with
-# 20 solver iterations, since at 120 Hz with 10 or 20 its limbs give way and its head lands
-# within a tenth of a second at rest (BENCHMARKS.md, *Gaits*).
+# 20 solver iterations, since at 120 Hz its limbs give way at rest and its head, a forbidden
+# link, lands (BENCHMARKS.md, *Gaits*).
 CHARACTER_GAITS = {
     "snake": {"axial_friction": 0.2, "clock_hz": 1.5},
     "caterpillar": {"axial_friction": 0.2, "clock_hz": 1.5},
