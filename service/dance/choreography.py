@@ -384,6 +384,16 @@ def _beam(t: _Tables, adjacency: np.ndarray, locks: dict[int, int], beam_width: 
         reach, jump, np.argsort(rank), int(beam_width), VARIETY_WINDOW, VARIETY_DECAY)
 
 
+def compile_search() -> None:
+    """Load (or compile, on a cold cache) the compiled search now, so that the first dance a process
+    searches does not wait for it: the service's search processes call it when they start."""
+    q = 2
+    _beam_kernel(np.zeros((1, q)), np.zeros(1, dtype=np.int64), np.full(1, -1, dtype=np.int64), np.zeros(q),
+                 np.zeros((3, q, q)), 0.0, 0.0, np.zeros((q, q)), np.ones((q, q), dtype=bool),
+                 np.ones((1, q), dtype=bool), np.zeros(1, dtype=bool), np.arange(q, dtype=np.int64), 1,
+                 VARIETY_WINDOW, VARIETY_DECAY)
+
+
 @numba.njit(cache=True)
 def _beam_kernel(profile, trend, echo, opening, transition, repetition, variety, liking, adjacency,
                  reach, jump, by_rank, beam_width, window, decay):  # pragma: no cover - compiled

@@ -256,6 +256,11 @@ class Engine:
             task.cancel()
             raise
 
+    def warm_searches(self) -> futures.Future:
+        """Start the search processes and load the compiled search in them, in the background, so that
+        the first animator's Recommend after a start pays neither."""
+        return self._searches.submit(lambda: self.executor.map(worker.warm_search, range(max(1, self.cfg.workers))))
+
     def search(self, context, what: str, fn, item):
         """`fn(item)` on the executor's long-lived processes (`Executor.map`), waited for as `wait` does.
 

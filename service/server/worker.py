@@ -17,7 +17,7 @@ import numpy as np
 
 from service import pipeline, store
 from service.body import character as characters
-from service.dance.choreography import DEFAULT_BEAM_WIDTH, choreograph, score_tables
+from service.dance.choreography import DEFAULT_BEAM_WIDTH, choreograph, compile_search, score_tables
 from service.dance.controller import ControlConfig
 from service.dance.energy import space_of
 from service.dance.preparation import DanceOptions, artifact_folder, prepare
@@ -273,6 +273,12 @@ def perform_dance(character: str, options: ServiceOptions, song_path: str, analy
     report, _ = pipeline.perform_dance(ch, Vocabulary.load(folder), folder.name, analysis, moves, song_path, out,
                                        controller, policy or None, fps=options.fps, progress=progress, energy=energy)
     return report.to_dict()
+
+
+def warm_search(_: int = 0) -> int:
+    """Ready a search process: the compiled search loaded, so the first Recommend does not wait for it."""
+    compile_search()
+    return os.getpid()
 
 
 def gait_selection(request: dict):

@@ -1,5 +1,6 @@
 """The Engine's caches are bounded: their keys are the clients' choice (songs, characters, beam widths, seeds)."""
 
+import os
 from types import SimpleNamespace
 
 import numpy as np
@@ -31,3 +32,16 @@ def test_the_least_recently_used_entry_goes_first():
     assert (cache.get("a"), cache.get("b"), cache.get("c"), len(cache)) == (1, None, 3, 2)
     cache.drop(lambda k: k == "a")
     assert cache.get("a") is None and len(cache) == 1
+
+
+def test_the_search_processes_are_started_with_the_compiled_search_loaded(tmp_path):
+    from service.executor import LocalExecutor
+
+    executor = LocalExecutor(workers=2)
+    engine = Engine(Config(workers=2), Store(tmp_path / "store"), executor)
+    try:
+        pids = engine.warm_searches().result(timeout=120)
+        assert len(pids) == 2 and os.getpid() not in pids  # it ran in the long-lived search processes
+        assert executor._pool is not None  # which are now up for the first Recommend
+    finally:
+        engine.shutdown()
