@@ -1,6 +1,6 @@
 """The walk job: a character and a target speed in, a USD clip of its learned gait and a report out.
 
-`walk` is what `coactive walk` runs, and what a service job is to call: it resolves the
+`walk` is what `coactive walk` and the service's gait job run: it resolves the
 control space (the babble's coactivations, cached), reuses a gait policy for the same
 character file, control space and gait settings (committed under `policies/gaits/`,
 else cached under $COACTIVE_HOME/gaits), or trains one with PPO and caches it, plays
