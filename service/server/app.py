@@ -109,7 +109,6 @@ def build_server(cfg: Config, db: Store | None = None, executor: Executor | None
     if port == 0:
         raise ConfigError(f"cannot listen on {address}: the port is taken or the host is not this machine's")
     server.start()
-    engine.warm_searches()
     for name in [""] + names:
         health_servicer.set(name, health_pb2.HealthCheckResponse.SERVING)
     server.engine = engine

@@ -81,6 +81,7 @@ class Engine:
         # the searches' calls of executor.map, so a request thread waits for one no longer than its deadline
         self._searches = futures.ThreadPoolExecutor(cfg.max_heavy_calls, thread_name_prefix="coactive-search")
         self.tasks: dict[str, object] = {}  # job id -> running Task
+        self._warming: futures.Future | None = None  # `warm_searches`, started once
 
     def resolve(self, ref: str) -> tuple[str, str]:
         """(name, source) of a built-in's name or an uploaded character's name or id.
@@ -257,9 +258,17 @@ class Engine:
             raise
 
     def warm_searches(self) -> futures.Future:
-        """Start the search processes and load the compiled search in them, in the background, so that
-        the first animator's Recommend after a start pays neither."""
-        return self._searches.submit(lambda: self.executor.map(worker.warm_search, range(max(1, self.cfg.workers))))
+        """Start the search processes and load the compiled search in them, in the background, once.
+
+        Called when a song is analysed, the step before an animator's first Recommend, so that
+        Recommend waits for neither the processes nor the search's code; a server nobody asks
+        for a dance never starts them.
+        """
+        with self._lock:
+            if self._warming is None:
+                self._warming = self._searches.submit(
+                    lambda: self.executor.map(worker.warm_search, range(max(1, self.cfg.workers))))
+            return self._warming
 
     def search(self, context, what: str, fn, item):
         """`fn(item)` on the executor's long-lived processes (`Executor.map`), waited for as `wait` does.

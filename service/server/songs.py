@@ -104,6 +104,7 @@ class Songs(rpc.SongsServicer):
     def AnalyzeSong(self, request, context):
         engine = self.engine
         song = engine.song(request.song_id)
+        engine.warm_searches()  # a Recommend of this song comes next
         analysis = engine.db.analysis(song["id"])
         if analysis is None:  # callers asking for the same song's analysis at once wait on one task
             analysis = engine.shared(("analysis", song["id"]), context, "the analysis", worker.analyze_song,

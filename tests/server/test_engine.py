@@ -40,7 +40,9 @@ def test_the_search_processes_are_started_with_the_compiled_search_loaded(tmp_pa
     executor = LocalExecutor(workers=2)
     engine = Engine(Config(workers=2), Store(tmp_path / "store"), executor)
     try:
-        pids = engine.warm_searches().result(timeout=120)
+        warming = engine.warm_searches()
+        assert engine.warm_searches() is warming  # once
+        pids = warming.result(timeout=120)
         assert len(pids) == 2 and os.getpid() not in pids  # it ran in the long-lived search processes
         assert executor._pool is not None  # which are now up for the first Recommend
     finally:
