@@ -299,7 +299,7 @@ def train(character: Character, moves: np.ndarray, lead: float, folder: Path, co
 
 # --- the exported policy --------------------------------------------------------------------
 
-def _actor(model) -> list:
+def actor_layers(model) -> list:
     """The actor's (weight, bias) tensors, input layer first, the action layer last."""
     sd = model.policy.state_dict()
     linear = sorted({k.rsplit(".", 1)[0] for k in sd if k.startswith("mlp_extractor.policy_net.")},
@@ -308,20 +308,22 @@ def _actor(model) -> list:
 
 
 def policy_from_model(model, normalizer, meta: dict) -> DancePolicy:
-    layers = [(w.numpy().astype(np.float64), b.numpy().astype(np.float64)) for w, b in _actor(model)]
+    layers = [(w.numpy().astype(np.float64), b.numpy().astype(np.float64)) for w, b in actor_layers(model)]
     return DancePolicy(layers, np.array(normalizer.obs_rms.mean), np.array(normalizer.obs_rms.var),
                        float(normalizer.clip_obs), {"control": asdict(ControlConfig()), **meta})
 
 
-def export_policy(path: Path, model, normalizer, meta: dict) -> Path:
-    """Write the actor and normaliser of a trained model, with `meta`, atomically to one small torch file."""
+def export_policy(path: Path, model, normalizer, meta: dict, arrays: dict | None = None) -> Path:
+    """Write the actor and normaliser of a trained model, with `meta` and any further `arrays` (stored as
+    float64 tensors under their names), atomically to one small torch file. Dance and gait policies both."""
     import torch  # heavy: only training loads it
 
     blob = {
-        "layers": _actor(model),
+        "layers": actor_layers(model),
         "obs_mean": torch.tensor(normalizer.obs_rms.mean, dtype=torch.float64),
         "obs_var": torch.tensor(normalizer.obs_rms.var, dtype=torch.float64),
         "clip_obs": float(normalizer.clip_obs),
+        **{name: torch.tensor(np.asarray(a), dtype=torch.float64) for name, a in (arrays or {}).items()},
         "meta": json.loads(json.dumps(meta, default=_plain)),
     }
     with atomic_path(Path(path), suffix=".pt") as tmp:

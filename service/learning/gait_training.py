@@ -23,9 +23,10 @@ from pathlib import Path
 import numpy as np
 
 from service.body.character import Character
+from service.learning.dance_policy import actor_layers, export_policy
 from service.learning.gait_env import GaitEnv
 from service.motion.gait import GaitConfig, GaitPolicy, gait_measures, play_gait
-from service.store import atomic_path, read_json, write_json
+from service.store import read_json, write_json
 
 
 class GaitTrainingError(RuntimeError):
@@ -185,17 +186,9 @@ def _save(folder: Path, model, venv, state: dict) -> Path:
     return target
 
 
-def _actor(model) -> list:
-    """The actor's (weight, bias) tensors, input layer first, the action layer last."""
-    sd = model.policy.state_dict()
-    linear = sorted({k.rsplit(".", 1)[0] for k in sd if k.startswith("mlp_extractor.policy_net.")},
-                    key=lambda k: int(k.split(".")[-1]))
-    return [[sd[f"{n}.weight"].float().clone(), sd[f"{n}.bias"].float().clone()] for n in linear + ["action_net"]]
-
-
 def policy_from_model(model, normalizer, basis, gains, meta: dict) -> GaitPolicy:
     """The run-time `GaitPolicy` of an SB3 model and its VecNormalize."""
-    layers = [(w.numpy().astype(np.float64), b.numpy().astype(np.float64)) for w, b in _actor(model)]
+    layers = [(w.numpy().astype(np.float64), b.numpy().astype(np.float64)) for w, b in actor_layers(model)]
     return GaitPolicy(layers, np.array(normalizer.obs_rms.mean), np.array(normalizer.obs_rms.var),
                       float(normalizer.clip_obs), np.asarray(basis, dtype=float), np.asarray(gains, dtype=float),
                       dict(meta))
@@ -203,25 +196,4 @@ def policy_from_model(model, normalizer, basis, gains, meta: dict) -> GaitPolicy
 
 def export_gait_policy(path: Path, model, normalizer, basis, gains, meta: dict) -> Path:
     """Write the actor, normaliser, control space C(k) and gains, with `meta`, atomically to one torch file."""
-    import torch  # heavy: only training loads it
-
-    blob = {
-        "layers": _actor(model),
-        "obs_mean": torch.tensor(normalizer.obs_rms.mean, dtype=torch.float64),
-        "obs_var": torch.tensor(normalizer.obs_rms.var, dtype=torch.float64),
-        "clip_obs": float(normalizer.clip_obs),
-        "basis": torch.tensor(np.asarray(basis), dtype=torch.float64),
-        "gains": torch.tensor(np.asarray(gains), dtype=torch.float64),
-        "meta": json.loads(json.dumps({"kind": "gait", **meta}, default=_plain)),
-    }
-    with atomic_path(Path(path), suffix=".pt") as tmp:
-        torch.save(blob, tmp)
-    return Path(path)
-
-
-def _plain(v):
-    if isinstance(v, np.ndarray):
-        return v.tolist()
-    if isinstance(v, (np.integer, np.floating)):
-        return v.item()
-    raise TypeError(f"cannot store {type(v).__name__} in a policy file")
+    return export_policy(path, model, normalizer, {"kind": "gait", **meta}, arrays={"basis": basis, "gains": gains})
