@@ -213,14 +213,14 @@ def _tables(melody, segment, features, weights, similar_tol, energy_scale, likin
     )
 
 
-def _terms(t: _Tables, count, history, echo_move, cand, recency=None) -> tuple[np.ndarray, ...]:
+def _terms(t: _Tables, count, history, echo_move, cand) -> tuple[np.ndarray, ...]:
     """Weighted profile, repetition, energy, variety and transition terms of moving to `cand` at `count`.
 
     count, echo_move and cand are integers or integer arrays that broadcast together;
     history (..., VARIETY_WINDOW) holds the moves of the counts before, the latest last
     (-1 before the first count), its leading axes broadcasting with them too. echo_move
-    is the move danced at the count this one echoes (-1 for none). `recency` is
-    `_recency(history, cand)` when the caller has it already (the beam's `_recency_table`).
+    is the move danced at the count this one echoes (-1 for none). The compiled beam
+    (`_beam_kernel`) sums the same terms in the same order.
     """
     count, history, echo_move, cand = (np.asarray(x) for x in (count, history, echo_move, cand))
     prev = history[..., -1]
@@ -228,8 +228,7 @@ def _terms(t: _Tables, count, history, echo_move, cand, recency=None) -> tuple[n
     echoed = (echo_move >= 0) & (cand == echo_move)
     repetition = t.repetition * echoed
     liked = np.where(prev < 0, 0.0, t.liking[np.maximum(prev, 0), cand])
-    recency = _recency(history, cand) if recency is None else recency
-    return t.profile[count, cand], repetition, energy, -t.variety * recency * ~echoed, liked
+    return t.profile[count, cand], repetition, energy, -t.variety * _recency(history, cand) * ~echoed, liked
 
 
 def _recency(history: np.ndarray, cand: np.ndarray) -> np.ndarray:
@@ -237,19 +236,6 @@ def _recency(history: np.ndarray, cand: np.ndarray) -> np.ndarray:
     w = history.shape[-1]
     last = np.where(history == cand[..., None], np.arange(w), -1).max(axis=-1)
     return np.where(last >= 0, VARIETY_DECAY ** (w - 1 - last), 0.0)
-
-
-def _recency_table(history: np.ndarray, moves: int) -> np.ndarray:
-    """`_recency` of every move (B, moves) for B histories (B, VARIETY_WINDOW): the same values, written only
-    where a history holds a move rather than compared against every candidate, since a beam's
-    histories hold a handful of the vocabulary's moves and every step of the search needs this."""
-    w = history.shape[-1]
-    out = np.zeros((len(history), moves))
-    rows = np.arange(len(history))
-    for k in range(w):  # oldest first, so the latest use of a move is the one that stays
-        used = history[:, k] >= 0
-        out[rows[used], history[used, k]] = VARIETY_DECAY ** (w - 1 - k)
-    return out
 
 
 def _histories(moves: np.ndarray) -> np.ndarray:

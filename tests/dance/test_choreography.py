@@ -7,8 +7,6 @@ import pytest
 from service.dance.choreography import (
     VARIETY_WINDOW,
     Choreography,
-    _recency,
-    _recency_table,
     alternatives,
     choreograph,
     choreograph_song,
@@ -330,13 +328,3 @@ def test_bad_inputs_are_rejected_with_clear_messages(random_vocabulary):
         alternatives(0, c, melody[:5], segment[:5], feats, graph)
     with pytest.raises(ValueError, match="outside the vocabulary"):
         score_choreography([0, 1, 2, 3, 4, 99], melody, segment, feats)
-
-
-def test_the_beams_recency_table_is_the_recency_of_every_move():
-    """The beam's scatter of recency (`_recency_table`) gives exactly `_recency` against every candidate,
-    histories with repeats and the -1 before the first count included."""
-    rng = np.random.default_rng(0)
-    for q in (1, 3, 12):
-        history = rng.integers(-1, q, (16, VARIETY_WINDOW))
-        expected = _recency(history[:, None, :], np.arange(q)[None, :])
-        assert np.array_equal(_recency_table(history, q), expected)
