@@ -157,7 +157,7 @@ class GaitConfig:
 def control_space(character: Character, coacts: Coactivations | None, selection: Selection) -> tuple[np.ndarray, np.ndarray]:
     """C(k) (k, n) and the per-coactivation excitation gains g (k,).
 
-    An action of ±1 on coactivation i alone excites it by ±g_i, which puts its largest
+    A full action (1 or -1) on coactivation i alone excites it by g_i (or -g_i), which puts its largest
     joint just at half the joint's range: g_i = 1 / max_j |C_ij| / h_j, h the half-ranges.
     So every coactivation, and every joint of the identity, spans the same share of the
     body's range whatever its singular value, and the policy's actions are all of one scale.
