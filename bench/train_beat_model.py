@@ -2,6 +2,8 @@
 
 The held-out split is never read here. A tenth of the train split's pieces is kept
 aside to print a validation F-measure per run, so a bad run shows before the benchmark.
+The pseudo-labelled recordings of bench/pseudolabels.py are trained on too (`--pseudo 0`
+leaves them out); their labels are a tracker's, so they are never used to validate.
 
     python -m bench.train_beat_model              # about the default config, writes the model
     python -m bench.train_beat_model --epochs 2   # a smoke run into /tmp
@@ -18,6 +20,7 @@ from pathlib import Path
 import mir_eval
 import numpy as np
 
+from bench.pseudolabels import pseudo_corpus
 from bench.realmusic import corpus
 from service.learning.beat_training import BeatTrainConfig, recorded, save, train
 from service.music import analysis as music
@@ -36,8 +39,10 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default=str(beat_model.MODEL))
     parser.add_argument("--recorded", type=int, default=1,
-                        help="copies of each training song made to sound recorded (beat_training.recorded); "
-                             "0 trains on the clean renders alone (default: 1)")
+                        help="copies of each rendered training song made to sound recorded "
+                             "(beat_training.recorded); 0 trains on the clean renders alone (default: 1)")
+    parser.add_argument("--pseudo", type=int, default=1,
+                        help="1 trains on bench/pseudolabels.py's recordings too, 0 leaves them out (default: 1)")
     args = parser.parse_args()
     songs = corpus("train")
     feats, copies = [], []
@@ -46,9 +51,13 @@ def main() -> None:
         feats.append((beat_model.features(y, sr), s.beats, s.downbeats))
         rng = np.random.default_rng([args.seed, i])
         copies.append([(beat_model.features(recorded(y, sr, rng), sr), s.beats, s.downbeats)
-                       for _ in range(args.recorded)])
+                       for _ in range(args.recorded if s.kind.startswith("midi render") else 0)])
     aside = [aside_for_validation(s) for s in songs]  # by piece, so no soundfont of a checked piece is fitted
     fit = [f for f, a in zip(feats, aside) if not a] + [c for cs, a in zip(copies, aside) if not a for c in cs]
+    if args.pseudo:  # recordings already: no recorded copies, and never aside (their labels are not truth)
+        pseudo = pseudo_corpus()
+        fit += [(beat_model.features(*music.load_audio(s.path)), s.beats, s.downbeats) for s in pseudo]
+        print(f"{len(pseudo)} pseudo-labelled recordings")
     check = [(f, s) for f, s, a in zip(feats, songs, aside) if a]
     check_recorded = [(cs[0], s) for cs, s, a in zip(copies, songs, aside) if a and cs]
     config = replace(BeatTrainConfig(), epochs=args.epochs, seed=args.seed)

@@ -193,7 +193,7 @@ def train(songs, config: BeatTrainConfig = BeatTrainConfig(), progress=print) ->
             opt.zero_grad()
             loss.backward()
             opt.step()
-            total += float(loss) * len(chunk)
+            total += float(loss.detach()) * len(chunk)
         sched.step()
         progress(f"epoch {epoch + 1}/{config.epochs}: loss {total / len(windows):.4f} ({len(windows)} windows)")
     net.eval()
