@@ -9,22 +9,26 @@ used for tuning; the train split is where tuning may look.
 
     python -m bench.bench_realbeats           # both splits, writes BENCHMARKS.md
     python -m bench.bench_realbeats --quick   # the train split's validation pieces, prints only
+    python -m bench.bench_realbeats --compare OLD.npz   # adds a row for another beat model
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import time
 
 import librosa
 import mir_eval
 import numpy as np
 
+from bench import pseudolabels
 from bench.bench_beats import WINDOW, evaluate
 from bench.realmusic import corpus
 from bench.report import write_section
 from bench.train_beat_model import aside_for_validation
 from service.music import analysis as music
+from service.music import beat_model
 from service.music import beats as tracker
 
 
@@ -40,6 +44,17 @@ def rules(y, sr):
 def learned_as_decoded(y, sr):
     t = tracker.track(y, sr, method="learned", dancer_level=False)
     return t.beats, t.downbeats
+
+
+def other_model(path: str, label: str):
+    """A tracker row for the beat model in `path`, at the level it decodes (for before/after rows)."""
+    model = beat_model.load(path)
+
+    def track(y, sr):
+        t = tracker.track_learned(y, sr, model, dancer=False)
+        return t.beats, t.downbeats
+
+    return {f"learned TCN + DBN, {label}, level as decoded": track}
 
 
 def bar_lines(beats, downbeat_index):
@@ -71,12 +86,12 @@ def score(song, beats, downbeats, seconds) -> dict:
             "length": float(song.beats[-1] - song.beats[0])}
 
 
-def run(songs, verbose=True) -> dict[str, list[dict]]:
-    out = {name: [] for name in TRACKERS}
+def run(songs, verbose=True, trackers=TRACKERS) -> dict[str, list[dict]]:
+    out = {name: [] for name in trackers}
     for song in songs:
         y, sr = music.load_audio(song.path)
         line = f"{song.name[:34]:34s}"
-        for name, fn in TRACKERS.items():
+        for name, fn in trackers.items():
             t = time.perf_counter()
             beats, downbeats = fn(y, sr)
             r = score(song, beats, downbeats, time.perf_counter() - t)
@@ -106,24 +121,35 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true",
                         help="the train split's validation pieces only (never the held-out split), prints only")
+    parser.add_argument("--compare", metavar="MODEL.npz", help="also measure this beat model (e.g. the one before)")
+    parser.add_argument("--compare-label", default="the model before",
+                        help="what the --compare row is called (default: %(default)s)")
     args = parser.parse_args()
+    trackers = dict(TRACKERS)
+    if args.compare:
+        before = other_model(args.compare, args.compare_label)
+        names = list(trackers)
+        at = names.index("learned TCN + DBN, level as decoded")
+        trackers = {k: trackers.get(k) or before[k] for k in names[:at] + list(before) + names[at:]}
     if args.quick:
-        print(table(run([s for s in corpus("train") if aside_for_validation(s)])))
+        print(table(run([s for s in corpus("train") if aside_for_validation(s)], trackers=trackers)))
         return
     heldout = corpus("heldout")
     music.analyze(np.zeros(22050 * 5, np.float32) + 1e-3 * np.random.default_rng(0).standard_normal(22050 * 5),
                   sr=22050)  # warm-up: numba compilation is not the analysis' cost
     train = corpus("train")
     print(f"held-out: {len(heldout)} songs")
-    held = run(heldout)
+    held = run(heldout, trackers=trackers)
     print(f"train: {len(train)} songs")
-    tr = run(train)
+    tr = run(train, trackers=trackers)
     kinds = sorted({s.kind for s in heldout})
+    n_pseudo = len(json.loads(pseudolabels.LABELS.read_text())["songs"])
+    compare_note = f" The '{args.compare_label}' row is measured in the same run." if args.compare else ""
     sources = sorted({s.source for s in heldout})
     body = f"""
 Songs nobody here generated (bench/realmusic.py): published MIDI from Debian packages rendered with
-FluidSynth through two General MIDI soundfonts, and Frets on Fire studio recordings with their
-charts' tempo maps. Each song is its first {int(60)} s of music (time 0 is the first note); its beats
+FluidSynth through General MIDI soundfonts (the held-out ones through two, the train ones through
+three), and Frets on Fire studio recordings with their charts' tempo maps. Each song is its first {int(60)} s of music (time 0 is the first note); its beats
 and downbeats come from the file's own tempo map. One package, one split. The held-out split
 ({', '.join(sources)}) is never used for tuning; kinds: {', '.join(kinds)}.
 The acceptance packages (planetblupi-music-midi, openttd-openmsx, nexuiz-music) are not used.
@@ -149,7 +175,10 @@ measuring: madmom's RNN+DBN (its weights are licensed for non-commercial use onl
 (MIT, but its wheel fetches its weights at run time, which cannot work offline), BeatNet (CC BY 4.0,
 pins an old numba), essentia (AGPL), BTrack and aubio (GPL); issue 24 reports their F on other
 renders (0.77, none, 0.65-0.70, 0.69, 0.65, 0.57), not rerun here. The learned tracker uses
-madmom-infer (BSD) for the DBN decoder only.
+madmom-infer (BSD) for the DBN decoder only. It is trained (`make beat-model`) on the train split
+above with a recorded-sounding copy of each render, and on {n_pseudo} excerpts of Debian game
+soundtracks pseudo-labelled where two trackers agree (bench/pseudolabels.py), which are not
+benchmarked: their beats are a tracker's, not the truth.{compare_note}
 """
     write_section("realbeats", "Beat tracking on real music", body)
     print(body)
