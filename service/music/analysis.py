@@ -228,8 +228,10 @@ def laplacian_segments(C_db: np.ndarray, mfcc: np.ndarray, beat_frames: np.ndarr
 
     The number of section types (2..max_sections) is the largest whose clustering of the
     Laplacian eigenvectors has a silhouette within 10% of the best one (silhouette alone
-    favours 2, which often lumps verse and chorus together). Labels are numbered in order of
-    first appearance.
+    favours 2, which often lumps verse and chorus together). Beats that recur nowhere (an
+    outro's decay) are left out of the clustering and join the nearest section: their
+    eigenvector would otherwise set them apart and lump the rest together. Labels are
+    numbered in order of first appearance.
     """
     n = len(beat_frames)
     if n < MIN_SEGMENT_BEATS:
@@ -244,6 +246,23 @@ def laplacian_segments(C_db: np.ndarray, mfcc: np.ndarray, beat_frames: np.ndarr
     deg_path, deg_rec = R_path.sum(axis=1), Rf.sum(axis=1)
     mu = deg_path.dot(deg_path + deg_rec) / np.sum((deg_path + deg_rec) ** 2)
     A = mu * Rf + (1 - mu) * R_path
+    recurs = deg_rec > 0
+    if MIN_SEGMENT_BEATS <= recurs.sum() < n:  # beats that recur nowhere join the nearest section that does
+        inner = _cluster(A[np.ix_(recurs, recurs)], seed, max_sections)
+        kept = np.flatnonzero(recurs)
+        return _first_appearance(inner[np.abs(np.arange(n)[:, None] - kept[None, :]).argmin(axis=1)])
+    return _first_appearance(_cluster(A, seed, max_sections))
+
+
+def _first_appearance(labels: np.ndarray) -> np.ndarray:
+    _, first = np.unique(labels, return_index=True)
+    order = {lab: i for i, lab in enumerate(labels[np.sort(first)])}
+    return np.array([order[lab] for lab in labels], dtype=int)
+
+
+def _cluster(A: np.ndarray, seed: int, max_sections: int) -> np.ndarray:
+    """(B,) labels from a beat affinity matrix: its Laplacian's eigenvectors clustered (see `laplacian_segments`)."""
+    n = len(A)
     L = scipy.sparse.csgraph.laplacian(A, normed=True)
     evals, evecs = scipy.linalg.eigh(L)
     evecs = scipy.ndimage.median_filter(evecs, size=(9, 1))
@@ -257,10 +276,7 @@ def laplacian_segments(C_db: np.ndarray, mfcc: np.ndarray, beat_frames: np.ndarr
     if not candidates:
         return np.zeros(n, dtype=int)
     top = max(score for score, _ in candidates)
-    labels = [lab for score, lab in candidates if score >= SILHOUETTE_SHARE * top][-1]
-    _, first = np.unique(labels, return_index=True)
-    order = {lab: i for i, lab in enumerate(labels[np.sort(first)])}
-    return np.array([order[lab] for lab in labels], dtype=int)
+    return [lab for score, lab in candidates if score >= SILHOUETTE_SHARE * top][-1]
 
 
 def segment_bounds(segments: np.ndarray, beats: np.ndarray, end: float) -> list[tuple[float, float, int]]:

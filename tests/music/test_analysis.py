@@ -165,6 +165,20 @@ def test_melody_line_and_octave_power_are_per_beat_in_unit_range(analysis):
     np.testing.assert_allclose(cm[:, 2], a.melody_line[a.count_beats[:, 0] + 1])
 
 
+def test_a_beat_in_the_final_decay_does_not_lump_the_sections(song, analysis):
+    """A beat placed in the decay after the outro recurs nowhere; it joins the last section
+    instead of becoming a section of its own that leaves verse and chorus together."""
+    beats = np.append(analysis.beats, analysis.beats[-1] + 0.25)
+    a = analyze(song.y, sr=song.sr, seed=0, beats=beats)
+    majority = {}
+    for start, end, label in song.sections:
+        inside = (a.beats >= start + 0.3) & (a.beats < end - 0.3)
+        majority.setdefault(label, []).append(int(np.bincount(a.segments[inside]).argmax()))
+    assert majority["chorus"][0] == majority["chorus"][1]
+    assert majority["chorus"][0] not in majority["verse"]
+    assert a.segments[-1] == a.segments[-2]
+
+
 def test_octave_power_finds_a_bass_tone():
     """A 110 Hz tone (octave C2-B2, index 1) over a click track dominates that octave."""
     t = np.arange(SR * 12) / SR
