@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import subprocess
 import sys
 import tempfile
 from pathlib import Path
@@ -31,7 +30,7 @@ import mir_eval
 import numpy as np
 import soundfile as sf
 
-from bench.realmusic import ACCEPTANCE, DATA, SECONDS, SOURCES, SR, Song
+from bench.realmusic import ACCEPTANCE, DATA, SECONDS, SOURCES, SR, Song, extract_package
 from service.music import beat_model
 from service.music import beats as tracker
 
@@ -48,13 +47,6 @@ def _guard(packages) -> None:
     bad = [p for p in packages if p in ACCEPTANCE or p in SOURCES]
     if bad:
         raise ValueError(f"{bad} are acceptance or realmusic packages and may not be pseudo-labelled")
-
-
-def _extract(package: str, tree: Path) -> None:
-    with tempfile.TemporaryDirectory() as tmp:
-        subprocess.run(["apt-get", "download", package], cwd=tmp, check=True, capture_output=True)
-        deb = next(Path(tmp).glob("*.deb"))
-        subprocess.run(["dpkg-deb", "-x", str(deb), str(tree)], check=True)
 
 
 def _tracks(tree: Path) -> list[Path]:
@@ -95,7 +87,7 @@ def label(packages=PACKAGES, progress=print) -> dict:
         kept = 0
         with tempfile.TemporaryDirectory() as tmp:
             tree = Path(tmp) / "tree"
-            _extract(package, tree)
+            extract_package(package, tree)
             for path in _tracks(tree):
                 if kept >= PER_PACKAGE:
                     break
@@ -131,7 +123,7 @@ def pseudo_corpus(labels: Path = LABELS) -> list[Song]:
             (folder / package).mkdir(parents=True, exist_ok=True)
             with tempfile.TemporaryDirectory() as tmp:
                 tree = Path(tmp) / "tree"
-                _extract(package, tree)
+                extract_package(package, tree)
                 for r in rows:
                     y = _excerpt(tree / r["name"].split("/", 1)[1])
                     if y is not None:

@@ -112,10 +112,8 @@ def _build(package: str, folder: Path, split: str) -> None:
                  "musescore-general-soundfont-small")
     folder.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory() as tmp:
-        subprocess.run(["apt-get", "download", package], cwd=tmp, check=True, capture_output=True)
-        deb = next(Path(tmp).glob("*.deb"))
         tree = Path(tmp) / "tree"
-        subprocess.run(["dpkg-deb", "-x", str(deb), str(tree)], check=True)
+        extract_package(package, tree)
         rows = []
         charts = sorted(tree.rglob("notes.mid"))
         if charts:
@@ -128,6 +126,14 @@ def _build(package: str, folder: Path, split: str) -> None:
                     rows += _render(midi, tree, folder, soundfont)
     (folder / "index.json").write_text(json.dumps(rows, indent=1))
     print(f"realmusic: {package}: {len(rows)} songs in {folder}", file=sys.stderr)
+
+
+def extract_package(package: str, tree: Path) -> None:
+    """A Debian package's files under `tree`: fetched with `apt-get download`, unpacked, never installed."""
+    with tempfile.TemporaryDirectory() as tmp:
+        subprocess.run(["apt-get", "download", package], cwd=tmp, check=True, capture_output=True)
+        deb = next(Path(tmp).glob("*.deb"))
+        subprocess.run(["dpkg-deb", "-x", str(deb), str(tree)], check=True)
 
 
 def grid_fit(midi, beats: np.ndarray, start: float, end: float, tolerance: float = 0.025) -> float:
