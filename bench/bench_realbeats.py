@@ -125,12 +125,11 @@ def main() -> None:
     parser.add_argument("--compare-label", default="the model before",
                         help="what the --compare row is called (default: %(default)s)")
     args = parser.parse_args()
-    trackers = dict(TRACKERS)
-    if args.compare:
-        before = other_model(args.compare, args.compare_label)
-        names = list(trackers)
-        at = names.index("learned TCN + DBN, level as decoded")
-        trackers = {k: trackers.get(k) or before[k] for k in names[:at] + list(before) + names[at:]}
+    trackers = {}
+    for name, fn in TRACKERS.items():  # the other model's row goes just above the learned one's
+        if args.compare and name == "learned TCN + DBN, level as decoded":
+            trackers.update(other_model(args.compare, args.compare_label))
+        trackers[name] = fn
     if args.quick:
         print(table(run([s for s in corpus("train") if aside_for_validation(s)], trackers=trackers)))
         return
