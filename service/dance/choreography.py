@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from service.motion.move_graph import MoveFeatures, MoveGraph, body_distance, space_usage
+from service.motion.move_graph import TIERS, MoveFeatures, MoveGraph, body_distance, space_usage
 
 TERMS = ("profile", "repetition", "energy", "variety", "transition")
 DEFAULT_WEIGHTS = {k: 1.0 for k in TERMS}
@@ -60,6 +60,7 @@ class _Tables:
     echo: np.ndarray  # (P,) the earlier count each count repeats, -1 for none
     opening: np.ndarray  # (Q,) energy term of each move at the first count
     transition: np.ndarray  # (3, Q, Q) energy term of prev -> move, by trend + 1
+    tier: np.ndarray  # (P, Q) energy term of each move's tier at each count's loudness (`tier_push`)
     repetition: float  # the repetition bonus
     variety: float  # the cost of dancing the previous move again unasked
     liking: np.ndarray  # (Q, Q) the animator's learned liking of prev -> move, in [-1, 1]
@@ -187,8 +188,29 @@ def weighted(raw: _Tables, weights: dict[str, float] | None = None, liking=None)
     w = _check_weights(weights)
     return _Tables(profile=w["profile"] * raw.profile, trend=raw.trend, echo=raw.echo,
                    opening=w["energy"] * raw.opening, transition=w["energy"] * raw.transition,
+                   tier=w["energy"] * raw.tier,
                    repetition=w["repetition"] * raw.repetition, variety=w["variety"] * raw.variety,
                    liking=w["transition"] * (raw.liking if liking is None else _check_liking(liking, raw.moves)))
+
+
+def tier_push(level: np.ndarray, features: list[MoveFeatures]) -> np.ndarray:
+    """(P, Q) what dancing each move at each count gains over a calm move: loud - |boldness - loud|.
+
+    loud is the count's melody level, from 0 at the song's quietest count to 1 at its
+    loudest; boldness the move's tier, from 0 (calm) to 1 (the liveliest tier in the
+    vocabulary). A move whose boldness matches the count's loudness gains most, a move
+    bolder than twice the loudness loses: the bold moves go to the loud counts and stay out
+    of the quiet ones. The energy term's transitions only compare a move with the one
+    before, so without this nothing asked for the bold tier at all. A vocabulary of calm
+    moves gets zeros, and its dances do not change.
+    """
+    rank = np.array([TIERS.index(f.tier) for f in features], dtype=float)
+    if rank.max() == 0:
+        return np.zeros((len(level), len(features)))
+    span = level.max() - level.min()
+    loud = (level - level.min()) / span if span > 1e-12 else np.full(len(level), 0.5)
+    boldness = rank / rank.max()
+    return loud[:, None] - np.abs(boldness[None, :] - loud[:, None])
 
 
 def _tables(melody, segment, features, weights, similar_tol, energy_scale, liking=None) -> _Tables:
@@ -207,6 +229,7 @@ def _tables(melody, segment, features, weights, similar_tol, energy_scale, likin
         echo=echo_counts(segment),
         opening=w["energy"] * (1.0 - 2.0 * np.abs(energy - level[0])),
         transition=w["energy"] * np.stack([-rise, alike, rise]),
+        tier=w["energy"] * tier_push(level, features),
         repetition=w["repetition"],
         variety=w["variety"],
         liking=w["transition"] * _check_liking(liking, len(features)),
@@ -225,6 +248,7 @@ def _terms(t: _Tables, count, history, echo_move, cand) -> tuple[np.ndarray, ...
     count, history, echo_move, cand = (np.asarray(x) for x in (count, history, echo_move, cand))
     prev = history[..., -1]
     energy = np.where(prev < 0, t.opening[cand], t.transition[t.trend[count] + 1, np.maximum(prev, 0), cand])
+    energy = energy + t.tier[count, cand]
     echoed = (echo_move >= 0) & (cand == echo_move)
     repetition = t.repetition * echoed
     liked = np.where(prev < 0, 0.0, t.liking[np.maximum(prev, 0), cand])
@@ -365,7 +389,8 @@ def _beam(t: _Tables, adjacency: np.ndarray, locks: dict[int, int], beam_width: 
     return _beam_kernel(
         np.ascontiguousarray(t.profile, dtype=float), np.ascontiguousarray(t.trend, dtype=np.int64),
         np.ascontiguousarray(t.echo, dtype=np.int64), np.ascontiguousarray(t.opening, dtype=float),
-        np.ascontiguousarray(t.transition, dtype=float), float(t.repetition), float(t.variety),
+        np.ascontiguousarray(t.transition, dtype=float), np.ascontiguousarray(t.tier, dtype=float),
+        float(t.repetition), float(t.variety),
         np.ascontiguousarray(np.broadcast_to(t.liking, (q, q)), dtype=float), np.ascontiguousarray(adjacency),
         reach, jump, np.argsort(rank), int(beam_width), VARIETY_WINDOW, VARIETY_DECAY)
 
@@ -375,13 +400,13 @@ def compile_search() -> None:
     searches does not wait for it: the service's search processes call it when they start."""
     q = 2
     _beam_kernel(np.zeros((1, q)), np.zeros(1, dtype=np.int64), np.full(1, -1, dtype=np.int64), np.zeros(q),
-                 np.zeros((3, q, q)), 0.0, 0.0, np.zeros((q, q)), np.ones((q, q), dtype=bool),
+                 np.zeros((3, q, q)), np.zeros((1, q)), 0.0, 0.0, np.zeros((q, q)), np.ones((q, q), dtype=bool),
                  np.ones((1, q), dtype=bool), np.zeros(1, dtype=bool), np.arange(q, dtype=np.int64), 1,
                  VARIETY_WINDOW, VARIETY_DECAY)
 
 
 @numba.njit(cache=True)
-def _beam_kernel(profile, trend, echo, opening, transition, repetition, variety, liking, adjacency,
+def _beam_kernel(profile, trend, echo, opening, transition, tier, repetition, variety, liking, adjacency,
                  reach, jump, by_rank, beam_width, window, decay):  # pragma: no cover - compiled
     """`_beam`'s search, compiled: the terms of `_terms`, summed in its order, for every path and move.
 
@@ -411,6 +436,7 @@ def _beam_kernel(profile, trend, echo, opening, transition, repetition, variety,
                     continue
                 echoed = echo_move >= 0 and m == echo_move
                 energy = opening[m] if prev < 0 else transition[trend[count] + 1, prev, m]
+                energy = energy + tier[count, m]
                 liked = 0.0 if prev < 0 else liking[prev, m]
                 step = profile[count, m] + (repetition if echoed else 0.0) + energy
                 step = step + (0.0 if echoed else -variety * recency[m]) + liked

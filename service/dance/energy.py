@@ -22,7 +22,7 @@ from service.body.physics import rotate
 from service.dance.controller import Performer, committed_policy, load_policy, perform_with_policy, policy_hash
 from service.dance.performance import Score, measure_lags
 from service.dance.vocabulary import Vocabulary, VocabularyError, vocabulary_of
-from service.motion.move_graph import build_move_graph
+from service.motion.move_graph import TIERS, build_move_graph
 from service.motion.moves import (
     ExplorationConfig,
     Trajectory,
@@ -32,7 +32,7 @@ from service.motion.moves import (
 )
 from service.music.analysis import BEATS_PER_COUNT
 
-ENERGIES = ("calm", "lively", "bold")
+ENERGIES = TIERS  # an energy allows the moves of its tier and the calmer ones
 # the reference tempo first (its run gives the move's features, as the calm oracle's 1 s period does),
 # then the practice range's ends: a song is danced anywhere between them
 HOLD_TEMPOS = (120.0, 80.0, 160.0)

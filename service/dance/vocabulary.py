@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import json
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Callable
 
@@ -39,6 +39,15 @@ class Vocabulary:
     excursions: list[float] | None = None  # each move's median body excursion when judged, in body lengths
     judged_with: str | None = None  # hash of the policy file that judged the moves (`energy.policy_hash`)
     space: str = "calm"  # the move space explored: "calm" or "bold"
+
+    def __post_init__(self):
+        """Each move's features carry its tier (calm throughout without tiers), so that the choreography,
+        given only features, can favour a tier."""
+        tiers = self.tiers if self.tiers is not None else ["calm"] * len(self.features)
+        if len(tiers) != len(self.features):
+            raise VocabularyError(f"the vocabulary has {len(self.features)} moves but {len(tiers)} tiers; "
+                                  "build it again")
+        self.features = [f if f.tier == t else replace(f, tier=t) for f, t in zip(self.features, tiers)]
 
     def __len__(self) -> int:
         return len(self.moves)

@@ -19,6 +19,7 @@ from scipy.sparse.csgraph import connected_components
 
 PROFILE_SAMPLES = 32
 LOCOMOTION = ("forward", "backward", "still")
+TIERS = ("calm", "lively", "bold")  # energy tiers of a move, calmest first (service.dance.energy)
 GRAPH_FEATURES = ("profile", "energy", "space", "locomotion", "body")
 
 
@@ -32,6 +33,7 @@ class MoveFeatures:
     space_volume: float  # volume of that hull (m^3); 0 for a flat performance
     locomotion: str  # "forward" | "backward" | "still"
     active_dofs: np.ndarray  # (d,) bool
+    tier: str = "calm"  # its energy tier (`TIERS`), set from the vocabulary's tiers
 
     def __post_init__(self):
         self.velocity_profile = np.asarray(self.velocity_profile, dtype=float)
@@ -41,6 +43,8 @@ class MoveFeatures:
         self.space_volume = float(self.space_volume)
         if self.locomotion not in LOCOMOTION:
             raise ValueError(f"locomotion must be one of {LOCOMOTION}, got {self.locomotion!r}")
+        if self.tier not in TIERS:
+            raise ValueError(f"tier must be one of {TIERS}, got {self.tier!r}")
 
     def to_dict(self) -> dict:
         return {
@@ -50,12 +54,13 @@ class MoveFeatures:
             "space_volume": self.space_volume,
             "locomotion": self.locomotion,
             "active_dofs": self.active_dofs.tolist(),
+            **({} if self.tier == "calm" else {"tier": self.tier}),
         }
 
     @classmethod
     def from_dict(cls, d: dict) -> MoveFeatures:
         return cls(**{k: d[k] for k in ("velocity_profile", "energy", "space_area", "space_volume",
-                                        "locomotion", "active_dofs")})
+                                        "locomotion", "active_dofs")}, tier=d.get("tier", "calm"))
 
 
 def velocity_profile(joint_velocities: np.ndarray, joints: list[slice] | None = None) -> np.ndarray:

@@ -1,5 +1,6 @@
 import itertools
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -13,6 +14,7 @@ from service.dance.choreography import (
     count_profiles,
     echo_counts,
     score_choreography,
+    tier_push,
 )
 from service.motion.move_graph import MoveFeatures, MoveGraph, build_move_graph
 
@@ -328,3 +330,46 @@ def test_bad_inputs_are_rejected_with_clear_messages(random_vocabulary):
         alternatives(0, c, melody[:5], segment[:5], feats, graph)
     with pytest.raises(ValueError, match="outside the vocabulary"):
         score_choreography([0, 1, 2, 3, 4, 99], melody, segment, feats)
+
+
+def quiet_then_loud(p=16, seed=3):
+    """A melody whose first half is quiet and second half loud, with a little noise within each count."""
+    rng = np.random.default_rng(seed)
+    level = np.where(np.arange(p) < p // 2, 0.15, 0.85)
+    return np.clip(level[:, None] + 0.05 * rng.standard_normal((p, 8)), 0, 1), np.repeat([0, 1], p // 2)
+
+
+def test_the_bold_tier_goes_to_the_loud_counts(random_vocabulary):
+    calm = random_vocabulary(24, seed=4)
+    tiers = ["bold" if i % 4 == 0 else "lively" if i % 4 == 1 else "calm" for i in range(24)]
+    tiered = [replace(f, tier=t) for f, t in zip(calm, tiers)]
+    graph = build_move_graph(calm)
+    melody, segment = quiet_then_loud()
+    moves = choreograph(melody, segment, tiered, graph).moves
+    rank = np.array([("calm", "lively", "bold").index(tiers[m]) for m in moves])
+    assert rank[8:].mean() > rank[:8].mean() + 0.5  # the loud half dances bolder
+    assert sum(tiers[m] == "bold" for m in moves[:8]) == 0  # and no bold move where it is quiet
+    # without the tiers (or with every move calm) the same moves dance as before the tier term existed
+    untiered = choreograph(melody, segment, calm, graph)
+    assert untiered.moves != moves
+    assert untiered.choices[0].terms == choreograph(melody, segment, [replace(f, tier="calm") for f in tiered],
+                                                   graph).choices[0].terms
+
+
+def test_tier_push_rewards_the_matching_tier_and_is_zero_for_calm_moves(random_vocabulary):
+    feats = [replace(f, tier=t) for f, t in zip(random_vocabulary(3), ("calm", "lively", "bold"))]
+    push = tier_push(np.array([0.0, 0.5, 1.0]), feats)
+    assert np.all(push[:, 0] == 0)  # calm moves gain nothing anywhere
+    assert push[0, 2] < push[0, 1] < 0  # the quietest count pushes bold moves away, the boldest most
+    assert push[2, 2] > push[2, 1] > 0  # the loudest count asks for them, the boldest most
+    assert np.argmax(push[1]) == 1  # a middling count prefers the middling tier
+    assert np.all(tier_push(np.array([0.2, 0.9]), random_vocabulary(3)) == 0)
+
+
+def test_a_features_tier_is_kept_through_save_and_a_calm_one_adds_nothing(random_vocabulary):
+    calm = random_vocabulary(1)[0]
+    assert "tier" not in calm.to_dict()
+    bold = replace(calm, tier="bold")
+    assert MoveFeatures.from_dict(json.loads(json.dumps(bold.to_dict()))).tier == "bold"
+    with pytest.raises(ValueError, match="tier must be one of"):
+        replace(calm, tier="wild")

@@ -15,7 +15,7 @@ from service.dance.energy import (
     play,
     practice_score,
 )
-from service.dance.vocabulary import Vocabulary
+from service.dance.vocabulary import Vocabulary, VocabularyError
 from service.motion.move_graph import MoveFeatures, build_move_graph
 from service.motion.moves import (
     MOVE_SPACES,
@@ -118,6 +118,7 @@ def test_an_energy_keeps_its_tier_and_the_calmer_ones_and_the_clock_never_gets_a
         cut, index = energy_vocabulary(vocab, energy, clock)
         assert list(index) == kept and len(cut) == len(kept) and cut.graph.n == len(kept)
         assert cut.tiers == [vocab.tiers[i] for i in kept]
+        assert [f.tier for f in cut.features] == cut.tiers  # what the choreography sees of each move's tier
     cut, index = limit_energy(salamander, vocab, "key", "bold", controller="clock")
     assert "policy" not in cut.holders and 3 not in index
     with pytest.raises(EnergyError, match="choose one of calm, lively, bold"):
@@ -125,6 +126,9 @@ def test_an_energy_keeps_its_tier_and_the_calmer_ones_and_the_clock_never_gets_a
     # a calm vocabulary (no tiers) is calm throughout: every energy dances all of it
     calm = Vocabulary(vocab.moves, vocab.features, vocab.graph, 0.05, 5)
     assert len(energy_vocabulary(calm, "bold", True)[0]) == 5
+    assert {f.tier for f in calm.features} == {"calm"}
+    with pytest.raises(VocabularyError, match="5 moves but 2 tiers"):
+        Vocabulary(vocab.moves, vocab.features, vocab.graph, 0.05, 5, tiers=["calm", "bold"])
 
 
 def test_the_clock_is_never_asked_to_dance_a_policy_only_move(salamander, tmp_path):
