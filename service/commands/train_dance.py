@@ -59,6 +59,10 @@ def register(sub) -> None:
     p.add_argument("--balance-reflex", type=float, default=ControlConfig().balance_reflex, metavar="R",
                    help="radians (0 to 2) every midline joint's roll turns per unit of the root's sideways tilt, "
                         "against a topple to the side; 0 is off; the policy keeps it (default: %(default)s)")
+    p.add_argument("--residual", type=float, default=ControlConfig().residual, metavar="R",
+                   help="radians (0 to 1) by which the actor may correct each DOF's PD target beside leading the "
+                        "joint clocks, so that it can hold a move the clock lets fall; 0 leaves it the clocks "
+                        "alone; the policy keeps it (default: %(default)s)")
     p.add_argument("--validation-episodes", type=int, default=d.validation_episodes, metavar="N",
                    help="fixed practice scores each checkpoint is judged on (default: %(default)s)")
     p.add_argument("--validation-moves", type=int, default=d.validation_moves, metavar="N",
@@ -83,7 +87,7 @@ def run(args) -> int:
         raise TrainingError(f"--beat-weight must be 0 or more, got {args.beat_weight}")
     if not 0 <= args.beat_feedback <= 1:
         raise TrainingError(f"--beat-feedback must be from 0 to 1, got {args.beat_feedback}")
-    for name, value, rule in balance_problems(args.balance_guard, args.balance_reflex):
+    for name, value, rule in balance_problems(args.balance_guard, args.balance_reflex, args.residual):
         raise TrainingError(f"--{name.replace('_', '-')} must be {rule}, got {value}")
     if args.validation_moves < 0:
         raise TrainingError(f"--validation-moves must be 0 or more, got {args.validation_moves}")
@@ -108,7 +112,7 @@ def run(args) -> int:
                          validation_episodes=args.validation_episodes, validation_moves=args.validation_moves,
                          control=ControlConfig(beat_weight=args.beat_weight, beat_feedback=args.beat_feedback,
                                                balance_guard=args.balance_guard,
-                                               balance_reflex=args.balance_reflex))
+                                               balance_reflex=args.balance_reflex, residual=args.residual))
     bar = _train_bar(args.quiet, args.steps)
     started = time.perf_counter()
     state = train(ch, vocab.moves, vocab.lag, folder, config, resume=args.resume, vocabulary_key=vocab_key,

@@ -56,11 +56,13 @@ class ControlConfig:
     beat_feedback: float = 0.0  # share of a judged beat's timing error that leads the move's next beat of that pose
     balance_guard: float = 0.0  # root up-axis z under which the move shrinks toward rest (0: off)
     balance_reflex: float = 0.0  # radians of midline roll per unit of the root's sideways tilt (0: off)
+    residual: float = 0.0  # radians: the action's second part adds up to this to each DOF's PD target (0: off)
 
 
 def open_loop(config: ControlConfig) -> ControlConfig:
-    """The same control without beat feedback, balance guard or reflex: what the open-loop clock dances with."""
-    return replace(config, beat_feedback=0.0, balance_guard=0.0, balance_reflex=0.0)
+    """The same control without beat feedback, balance guard, reflex or residual: what the open-loop clock dances
+    with."""
+    return replace(config, beat_feedback=0.0, balance_guard=0.0, balance_reflex=0.0, residual=0.0)
 
 
 def closed_loop(config: ControlConfig) -> bool:
@@ -68,7 +70,10 @@ def closed_loop(config: ControlConfig) -> bool:
     return config.beat_feedback > 0 or config.balance_guard > 0 or config.balance_reflex != 0
 
 
-def balance_problems(balance_guard: float, balance_reflex: float) -> list[tuple[str, float, str]]:
+MAX_RESIDUAL = 1.0  # radians: the largest PD target correction a residual action may make
+
+
+def balance_problems(balance_guard: float, balance_reflex: float, residual: float = 0.0) -> list[tuple[str, float, str]]:
     """(setting, value, the range it must be in) for each balance setting out of its range, so that
     train-dance's flags and the service's job requests refuse the same values."""
     problems = []
@@ -76,6 +81,8 @@ def balance_problems(balance_guard: float, balance_reflex: float) -> list[tuple[
         problems.append(("balance_guard", balance_guard, "0 (off) or from 0.1 to 1"))
     if not 0 <= balance_reflex <= 2:
         problems.append(("balance_reflex", balance_reflex, "from 0 (off) to 2"))
+    if not 0 <= residual <= MAX_RESIDUAL:
+        problems.append(("residual", residual, f"from 0 (off) to {MAX_RESIDUAL:g} radians"))
     return problems
 
 
@@ -99,6 +106,8 @@ class Performer:
         self.substeps = max(1, round(1 / (config.control_hz * self.world.dt)))
         self.dt = self.substeps * self.world.dt
         self.joints = len(character.joints)
+        # one clock action per joint, then (with `residual`) one PD target correction per DOF
+        self.action_size = self.joints + (character.dof_count if config.residual > 0 else 0)
         self.dof_joint = np.array([j for j, s in enumerate(character.dof_slices) for _ in range(s.stop - s.start)])
         sph = [s for s, j in zip(character.dof_slices, character.joints) if j.type == "spherical"]
         self._sph = np.array([s.start for s in sph], dtype=int)
@@ -154,7 +163,12 @@ class Performer:
     def advance(self, action: np.ndarray, on_substep=None) -> None:
         """One control step: clocks advance by the bounded action, the PD targets follow them for each substep."""
         cfg, dt = self.config, self.world.dt
-        change = cfg.rate_bound * np.clip(np.asarray(action, dtype=float), -1.0, 1.0)
+        action = np.clip(np.asarray(action, dtype=float), -1.0, 1.0)
+        if action.shape != (self.action_size,):
+            raise ControllerError(f"the action must hold {self.action_size} values (a clock per joint"
+                                  + (", then a PD target correction per DOF" if cfg.residual > 0 else "")
+                                  + f"), got shape {action.shape}")
+        change = cfg.rate_bound * action[:self.joints]
         k = np.arange(1, self.substeps + 1)[:, None]
         span = cfg.max_offset * self._interval
         # offsets from the open-loop clock, so that action 0 gives its very times
@@ -165,6 +179,8 @@ class Performer:
         t = (self._substep + self.substeps) * dt
         targets, sensed_targets = self._targets(times, [max(0.0, t - self.dt), t])
         targets = targets * self._balance_guard() + self._balance_reflex()
+        if cfg.residual > 0:
+            targets = targets + cfg.residual * action[self.joints:]
         # the kinematic target's joint targets (the Score's pose at t) converted with the PD targets, in one pass
         drives = self.world.joint_targets(np.concatenate([targets, sensed_targets[1:]]))
         for i in range(self.substeps):
@@ -588,7 +604,7 @@ def perform_with_policy(character: Character, score: Score, policy: DancePolicy 
         record(0)
         if sensed_frames:
             sensed_frame()
-        zero = np.zeros(stage.joints)
+        zero = np.zeros(stage.action_size)
         while count[0] < steps:
             action = policy.act(stage.observation()) if policy is not None else zero
             stage.advance(action, on_substep)

@@ -92,15 +92,30 @@ class PracticeStage(Performer):
         return ""
 
 
+def practice_pool(move_tiers: np.ndarray | None, level: int, count: int) -> np.ndarray:
+    """Indices of the moves a practice episode at `level` may pick: the amplitude curriculum.
+
+    `move_tiers` ranks each move 0 (calm), 1 (lively) or 2 (bold); level L allows ranks up to
+    L, so that the controller first learns the calm moves, then bolder ones as it survives
+    the longer episodes. None (a calm vocabulary): every move at every level.
+    """
+    if move_tiers is None:
+        return np.arange(count)
+    pool = np.flatnonzero(np.asarray(move_tiers) <= level)
+    return pool if len(pool) else np.arange(count)
+
+
 def practice_score(rng: np.random.Generator, moves: np.ndarray, level: int, config: ControlConfig,
-                   move_leads: np.ndarray | None = None) -> Score:
+                   move_leads: np.ndarray | None = None, move_tiers: np.ndarray | None = None) -> Score:
     """A practice choreography: random tempo, uneven beats, 8·2^level beats, one random move per count
-    (each led by its `move_leads` entry, the excess of its own lag over the clock's lead, when given)."""
+    (each led by its `move_leads` entry, the excess of its own lag over the clock's lead, when given),
+    drawn from `practice_pool`."""
     counts = 2**level
     interval = 60.0 / rng.uniform(*config.tempo_range)
     gaps = interval * (1 + rng.uniform(-config.beat_jitter, config.beat_jitter, PRACTICE_COUNT_BEATS * counts + 2))
     beats = interval + np.concatenate([[0.0], np.cumsum(gaps)])
-    picks = rng.integers(0, len(moves), counts) if level > 0 else np.full(1, rng.integers(0, len(moves)))
+    pool = practice_pool(move_tiers, level, len(moves))
+    picks = pool[rng.integers(0, len(pool), counts)] if level > 0 else np.full(1, pool[rng.integers(0, len(pool))])
     count_beats = np.array([[1 + PRACTICE_COUNT_BEATS * i, 1 + PRACTICE_COUNT_BEATS * (i + 1)] for i in range(counts)])
     return Score(beats=beats, count_beats=count_beats, moves=[np.asarray(moves[i]) for i in picks],
                  duration=float(beats[-1]), leads=None if move_leads is None else np.asarray(move_leads)[picks])
@@ -113,7 +128,7 @@ class DanceEnv(gym.Env):
 
     def __init__(self, character: Character, moves, lead: float = 0.0, level: int = 0,
                  config: ControlConfig = ControlConfig(), seed: int | None = None,
-                 move_leads: np.ndarray | None = None):
+                 move_leads: np.ndarray | None = None, move_tiers: np.ndarray | None = None):
         moves = np.asarray(moves, dtype=float)
         if moves.ndim != 3 or moves.shape[1:] != (character.dof_count, 2) or len(moves) == 0:
             raise ValueError(f"moves must be an (n, {character.dof_count}, 2) array of {character.name} moves, "
@@ -122,9 +137,12 @@ class DanceEnv(gym.Env):
             raise ValueError(f"move_leads must hold one lead per move ({len(moves)}), got shape {np.shape(move_leads)}")
         self.character, self.moves, self.config = character, moves, config
         self.move_leads = None if move_leads is None else np.asarray(move_leads, dtype=float)
+        if move_tiers is not None and np.shape(move_tiers) != (len(moves),):
+            raise ValueError(f"move_tiers must hold one tier per move ({len(moves)}), got shape {np.shape(move_tiers)}")
+        self.move_tiers = None if move_tiers is None else np.asarray(move_tiers, dtype=int)
         self.level = int(np.clip(level, 0, config.max_level))
         self.stage = PracticeStage(character, config, lead)
-        self.action_space = gym.spaces.Box(-1.0, 1.0, (self.stage.joints,), dtype=np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (self.stage.action_size,), dtype=np.float32)
         self.stage.begin(practice_score(np.random.default_rng(0), moves, 0, config))
         size = len(self.stage.observation())
         self.observation_space = gym.spaces.Box(-100.0, 100.0, (size,), dtype=np.float32)
@@ -137,7 +155,7 @@ class DanceEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         level = (options or {}).get("level", self.level)
-        score = practice_score(self.np_random, self.moves, int(level), self.config, self.move_leads)
+        score = practice_score(self.np_random, self.moves, int(level), self.config, self.move_leads, self.move_tiers)
         self.stage.begin(score)
         return self.stage.observation(), {"level": int(level)}
 

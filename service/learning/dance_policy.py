@@ -80,12 +80,12 @@ def set_aside(train_idx: np.ndarray, count: int) -> tuple[np.ndarray, np.ndarray
 
 
 def _make_env(character: Character, moves: np.ndarray, lead: float, level: int, control: ControlConfig, seed: int,
-              move_leads: np.ndarray | None = None):
+              move_leads: np.ndarray | None = None, move_tiers: np.ndarray | None = None):
     def make():
         from stable_baselines3.common.monitor import Monitor  # heavy: only training loads it
 
         return Monitor(DanceEnv(character, moves, lead=lead, level=level, config=control, seed=seed,
-                                move_leads=move_leads),
+                                move_leads=move_leads, move_tiers=move_tiers),
                        info_keywords=("survived",))
 
     return make
@@ -213,9 +213,11 @@ def latest_checkpoint(folder: Path) -> tuple[Path, dict] | None:
 
 def train(character: Character, moves: np.ndarray, lead: float, folder: Path, config: TrainConfig = TrainConfig(),
           resume: bool = False, vocabulary_key: str = "", ray: str | None = None,
-          progress: Callable[[int, int], None] | None = None, move_leads: np.ndarray | None = None) -> dict:
+          progress: Callable[[int, int], None] | None = None, move_leads: np.ndarray | None = None,
+          move_tiers: np.ndarray | None = None) -> dict:
     """Train (or resume) a policy for `character` on the practice moves (`move_leads`: each move's
-    lead beyond `lead`, as `Vocabulary.move_leads` gives them); returns the final state."""
+    lead beyond `lead`, as `Vocabulary.move_leads` gives them; `move_tiers`: each move's tier rank,
+    for the amplitude curriculum of `dance_env.practice_pool`); returns the final state."""
     import torch  # heavy: only training loads it
     from stable_baselines3 import PPO  # heavy: only training loads it
     from stable_baselines3.common.vec_env import VecNormalize  # heavy: only training loads it
@@ -249,8 +251,9 @@ def train(character: Character, moves: np.ndarray, lead: float, folder: Path, co
                  "seed": config.seed, "wall_seconds": 0.0, "vocabulary": vocabulary_key,
                  "control": asdict(config.control), "validation_moves": config.validation_moves}
     train_leads = None if move_leads is None else np.asarray(move_leads)[train_idx]
+    train_tiers = None if move_tiers is None else np.asarray(move_tiers)[train_idx]
     fns = [_make_env(character, moves[train_idx], lead, state["level"], config.control, config.seed + 1000 * i,
-                     train_leads)
+                     train_leads, train_tiers)
            for i in range(config.workers)]
     venv = _vec_env(fns, ray)
     if found is not None:

@@ -77,10 +77,11 @@ def job_request(request, options: ServiceOptions) -> tuple[str, dict]:
         raise ValueError(f"validation_beats must be 8, 16 or 32 (0 for 32), got {params['validation_beats']}")
     if request.validation_moves < 0:
         raise ValueError(f"validation_moves must be 0 or more, got {request.validation_moves}")
-    for name, value, rule in balance_problems(request.balance_guard, request.balance_reflex):
+    for name, value, rule in balance_problems(request.balance_guard, request.balance_reflex, request.residual):
         raise ValueError(f"{name} must be {rule}, got {value:g}")
     return kind, {**params, "seed": request.seed, "validation_moves": request.validation_moves,
-                  "balance_guard": request.balance_guard, "balance_reflex": request.balance_reflex}
+                  "balance_guard": request.balance_guard, "balance_reflex": request.balance_reflex,
+                  "residual": request.residual}
 
 
 def gait_request(request) -> dict:

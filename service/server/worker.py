@@ -192,7 +192,8 @@ def train_dance_policy(character: str, options: ServiceOptions, request: dict, f
                          validation_moves=request.get("validation_moves", 0),
                          control=ControlConfig(beat_feedback=TRAINED_BEAT_FEEDBACK,
                                                balance_guard=request.get("balance_guard", 0.0),
-                                               balance_reflex=request.get("balance_reflex", 0.0)))
+                                               balance_reflex=request.get("balance_reflex", 0.0),
+                                               residual=request.get("residual", 0.0)))
     state = train(ch, vocab.moves, vocab.lag, cp, config, resume=found is not None, vocabulary_key=vfolder.name,
                   progress=lambda done, total: progress("training", done, total), move_leads=vocab.move_leads)
     best = state["best"]

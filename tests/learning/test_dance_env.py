@@ -6,7 +6,7 @@ from gymnasium.utils.env_checker import check_env
 
 from service.dance.controller import ControlConfig
 from service.dance.performance import beat_position
-from service.learning.dance_env import PRACTICE_COUNT_BEATS, DanceEnv, practice_score
+from service.learning.dance_env import PRACTICE_COUNT_BEATS, DanceEnv, practice_pool, practice_score
 
 LEAD = 0.033
 
@@ -123,11 +123,44 @@ def into_the_dance(character, moves, config: ControlConfig) -> tuple[DanceEnv, D
             DanceEnv(character, moves, lead=LEAD, seed=0, level=1))
     for e in envs:
         e.reset(seed=3)
-    zero = np.zeros(envs[0].action_space.shape)
     while envs[0].stage.t < envs[0].stage.score.beats[2]:
         for e in envs:
-            e.step(zero)
+            e.step(np.zeros(e.action_space.shape))
     return envs
+
+
+def test_the_residual_action_corrects_each_pd_target_by_its_share_and_zero_is_the_clock(salamander, salamander_moves):
+    corrected, bare = into_the_dance(salamander, np.array(salamander_moves.moves), ControlConfig(residual=0.3))
+    try:
+        c, b = corrected.stage, bare.stage
+        j, d = len(salamander.joints), salamander.dof_count
+        assert corrected.action_space.shape == (j + d,) and bare.action_space.shape == (j,)
+        np.testing.assert_array_equal(c.last_targets, b.last_targets)  # action 0 played the same dance so far
+        push = np.linspace(-1.0, 1.0, d)
+        c.advance(np.r_[np.zeros(j), push])
+        b.advance(np.zeros(j))
+        np.testing.assert_allclose(c.last_targets - b.last_targets, 0.3 * push, atol=1e-9)
+        c.advance(np.r_[np.zeros(j), 3 * push])  # bounded like the clock action: at most the residual per DOF
+        b.advance(np.zeros(j))
+        np.testing.assert_allclose(c.last_targets - b.last_targets, 0.3 * np.clip(3 * push, -1, 1), atol=1e-9)
+        with pytest.raises(ValueError, match=f"must hold {j + d} values"):
+            c.advance(np.zeros(j))
+    finally:
+        corrected.close()
+        bare.close()
+
+
+def test_the_amplitude_curriculum_practises_calm_moves_first(salamander_moves):
+    moves = np.array(salamander_moves.moves)
+    tiers = np.array([0, 1, 2, 2])
+    for level, allowed in ((0, {0}), (1, {0, 1}), (2, {0, 1, 2, 3})):
+        assert set(practice_pool(tiers, level, 4)) == allowed
+        seen = set()
+        for seed in range(30):
+            score = practice_score(np.random.default_rng(seed), moves, level, ControlConfig(), move_tiers=tiers)
+            seen |= {next(i for i, m in enumerate(moves) if np.array_equal(m, move)) for move in score.moves}
+        assert seen == allowed
+    np.testing.assert_array_equal(practice_pool(None, 0, 4), np.arange(4))  # a calm vocabulary: every move
 
 
 def test_balance_reflex_turns_the_midline_rolls_against_a_sideways_tilt_and_nothing_else(salamander, salamander_moves):

@@ -31,8 +31,8 @@ from service.learning.dance_policy import (
 )
 
 LEAD = 0.033
-TRAINABLE_CONTROLS = ("beat_weight", "beat_feedback", "balance_guard", "balance_reflex")
-ADDED_OFF = {"balance_guard": 0.0, "balance_reflex": 0.0}  # controls added since some policies were trained: off in them, as by default
+TRAINABLE_CONTROLS = ("beat_weight", "beat_feedback", "balance_guard", "balance_reflex", "residual")
+ADDED_OFF = {"balance_guard": 0.0, "balance_reflex": 0.0, "residual": 0.0}  # controls added since some policies were trained: off in them, as by default
 TINY = TrainConfig(steps=192, workers=1, n_steps=32, batch_size=32, epochs=1, checkpoint_every=64, promote_after=2,
                    validation_episodes=1, validation_level=0)
 
@@ -286,6 +286,8 @@ def test_train_dance_refuses_bad_flags(tmp_path):
     assert run.returncode == 3 and "--balance-guard must be 0 (off) or from 0.1 to 1" in run.stderr
     run = coactive("train-dance", "salamander", "--balance-reflex", "-0.5", home=tmp_path)
     assert run.returncode == 3 and "--balance-reflex must be from 0 (off) to 2" in run.stderr
+    run = coactive("train-dance", "salamander", "--residual", "1.5", home=tmp_path)
+    assert run.returncode == 3 and "--residual must be from 0 (off) to 1 radians" in run.stderr
     run = coactive("train-dance", "salamander", "--rollout", "0", home=tmp_path)
     assert run.returncode == 3 and "--rollout must be at least 1" in run.stderr
     run = coactive("train-dance", "salamander", "--resume", "--checkpoints", tmp_path / "none", home=tmp_path)
@@ -312,7 +314,7 @@ def test_every_builtin_character_has_a_policy_for_its_file_vocabulary_and_contro
     assert path is not None, f"policies/{name}.pt is missing or of another {name} file: retrain (policies/README.md)"
     policy = load_policy(path)
     assert policy.meta["vocabulary"] == artifact_folder(ch, DanceOptions()).name
-    # train-dance --beat-weight, --beat-feedback, --balance-guard and --balance-reflex may set them per character;
+    # train-dance --beat-weight, --beat-feedback, --balance-guard, --balance-reflex and --residual may set them;
     # everything else is today's default
     recorded = {**ADDED_OFF, **policy.meta["control"]}
     chosen = {k: recorded[k] for k in TRAINABLE_CONTROLS}
@@ -320,8 +322,10 @@ def test_every_builtin_character_has_a_policy_for_its_file_vocabulary_and_contro
     assert recorded == control, "the control settings changed since this policy was trained: retrain it"
     # the recorded command reproduces each: it names the flag, or the flag's own default is the value
     cli_default = {"beat_weight": ControlConfig().beat_weight, "beat_feedback": TRAINED_BEAT_FEEDBACK,
-                   "balance_guard": ControlConfig().balance_guard, "balance_reflex": ControlConfig().balance_reflex}
+                   "balance_guard": ControlConfig().balance_guard, "balance_reflex": ControlConfig().balance_reflex,
+                   "residual": ControlConfig().residual}
     for k in TRAINABLE_CONTROLS:
         flag = "--" + k.replace("_", "-")
         assert f"{flag} {chosen[k]:g}" in policy.meta["command"] or chosen[k] == cli_default[k]
-    assert len(policy.layers[-1][1]) == len(ch.joints) and policy.moves.shape[1:] == (ch.dof_count, 2)
+    actions = len(ch.joints) + (ch.dof_count if chosen["residual"] > 0 else 0)
+    assert len(policy.layers[-1][1]) == actions and policy.moves.shape[1:] == (ch.dof_count, 2)

@@ -63,7 +63,8 @@ def test_bad_learning_jobs_are_refused_with_what_to_fix(client, code_of):
     assert code == grpc.StatusCode.INVALID_ARGUMENT and "8, 16 or 32" in message
     for bad, says in ((dict(validation_moves=-1), "validation_moves must be 0 or more"),
                       (dict(balance_guard=0.05), "balance_guard must be 0 (off) or from 0.1 to 1"),
-                      (dict(balance_reflex=-0.5), "balance_reflex must be from 0 (off) to 2")):
+                      (dict(balance_reflex=-0.5), "balance_reflex must be from 0 (off) to 2"),
+                      (dict(residual=1.5), "residual must be from 0 (off) to 1 radians")):
         code, message = code_of(client.jobs.StartJob, pb.StartJobRequest(kind=pb.JOB_KIND_DANCE_POLICY,
                                                                          character="snake", **bad), timeout=30)
         assert code == grpc.StatusCode.INVALID_ARGUMENT and says in message
@@ -96,8 +97,9 @@ def test_a_gan_discovery_job_streams_progress_and_stores_a_usable_vocabulary(cli
 @pytest.mark.slow
 def test_a_trained_policy_is_what_perform_dances_with(client, vocabulary, tmp_path, code_of, write_song):
     job = client.jobs.StartJob(pb.StartJobRequest(kind=pb.JOB_KIND_DANCE_POLICY, character="snake", steps=200,
-                                                  validation_moves=1, balance_reflex=0.5, **TINY_TRAINING), timeout=30)
-    assert job.request.validation_moves == 1 and job.request.balance_reflex == 0.5
+                                                  validation_moves=1, balance_reflex=0.5, residual=0.3,
+                                                  **TINY_TRAINING), timeout=30)
+    assert job.request.validation_moves == 1 and job.request.balance_reflex == 0.5 and job.request.residual == 0.3
     seen = watch(client, job.id)
     end = seen[-1]
     assert end.state == pb.JOB_STATE_SUCCEEDED, end.message
@@ -111,6 +113,8 @@ def test_a_trained_policy_is_what_perform_dances_with(client, vocabulary, tmp_pa
     assert len(policy.meta["judged_moves"]) == 1 and set(policy.meta["judged_moves"]).isdisjoint(
         policy.meta["train_moves"])
     assert policy.control.balance_reflex == 0.5 and policy.control.balance_guard == 0.0
+    snake = character.load("snake")
+    assert policy.control.residual == 0.3 and len(policy.layers[-1][1]) == len(snake.joints) + snake.dof_count
 
     song = client.songs.UploadSong(upload_requests(write_song(tmp_path / "s.wav")), timeout=60)
     client.songs.AnalyzeSong(pb.AnalyzeSongRequest(song_id=song.id), timeout=120)
