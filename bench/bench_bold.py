@@ -18,7 +18,9 @@ on whole generated songs choreographed by the pipeline's beam search:
 "calm" dances the calm vocabulary; "bold" draws its practice moves from the lively and bold
 tiers only (the moves the calm vocabulary lacks) and choreographs songs with energy bold. The
 clock dances only the moves it holds (as `energy_vocabulary` gives them to it); the policy
-all. One process, deterministic: `nice -n 10 python -m bench.bench_bold [--bold N] [--episodes N]
+all. The bold vocabularies are cached under ~/.cache/coactive-bench/bold (`cached_bold`), shared
+with `bench.bold_frames`; the build column gives the build's own time either way. One
+process, deterministic: `nice -n 10 python -m bench.bench_bold [--bold N] [--episodes N]
 [--songs N] [CHARACTER ...]`.
 """
 
@@ -34,20 +36,49 @@ import numpy as np
 import soundfile as sf
 
 from bench.report import write_section
+from service import store
 from service.body.character import load
 from service.dance.choreography import choreograph_song
 from service.dance.controller import committed_policy, load_policy, perform_with_policy
-from service.dance.energy import bold_vocabulary, energy_vocabulary, judging_policy
+from service.dance.energy import bold_vocabulary, energy_vocabulary, judging_policy, retier
 from service.dance.performance import Score, beat_alignment_score, kinematic_beats
 from service.dance.preparation import DanceOptions, prepare
+from service.dance.vocabulary import Vocabulary
 from service.motion.babble import BabbleConfig
 from service.motion.moves import ExplorationConfig, active_dofs, body_length_cache
 from service.music.analysis import analyze
 from service.music.songgen import SongSpec, synthesize
+from service.store import read_json, write_json
 
 CHARACTERS = ("salamander", "snake", "caterpillar", "kangaroo", "cheetah")
 SONGS = [(108.0, 30.0, 31), (132.0, 30.0, 32)]
 EPISODE_SEED = 9000  # practice episodes' seeds start here: none of training's or the vocabulary's
+CACHE = Path.home() / ".cache" / "coactive-bench" / "bold"
+BOLD_SEED = 1  # the bold exploration's seed
+
+
+def bold_folder(ch, calm_artifacts, count: int) -> Path:
+    """Where `cached_bold` keeps the bold vocabulary of `count` bold-space moves on the calm one."""
+    key = store.key(ch.source_hash, calm_artifacts.folder.name, count, BOLD_SEED, judging_policy(ch)[1])
+    return CACHE / f"{ch.name}-{key}"
+
+
+def cached_bold(ch, calm_artifacts, count: int) -> tuple[Vocabulary, float, bool]:
+    """The bold vocabulary of `count` bold-space moves on the calm one, the seconds its build took and whether it
+    came from the cache (~/.cache/coactive-bench/bold, keyed by the character file, the calm vocabulary, the count,
+    the seed and the judging policy's hash, so a retrained policy builds it again)."""
+    config = replace(ExplorationConfig(), count=count, seed=BOLD_SEED)
+    judge = judging_policy(ch)
+    folder = bold_folder(ch, calm_artifacts, count)
+    if (folder / "vocabulary.json").exists():
+        built = read_json(folder / "build.json")["seconds"] if (folder / "build.json").exists() else float("nan")
+        return retier(ch, Vocabulary.load(folder)), built, True
+    t0 = time.perf_counter()
+    vocab = bold_vocabulary(ch, calm_artifacts.vocabulary, config, judge=judge)
+    built = time.perf_counter() - t0
+    vocab.save(folder)
+    write_json(folder / "build.json", {"seconds": built})
+    return vocab, built, False
 
 
 def episode(rng: np.random.Generator, moves: np.ndarray, leads: np.ndarray, counts: int = 4) -> Score:
@@ -87,13 +118,12 @@ def songs(count: int, tmp: Path) -> list:
 def judge_character(name: str, bold_count: int, episodes: int, music: list) -> dict:
     ch = load(name)
     t0 = time.perf_counter()
-    calm = prepare(ch, DanceOptions(babble=BabbleConfig(workers=1))).vocabulary
+    artifacts = prepare(ch, DanceOptions(babble=BabbleConfig(workers=1)))
+    calm = artifacts.vocabulary
     policy_path = committed_policy(ch)
     policy = load_policy(policy_path) if policy_path else None
-    judge = judging_policy(ch)
     stats: dict = {}
-    bold = bold_vocabulary(ch, calm, replace(ExplorationConfig(), count=bold_count, seed=1), judge=judge)
-    build = time.perf_counter() - t0
+    bold, build, cached = cached_bold(ch, artifacts, bold_count)
     new = [i for i, t in enumerate(bold.tiers) if t != "calm"]
     held_by_policy = sum(bold.holders[i] == "policy" for i in new)
     calm_dropped = sum(1 for _ in calm.moves) - sum(t == "calm" for t in bold.tiers)
@@ -101,7 +131,7 @@ def judge_character(name: str, bold_count: int, episodes: int, music: list) -> d
     stats.update(name=name, calm=len(calm), bold_new=len(new), lively=sum(bold.tiers[i] == "lively" for i in new),
                  boldtier=sum(bold.tiers[i] == "bold" for i in new), attempts=attempts,
                  clock_dropped=attempts - (len(new) - held_by_policy), policy_held=held_by_policy,
-                 calm_dropped=calm_dropped, build=build,
+                 calm_dropped=calm_dropped, build=build, cached=cached,
                  half=sum(bool(np.all(bold.moves[i][active_dofs(bold.moves[i]), 1] == 0.5)) for i in new))
     rows = {}
     for vocab_name in ("calm", "bold"):
@@ -172,7 +202,8 @@ def main() -> int:
         dropped = s["clock_dropped"]
         share = f"{s['policy_held']} ({100 * s['policy_held'] / dropped:.0f}%)" if dropped else "0"
         found.append(f"| {s['name']} | {s['calm']} | {s['calm_dropped']} | {s['lively']} / {s['boldtier']} "
-                     f"({s['half']}) | {s['attempts']} | {dropped} | {share} | {s['build']:.0f} |")
+                     f"({s['half']}) | {s['attempts']} | {dropped} | {share} | {s['build']:.0f}"
+                     + (" (cached)" if s["cached"] else "") + " |")
     body = (
         f"Sizes: {args.bold} bold-space moves per character beside its 24 calm ones (Algorithm 1 in the bold "
         f"space, seed 1; each move judged at 120, 80 and 160 BPM for a lead-in and a whole count), {args.episodes} "

@@ -18,42 +18,25 @@ from __future__ import annotations
 import argparse
 import tempfile
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 from PIL import Image, ImageDraw
 
-from bench.bench_bold import CHARACTERS, SONGS, songs
-from service import store
+from bench.bench_bold import CHARACTERS, SONGS, cached_bold, songs
 from service.body.character import load
 from service.dance.choreography import choreograph_song
 from service.dance.controller import perform_with_policy
-from service.dance.energy import bold_vocabulary, energy_vocabulary, judging_policy
+from service.dance.energy import energy_vocabulary
 from service.dance.preparation import DanceOptions, prepare
 from service.dance.vocabulary import Vocabulary
 from service.motion.babble import BabbleConfig
-from service.motion.moves import ExplorationConfig
 from service.seeing.render import Camera, follow_targets, render_frames
 
 IMAGES = Path(__file__).resolve().parent.parent / "docs" / "images"
-CACHE = Path.home() / ".cache" / "coactive-bench" / "bold"
-BOLD_SEED = 1  # bench_bold's bold exploration seed
 TILE = (160, 120)
 LABEL_HEIGHT = 14
 CAMERA = Camera(margin=0.75)  # the preview's view, closer: the body fills more of a small tile
-
-
-def cached_bold(ch, calm_artifacts, count: int) -> Vocabulary:
-    """`bench_bold`'s bold vocabulary of `count` bold-space moves, from the cache when built before."""
-    config = replace(ExplorationConfig(), count=count, seed=BOLD_SEED)
-    judge = judging_policy(ch)
-    folder = CACHE / f"{ch.name}-{store.key(ch.source_hash, calm_artifacts.folder.name, count, BOLD_SEED, judge[1])}"
-    if (folder / "vocabulary.json").exists():
-        return Vocabulary.load(folder)
-    vocab = bold_vocabulary(ch, calm_artifacts.vocabulary, config, judge=judge)
-    vocab.save(folder)
-    return vocab
 
 
 def dance(ch, vocab: Vocabulary, music):
@@ -90,7 +73,7 @@ def character_frames(name: str, music, bold_count: int, frames: int) -> dict:
     t0 = time.perf_counter()
     calm_artifacts = prepare(ch, DanceOptions(babble=BabbleConfig(workers=1)))
     calm = calm_artifacts.vocabulary
-    bold, _ = energy_vocabulary(cached_bold(ch, calm_artifacts, bold_count), "bold", clock=True)
+    bold, _ = energy_vocabulary(cached_bold(ch, calm_artifacts, bold_count)[0], "bold", clock=True)
     built = time.perf_counter() - t0
     calm_perf, calm_moves = dance(ch, calm, music)
     bold_perf, bold_moves = dance(ch, bold, music)

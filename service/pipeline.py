@@ -19,7 +19,7 @@ from service.body import character as character_files
 from service.body.character import Character
 from service.dance.choreography import choreograph, score_choreography
 from service.dance.controller import ControllerError, choose_controller, perform_with_policy
-from service.dance.energy import EnergyError, check_energy, energy_vocabulary, space_of
+from service.dance.energy import EnergyError, check_energy, energy_vocabulary, retier, space_of
 from service.dance.evaluation import evaluate
 from service.dance.performance import Performance, perform
 from service.dance.preparation import DanceOptions, check_basis, prepare
@@ -201,12 +201,13 @@ def limit_energy(character: Character, vocabulary: Vocabulary, vocabulary_key: s
 
     The controller that will dance is chosen first (`controller.choose_controller`, as
     `perform_dance` chooses it), so that a move only the trained policy holds is left out
-    whenever the open-loop clock will dance. The CLI and the service cut their vocabularies here.
+    whenever the open-loop clock will dance; the tiers are today's rule's (`energy.retier`).
+    The CLI and the service cut their vocabularies here.
     """
     try:
         _, chosen = choose_controller(character, vocabulary_key, controller, path=Path(policy) if policy else None,
                                       judged_with=vocabulary.judged_with)
-        return energy_vocabulary(vocabulary, energy, clock=chosen is None)
+        return energy_vocabulary(retier(character, vocabulary), energy, clock=chosen is None)
     except (ControllerError, EnergyError) as e:
         raise DanceError(str(e)) from None
 

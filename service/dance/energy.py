@@ -132,14 +132,27 @@ def energy_tiers(character: Character, moves: list[np.ndarray], moved: list[floa
     """Each move's tier by the rule of docs/move-discovery.md.
 
     calm: the move lies in the calm space (every active DOF at the base frequency, within
-    0.8 of the smaller side of its range: today's moves). bold: outside it, and its bodies'
-    median excursion at least `BOLD_FACTOR` times the median of the calm moves' (the
-    character's typical calm move). lively: the rest. The rule is relative to the character
-    because bodies of different build move different shares of their length.
+    0.8 of the smaller side of its range: today's moves), or it moves the bodies less than
+    the character's typical calm move (the median of the calm moves' median excursion).
+    bold: its bodies' median excursion is at least `BOLD_FACTOR` times that typical one.
+    lively: the rest. A move outside the calm space that moves the body less than a calm move
+    is no livelier for it: called lively, the energy term would have sent the kangaroo's
+    smallest moves to the loudest counts. The rule is relative to the character because
+    bodies of different build move different shares of their length.
     """
     calm = [in_calm_space(character, m) for m in moves]
     typical = float(np.median([x for x, c in zip(moved, calm) if c])) if any(calm) else 0.0
-    return ["calm" if c else ("bold" if x >= BOLD_FACTOR * typical else "lively") for c, x in zip(calm, moved)]
+    return ["calm" if c or x < typical else ("bold" if x >= BOLD_FACTOR * typical else "lively")
+            for c, x in zip(calm, moved)]
+
+
+def retier(character: Character, vocab: Vocabulary) -> Vocabulary:
+    """A bold vocabulary with its tiers by today's `energy_tiers`, from the excursions it keeps (unchanged
+    otherwise), so that a vocabulary cached under an older rule is cut and choreographed by this one."""
+    if vocab.tiers is None or vocab.excursions is None:
+        return vocab
+    tiers = energy_tiers(character, list(vocab.moves), list(vocab.excursions))
+    return vocab if tiers == vocab.tiers else replace(vocab, tiers=tiers)
 
 
 def bold_vocabulary(character: Character, calm: Vocabulary, config: ExplorationConfig = ExplorationConfig(),

@@ -10,6 +10,7 @@ from service.dance.energy import (
     EnergyError,
     check_energy,
     energy_tiers,
+    retier,
     energy_vocabulary,
     judge_move,
     play,
@@ -91,8 +92,10 @@ def test_tiers_follow_the_rule(salamander):
     calm[0] = (0.5 * limits[0], 1.0)
     half = calm.copy()
     half[0, 1] = 0.5
-    assert energy_tiers(salamander, [calm, calm, half, half], [0.01, 0.03, 0.019, 0.04]) == \
+    assert energy_tiers(salamander, [calm, calm, half, half], [0.01, 0.03, 0.021, 0.04]) == \
         ["calm", "calm", "lively", "bold"]
+    # outside the calm space but moving the body less than the typical calm move (0.02): no livelier
+    assert energy_tiers(salamander, [calm, calm, half], [0.01, 0.03, 0.015]) == ["calm", "calm", "calm"]
 
 
 def _features(n: int, d: int) -> list[MoveFeatures]:
@@ -159,3 +162,14 @@ def test_discovery_in_the_bold_space_judges_its_moves_by_the_controller_and_labe
     assert vocab.space == "bold" and len(vocab.tiers) == len(vocab.holders) == len(vocab) >= 1
     assert vocab.tiers[0] == "calm" and set(vocab.holders) <= {"clock", "policy"} and spent >= 2
     assert all(x > 0 for x in vocab.excursions)
+
+
+def test_a_cached_vocabulary_is_cut_by_todays_tier_rule(salamander):
+    """Tiers saved under an older rule (a small half-time move called lively) are taken again from the excursions."""
+    vocab = _vocabulary(salamander, ["calm", "calm", "lively", "lively"], ["clock"] * 4)
+    vocab.moves[2:, 0, 1] = 0.5  # half time: outside the calm space
+    vocab.excursions = [0.02, 0.02, 0.01, 0.05]
+    assert retier(salamander, vocab).tiers == ["calm", "calm", "calm", "bold"]
+    cut, index = limit_energy(salamander, vocab, "key", "lively", controller="clock")
+    assert list(index) == [0, 1, 2] and [f.tier for f in cut.features] == ["calm"] * 3
+    assert retier(salamander, Vocabulary(vocab.moves, vocab.features, vocab.graph, 0.05, 4)).tiers is None
