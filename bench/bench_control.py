@@ -104,6 +104,7 @@ def perform_item(item) -> dict:
 def held_out(name, policy, moves, lead, episodes: int, move_leads=None) -> list[tuple]:
     """The held-out practice episodes as work items for `perform_item`."""
     held = np.array(policy.meta["held_out_moves"], dtype=int)
+    held = held[held < len(moves)]  # a policy that also practised bold-space moves: its held-out calm ones
     pool = held if len(held) else np.arange(len(moves))
     leads = None if move_leads is None else np.asarray(move_leads)[pool]
     items = []
@@ -294,6 +295,7 @@ def main() -> int:
             table.append(f"| {name} | {label} ({len(rows)}) | " + " | ".join(cells) + " |")
         verdicts.append(verdict(name, policy, h + s))
         train_idx = np.array(policy.meta["train_moves"], dtype=int)
+        train_idx = train_idx[train_idx < len(vocab)]  # the calm ones, where it also practised bold-space moves
         train_moves, train_leads = vocab.moves[train_idx], vocab.move_leads[train_idx]
         one = steps_per_second(ch, train_moves, vocab.lag, 1, train_leads)
         two = steps_per_second(ch, train_moves, vocab.lag, 2, train_leads)

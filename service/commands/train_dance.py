@@ -12,6 +12,7 @@ from tqdm import tqdm
 
 from service.body import character as characters
 from service.dance.controller import POLICIES, ControlConfig, balance_problems
+from service.dance.energy import bold_practice
 from service.dance.preparation import DanceOptions, artifact_folder, prepare
 from service.learning.dance_policy import (
     TRAINED_BEAT_FEEDBACK,
@@ -63,6 +64,12 @@ def register(sub) -> None:
                    help="radians (0 to 1) by which the actor may correct each DOF's PD target beside leading the "
                         "joint clocks, so that it can hold a move the clock lets fall; 0 leaves it the clocks "
                         "alone; the policy keeps it (default: %(default)s)")
+    p.add_argument("--bold-practice", type=int, default=0, metavar="N",
+                   help="also practise N random moves of the bold move space, those the open-loop clock lets fall "
+                        "among them, so that the policy learns to hold what the clock cannot (default: 0)")
+    p.add_argument("--amplitude-curriculum", action="store_true",
+                   help="with --bold-practice, practise the calm moves first, then the bold-space moves the clock "
+                        "holds, then those it drops, each as the curriculum's survival allows")
     p.add_argument("--validation-episodes", type=int, default=d.validation_episodes, metavar="N",
                    help="fixed practice scores each checkpoint is judged on (default: %(default)s)")
     p.add_argument("--validation-moves", type=int, default=d.validation_moves, metavar="N",
@@ -89,6 +96,10 @@ def run(args) -> int:
         raise TrainingError(f"--beat-feedback must be from 0 to 1, got {args.beat_feedback}")
     for name, value, rule in balance_problems(args.balance_guard, args.balance_reflex, args.residual):
         raise TrainingError(f"--{name.replace('_', '-')} must be {rule}, got {value}")
+    if args.bold_practice < 0:
+        raise TrainingError(f"--bold-practice must be 0 or more, got {args.bold_practice}")
+    if args.amplitude_curriculum and args.bold_practice == 0:
+        raise TrainingError("--amplitude-curriculum needs bold moves to practise: add --bold-practice N")
     if args.validation_moves < 0:
         raise TrainingError(f"--validation-moves must be 0 or more, got {args.validation_moves}")
     if not args.learning_rate > 0:
@@ -107,6 +118,11 @@ def run(args) -> int:
     if args.resume and latest_checkpoint(folder) is None:
         raise TrainingError(f"nothing to resume in {folder}: no checkpoint there yet (train without --resume)")
     vocab = prepare(ch, options, progress_bar(args.quiet)).vocabulary
+    moves, ranks, leads = vocab.moves, None, vocab.move_leads
+    if args.bold_practice:
+        moves, ranks, leads = bold_practice(ch, vocab, args.bold_practice, args.seed)
+        print(f"{ch.name}: practising {args.bold_practice} bold-space moves beside {len(vocab)} calm ones; "
+              f"the open-loop clock lets {int((ranks == 2).sum())} of them fall", file=sys.stderr)
     config = TrainConfig(steps=args.steps, workers=args.workers, seed=args.seed, checkpoint_every=args.checkpoint_every,
                          learning_rate=args.learning_rate, n_steps=args.rollout,
                          validation_episodes=args.validation_episodes, validation_moves=args.validation_moves,
@@ -115,12 +131,15 @@ def run(args) -> int:
                                                balance_reflex=args.balance_reflex, residual=args.residual))
     bar = _train_bar(args.quiet, args.steps)
     started = time.perf_counter()
-    state = train(ch, vocab.moves, vocab.lag, folder, config, resume=args.resume, vocabulary_key=vocab_key,
-                  ray=args.ray, progress=bar, move_leads=vocab.move_leads)
+    state = train(ch, moves, vocab.lag, folder, config, resume=args.resume, vocabulary_key=vocab_key,
+                  ray=args.ray, progress=bar, move_leads=leads,
+                  move_tiers=ranks if args.amplitude_curriculum else None)
     if not args.quiet:
         bar.close()
     meta = {
-        "character": ch.name, "source_hash": ch.source_hash, "vocabulary": vocab_key, "moves": vocab.moves,
+        "character": ch.name, "source_hash": ch.source_hash, "vocabulary": vocab_key, "moves": moves,
+        **({} if ranks is None else {"bold_practice": args.bold_practice, "practice_tiers": ranks,
+                                     "amplitude_curriculum": args.amplitude_curriculum}),
         "train_moves": state["train_moves"], "held_out_moves": state["held_out_moves"],
         "judged_moves": state["judged_moves"], "lead": vocab.lag,
         "control": _control_dict(config), "steps": state["steps"], "level": state["level"], "seed": args.seed,

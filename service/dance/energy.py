@@ -29,6 +29,7 @@ from service.motion.moves import (
     body_length_cache,
     in_calm_space,
     random_exploration,
+    random_move,
 )
 from service.music.analysis import BEATS_PER_COUNT
 
@@ -118,6 +119,25 @@ def judge_move(character: Character, move: np.ndarray, policy=None, lead: float 
         if len(runs) == len(tempos):
             return runs[0]
     return failed
+
+
+def bold_practice(character: Character, calm: Vocabulary, count: int, seed: int = 0
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """What a controller practises to hold bold moves: the calm moves, then `count` random bold-space moves.
+
+    The bold vocabulary keeps only moves some controller already holds, so practising it
+    would never show PPO a move the clock lets fall; these are drawn from the bold space
+    whatever the clock makes of them. Returns the moves (n, d, 2), each one's tier rank for the
+    amplitude curriculum (`dance_env.practice_pool`: 0 calm, 1 a bold-space move the clock
+    holds at every tempo of `HOLD_TEMPOS`, 2 one it lets fall) and each one's lead beyond the
+    calm vocabulary's lag (a bold-space move's is 0: its own lag is unmeasured).
+    """
+    rng = np.random.default_rng(seed)
+    config = replace(ExplorationConfig(), space="bold", seed=seed)
+    drawn = [random_move(character, rng, config) for _ in range(count)]
+    ranks = [1 if judge_move(character, m, None, calm.lag).valid else 2 for m in drawn]
+    moves = np.concatenate([calm.moves, np.array(drawn).reshape(count, *calm.moves.shape[1:])])
+    return moves, np.r_[np.zeros(len(calm), int), ranks].astype(int), np.r_[calm.move_leads, np.zeros(count)]
 
 
 def judging_policy(character: Character):

@@ -8,13 +8,14 @@ from service.body.character import load
 from service.cli import main
 from service.dance.energy import (
     EnergyError,
+    bold_practice,
     check_energy,
     energy_tiers,
-    retier,
     energy_vocabulary,
     judge_move,
     play,
     practice_score,
+    retier,
 )
 from service.dance.vocabulary import Vocabulary, VocabularyError
 from service.motion.move_graph import MoveFeatures, build_move_graph
@@ -173,3 +174,16 @@ def test_a_cached_vocabulary_is_cut_by_todays_tier_rule(salamander):
     cut, index = limit_energy(salamander, vocab, "key", "lively", controller="clock")
     assert list(index) == [0, 1, 2] and [f.tier for f in cut.features] == ["calm"] * 3
     assert retier(salamander, Vocabulary(vocab.moves, vocab.features, vocab.graph, 0.05, 4)).tiers is None
+
+
+def test_bold_practice_adds_bold_space_moves_ranked_by_what_the_clock_makes_of_them(salamander):
+    calm = _vocabulary(salamander, ["calm"] * 2, ["clock"] * 2)
+    moves, ranks, leads = bold_practice(salamander, calm, 3, seed=4)
+    assert moves.shape == (5, salamander.dof_count, 2) and np.array_equal(moves[:2], calm.moves)
+    assert list(ranks[:2]) == [0, 0] and set(ranks[2:]) <= {1, 2}
+    for move, rank in zip(moves[2:], ranks[2:]):
+        assert not in_calm_space(salamander, move)
+        assert rank == (1 if judge_move(salamander, move, None, calm.lag).valid else 2)
+    np.testing.assert_array_equal(leads, np.r_[calm.move_leads, np.zeros(3)])
+    again, _, _ = bold_practice(salamander, calm, 3, seed=4)
+    np.testing.assert_array_equal(again, moves)  # seeded

@@ -107,6 +107,24 @@ def test_training_with_beat_feedback_judges_the_bare_clock_too(tmp_path, salaman
     assert latest_checkpoint(tmp_path / "fed")[1]["clock_validation"] == clock  # kept for a resume
 
 
+def test_a_residual_policy_trained_on_tiers_acts_on_every_target_and_dances_a_whole_score(tmp_path, salamander,
+                                                                                          salamander_moves):
+    from dataclasses import asdict, replace
+
+    moves = np.array(salamander_moves.moves)
+    control = ControlConfig(beat_feedback=0.5, residual=0.3)
+    config = replace(TINY, steps=64, control=control)
+    state = train(salamander, moves, LEAD, tmp_path / "wide", config, move_tiers=np.arange(len(moves)) % 3)
+    path = export_policy(tmp_path / "wide.pt", state["best_model"], state["best_normalizer"],
+                         {"character": "salamander", "moves": moves, "control": asdict(control)})
+    policy = load_policy(path)
+    assert len(policy.layers[-1][1]) == len(salamander.joints) + salamander.dof_count
+    assert policy.control.residual == 0.3
+    score = practice_score(np.random.default_rng(5), moves, 1, control)
+    perf = perform_with_policy(salamander, score, policy, lead=LEAD)
+    assert len(perf.frame_times) >= int(score.duration * 30) - 1
+
+
 def test_set_aside_keeps_the_judges_moves_from_practice():
     from service.learning.dance_policy import set_aside, split_moves
 
@@ -288,6 +306,10 @@ def test_train_dance_refuses_bad_flags(tmp_path):
     assert run.returncode == 3 and "--balance-reflex must be from 0 (off) to 2" in run.stderr
     run = coactive("train-dance", "salamander", "--residual", "1.5", home=tmp_path)
     assert run.returncode == 3 and "--residual must be from 0 (off) to 1 radians" in run.stderr
+    run = coactive("train-dance", "salamander", "--bold-practice", "-2", home=tmp_path)
+    assert run.returncode == 3 and "--bold-practice must be 0 or more" in run.stderr
+    run = coactive("train-dance", "salamander", "--amplitude-curriculum", home=tmp_path)
+    assert run.returncode == 3 and "--amplitude-curriculum needs bold moves to practise" in run.stderr
     run = coactive("train-dance", "salamander", "--rollout", "0", home=tmp_path)
     assert run.returncode == 3 and "--rollout must be at least 1" in run.stderr
     run = coactive("train-dance", "salamander", "--resume", "--checkpoints", tmp_path / "none", home=tmp_path)
