@@ -124,12 +124,15 @@ def judge_character(name: str, bold_count: int, episodes: int, music: list) -> d
     policy = load_policy(policy_path) if policy_path else None
     stats: dict = {}
     bold, build, cached = cached_bold(ch, artifacts, bold_count)
-    new = [i for i, t in enumerate(bold.tiers) if t != "calm"]
+    # the bold-space moves: those not among the calm vocabulary's (a tier of calm among them is calm by motion)
+    new = [i for i, m in enumerate(bold.moves) if not any(np.array_equal(m, c) for c in calm.moves)]
     held_by_policy = sum(bold.holders[i] == "policy" for i in new)
-    calm_dropped = sum(1 for _ in calm.moves) - sum(t == "calm" for t in bold.tiers)
+    calm_dropped = len(calm) - (len(bold) - len(new))
     attempts = bold.attempts - calm.attempts
     stats.update(name=name, calm=len(calm), bold_new=len(new), lively=sum(bold.tiers[i] == "lively" for i in new),
-                 boldtier=sum(bold.tiers[i] == "bold" for i in new), attempts=attempts,
+                 boldtier=sum(bold.tiers[i] == "bold" for i in new),
+                 calmtier=sum(bold.tiers[i] == "calm" for i in new),
+                 attempts=attempts,
                  clock_dropped=attempts - (len(new) - held_by_policy), policy_held=held_by_policy,
                  calm_dropped=calm_dropped, build=build, cached=cached,
                  half=sum(bool(np.all(bold.moves[i][active_dofs(bold.moves[i]), 1] == 0.5)) for i in new))
@@ -189,8 +192,8 @@ def main() -> int:
             print(name, f"{judged[-1]['seconds']:.0f} s", flush=True)
     table = ["| character | vocabulary | controller | on | survival (n) | BAS | excursion median (body lengths) | "
              "excursion p90 | share of range used |", "|---|---|---|---|---|---|---|---|---|"]
-    found = ["| character | calm moves | calm moves no controller held | bold-space moves found: lively / bold "
-             "(half time) | judged | clock let fall | of those, policy held | build (s) |",
+    found = ["| character | calm moves | calm moves no controller held | bold-space moves found: calm by motion / "
+             "lively / bold (half time) | judged | clock let fall | of those, policy held | build (s) |",
              "|---|---|---|---|---|---|---|---|"]
     for s in judged:
         for (vocab_name, who), res in s["rows"].items():
@@ -201,8 +204,9 @@ def main() -> int:
                                  f"{cell(res, kind, 'range')} |")
         dropped = s["clock_dropped"]
         share = f"{s['policy_held']} ({100 * s['policy_held'] / dropped:.0f}%)" if dropped else "0"
-        found.append(f"| {s['name']} | {s['calm']} | {s['calm_dropped']} | {s['lively']} / {s['boldtier']} "
-                     f"({s['half']}) | {s['attempts']} | {dropped} | {share} | {s['build']:.0f}"
+        found.append(f"| {s['name']} | {s['calm']} | {s['calm_dropped']} | {s['calmtier']} / {s['lively']} / "
+                     f"{s['boldtier']} ({s['half']}) | {s['attempts']} | {dropped} | {share} | "
+                     + ("not recorded" if np.isnan(s["build"]) else f"{s['build']:.0f}")
                      + (" (cached)" if s["cached"] else "") + " |")
     body = (
         f"Sizes: {args.bold} bold-space moves per character beside its 24 calm ones (Algorithm 1 in the bold "

@@ -1,0 +1,93 @@
+"""Energy bold on real music (issue 28): every built-in character dances held-out real songs through `coactive dance`.
+
+For each character, the first `--songs` held-out songs of bench/realmusic.py (real recordings
+and renders of published MIDI that no tuning saw) are danced twice by `pipeline.dance`, the
+function `coactive dance` runs: once at energy calm with the character's default vocabulary,
+once at energy bold with the small bold vocabulary of `bench.bench_bold` (24 calm moves and
+`--bold` bold-space moves, seed 1, cached under ~/.cache/coactive-bench/bold), as
+`coactive dance SONG -c CHARACTER --vocabulary FOLDER --energy bold` would. The controller is
+`auto` (the committed policy where it practised the vocabulary, else the open-loop clock).
+Reported per character and energy: survival, the Beat Alignment Score against the beats the
+dance was choreographed to (σ = 50 ms, the report's own), and the share of counts danced by
+lively and by bold moves. Uses $COACTIVE_HOME's cached default vocabularies.
+
+    nice -n 10 python -m bench.bench_bold_real [--songs N] [--bold N] [CHARACTER ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from bench.bench_bold import CHARACTERS, bold_folder, cached_bold
+from bench.realmusic import corpus
+from bench.report import write_section
+from service.body.character import load
+from service.dance.preparation import DanceOptions, prepare
+from service.motion.babble import BabbleConfig
+from service.pipeline import dance
+
+
+def held_out(count: int) -> list:
+    """`count` held-out songs, renders and recordings alternating, so that both kinds are in any prefix."""
+    songs = corpus("heldout")
+    renders = [s for s in songs if s.kind != "recording"]
+    recordings = [s for s in songs if s.kind == "recording"]
+    mixed = [s for pair in zip(recordings, renders) for s in pair]
+    mixed += renders[len(recordings):] + recordings[len(renders):]
+    return mixed[:count]
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("characters", nargs="*", default=list(CHARACTERS))
+    ap.add_argument("--songs", type=int, default=4, help="held-out songs per character (default: 4)")
+    ap.add_argument("--bold", type=int, default=6, help="bold-space moves of the bold vocabulary (default: 6)")
+    ap.add_argument("--print-only", action="store_true", help="print the section instead of writing BENCHMARKS.md")
+    args = ap.parse_args()
+    songs = held_out(args.songs)
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in args.characters:
+            ch = load(name)
+            artifacts = prepare(ch, DanceOptions(babble=BabbleConfig(workers=1)))
+            cached_bold(ch, artifacts, args.bold)
+            folder = bold_folder(ch, artifacts, args.bold)
+            for energy, vocabulary in (("calm", None), ("bold", folder)):
+                reports = []
+                for i, song in enumerate(songs):
+                    t0 = time.perf_counter()
+                    r = dance(song.path, name, Path(tmp) / f"{name}-{energy}-{i}.usda", vocabulary=vocabulary,
+                              energy=energy)
+                    reports.append(r)
+                    print(f"{name} {energy} {song.name[:30]:30s} fell {r.fell} BAS {r.beat_alignment_score:.3f} "
+                          f"tiers {r.tiers} {r.controller[:40]} {time.perf_counter() - t0:.0f} s", flush=True)
+                counts = sum(sum(r.tiers.values()) for r in reports)
+                rows.append(
+                    f"| {name} | {energy} | {'policy' if reports[0].policy else 'open-loop clock'} | "
+                    f"{100 * np.mean([not r.fell for r in reports]):.0f}% ({len(reports)}) | "
+                    f"{np.mean([r.beat_alignment_score for r in reports]):.3f} | "
+                    f"{min(r.beat_alignment_score for r in reports):.3f} | "
+                    f"{sum(r.tiers['lively'] for r in reports) / counts:.0%} | "
+                    f"{sum(r.tiers['bold'] for r in reports) / counts:.0%} |")
+    body = (
+        f"Each built-in character danced {len(songs)} held-out real songs ({', '.join(s.name for s in songs)}; 60 s "
+        "at most, first note at 0) through `pipeline.dance`, the function `coactive dance` runs, controller auto: "
+        "energy calm with the default vocabulary, and energy bold with bench_bold's small bold vocabulary "
+        f"(24 calm and {args.bold} bold-space moves, `--vocabulary FOLDER --energy bold`). BAS: the report's "
+        "own, σ = 50 ms against the beats the dance was choreographed to. Goals (issue 28): no fall, BAS >= 0.80.\n\n"
+        "| character | energy | controller | survival (n) | BAS mean | BAS worst | counts lively | counts bold |\n"
+        "|---|---|---|---|---|---|---|---|\n" + "\n".join(rows)
+    )
+    if not args.print_only:
+        write_section("bold-real", "Energy bold on held-out real songs", body)
+    print(body)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
