@@ -12,6 +12,7 @@ from service.learning.gait_training import (
     policy_from_model,
     train_gait,
 )
+from service.learning.walking import GAITS, gait_key, gait_settings
 from service.motion.babble import BabbleConfig
 from service.motion.gait import GaitConfig, GaitError, Selection, control_space, load_gait_policy, play_gait
 
@@ -74,3 +75,14 @@ def test_a_file_that_is_no_gait_policy_is_refused(tmp_path):
         load_gait_policy(bad)
     with pytest.raises(GaitError, match="no gait policy"):
         load_gait_policy(tmp_path / "missing.pt")
+
+
+@pytest.mark.parametrize("path", sorted(GAITS.glob("*.pt")), ids=lambda p: p.stem)
+def test_every_committed_gait_matches_todays_settings_so_walk_reuses_it(path):
+    """A change to a character's gait settings (`CHARACTER_GAITS`) must come with the gait retrained."""
+    policy = load_gait_policy(path)
+    ch = characters.load(policy.meta["character"])
+    assert policy.meta["source_hash"] == ch.source_hash, f"{path.name} is of another {ch.name} file: retrain it"
+    today = gait_settings(ch, policy.config.speed)
+    assert policy.config == today, f"{path.name} was trained with other settings than today's: retrain it"
+    assert gait_key(ch, policy.basis, policy.gains, today) == policy.meta["key"]
