@@ -34,7 +34,7 @@ from bench.report import median, write_section
 from service.body.character import load
 from service.dance.coactivation_cache import prepared_coactivations
 from service.learning.gait_training import GaitTrainConfig, policy_from_model, train_gait
-from service.learning.walking import gait_settings
+from service.learning.walking import CHARACTER_GAITS, gait_settings
 from service.motion.gait import GaitBody, Selection, control_space, feet, gait_measures, play_gait
 
 GAITS = {
@@ -142,14 +142,16 @@ def main() -> int:
              "random episodes that blew up | at rest for 2 s |", "|---|---|---|---|---|---|"]
     rates += [f"| {n} | {r['hz']:.0f} | {r['iterations']} | {r['steps_per_second']:.0f} | {r['blew_up']:.0%} | "
               f"{r['rest']} |" for n, r in rate_rows]
+    settings = "; ".join(f"the {name}: " + ", ".join(f"{k} {v:g}" if not isinstance(v, bool) else f"{k} {v}"
+                                                     for k, v in CHARACTER_GAITS[name].items())
+                         for name in sorted({GAITS[g][0] for g in args.gaits}) if name in CHARACTER_GAITS)
     body = f"""
 PPO ({args.steps} environment steps per run, {args.seeds} seeds, one process under `nice -n 10` on a machine
 shared with other sessions; `GaitTrainConfig` defaults otherwise: fixed log σ {GaitTrainConfig().log_std}, 2 x 64 tanh,
 rollouts of {GaitTrainConfig().n_steps}) in the coactivation space against the full joint space. Each policy is the
 best-judged checkpoint (a deterministic 10 s play at each quarter of the budget), then played from rest for
 {args.seconds:g} s (training episodes last 5 s, so this is beyond what training saw). Medians over the seeds; the
-gait settings are `coactive walk`'s for the character (`CHARACTER_GAITS`: the snake on belly scales, axial friction
-0.2, the salamander without the flight rule, at 240 Hz with 20 solver iterations).
+gait settings are `coactive walk`'s for the character (`CHARACTER_GAITS`: {settings}).
 
 {chr(10).join(lines)}
 
