@@ -67,14 +67,13 @@ def cached_bold(ch, calm_artifacts, count: int) -> tuple[Vocabulary, float, bool
     """The bold vocabulary of `count` bold-space moves on the calm one, the seconds its build took and whether it
     came from the cache (~/.cache/coactive-bench/bold, keyed by the character file, the calm vocabulary, the count,
     the seed and the judging policy's hash, so a retrained policy builds it again)."""
-    config = replace(ExplorationConfig(), count=count, seed=BOLD_SEED)
-    judge = judging_policy(ch)
     folder = bold_folder(ch, calm_artifacts, count)
     if (folder / "vocabulary.json").exists():
         built = read_json(folder / "build.json")["seconds"] if (folder / "build.json").exists() else float("nan")
         return retier(ch, Vocabulary.load(folder)), built, True
     t0 = time.perf_counter()
-    vocab = bold_vocabulary(ch, calm_artifacts.vocabulary, config, judge=judge)
+    config = replace(ExplorationConfig(), count=count, seed=BOLD_SEED)
+    vocab = bold_vocabulary(ch, calm_artifacts.vocabulary, config, judge=judging_policy(ch))
     built = time.perf_counter() - t0
     vocab.save(folder)
     write_json(folder / "build.json", {"seconds": built})

@@ -1,8 +1,8 @@
 """Can a policy with residual PD targets hold bold moves the open-loop clock lets fall? (issue 28)
 
 For one character: `--candidates` random moves of the bold move space (seed 2024), each judged
-by the open-loop clock as the bold vocabulary judges it (`energy.judge_move`: a lead-in count
-and a judged count at 120, 80 and 160 BPM). PPO then trains a policy with residual targets
+by the open-loop clock as the bold vocabulary judges it (`energy.bold_practice`, what
+`train-dance --bold-practice` practises: a lead-in count and a judged count at 120, 80 and 160 BPM). PPO then trains a policy with residual targets
 (`--residual` radians) on the character's calm vocabulary and the first half of the
 candidates, every move from the start (or with `--curriculum`, the amplitude curriculum over
 their ranks: calm, held by the clock, dropped by it); `train`'s every-fourth rule keeps some
@@ -24,31 +24,22 @@ import argparse
 import collections
 import tempfile
 import time
-from dataclasses import asdict, replace
+from dataclasses import asdict
 from pathlib import Path
 
-import numpy as np
 
 from bench.report import write_section
 from service.body.character import load
 from service.dance.controller import ControlConfig
-from service.dance.energy import judge_move
+from service.dance.energy import bold_practice, judge_move
 from service.dance.preparation import DanceOptions, prepare
 from service.learning.dance_env import DanceEnv
 from service.learning.dance_policy import TRAINED_BEAT_FEEDBACK, TrainConfig, policy_from_model, train
-from service.motion.moves import ExplorationConfig, random_move
 
 CANDIDATE_SEED = 2024
 # the committed policies' own settings (policies/README.md), the residual added
 CONTROLS = {"kangaroo": {"beat_weight": 1.5, "balance_reflex": 0.5},
             "cheetah": {"beat_weight": 1.5, "balance_guard": 0.95}}
-
-
-def candidates(ch, lag: float, count: int) -> tuple[list[np.ndarray], list[bool]]:
-    rng = np.random.default_rng(CANDIDATE_SEED)
-    config = replace(ExplorationConfig(), space="bold")
-    moves = [random_move(ch, rng, config) for _ in range(count)]
-    return moves, [bool(judge_move(ch, m, None, lag).valid) for m in moves]
 
 
 def calm_survival(ch, vocab, control: ControlConfig, policy, episodes: int = 20) -> dict:
@@ -82,12 +73,11 @@ def main() -> int:
     ch = load(args.character)
     vocab = prepare(ch, DanceOptions()).vocabulary
     t0 = time.perf_counter()
-    cands, clock_ok = candidates(ch, vocab.lag, args.candidates)
+    practice, ranks, leads = bold_practice(ch, vocab, args.candidates, seed=CANDIDATE_SEED)
     judged_s = time.perf_counter() - t0
+    cands, clock_ok = list(practice[len(vocab):]), list(ranks[len(vocab):] == 1)
     half = len(cands) // 2
-    moves = np.concatenate([vocab.moves, np.array(cands[:half])])
-    ranks = np.r_[np.zeros(len(vocab), int), np.where(clock_ok[:half], 1, 2)]
-    leads = np.r_[vocab.move_leads, np.zeros(half)]
+    moves, ranks, leads = practice[:len(vocab) + half], ranks[:len(vocab) + half], leads[:len(vocab) + half]
     control = ControlConfig(beat_feedback=TRAINED_BEAT_FEEDBACK, residual=args.residual,
                             **CONTROLS.get(ch.name, {}))
     config = TrainConfig(steps=args.steps, workers=1, seed=args.seed, checkpoint_every=args.steps,
