@@ -11,7 +11,7 @@ from service.body.character import CharacterError
 from service.learning.gait_training import GaitTrainConfig, GaitTrainingError
 from service.learning.walking import train_budget, walk
 from service.motion.babble import PREFERRED_AXES, BabbleConfig
-from service.motion.gait import GaitError, Selection, parse_indices
+from service.motion.gait import DEFAULT_SPARSITY, GaitError, Selection, parse_indices
 from service.progress import progress_bar
 from service.seeing.gait_plot import GaitPlotError, gait_plot
 
@@ -43,7 +43,12 @@ def register(sub) -> None:
     space.add_argument("--top", type=int, metavar="K", help="the top K coactivations by singular value (default: 4)")
     space.add_argument("--random", type=int, metavar="K", help="K coactivations drawn at random with --selection-seed")
     space.add_argument("--joint-space", action="store_true", help="the full joint space (C = identity), the baseline")
+    space.add_argument("--auto", type=int, metavar="K",
+                       help="let training choose among the top K coactivations: each is gated and each open gate "
+                            "costs --sparsity; the report names those it kept")
     p.add_argument("--selection-seed", type=int, default=0, help="seed of --random (default: %(default)s)")
+    p.add_argument("--sparsity", type=float, default=DEFAULT_SPARSITY, metavar="L",
+                   help="cost of an open gate under --auto (default: %(default)s)")
     p.add_argument("--seconds", type=float, default=20.0, metavar="T", help="length of the clip (default: %(default)s)")
     p.add_argument("--output", "-o", type=Path, default=Path("out/walk.usda"), metavar="OUT.usda",
                    help="the clip; OUT.json goes beside it (default: %(default)s)")
@@ -92,6 +97,10 @@ def selection_of(args) -> Selection:
         return Selection("manual", indices=parse_indices(args.coactivations))
     if args.random is not None:
         return Selection("random", k=args.random, seed=args.selection_seed)
+    if args.auto is not None:
+        return Selection("auto", k=args.auto, sparsity=args.sparsity)
+    if args.sparsity != DEFAULT_SPARSITY:
+        raise GaitError("--sparsity is the cost of an open gate under --auto K; give --auto too, or leave it out")
     return Selection("top", k=4 if args.top is None else args.top)
 
 

@@ -327,14 +327,15 @@ def export_policy(path: Path, model, normalizer, meta: dict, arrays: dict | None
         "obs_var": torch.tensor(normalizer.obs_rms.var, dtype=torch.float64),
         "clip_obs": float(normalizer.clip_obs),
         **{name: torch.tensor(np.asarray(a), dtype=torch.float64) for name, a in (arrays or {}).items()},
-        "meta": json.loads(json.dumps(meta, default=_plain)),
+        "meta": json.loads(json.dumps(meta, default=plain_value)),
     }
     with atomic_path(Path(path), suffix=".pt") as tmp:
         torch.save(blob, tmp)
     return Path(path)
 
 
-def _plain(v):
+def plain_value(v):
+    """A NumPy array or scalar as JSON can hold it (json.dumps' default); TypeError for anything else."""
     if isinstance(v, np.ndarray):
         return v.tolist()
     if isinstance(v, (np.integer, np.floating)):

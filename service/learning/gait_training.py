@@ -6,7 +6,9 @@ to `log_std` and frozen (requires_grad off, so Adam never updates it), so only t
 is learned. Every `checkpoint_every` steps the model and its observation normaliser are
 saved and judged by a deterministic play of `judge_seconds`; the best-judged one is
 exported by `export_gait_policy` as one small torch file that
-`service.motion.gait.load_gait_policy` reads without SB3.
+`service.motion.gait.load_gait_policy` reads without SB3. With `gate_sparsity` the policy
+gates its coactivations and training chooses among them (`learning.gait_gates`); what is
+judged and exported is then the policy on the coactivations it kept.
 """
 
 from __future__ import annotations
@@ -23,10 +25,10 @@ from pathlib import Path
 import numpy as np
 
 from service.body.character import Character
-from service.learning.dance_policy import actor_layers, export_policy
+from service.learning.dance_policy import actor_layers, plain_value
 from service.learning.gait_env import GaitEnv
 from service.motion.gait import GaitConfig, GaitPolicy, gait_measures, play_gait
-from service.store import read_json, write_json
+from service.store import atomic_path, read_json, write_json
 
 
 class GaitTrainingError(RuntimeError):
@@ -65,18 +67,21 @@ def _judge(character: Character, basis, gains, gait: GaitConfig, seconds: float)
         m = gait_measures(play_gait(character, policy, seconds), gait)
         # surviving counts first, then the speed error as a share of the target
         value = (m["seconds"] / seconds) * max(0.0, 1.0 - m["mean_abs_speed_error"] / gait.speed)
+        gated = {"gates": policy.meta["gates"], "kept": policy.meta["gate_kept"]} if "gates" in policy.meta else {}
         return {"value": float(value), "seconds": m["seconds"], "mean_speed": m["mean_speed"],
-                "mean_abs_speed_error": m["mean_abs_speed_error"], "fall_reason": m["fall_reason"]}
+                "mean_abs_speed_error": m["mean_abs_speed_error"], "fall_reason": m["fall_reason"], **gated}
 
     return judge
 
 
 def train_gait(character: Character, basis: np.ndarray, gains: np.ndarray, folder: Path,
                gait: GaitConfig = GaitConfig(), config: GaitTrainConfig = GaitTrainConfig(), resume: bool = False,
-               progress: Callable[[int, int], None] | None = None) -> dict:
+               progress: Callable[[int, int], None] | None = None, gate_sparsity: float | None = None) -> dict:
     """Train (or resume) a gait policy in the control space (basis C(k), gains g); returns the final state.
 
-    The state holds the judged checkpoints and, under "best_policy", the best one as a `GaitPolicy`.
+    The state holds the judged checkpoints and, under "best_model" and "best_normalizer", the
+    best one. `gate_sparsity` λ (None: no gates) trains a `GatedPolicy` that chooses among the
+    k coactivations, each open gate costing λ.
     """
     import torch  # heavy: only training loads it
     from stable_baselines3 import PPO  # heavy: only training loads it
@@ -101,7 +106,8 @@ def train_gait(character: Character, basis: np.ndarray, gains: np.ndarray, folde
                                         info_keywords=("survived",))])
     if resume:
         state = read_json(folder / read_json(latest)["checkpoint"] / "state.json")
-        if state["source_hash"] != character.source_hash or state["gait"] != json.loads(json.dumps(asdict(gait))):
+        if (state["source_hash"] != character.source_hash or state["gait"] != json.loads(json.dumps(asdict(gait)))
+                or state.get("gate_sparsity") != gate_sparsity):
             raise GaitTrainingError(f"the checkpoint in {folder} is of another character file or gait; "
                                     f"use another folder or train without --resume")
         ck = folder / read_json(latest)["checkpoint"]
@@ -112,12 +118,19 @@ def train_gait(character: Character, basis: np.ndarray, gains: np.ndarray, folde
         shutil.rmtree(folder, ignore_errors=True)
         folder.mkdir(parents=True)
         state = {"character": character.name, "source_hash": character.source_hash, "steps": 0,
-                 "gait": asdict(gait), "train": asdict(config), "wall_seconds": 0.0, "validations": []}
+                 "gait": asdict(gait), "train": asdict(config), "gate_sparsity": gate_sparsity,
+                 "wall_seconds": 0.0, "validations": []}
         venv = VecNormalize(venv, norm_obs=True, norm_reward=True, gamma=config.gamma)
-        model = PPO("MlpPolicy", venv, n_steps=config.n_steps, batch_size=config.batch_size, n_epochs=config.epochs,
+        kwargs = {"net_arch": list(config.net), "log_std_init": config.log_std}
+        if gate_sparsity is None:
+            policy_class = "MlpPolicy"
+        else:
+            from service.learning.gait_gates import GatedPolicy  # heavy (torch, SB3): only training loads it
+
+            policy_class, kwargs = GatedPolicy, {**kwargs, "gate_sparsity": float(gate_sparsity)}
+        model = PPO(policy_class, venv, n_steps=config.n_steps, batch_size=config.batch_size, n_epochs=config.epochs,
                     learning_rate=config.learning_rate, gamma=config.gamma, gae_lambda=config.gae_lambda,
-                    policy_kwargs={"net_arch": list(config.net), "log_std_init": config.log_std},
-                    seed=config.seed, device="cpu", verbose=0)
+                    policy_kwargs=kwargs, seed=config.seed, device="cpu", verbose=0)
     _frozen_log_std(model)
     model.set_logger(Logger(folder=None, output_formats=[]))
     judge = _judge(character, basis, gains, gait, config.judge_seconds)
@@ -187,13 +200,39 @@ def _save(folder: Path, model, venv, state: dict) -> Path:
 
 
 def policy_from_model(model, normalizer, basis, gains, meta: dict) -> GaitPolicy:
-    """The run-time `GaitPolicy` of an SB3 model and its VecNormalize."""
+    """The run-time `GaitPolicy` of an SB3 model and its VecNormalize.
+
+    A gated model's policy is pruned to the coactivations it kept (`gait_gates.prune`); its
+    meta then says which ("gate_kept", 0-based rows of `basis`) and the gates.
+    """
     layers = [(w.numpy().astype(np.float64), b.numpy().astype(np.float64)) for w, b in actor_layers(model)]
-    return GaitPolicy(layers, np.array(normalizer.obs_rms.mean), np.array(normalizer.obs_rms.var),
-                      float(normalizer.clip_obs), np.asarray(basis, dtype=float), np.asarray(gains, dtype=float),
-                      dict(meta))
+    policy = GaitPolicy(layers, np.array(normalizer.obs_rms.mean), np.array(normalizer.obs_rms.var),
+                        float(normalizer.clip_obs), np.asarray(basis, dtype=float), np.asarray(gains, dtype=float),
+                        dict(meta))
+    if not hasattr(model.policy, "gate_logits"):
+        return policy
+    from service.learning.gait_gates import kept, prune  # heavy (torch, SB3): only gated models load it
+
+    gates = model.policy.gates()
+    return prune(policy, gates, kept(gates))
+
+
+def write_gait_policy(path: Path, policy: GaitPolicy) -> Path:
+    """Write a `GaitPolicy` (actor, normaliser, control space C(k), gains and meta) atomically to one torch file."""
+    import torch  # heavy: only training loads it
+
+    def tensor(a):
+        return torch.tensor(np.asarray(a, dtype=np.float64), dtype=torch.float64)
+
+    blob = {"layers": [[tensor(w), tensor(b)] for w, b in policy.layers], "obs_mean": tensor(policy.obs_mean),
+            "obs_var": tensor(policy.obs_var), "clip_obs": float(policy.clip_obs), "basis": tensor(policy.basis),
+            "gains": tensor(policy.gains), "meta": json.loads(json.dumps({"kind": "gait", **policy.meta},
+                                                                         default=plain_value))}
+    with atomic_path(Path(path), suffix=".pt") as tmp:
+        torch.save(blob, tmp)
+    return Path(path)
 
 
 def export_gait_policy(path: Path, model, normalizer, basis, gains, meta: dict) -> Path:
-    """Write the actor, normaliser, control space C(k) and gains, with `meta`, atomically to one torch file."""
-    return export_policy(path, model, normalizer, {"kind": "gait", **meta}, arrays={"basis": basis, "gains": gains})
+    """Write a trained model's gait policy (`policy_from_model`), with `meta`, atomically to one torch file."""
+    return write_gait_policy(path, policy_from_model(model, normalizer, basis, gains, meta))

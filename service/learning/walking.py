@@ -91,9 +91,14 @@ def gait_settings(character: Character, speed: float, ramp: bool = True, **overr
     return GaitConfig(**config)
 
 
-def gait_key(character: Character, basis: np.ndarray, gains: np.ndarray, gait: GaitConfig) -> str:
-    """What a reusable gait policy must match: the character file, the control space and the gait settings."""
-    return store.key(character.source_hash, np.round(basis, 9).tolist(), np.round(gains, 9).tolist(), asdict(gait))
+def gait_key(character: Character, basis: np.ndarray, gains: np.ndarray, gait: GaitConfig,
+             selection: Selection | None = None) -> str:
+    """What a reusable gait policy must match: the character file, the control space and the gait settings
+    (and, for an automatic selection, its sparsity cost: the pool alone does not say what was kept)."""
+    parts = [character.source_hash, np.round(basis, 9).tolist(), np.round(gains, 9).tolist(), asdict(gait)]
+    if selection is not None and selection.kind == "auto":
+        parts.append({"auto_sparsity": selection.sparsity})
+    return store.key(*parts)
 
 
 def find_policy(character: Character, key: str) -> tuple[Path, str] | None:
@@ -183,7 +188,7 @@ def walk(character: str | os.PathLike | Character, speed: float, out: str | os.P
             coacts, _ = prepared_coactivations(ch, babble, progress)
         basis, gains = control_space(ch, coacts, selection)
         rows = [] if selection.kind == "joints" else [int(r) + 1 for r in select_rows(selection, coacts, ch.dof_count)]
-        key = gait_key(ch, basis, gains, gait)
+        key = gait_key(ch, basis, gains, gait, selection)
         found = None if retrain else find_policy(ch, key)
         if found is not None:
             path, origin = found
@@ -191,6 +196,8 @@ def walk(character: str | os.PathLike | Character, speed: float, out: str | os.P
         else:
             chosen, path = _train(ch, basis, gains, gait, train, selection, rows, key, babble, progress, command)
             origin = "trained"
+        if selection.kind == "auto":  # the pool's coactivations that training kept
+            rows = [rows[i] for i in chosen.meta["gate_kept"]]
     run = play_gait(ch, chosen, seconds, gait)
     foot_links = feet(ch)
     measures = gait_measures(run, gait, foot_links)
@@ -221,7 +228,10 @@ def _train(ch: Character, basis, gains, gait: GaitConfig, train: GaitTrainConfig
     """Train a gait policy in the cache's folder for this key, export it there, and load it back."""
     folder = store.entry("gaits", ch.name, key)
     bar: Callable[[int, int], None] = lambda done, total: progress("train", done, total)
-    state = train_gait(ch, basis, gains, folder / "training", gait, train, progress=bar)
+    gates = selection.sparsity if selection.kind == "auto" else None
+    state = train_gait(ch, basis, gains, folder / "training", gait, train, progress=bar, gate_sparsity=gates)
+    if gates is not None:  # the pool's coactivations that the exported policy kept
+        rows = [rows[i] for i in state["best"]["kept"]]
     meta = {"character": ch.name, "source_hash": ch.source_hash, "key": key, "config": asdict(gait),
             "selection": asdict(selection), "coactivations": rows, "babble": asdict(babble), "train": asdict(train),
             "steps": state["steps"], "exported_steps": state["best"]["steps"], "seed": train.seed,
@@ -251,5 +261,7 @@ def selection_command(selection: Selection) -> str:
         return f"--top {selection.k}"
     if selection.kind == "random":
         return f"--random {selection.k} --selection-seed {selection.seed}"
+    if selection.kind == "auto":
+        return f"--auto {selection.k} --sparsity {selection.sparsity:g}"
     return "--joint-space"
 

@@ -24,7 +24,8 @@ from service.body.character import Character
 from service.body.physics import World, rotate
 from service.motion.coactivation import Coactivations
 
-SELECTION_KINDS = ("manual", "top", "random", "joints")
+SELECTION_KINDS = ("manual", "top", "random", "joints", "auto")
+DEFAULT_SPARSITY = 0.05  # λ of an automatic selection (learning.gait_gates)
 MAX_JOINT_VELOCITY = 80.0  # rad/s: past this the simulation has blown up (as in babble)
 
 
@@ -39,22 +40,27 @@ class Selection:
     kind "manual" takes `indices` (1-based, as `coactive coactivations` numbers them),
     "top" the top `k` by singular value, "random" `k` of the coactivations drawn with
     `seed` (from those with a non-zero singular value), "joints" the full joint space
-    (C = identity; the baseline).
+    (C = identity; the baseline), "auto" a pool of the top `k` from which training itself
+    chooses, each coactivation gated and each open gate costing `sparsity`
+    (`learning.gait_gates`).
     """
 
     kind: str = "top"
     k: int = 4
     indices: tuple[int, ...] = ()
     seed: int = 0
+    sparsity: float = DEFAULT_SPARSITY  # "auto" only
 
     def label(self) -> str:
-        """A short name for files and reports: c1-2-5, top4, random4s0, joints."""
+        """A short name for files and reports: c1-2-5, top4, random4s0, auto8 (auto8l0.1), joints."""
         if self.kind == "manual":
             return "c" + "-".join(str(i) for i in self.indices)
         if self.kind == "top":
             return f"top{self.k}"
         if self.kind == "random":
             return f"random{self.k}s{self.seed}"
+        if self.kind == "auto":
+            return f"auto{self.k}" + ("" if self.sparsity == DEFAULT_SPARSITY else f"l{self.sparsity:g}")
         return "joints"
 
 
@@ -95,7 +101,9 @@ def select_rows(selection: Selection, coacts: Coactivations | None, dof_count: i
         return np.array(selection.indices) - 1
     if not 1 <= selection.k <= n:
         raise GaitError(f"k must be from 1 to {n} for this character, got {selection.k}")
-    if selection.kind == "top":
+    if selection.kind == "auto" and not (np.isfinite(selection.sparsity) and selection.sparsity >= 0):
+        raise GaitError(f"the sparsity cost of an automatic selection must be 0 or more, got {selection.sparsity}")
+    if selection.kind in ("top", "auto"):
         return np.arange(selection.k)
     usable = np.flatnonzero(coacts.singular_values > 1e-9 * coacts.singular_values[0])
     if selection.k > len(usable):

@@ -7,6 +7,7 @@ Store.job_folder), so a failed, cancelled or interrupted job resumes from its la
 from __future__ import annotations
 
 import json
+import math
 import threading
 import time
 from concurrent import futures
@@ -18,6 +19,7 @@ from service.dance.controller import balance_problems
 from service.dance.energy import check_energy
 from service.executor import Busy, Cancelled
 from service.motion.babble import PREFERRED_AXES
+from service.motion.gait import DEFAULT_SPARSITY
 from service.server import worker
 from service.server.engine import Engine
 from service.server.errors import NotFound, Precondition, handled
@@ -98,27 +100,33 @@ def gait_request(request) -> dict:
         raise ValueError(f"steps must be at least 1 (0 for {GAIT_DEFAULTS['steps']}), got {steps}")
     indices = list(request.coactivations)
     asked = [name for name, given in (("coactivations", bool(indices)), ("top_k", request.top_k != 0),
-                                       ("random_k", request.random_k != 0), ("joint_space", request.joint_space))
+                                       ("random_k", request.random_k != 0), ("joint_space", request.joint_space),
+                                       ("auto_k", request.auto_k != 0))
              if given]
     if len(asked) > 1:
         raise ValueError(f"give one control space, not {' and '.join(asked)}")
     if any(i < 1 for i in indices) or len(set(indices)) != len(indices):
         raise ValueError(f"coactivations must be distinct 1-based indices (1 is the strongest), got {indices}")
-    for name in ("top_k", "random_k", "selection_seed"):
+    for name in ("top_k", "random_k", "selection_seed", "auto_k"):
         if getattr(request, name) < 0:
             raise ValueError(f"{name} must be 0 or more, got {getattr(request, name)}")
+    if not (math.isfinite(request.sparsity) and request.sparsity >= 0):
+        raise ValueError(f"sparsity must be 0 or more (0 for {DEFAULT_SPARSITY:g}), got {request.sparsity:g}")
+    if request.sparsity and not request.auto_k:
+        raise ValueError("sparsity is the cost of an open gate under auto_k; set auto_k too, or leave it 0")
     axis = request.preferred_axis or "character"
     if axis not in PREFERRED_AXES:
         raise ValueError(f"preferred_axis must be one of {', '.join(PREFERRED_AXES)} (empty: character), got {axis!r}")
     return {"speed": speed, "preferred_axis": axis, "seconds": seconds, "steps": steps, "seed": request.seed, "coactivations": indices,
             "top_k": request.top_k, "random_k": request.random_k, "selection_seed": request.selection_seed,
-            "joint_space": request.joint_space}
+            "joint_space": request.joint_space, "auto_k": request.auto_k,
+            "sparsity": (request.sparsity or DEFAULT_SPARSITY) if request.auto_k else 0.0}
 
 
 def check_gait_space(params: dict, dof_count: int) -> None:
     """ValueError when a gait job's control space asks for more than the character's DOFs give."""
     big = [i for i in params["coactivations"] if i > dof_count]
-    k = max(params["top_k"], params["random_k"])
+    k = max(params["top_k"], params["random_k"], params.get("auto_k", 0))
     if big or k > dof_count:
         raise ValueError(f"this character has {dof_count} coactivations (one per DOF); got "
                          + (f"coactivations {big}" if big else f"k {k}"))

@@ -284,7 +284,7 @@ def warm_search(_: int = 0) -> int:
 
 def gait_selection(request: dict):
     """The control space a gait job's parameters ask for (`coactive walk`'s flags, as fields)."""
-    from service.motion.gait import Selection
+    from service.motion.gait import DEFAULT_SPARSITY, Selection
 
     if request.get("joint_space"):
         return Selection("joints")
@@ -292,6 +292,8 @@ def gait_selection(request: dict):
         return Selection("manual", indices=tuple(request["coactivations"]))
     if request.get("random_k"):
         return Selection("random", k=request["random_k"], seed=request.get("selection_seed", 0))
+    if request.get("auto_k"):
+        return Selection("auto", k=request["auto_k"], sparsity=request.get("sparsity") or DEFAULT_SPARSITY)
     return Selection("top", k=request.get("top_k") or 4)
 
 

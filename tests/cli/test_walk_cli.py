@@ -32,7 +32,28 @@ def test_walk_trains_then_reuses_a_gait_and_writes_a_valid_clip(tmp_path, capsys
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+@pytest.mark.slow
+def test_walk_with_an_automatic_selection_reports_the_coactivations_training_kept(tmp_path, capsys):
+    out = tmp_path / "auto.usda"
+    # 64 steps judge the gates where they start (all open); test_gait_gates shows them closing under training
+    assert main(["walk", "snake", "--speed", "1", "--auto", "3", "--sparsity", "50", *SHORT, "-o", str(out)]) == 0
+    said = capsys.readouterr().out
+    report = json.loads(out.with_suffix(".json").read_text())
+    kept = report["coactivations"]
+    assert kept and set(kept) <= {1, 2, 3} and kept == sorted(kept)
+    assert f"trained gait in coactivations {','.join(map(str, kept))}" in said
+    assert report["selection"] == {"kind": "auto", "k": 3, "indices": [], "seed": 0, "sparsity": 50.0}
+    assert report["measures"]["seconds"] == pytest.approx(2.0) and validate(out) == []
+    again = tmp_path / "again.usda"
+    assert main(["walk", "snake", "--speed", "1", "--auto", "3", "--sparsity", "50", *SHORT, "-o", str(again)]) == 0
+    assert "cached gait" in capsys.readouterr().out
+    assert json.loads(again.with_suffix(".json").read_text())["coactivations"] == kept
+
+
 @pytest.mark.parametrize("args, words", [
+    (["walk", "snake", "--speed", "1", "--sparsity", "0.1"], "give --auto too"),
+    (["walk", "snake", "--speed", "1", "--auto", "3", "--sparsity", "-1"], "must be 0 or more"),
+    (["walk", "snake", "--speed", "1", "--auto", "99"], "k must be from 1 to 27"),
     (["walk", "dragon", "--speed", "1"], "dragon"),
     (["walk", "snake", "--speed", "0"], "--speed must be a positive"),
     (["walk", "snake", "--speed", "-2"], "--speed must be a positive"),

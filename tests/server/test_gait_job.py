@@ -60,6 +60,17 @@ def test_a_gait_job_trains_plays_and_streams_a_valid_clip_then_reuses_its_gait(c
     assert clip_of(client, again.id)[0].split(b"\n)\n", 1)[1] == data.split(b"\n)\n", 1)[1]
 
 
+@pytest.mark.slow
+def test_a_gait_job_with_an_automatic_selection_names_the_coactivations_it_kept(client):
+    request = {**GAIT, "top_k": 0, "auto_k": 3, "sparsity": 50.0}
+    end = finished(client, client.jobs.StartJob(pb.StartJobRequest(**request), timeout=30).id)
+    assert end.state == pb.JOB_STATE_SUCCEEDED, end.message
+    assert end.request.auto_k == 3 and end.request.sparsity == 50.0
+    report = json.loads(end.result.json)
+    assert report["selection"]["kind"] == "auto" and report["selection"]["sparsity"] == 50.0
+    assert report["coactivations"] and set(report["coactivations"]) <= {1, 2, 3}
+
+
 @pytest.mark.parametrize("change, message", [
     ({"speed": 0.0}, "speed must be"),
     ({"speed": 50.0}, "at most 10 m/s"),
@@ -68,6 +79,10 @@ def test_a_gait_job_trains_plays_and_streams_a_valid_clip_then_reuses_its_gait(c
     ({"top_k": 0, "coactivations": [2, 2]}, "distinct 1-based indices"),
     ({"top_k": 999}, "this character has"),
     ({"preferred_axis": "diagonal"}, "preferred_axis must be one of character, vertical, lateral, none"),
+    ({"auto_k": 3}, "give one control space, not top_k and auto_k"),
+    ({"top_k": 0, "auto_k": 99}, "this character has"),
+    ({"top_k": 0, "auto_k": 3, "sparsity": -0.5}, "sparsity must be 0 or more"),
+    ({"sparsity": 0.1}, "set auto_k too"),
 ])
 def test_bad_gait_requests_name_the_field(client, code_of, change, message):
     code, details = code_of(client.jobs.StartJob, pb.StartJobRequest(**{**GAIT, **change}), timeout=30)
