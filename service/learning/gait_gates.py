@@ -14,6 +14,12 @@ logit is scaled, g = sigmoid(r·θ), and a step moves r·θ r times as far. The 
 the gates' speed, not the balance between the cost and the advantage, which both reach θ
 through the same factor r.
 
+The gates stay where they start for the first `GATE_WARMUP` share of training. SB3
+initialises the action layer near zero, so at first the mean f(obs) is about 0 and PPO's
+gradient on the gates with it; Adam scales whatever gradient a parameter has to about one
+learning rate a step, so the cost alone would shut every gate, whatever λ, before f learns
+anything the gates could keep.
+
 After training, the coactivations whose gate is under `GATE_OPEN` are dropped
 (`prune`): the gates are folded into the action layer and the closed coactivations' rows
 leave the control space, the action layer and the observation's last-action block (their
@@ -32,6 +38,7 @@ from service.motion.gait import GaitPolicy
 
 GATE_OPEN = 0.5  # a coactivation whose gate is under this after training is dropped
 GATE_RATE = 20.0  # r: a gate's logit moves r learning rates a step
+GATE_WARMUP = 0.5  # share of the training budget before the gates start to learn
 
 
 class GatedPolicy(ActorCriticPolicy):
@@ -50,6 +57,7 @@ class GatedPolicy(ActorCriticPolicy):
     def __init__(self, *args, gate_sparsity: float = 0.05, gate_init: float = 1.0, gate_rate: float = GATE_RATE,
                  **kwargs):
         self.gate_sparsity, self.gate_init, self.gate_rate = float(gate_sparsity), float(gate_init), float(gate_rate)
+        self.gates_learn = True  # False: the gates get no gradient (training's warm-up sets it)
         super().__init__(*args, **kwargs)
 
     def _build(self, lr_schedule) -> None:
@@ -62,6 +70,8 @@ class GatedPolicy(ActorCriticPolicy):
             raise TypeError("gated gait policies need a Box action space (a Gaussian policy)")
 
     def _sparsity_gradient(self, grad: torch.Tensor) -> torch.Tensor:
+        if not self.gates_learn:
+            return torch.zeros_like(grad)
         # d(λ·Σ sigmoid(r·θ))/dθ
         g = torch.sigmoid(self.gate_rate * self.gate_logits.detach())
         return grad + self.gate_sparsity * self.gate_rate * g * (1.0 - g)

@@ -134,6 +134,8 @@ def train_gait(character: Character, basis: np.ndarray, gains: np.ndarray, folde
     _frozen_log_std(model)
     model.set_logger(Logger(folder=None, output_formats=[]))
     judge = _judge(character, basis, gains, gait, config.judge_seconds)
+    if gate_sparsity is not None:
+        from service.learning.gait_gates import GATE_WARMUP as gate_warmup  # heavy: only gated training loads it
     started, base_wall = time.perf_counter(), float(state["wall_seconds"])
 
     def check() -> None:
@@ -158,6 +160,8 @@ def train_gait(character: Character, basis: np.ndarray, gains: np.ndarray, folde
 
         def _on_step(self) -> bool:
             state["steps"] = int(self.num_timesteps)
+            if gate_sparsity is not None:  # the gates' warm-up (learning.gait_gates)
+                model.policy.gates_learn = self.num_timesteps >= gate_warmup * config.steps
             if progress:
                 progress(self.num_timesteps, config.steps)
             if self.num_timesteps >= self.next:

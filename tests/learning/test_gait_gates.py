@@ -65,6 +65,12 @@ def test_the_sparsity_cost_adds_its_gradient_to_each_gate():
     policy.gate_logits.sum().mul(0).backward()
     g = policy.gates()
     assert np.allclose(policy.gate_logits.grad.numpy(), 0.2 * 10.0 * g * (1 - g), atol=1e-6)
+    # in the warm-up the gates get no gradient at all, neither the cost's nor the loss's
+    policy.gate_logits.grad = None
+    policy.gates_learn = False
+    policy.get_distribution(torch.randn(4, 5)).distribution.mean.sum().backward()
+    assert np.array_equal(policy.gate_logits.grad.numpy(), np.zeros(3))
+    policy.gates_learn = True
     # the mean is gated: a closed gate brings its coactivation's mean to 0
     with torch.no_grad():
         policy.gate_logits[:] = torch.tensor([2.0, -2.0, 0.0])  # r·θ = 20, -20, 0
