@@ -35,7 +35,7 @@ from service.body.character import load
 from service.dance.coactivation_cache import prepared_coactivations
 from service.learning.gait_training import GaitTrainConfig, policy_from_model, train_gait
 from service.learning.walking import CHARACTER_GAITS, gait_settings
-from service.motion.gait import GaitBody, Selection, control_space, feet, gait_measures, play_gait
+from service.motion.gait import GaitBody, Selection, control_space, feet, gait_measures, play_gait, select_rows
 
 GAITS = {
     "snake": ("snake", 1.0, Selection("top", k=4)),
@@ -52,12 +52,16 @@ def train_and_play(name: str, speed: float, selection: Selection, steps: int, se
     config = GaitTrainConfig(steps=steps, seed=seed, checkpoint_every=max(GaitTrainConfig().n_steps, steps // 4))
     with tempfile.TemporaryDirectory() as tmp:
         started = time.perf_counter()
-        state = train_gait(ch, basis, gains, Path(tmp) / "run", gait, config)
+        state = train_gait(ch, basis, gains, Path(tmp) / "run", gait, config,
+                           gate_sparsity=selection.sparsity if selection.kind == "auto" else None)
         wall = time.perf_counter() - started
     policy = policy_from_model(state["best_model"], state["best_normalizer"], basis, gains,
                                {"config": gait.__dict__, "source_hash": ch.source_hash})
     m = gait_measures(play_gait(ch, policy, seconds, gait), gait, feet(ch))
-    return {**m, "wall": wall, "steps_per_second": state["steps"] / wall}
+    rows = select_rows(selection, coacts, ch.dof_count)
+    used = rows[policy.meta["gate_kept"]] if "gate_kept" in policy.meta else rows
+    return {**m, "wall": wall, "steps_per_second": state["steps"] / wall,
+            "coactivations": [int(r) + 1 for r in used], "gates": policy.meta.get("gates")}
 
 
 def physics_rates(name: str, episodes: int = 20) -> list[dict]:

@@ -34,7 +34,7 @@ import torch
 from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.distributions import DiagGaussianDistribution
 
-from service.motion.gait import GaitPolicy
+from service.motion.gait import DEFAULT_SPARSITY, GaitPolicy
 
 GATE_OPEN = 0.5  # a coactivation whose gate is under this after training is dropped
 GATE_RATE = 20.0  # r: a gate's logit moves r learning rates a step
@@ -54,7 +54,7 @@ class GatedPolicy(ActorCriticPolicy):
         r, how many times faster than a weight of the network a logit moves.
     """
 
-    def __init__(self, *args, gate_sparsity: float = 0.05, gate_init: float = 1.0, gate_rate: float = GATE_RATE,
+    def __init__(self, *args, gate_sparsity: float = DEFAULT_SPARSITY, gate_init: float = 1.0, gate_rate: float = GATE_RATE,
                  **kwargs):
         self.gate_sparsity, self.gate_init, self.gate_rate = float(gate_sparsity), float(gate_init), float(gate_rate)
         self.gates_learn = True  # False: the gates get no gradient (training's warm-up sets it)

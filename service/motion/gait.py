@@ -25,7 +25,7 @@ from service.body.physics import World, rotate
 from service.motion.coactivation import Coactivations
 
 SELECTION_KINDS = ("manual", "top", "random", "joints", "auto")
-DEFAULT_SPARSITY = 0.05  # λ of an automatic selection (learning.gait_gates)
+DEFAULT_SPARSITY = 0.005  # λ of an automatic selection (learning.gait_gates)
 MAX_JOINT_VELOCITY = 80.0  # rad/s: past this the simulation has blown up (as in babble)
 
 
