@@ -16,7 +16,7 @@ from tqdm import tqdm
 
 Progress = Callable[[str, float, float], None]  # (stage, done, total)
 
-UNITS = {"performance": "s", "babble": "episodes", "preview": "frames", "gallery": "coactivations"}
+UNITS = {"performance": "s", "babble": "episodes", "preview": "frames", "gallery": "coactivations", "train": "steps"}
 
 
 def silent(stage: str, done: float, total: float) -> None:
