@@ -2,7 +2,8 @@
 
 For one character: `--candidates` random moves of the bold move space (seed 2024), each judged
 by the open-loop clock as the bold vocabulary judges it (`energy.bold_practice`, what
-`train-dance --bold-practice` practises: a lead-in count and a judged count at 120, 80 and 160 BPM). PPO then trains a policy with residual targets
+`train-dance --bold-practice` practises: a lead-in count and a judged count at 120, 80 and
+160 BPM). PPO then trains a policy with residual targets
 (`--residual` radians) on the character's calm vocabulary and the first half of the
 candidates, every move from the start (or with `--curriculum`, the amplitude curriculum over
 their ranks: calm, held by the clock, dropped by it); `train`'s every-fourth rule keeps some
@@ -26,7 +27,6 @@ import tempfile
 import time
 from dataclasses import asdict
 from pathlib import Path
-
 
 from bench.report import write_section
 from service.body.character import load
