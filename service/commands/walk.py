@@ -9,7 +9,7 @@ from pathlib import Path
 
 from service.body.character import CharacterError
 from service.learning.gait_training import GaitTrainConfig, GaitTrainingError
-from service.learning.walking import train_budget, walk
+from service.learning.walking import CHARACTER_GAITS, train_budget, walk
 from service.motion.babble import PREFERRED_AXES, BabbleConfig
 from service.motion.gait import DEFAULT_SPARSITY, GaitError, Selection, parse_indices
 from service.progress import progress_bar
@@ -24,6 +24,12 @@ def _on_off(text: str) -> bool:
     if text.lower() in ("off", "no", "false", "0"):
         return False
     raise argparse.ArgumentTypeError(f"expected on or off, got {text!r}")
+
+
+def _own(setting: str, shown=lambda v: f"{v:g}") -> str:
+    """The characters whose gait settings (`CHARACTER_GAITS`) change `setting`, for a help text: "; the snake 0.1"."""
+    own = [f"{name} {shown(given[setting])}" for name, given in CHARACTER_GAITS.items() if setting in given]
+    return "; " + ", ".join(own) if own else ""
 
 
 def register(sub) -> None:
@@ -58,14 +64,15 @@ def register(sub) -> None:
     p.add_argument("--no-acceleration", action="store_true",
                    help="the full target speed from the first step (overrides --acceleration)")
     p.add_argument("--flight-rule", type=_on_off, default=None, metavar="on|off",
-                   help="end training episodes after 0.3 s with no ground contact (default: on; off for the "
-                        "salamander, as in the seed)")
+                   help="end training episodes after 0.3 s with no ground contact (default: on"
+                        + _own("flight_rule", lambda v: "on" if v else "off") + "; the seed trains the salamander "
+                        "without it)")
     p.add_argument("--axial-friction", type=float, default=None, metavar="S",
-                   help="share of each link's friction along its spine axis, belly scales (default: 1, the snake "
-                        "and caterpillar 0.2)")
+                   help="share of each link's friction along its spine axis, belly scales (default: 1"
+                        + _own("axial_friction") + ")")
     p.add_argument("--clock-hz", type=float, default=None, metavar="F",
-                   help="frequency of the clock in the policy's observation, 0 for none (default: 1, the snake and "
-                        "caterpillar 1.5)")
+                   help="frequency of the clock in the policy's observation, 0 for none (default: 1"
+                        + _own("clock_hz") + ")")
     p.add_argument("--preferred-axis", choices=PREFERRED_AXES, default=BabbleConfig().preferred_axis,
                    help="the babble's preferred axis of motion, which shapes the coactivations (default: %(default)s)")
     p.add_argument("--babble-episodes", type=int, default=BabbleConfig().episodes,

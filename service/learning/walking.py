@@ -48,12 +48,15 @@ GAITS = Path(__file__).resolve().parents[2] / "policies" / "gaits"
 # What a body needs beyond the defaults to move as the seed's gaits do: the snake and the
 # caterpillar slither on belly scales (friction along the spine a tenth of across it), with
 # the reward weighted toward the target speed (at a fifth and equal weights every snake gait
-# levelled off well under 1 m/s, policies/README.md); the salamander trains without the flight rule (seed §3.3) and in the dance's 240 Hz world with
-# 20 solver iterations, since at 120 Hz its limbs give way at rest and its head, a forbidden
-# link, lands (BENCHMARKS.md, *Gaits*).
+# levelled off well under 1 m/s, policies/README.md); the caterpillar's slow inching also gets
+# a tighter speed tolerance, since the tolerance's floor of 0.5 m/s left standing still nearly
+# as well rewarded as its target; the salamander trains without the flight rule (seed §3.3)
+# and in the dance's 240 Hz world with 20 solver iterations, since at 120 Hz its limbs give
+# way at rest and its head, a forbidden link, lands (BENCHMARKS.md, *Gaits*).
 CHARACTER_GAITS = {
     "snake": {"axial_friction": 0.1, "clock_hz": 1.5, "velocity_weight": 0.8, "energy_weight": 0.2},
-    "caterpillar": {"axial_friction": 0.1, "clock_hz": 1.5, "velocity_weight": 0.8, "energy_weight": 0.2},
+    "caterpillar": {"axial_friction": 0.1, "clock_hz": 1.5, "velocity_weight": 0.8, "energy_weight": 0.2,
+                    "velocity_tolerance": 0.5},
     "salamander": {"flight_rule": False, "physics_hz": 240.0, "solver_iterations": 20},
 }
 
