@@ -199,8 +199,8 @@ def walk(character: str | os.PathLike | Character, speed: float, out: str | os.P
         else:
             chosen, path = _train(ch, basis, gains, gait, train, selection, rows, key, babble, progress, command)
             origin = "trained"
-        if selection.kind == "auto":  # the pool's coactivations that training kept
-            rows = [rows[i] for i in chosen.meta["gate_kept"]]
+        if selection.kind == "auto":  # the pool's coactivations that training kept, as `_train` recorded them
+            rows = list(chosen.meta["coactivations"])
     run = play_gait(ch, chosen, seconds, gait)
     foot_links = feet(ch)
     measures = gait_measures(run, gait, foot_links)
