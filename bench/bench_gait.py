@@ -40,6 +40,7 @@ from service.motion.gait import GaitBody, Selection, control_space, feet, gait_m
 GAITS = {
     "snake": ("snake", 1.0, Selection("top", k=4)),
     "salamander": ("salamander", 2.0, Selection("top", k=6)),
+    "caterpillar": ("caterpillar", 0.15, Selection("top", k=8)),
 }
 RATES = [(240.0, 20), (120.0, 10), (120.0, 20), (60.0, 10)]
 

@@ -38,7 +38,9 @@ def test_training_keeps_the_covariance_fixed_and_exports_a_player(trained, tmp_p
     snake, basis, gains, folder, state = trained
     model = state["best_model"]
     assert np.allclose(model.policy.log_std.detach().numpy(), -1.0)  # fixed diagonal covariance, never learned
-    assert [v["steps"] for v in state["validations"]] == [128, 256]
+    # each check in the step callback judged the model before its rollout's update; the last, after it
+    assert [v["steps"] for v in state["validations"]] == [128, 256, 256]
+    assert [v["trained_steps"] for v in state["validations"]] == [0, 128, 256]
     assert (folder / "best" / "model.zip").is_file() and (folder / "latest.json").is_file()
     path = export_gait_policy(tmp_path / "snake.pt", model, state["best_normalizer"], basis, gains,
                               {"character": "snake", "source_hash": snake.source_hash, "config": GAIT.__dict__})
@@ -63,7 +65,8 @@ def test_training_resumes_from_its_checkpoint(trained):
     more = train_gait(snake, basis, gains, folder, GAIT, GaitTrainConfig(**{**TINY.__dict__, "steps": 384}),
                       resume=True)
     assert more["steps"] == 384
-    assert [v["steps"] for v in more["validations"]] == [128, 256, 384]
+    assert [v["steps"] for v in more["validations"]] == [128, 256, 256, 384, 384]
+    assert [v["trained_steps"] for v in more["validations"]] == [0, 128, 256, 256, 384]
     with pytest.raises(GaitTrainingError, match="another character file or gait"):
         train_gait(snake, basis, gains, folder, GaitConfig(speed=2.0), TINY, resume=True)
 
