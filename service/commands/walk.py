@@ -27,7 +27,7 @@ def _on_off(text: str) -> bool:
 
 
 def _own(setting: str, shown=lambda v: f"{v:g}") -> str:
-    """The characters whose gait settings (`CHARACTER_GAITS`) change `setting`, for a help text: "; the snake 0.1"."""
+    """The characters whose gait settings (`CHARACTER_GAITS`) change `setting`, for a help text: "; snake 0.1, caterpillar 0.1"."""
     own = [f"{name} {shown(given[setting])}" for name, given in CHARACTER_GAITS.items() if setting in given]
     return "; " + ", ".join(own) if own else ""
 
