@@ -137,15 +137,15 @@ def train_gait(character: Character, basis: np.ndarray, gains: np.ndarray, folde
     if gate_sparsity is not None:
         from service.learning.gait_gates import GATE_WARMUP as gate_warmup  # heavy: only gated training loads it
     started, base_wall = time.perf_counter(), float(state["wall_seconds"])
-    judged = {"updates": None}  # PPO's update count when the last check ran (None: none ran in this call)
+
+    def trained_steps() -> int:
+        """The steps PPO has updated the model on (one environment, every epoch run): a check from the step
+        callback comes mid-rollout, before that rollout's update, so this trails the steps collected."""
+        return int(model._n_updates // config.epochs * config.n_steps)
 
     def check() -> None:
-        judged["updates"] = model._n_updates
         state["wall_seconds"] = base_wall + time.perf_counter() - started
-        # "steps" counts the steps collected, "trained_steps" those PPO has updated the judged model on: a check
-        # from the step callback comes mid-rollout, before that rollout's update
-        trained = model._n_updates // config.epochs * config.n_steps
-        result = {"steps": int(model.num_timesteps), "trained_steps": int(trained), **judge(model, venv)}
+        result = {"steps": int(model.num_timesteps), "trained_steps": trained_steps(), **judge(model, venv)}
         state["validations"].append(result)
         better = result["value"] > state.get("best", {}).get("value", -1.0)
         if better:
@@ -181,8 +181,8 @@ def train_gait(character: Character, basis: np.ndarray, gains: np.ndarray, folde
             model.learn(remaining, callback=Checkpoints(), reset_num_timesteps=False)
         state["steps"] = int(model.num_timesteps)
         # a check that fell on the last rollout's last step judged the model before its update: judge the final one
-        stale = judged["updates"] is not None and judged["updates"] != model._n_updates
-        if not state["validations"] or state["validations"][-1]["steps"] != state["steps"] or stale:
+        last = state["validations"][-1] if state["validations"] else None
+        if last is None or last["steps"] != state["steps"] or last.get("trained_steps", trained_steps()) != trained_steps():
             check()
     finally:
         venv.close()
