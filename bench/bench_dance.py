@@ -47,8 +47,9 @@ def main() -> None:
             m = music.analyze(path)
             chor = choreograph_song(m, vocab.features, vocab.graph)
             led = vocab.score(m.beats, m.count_beats, chor.moves, m.duration)
-            one_lag = Score(led.beats, led.count_beats, led.moves, led.duration)
-            danced = m.beats[(m.beats >= m.eight_counts[0, 0]) & (m.beats <= m.eight_counts[-1, 1])]
+            one_lag = Score(led.beats, led.count_beats, led.moves, led.duration, whole_grid=led.whole_grid)
+            start, end = led.dance_span()
+            danced = m.beats[(m.beats >= start - 1e-6) & (m.beats <= end + 1e-6)]
             result = {}
             for setting, score, lead in (("unled", one_lag, 0.0), ("one lag", one_lag, vocab.lag),
                                          ("own lags", led, vocab.lag)):

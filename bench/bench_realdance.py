@@ -4,8 +4,8 @@ Per song the default analysis (learned tracker) and, for comparison, the rule-ba
 tracker; each choreographed with the default vocabulary and danced by the beat clock led
 by each move's lag. Reported: the Beat Alignment Score (σ = 50 ms) against the true beats
 of the whole song (a beat of music with no move near it counts 0, so standing still costs),
-the same against the beats the tracker gave, and the share of the music (first to last
-audible 50 ms) that eight-counts cover.
+the same against the beats it danced, and the share of the music (first to last audible
+50 ms) that it dances at full amplitude and that whole eight-counts cover.
 
     python -m bench.bench_realdance
 """
@@ -43,9 +43,12 @@ def dance(character, vocab, y, sr, method: str, truth: np.ndarray) -> dict:
     score = vocab.score(m.beats, m.count_beats, chor.moves, m.duration)
     perf = perform(character, score, lead=vocab.lag)
     motion = kinematic_beats(perf.speed_times, perf.body_speed)
-    danced = m.beats[(m.beats >= m.eight_counts[0, 0]) & (m.beats <= m.eight_counts[-1, 1])]
+    start, end = score.dance_span()
+    danced = m.beats[(m.beats >= start - 1e-6) & (m.beats <= end + 1e-6)]
+    span = music.music_span(y, sr)
     return {"bas_true": beat_alignment_score(truth, motion), "bas_tracked": beat_alignment_score(danced, motion),
-            "covered": covered(m.eight_counts, music.music_span(y, sr)), "fell": perf.fell}
+            "covered": covered(m.eight_counts, span), "danced": covered(np.array([[start, end]]), span),
+            "fell": perf.fell}
 
 
 def main() -> None:
@@ -62,21 +65,23 @@ def main() -> None:
                 r = dance(character, vocab, y, sr, method, song.beats)
                 rows[name].append(r)
                 line += f" | {name[:7]}: BAS true {r['bas_true']:.2f} tracked {r['bas_tracked']:.2f} " \
-                        f"covered {r['covered']:.0%}{' FELL' if r['fell'] else ''}"
+                        f"counts {r['covered']:.0%} danced {r['danced']:.0%}{' FELL' if r['fell'] else ''}"
             print(line, flush=True)
-    table = ["| beats from | songs | BAS vs true beats | BAS vs its own beats | music covered by counts "
-             "(mean, worst) | falls |", "| --- | ---: | ---: | ---: | ---: | ---: |"]
+    table = ["| beats from | songs | BAS vs true beats | BAS vs its own beats | music danced (mean, worst) "
+             "| music inside eight-counts (mean, worst) | falls |", "| --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for name, rs in rows.items():
-        cov = [r["covered"] for r in rs]
+        cov, dan = [r["covered"] for r in rs], [r["danced"] for r in rs]
         table.append(f"| {name} | {len(rs)} | {np.mean([r['bas_true'] for r in rs]):.3f} "
-                     f"| {np.mean([r['bas_tracked'] for r in rs]):.3f} | {np.mean(cov):.1%}, {min(cov):.1%} "
-                     f"| {sum(r['fell'] for r in rs)} |")
+                     f"| {np.mean([r['bas_tracked'] for r in rs]):.3f} | {np.mean(dan):.1%}, {min(dan):.1%} "
+                     f"| {np.mean(cov):.1%}, {min(cov):.1%} | {sum(r['fell'] for r in rs)} |")
     body = f"""
 The salamander danced to the {len(songs)} held-out songs of *Beat tracking on real music* (60 s each,
 time 0 the first note), default vocabulary, the beat clock led by each move's lag. BAS (σ = 50 ms)
 against the true beats counts every beat of the music, danced or not; against its own beats, only
-those of the danced eight-counts. Covered: the share of the audible music inside eight-counts.
-Goals (issue 24): BAS against the true beats >= 0.70, music covered >= 95%.
+those it dances. Danced: the share of the audible music in which the moves play at full amplitude
+(the whole beat grid: the beats before the first eight-count dance its move as a pickup, those
+after the last its move); inside eight-counts: the share within whole counts.
+Goals (issue 24): BAS against the true beats >= 0.70, music danced >= 95%.
 
 {chr(10).join(table)}
 """

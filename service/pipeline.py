@@ -71,6 +71,7 @@ class DanceReport:
     artifacts_cached: bool
     beat_source: str  # "learned tracker" or "rule-based tracker" (", tempo hint N BPM"), or "file" (the animator's)
     uncovered: list[dict]  # stretches of music no eight-count covers: start, end, why
+    danced: dict  # start, end (s): where the moves play at full amplitude, pickup and tail beats included
     frames: int
     fps: float
     evaluation: dict  # distinct moves, longest repeat, section consistency, beat alignment, speed-melody correlation
@@ -189,6 +190,7 @@ def perform_dance(character: Character, vocabulary: Vocabulary, vocabulary_key: 
         vocabulary_size=len(vocabulary), artifacts_cached=cached, frames=len(perf.frame_times), fps=perf.fps,
         evaluation=measured.to_dict(),
         beat_source=analysis.get("beat_source", "learned tracker"), uncovered=list(analysis.get("uncovered", [])),
+        danced=dict(zip(("start", "end"), (round(t, 3) for t in score.dance_span()))),
         timings={k: round(v, 3) for k, v in timings.stages.items()},
         energy=energy, tiers={t: sum(tiers[m] == t for m in moves) for t in ("calm", "lively", "bold")},
     )

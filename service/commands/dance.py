@@ -106,8 +106,13 @@ def summary(report: DanceReport) -> str:
                  f"section consistency {_figure(e['section_consistency'])}, "
                  f"speed-melody correlation {_figure(e['velocity_melody_correlation'])}")
     lines.append(f"  controller: {report.controller}; beats from the {report.beat_source}")
+    start, end = report.danced["start"], report.danced["end"]
+    lines.append(f"  danced {start:.1f}-{end:.1f} s of {report.duration:.1f} s")
     for part in report.uncovered:
-        lines.append(f"  no eight-count {part['start']:.1f}-{part['end']:.1f} s: {part['why']}")
+        inside = min(part["end"], end) - max(part["start"], start) > 0.05
+        side = "first" if part["start"] < (start + end) / 2 else "last"
+        how = f"; its beats dance the {side} count's move" if inside else ""
+        lines.append(f"  no eight-count {part['start']:.1f}-{part['end']:.1f} s: {part['why']}{how}")
     lines.append("  timings: " + ", ".join(f"{k} {v:.2f} s" for k, v in report.timings.items()))
     lines.append("  wrote " + ", ".join(report.outputs.values()))
     return "\n".join(lines)

@@ -59,6 +59,7 @@ class Score:
     moves: list[np.ndarray]  # one (d, 2) move per eight-count
     duration: float
     leads: np.ndarray | None = None  # (P,) seconds each count's move runs ahead of the clock's lead, its own lag's excess
+    whole_grid: bool = False  # dance the beats before the first count and after the last too (a song's pickup and tail)
 
     def targets(self, times, lead: float = 0.0, led=True) -> np.ndarray:
         """Target poses (T, d) at song times, with the clock running `lead` seconds ahead and, where
@@ -119,11 +120,11 @@ class Score:
                 continue
             dof = np.nonzero(near)[1]
             out[near] += w * (move[dof, 0] * np.sin(phase * move[dof, 1] + shift[dof]))
-        # ease in over the beat before the first count and out over the song's last beat (or the last count's next)
-        end_b = self._end_beat
-        if b_min >= starts[0] and b_max <= end_b - 1:
+        # ease in over the beat before the first danced beat and out over the beat after the last
+        start_b, end_b = self._start_beat, self._end_beat
+        if b_min >= start_b and b_max <= end_b - 1:
             return out
-        envelope = _smoothstep(b - (starts[0] - 1)) * _smoothstep(end_b - b)
+        envelope = _smoothstep(b - (start_b - 1)) * _smoothstep(end_b - b)
         return envelope * out
 
     def target(self, t: float, lead: float = 0.0) -> np.ndarray:
@@ -140,15 +141,37 @@ class Score:
         return [np.where(m[:, 1] > 0, (1.0 - m[:, 1] / f) * (np.pi / 2), 0.0)
                 for m, f in zip(self.moves, self._peak_frequencies)]
 
+    @property
+    def _start_beat(self) -> float:
+        """Beat position where the dance is at full amplitude: the first count's first beat, or with
+        `whole_grid` the grid's first beat (the pickup beats play the first count's move)."""
+        return 0.0 if self.whole_grid else float(self.count_beats[0, 0])
+
     @cached_property
     def _end_beat(self) -> float:
         """Beat position where the envelope has eased out: the song's end, or one beat after the last
-        count where the song goes on longer; every target evaluation needs it.
+        count (with `whole_grid`, after the grid's last beat) where the song goes on longer; every
+        target evaluation needs it.
 
         The last move used to dance on to the song's end, past the count it was chosen and
         validated for: a kangaroo flipped 2 s after its last count, danced into a 3 s outro.
+        So the tail a whole grid adds is only the beats the grid holds, fewer than a count's
+        worth after the last whole count, as `music.analysis.eight_counts` leaves them.
         """
-        return float(min(beat_position(self.beats, self.duration), self.count_beats[-1, 1] + 1.0))
+        last = int(self.count_beats[-1, 1])
+        if self.whole_grid:
+            last = max(last, len(self.beats) - 1)
+        return float(min(beat_position(self.beats, self.duration), last + 1.0))
+
+    def dance_span(self) -> tuple[float, float]:
+        """Song seconds (start, end) over which the moves play at full amplitude, before the ease-out."""
+        b = np.array([self._start_beat, self._end_beat - 1.0])
+        bt = np.asarray(self.beats, dtype=float)
+        first, last = bt[1] - bt[0], bt[-1] - bt[-2]
+        idx = np.arange(len(bt), dtype=float)
+        times = np.where(b < 0, bt[0] + b * first,
+                         np.where(b > len(bt) - 1, bt[-1] + (b - (len(bt) - 1)) * last, np.interp(b, idx, bt)))
+        return float(times[0]), float(max(times[0], min(times[1], self.duration)))
 
 
 @dataclass

@@ -58,10 +58,11 @@ class Vocabulary:
         return np.zeros(len(self.moves)) if self.lags is None else np.asarray(self.lags) - self.lag
 
     def score(self, beats: np.ndarray, count_beats: np.ndarray, move_ids, duration: float) -> Score:
-        """The Score that plays these moves, one per eight-count, each led by its own lag."""
+        """The Score that plays these moves, one per eight-count, each led by its own lag, over the song's whole
+        beat grid: the beats before the first count dance its move as a pickup, those after the last its move."""
         ids = np.asarray(move_ids, dtype=int)
         return Score(beats=np.asarray(beats), count_beats=np.asarray(count_beats), moves=[self.moves[i] for i in ids],
-                     duration=float(duration), leads=self.move_leads[ids])
+                     duration=float(duration), leads=self.move_leads[ids], whole_grid=True)
 
     def save(self, folder: Path) -> None:
         folder.mkdir(parents=True, exist_ok=True)

@@ -73,6 +73,11 @@ def test_report_says_what_happened(danced, song):
     assert report["fell"] is False, report["fall_reason"]
     assert report["character_warnings"] == [] and "warning" not in run.stderr
     assert report["beat_alignment_score"] >= 0.5
+    # the dance plays from the grid's first beat to its last, pickup and tail beats included
+    assert report["danced"]["start"] == pytest.approx(beats[0], abs=1e-3)
+    assert report["danced"]["start"] <= report["eight_counts"][0]["start"] + 1e-3  # the report rounds to ms
+    assert report["danced"]["end"] >= report["eight_counts"][-1]["start"]
+    assert f"danced {report['danced']['start']:.1f}-{report['danced']['end']:.1f} s" in run.stdout
     measured = report["evaluation"]  # evaluation.evaluate of the dance and its performance, the one measure
     assert measured["beat_alignment"] == report["beat_alignment_score"]
     assert measured["distinct_moves"] == len({c["move"] for c in report["eight_counts"]})

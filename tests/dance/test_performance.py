@@ -78,6 +78,30 @@ def test_the_dance_comes_to_rest_a_beat_after_its_last_count_when_the_song_goes_
     assert np.abs(long.targets([beats[17] + 0.25])).max() > 0.0  # easing out over that beat
 
 
+def test_a_songs_whole_grid_dances_its_pickup_and_tail_beats_and_then_comes_to_rest(salamander_moves):
+    """A song's beats before its first downbeat play the first count's move (a pickup), and the beats
+    left after its last whole count play the last count's move, so the dance starts and ends with the music."""
+    first, last = salamander_moves.moves[0], salamander_moves.moves[1]
+    beats = 0.5 + 0.5 * np.arange(22)  # beats 0-2 a pickup, counts on 3-10 and 11-18, beats 19-21 a tail
+    count_beats = np.array([[3, 11], [11, 19]])
+    counts_only = Score(beats=beats, count_beats=count_beats, moves=[first, last], duration=14.0)
+    whole = Score(beats=beats, count_beats=count_beats, moves=[first, last], duration=14.0, whole_grid=True)
+    for t in (beats[0], beats[1] + 0.1, beats[2]):  # the pickup: the first move, full amplitude
+        b = beat_position(beats, t)
+        np.testing.assert_allclose(whole.target(t), move_pose(first, move_phase(b, first)), atol=1e-9)
+        assert np.abs(whole.target(t)).max() > 0.05
+        assert np.abs(counts_only.target(t)).max() == 0.0  # without the whole grid: still until the ease-in
+    for t in (beats[19], beats[20] + 0.1, beats[21]):  # the tail: the last move, full amplitude
+        b = beat_position(beats, t)
+        np.testing.assert_allclose(whole.target(t), move_pose(last, move_phase(b, last)), atol=1e-9)
+    after = np.linspace(beats[21] + 0.5 + 1e-6, 14.0, 50)  # a beat after the grid's last beat
+    assert np.abs(whole.targets(after)).max() == 0.0
+    during = np.linspace(beats[4], beats[17], 80)  # inside the counts the two scores are one dance
+    np.testing.assert_array_equal(whole.targets(during), counts_only.targets(during))
+    assert whole.dance_span() == (float(beats[0]), float(beats[21]))
+    assert counts_only.dance_span() == (float(beats[3]), float(beats[19]))
+
+
 def test_a_switch_lands_on_the_counts_first_beat_at_rest_in_the_new_moves_extreme(salamander_moves):
     """The "one" of each count is an extreme pose like any other beat: the fade into the new
     move is over by then, so the target is the new move's beat pose and momentarily still."""
