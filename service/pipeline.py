@@ -23,6 +23,7 @@ from service.dance.energy import EnergyError, check_energy, energy_vocabulary, r
 from service.dance.evaluation import evaluate
 from service.dance.performance import Performance, perform
 from service.dance.preparation import DanceOptions, check_basis, prepare
+from service.dance.tempos import bracket, playable, tempo_validity
 from service.dance.vocabulary import Vocabulary, VocabularyError, load_saved
 from service.music.analysis import analyze
 from service.progress import Progress, Timings, counter, silent
@@ -79,6 +80,7 @@ class DanceReport:
     version: int | None = None
     energy: str = "calm"  # the energy the choreography was limited to (its tier and the calmer ones)
     tiers: dict[str, int] = field(default_factory=dict)  # moves danced per energy tier
+    tempo_left_out: list[int] = field(default_factory=list)  # moves the song's tempo topples, left out (`tempos`)
     timings: dict[str, float] = field(default_factory=dict)
     outputs: dict[str, str] = field(default_factory=dict)
 
@@ -274,20 +276,25 @@ def dance(song: str | os.PathLike, character: str | os.PathLike = "salamander", 
             saved = load_saved(ch, vocabulary)
         except VocabularyError as e:
             raise DanceError(str(e)) from None
-        vocab, vocab_key, cached = saved, Path(vocabulary).resolve().name, True
+        vocab, vocab_key, cached, folder = saved, Path(vocabulary).resolve().name, True, Path(vocabulary)
     with timings.stage("music"):
         music = analyze(song, tempo=tempo, beats=beats)
     if vocabulary is None:
         options = replace(options, exploration=replace(options.exploration, space=space_of(energy)))
         artifacts = prepare(ch, options, progress, timings)
         vocab, vocab_key, cached = artifacts.vocabulary, artifacts.folder.name, artifacts.cached
+        folder = artifacts.folder
     analysis = music.to_dict()
-    danced, _ = limit_energy(ch, vocab, vocab_key, energy, controller)
+    danced, index = limit_energy(ch, vocab, vocab_key, energy, controller)
+    with timings.stage("tempo checks"):
+        checks = tempo_validity(ch, vocab.moves, bracket(music.tempo), folder, workers=options.babble.workers)
+        allowed = playable(checks, music.tempo, vocab.holders)[index]
     with timings.stage("choreography"):
         moves = choreograph(music.count_melody(), music.count_segment(), danced.features, danced.graph,
-                            beam_width=options.beam_width, seed=options.seed).moves
+                            beam_width=options.beam_width, seed=options.seed, allowed=allowed).moves
     report, perf = perform_dance(ch, danced, vocab_key, analysis, moves, song, out, controller, fps=options.fps,
                                  progress=progress, timings=timings, cached=cached, energy=energy)
+    report.tempo_left_out = [int(i) for i in np.flatnonzero(~allowed)]
     json_path, png_path = out.with_suffix(".json"), out.with_suffix(".png")
     with timings.stage("export"):
         try:

@@ -106,6 +106,9 @@ def summary(report: DanceReport) -> str:
                  f"section consistency {_figure(e['section_consistency'])}, "
                  f"speed-melody correlation {_figure(e['velocity_melody_correlation'])}")
     lines.append(f"  controller: {report.controller}; beats from the {report.beat_source}")
+    if report.tempo_left_out:
+        lines.append(f"  left out at {report.tempo:.0f} BPM, where they topple the body: moves "
+                     + ", ".join(map(str, report.tempo_left_out)))
     start, end = report.danced["start"], report.danced["end"]
     lines.append(f"  danced {start:.1f}-{end:.1f} s of {report.duration:.1f} s")
     for part in report.uncovered:

@@ -273,9 +273,16 @@ def _stacked(terms) -> np.ndarray:
     return np.stack(np.broadcast_arrays(*terms))
 
 
-def _lock_plan(adjacency: np.ndarray, locks: dict[int, int], p: int) -> tuple[np.ndarray, np.ndarray]:
+def _lock_plan(adjacency: np.ndarray, locks: dict[int, int], p: int,
+               allowed: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Moves each count may take so every later lock stays reachable through the graph, and the
-    counts whose transition may leave the graph because two locks cannot be joined in time."""
+    counts whose transition may leave the graph because two locks cannot be joined in time.
+
+    With `allowed` (Q,) only those moves (and the locked ones) are taken, and only where the
+    dance can go on to the song's end through allowed moves, so no path of the beam dead-ends.
+    """
+    if allowed is not None:
+        return _allowed_plan(adjacency, locks, p, np.asarray(allowed, dtype=bool))
     q = len(adjacency)
     reach = np.ones((p, q), dtype=bool)
     jump = np.zeros(p, dtype=bool)
@@ -292,6 +299,29 @@ def _lock_plan(adjacency: np.ndarray, locks: dict[int, int], p: int) -> tuple[np
         else:
             reach[count] = pre
             if count < first and pre.all():
+                break
+    return reach, jump
+
+
+def _allowed_plan(adjacency: np.ndarray, locks: dict[int, int], p: int,
+                  allowed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """`_lock_plan` restricted to the `allowed` moves: a backward pass over every count, from the last."""
+    ok = allowed
+    reach = np.tile(ok, (p, 1))
+    jump = np.zeros(p, dtype=bool)
+    first = min(locks) if locks else -1
+    for count in range(p - 1, -1, -1):
+        onward = np.ones_like(ok) if count == p - 1 else adjacency @ reach[count + 1]
+        pre = onward & ok
+        if count in locks:  # the animator's lock wins over the rule, at its own count
+            reach[count] = False
+            reach[count, locks[count]] = True
+            if not onward[locks[count]]:
+                jump[count + 1] = True
+        else:
+            reach[count] = pre
+            if count < first and np.array_equal(pre, reach[count + 1]):
+                reach[:count] = pre  # a fixed point: every earlier count allows the same moves
                 break
     return reach, jump
 
@@ -315,7 +345,7 @@ def choreograph(count_melody, count_segment, features: list[MoveFeatures], graph
                 beam_width: int = DEFAULT_BEAM_WIDTH, locked: dict[int, int] | None = None, seed: int = 0,
                 weights: dict[str, float] | None = None, similar_tol: float = 0.05,
                 energy_scale: float = 0.25, liking=None, order: str = "left_to_right",
-                tables: _Tables | None = None) -> Choreography:
+                tables: _Tables | None = None, allowed=None) -> Choreography:
     """Pick one move per eight-count by beam search (seed Algorithm 3), keeping locked counts.
 
     count_melody (P, K) is the melody line at each count's K half-beats, count_segment (P,)
@@ -332,7 +362,9 @@ def choreograph(count_melody, count_segment, features: list[MoveFeatures], graph
     the lock plan steers towards them from before and the beam extends from after. Locks
     are kept in both orders. `tables` are unit-weight tables of this song and vocabulary
     from `score_tables`, built once and scaled here by `weights` and `liking`, so repeated
-    searches of one song skip building them.
+    searches of one song skip building them. `allowed` (Q,) bool limits the search to those
+    moves (`tempos.playable`: the ones the song's tempo does not topple), locked moves
+    aside; where they cannot fill the song through the graph, it is ignored.
     """
     melody, segment = _validate(count_melody, count_segment, features, graph)
     if isinstance(beam_width, bool) or not isinstance(beam_width, (int, np.integer)) or beam_width < 1:
@@ -348,9 +380,22 @@ def choreograph(count_melody, count_segment, features: list[MoveFeatures], graph
     else:
         t = weighted(tables, weights, liking)
     adjacency = _adjacency(graph, q)
+    allowed = _check_allowed(allowed, q, adjacency, locks, p)
     if order == "highlights_first":
-        locks = {**_highlight_moves(t, adjacency, locks, melody.mean(axis=1)), **locks}
-    return _score(t, _beam(t, adjacency, locks, beam_width, seed))
+        locks = {**_highlight_moves(t, adjacency, locks, melody.mean(axis=1), allowed), **locks}
+    return _score(t, _beam(t, adjacency, locks, beam_width, seed, allowed))
+
+
+def _check_allowed(allowed, q: int, adjacency: np.ndarray, locks: dict[int, int], p: int) -> np.ndarray | None:
+    """`allowed` as a (Q,) bool array, or None when it allows every move or cannot fill the song."""
+    if allowed is None:
+        return None
+    allowed = np.asarray(allowed, dtype=bool)
+    if allowed.shape != (q,):
+        raise ValueError(f"allowed must hold one flag per move ({q}), got shape {allowed.shape}")
+    if allowed.all() or not _allowed_plan(adjacency, locks, p, allowed)[0][0].any():
+        return None
+    return allowed
 
 
 def highlight_counts(level: np.ndarray, echo: np.ndarray, spacing: int = HIGHLIGHT_SPACING) -> list[int]:
@@ -369,9 +414,10 @@ def highlight_counts(level: np.ndarray, echo: np.ndarray, spacing: int = HIGHLIG
     return out
 
 
-def _highlight_moves(t: _Tables, adjacency: np.ndarray, locks: dict[int, int], level: np.ndarray) -> dict[int, int]:
+def _highlight_moves(t: _Tables, adjacency: np.ndarray, locks: dict[int, int], level: np.ndarray,
+                     allowed: np.ndarray | None = None) -> dict[int, int]:
     """Each unlocked highlight's move: the best profile among the moves from which every lock stays reachable."""
-    reach, _ = _lock_plan(adjacency, locks, t.counts)
+    reach, _ = _lock_plan(adjacency, locks, t.counts, allowed)
     out = {}
     for count in highlight_counts(level, t.echo):
         if count not in locks:
@@ -380,10 +426,11 @@ def _highlight_moves(t: _Tables, adjacency: np.ndarray, locks: dict[int, int], l
     return out
 
 
-def _beam(t: _Tables, adjacency: np.ndarray, locks: dict[int, int], beam_width: int, seed: int) -> np.ndarray:
+def _beam(t: _Tables, adjacency: np.ndarray, locks: dict[int, int], beam_width: int, seed: int,
+          allowed: np.ndarray | None = None) -> np.ndarray:
     """The best dance the beam of `beam_width` finds from the first count, the locked counts kept."""
     p, q = t.counts, t.moves
-    reach, jump = _lock_plan(adjacency, locks, p)
+    reach, jump = _lock_plan(adjacency, locks, p, allowed)
     rank = np.empty(q, dtype=np.int64)
     rank[np.random.default_rng(seed).permutation(q)] = np.arange(q)
     return _beam_kernel(
@@ -508,7 +555,7 @@ def alternatives(count_index: int, choreography: Choreography, count_melody, cou
                  features: list[MoveFeatures], graph: MoveGraph, top: int = 5,
                  weights: dict[str, float] | None = None, similar_tol: float = 0.05,
                  energy_scale: float = 0.25, include_current: bool = False, liking=None,
-                 tables: _Tables | None = None) -> list[CountChoice]:
+                 tables: _Tables | None = None, allowed=None) -> list[CountChoice]:
     """Ranked moves that could replace the one at count_index, keeping the rest of the dance.
 
     Candidates neighbour both the previous and the next move in the graph (falling back to
@@ -517,8 +564,9 @@ def alternatives(count_index: int, choreography: Choreography, count_melody, cou
     own terms, the next count's energy term (which compares with it), the variety terms
     of the next VARIETY_WINDOW counts (which look back at it) and of later counts that
     echo it, and their repetition bonus (`count_terms`). So swapping in an alternative changes the
-    total by the difference of their scores, and the terms sum to the score. `tables` and
-    `liking` are as `choreograph` takes them.
+    total by the difference of their scores, and the terms sum to the score. `tables`,
+    `liking` and `allowed` are as `choreograph` takes them (a move `allowed` leaves out is
+    offered only where no allowed move is).
     """
     melody, segment = _validate(count_melody, count_segment, features, graph)
     p, q = melody.shape[0], len(features)
@@ -538,7 +586,11 @@ def alternatives(count_index: int, choreography: Choreography, count_melody, cou
     near_prev = adjacency[moves[l - 1]] if l > 0 else np.ones(q, dtype=bool)
     near_next = adjacency[moves[l + 1]] if l < p - 1 else np.ones(q, dtype=bool)
     pool = np.ones(q, dtype=bool) if include_current else np.arange(q) != moves[l]
-    for mask in (near_prev & near_next, near_prev, np.ones(q, dtype=bool)):
+    ok = np.ones(q, dtype=bool) if allowed is None else np.asarray(allowed, dtype=bool)
+    if ok.shape != (q,):
+        raise ValueError(f"allowed must hold one flag per move ({q}), got shape {ok.shape}")
+    every = np.ones(q, dtype=bool)
+    for mask in (near_prev & near_next & ok, near_prev & ok, ok, near_prev & near_next, near_prev, every):
         cand = np.flatnonzero(mask & pool)
         if cand.size:
             break

@@ -57,6 +57,7 @@ class Context:
     beam_width: int = DEFAULT_BEAM_WIDTH
     seed: int = 0
     order: str = "left_to_right"  # the search order, as `choreograph` takes it
+    allowed: np.ndarray | None = None  # (Q,) the moves the song's tempo allows (`tempos.playable`); None: all
 
     @property
     def counts(self) -> int:
@@ -73,7 +74,7 @@ class Context:
         """The beam search of this song and vocabulary with its cached tables, the locked counts kept."""
         return choreograph(self.count_melody, self.count_segment, self.features, self.graph,
                            beam_width=self.beam_width, locked=locked, seed=self.seed, weights=weights,
-                           liking=liking, order=self.order, tables=self.tables).moves
+                           liking=liking, order=self.order, tables=self.tables, allowed=self.allowed).moves
 
 
 @dataclass(frozen=True)
@@ -271,4 +272,4 @@ def ranked_alternatives(session: Session, ctx: Context, count: int, top: int = 5
         raise EditError(f"top must be at least 1, got {top}")
     return alternatives(count, Choreography(list(session.state.moves), [], 0.0), ctx.count_melody,
                         ctx.count_segment, ctx.features, ctx.graph, top=top, weights=weights, liking=liking,
-                        tables=ctx.tables)
+                        tables=ctx.tables, allowed=ctx.allowed)

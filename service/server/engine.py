@@ -162,8 +162,10 @@ class Engine:
             return cached
         analysis = self.analysis(song_id, analysis_path)
         vocab = self.vocabulary(name, energy)
+        allowed = worker.playable_moves(worker.vocabulary_folder(self.character(name), self.options, energy), vocab,
+                                        analysis.get("tempo"))
         ctx = editing.Context(np.asarray(analysis["count_melody"]), np.asarray(analysis["count_segments"]),
-                              vocab.features, vocab.graph, beam_width=beam_width, seed=seed)
+                              vocab.features, vocab.graph, beam_width=beam_width, seed=seed, allowed=allowed)
         with self._lock:
             return self.contexts.setdefault(k, ctx)
 

@@ -21,6 +21,7 @@ from service.dance.choreography import DEFAULT_BEAM_WIDTH, choreograph, compile_
 from service.dance.controller import ControlConfig
 from service.dance.energy import space_of
 from service.dance.preparation import DanceOptions, artifact_folder, prepare
+from service.dance.tempos import TEMPO_CHECKS, playable, save_validity, stored_validity, tempo_validity
 from service.dance.vocabulary import Vocabulary
 from service.learning.search import InProcess, search, validate, vocabulary_from
 from service.motion.babble import BabbleConfig
@@ -65,8 +66,9 @@ def vocabulary_ready(character, options: ServiceOptions, energy: str = "calm") -
     if not (folder.parent / "complete").exists():
         return False
     whole = Vocabulary.load(folder.parent)
-    cut, _ = pipeline.limit_energy(character, whole, folder.parent.name, energy, controller="clock")
+    cut, index = pipeline.limit_energy(character, whole, folder.parent.name, energy, controller="clock")
     cut.save(folder)
+    save_validity(folder, cut.moves, {t: v[index] for t, v in stored_validity(folder.parent, whole.moves).items()})
     store.write_json(folder / "complete", {"energy": energy, "of": folder.parent.name})
     return True
 
@@ -86,8 +88,17 @@ def build_vocabulary(character: str, options: ServiceOptions, checkpoints: str =
     `energy` "lively" or "bold" builds the bold vocabulary too (after the calm one).
     """
     ch = characters.load(character)
-    artifacts = prepare(ch, options.dance(energy), progress, checkpoints=checkpoints or None)
+    dance = options.dance(energy)
+    artifacts = prepare(ch, dance, progress, checkpoints=checkpoints or None)
+    # every checked tempo now, so that no search waits for physics (they read these, `tempos.stored_validity`)
+    tempo_validity(ch, artifacts.vocabulary.moves, TEMPO_CHECKS, artifacts.folder, workers=dance.babble.workers)
     return {"vocabulary_size": len(artifacts.vocabulary), "cached": artifacts.cached, "resumed": artifacts.resumed}
+
+
+def playable_moves(folder: Path, vocab: Vocabulary, tempo: float | None) -> np.ndarray | None:
+    """The moves a song at `tempo` may dance, from the tempo checks the vocabulary job kept (`tempos.playable`);
+    None (every move) for an analysis without a tempo."""
+    return None if tempo is None else playable(stored_validity(folder, vocab.moves), float(tempo), vocab.holders)
 
 
 def checkpoint_summary(checkpoints: str) -> str:
@@ -246,15 +257,16 @@ def recommend_moves(search: tuple) -> list[int]:
             _SEARCHES.clear()
         analysis, vocab = store.read_json(analysis_path), Vocabulary.load(Path(vocabulary))
         melody, segments = np.asarray(analysis["count_melody"]), np.asarray(analysis["count_segments"])
-        _SEARCHES[key] = (melody, segments, vocab.features, vocab.graph, score_tables(melody, segments, vocab.features))
-    melody, segments, features, graph, tables = _SEARCHES[key]
+        _SEARCHES[key] = (melody, segments, vocab.features, vocab.graph, score_tables(melody, segments, vocab.features),
+                          playable_moves(Path(vocabulary), vocab, analysis.get("tempo")))
+    melody, segments, features, graph, tables, allowed = _SEARCHES[key]
     liking = None
     if liked:
         liking = np.zeros((len(features), len(features)))
         for a, b, v in liked:
             liking[a, b] = v
     chor = choreograph(melody, segments, features, graph, beam_width=beam_width, locked=locked, seed=seed,
-                       weights=weights, liking=liking, order=order, tables=tables)
+                       weights=weights, liking=liking, order=order, tables=tables, allowed=allowed)
     return [int(m) for m in chor.moves]
 
 

@@ -14,9 +14,9 @@ PROPERTY = settings(max_examples=60, deadline=None, derandomize=True, database=N
                     suppress_health_check=[HealthCheck.function_scoped_fixture])
 
 
-def reference_beam(t, adjacency, locks, beam_width, seed):
+def reference_beam(t, adjacency, locks, beam_width, seed, allowed=None):
     p, q = t.counts, t.moves
-    reach, jump = ch._lock_plan(adjacency, locks, p)
+    reach, jump = ch._lock_plan(adjacency, locks, p, allowed)
     rank = np.empty(q, dtype=int)
     rank[np.random.default_rng(seed).permutation(q)] = np.arange(q)
     cand = np.arange(q)[None, :]
@@ -50,15 +50,16 @@ def instances(draw):
 
 @PROPERTY
 @given(instance=instances(), beam=st.sampled_from([1, 3, 8, 24]), k=st.integers(1, 4), liked=st.booleans(),
-       order=st.sampled_from(ch.ORDERS))
-def test_compiled_beam_equals_the_reference(random_vocabulary, instance, beam, k, liked, order):
+       order=st.sampled_from(ch.ORDERS), masked=st.booleans())
+def test_compiled_beam_equals_the_reference(random_vocabulary, instance, beam, k, liked, order, masked):
     counts, moves, seed, locks, sections = instance
     feats = random_vocabulary(moves, seed=seed)
     graph = build_move_graph(feats, k=min(k, moves - 1))
     rng = np.random.default_rng(seed)
     melody = rng.random((counts, 8))
     liking = rng.uniform(-1, 1, (moves, moves)) if liked else None
-    kwargs = {"beam_width": beam, "locked": locks, "seed": seed, "liking": liking, "order": order}
+    allowed = rng.random(moves) < 0.7 if masked else None  # a tempo's playable moves
+    kwargs = {"beam_width": beam, "locked": locks, "seed": seed, "liking": liking, "order": order, "allowed": allowed}
     found = ch.choreograph(melody, sections, feats, graph, **kwargs)
     compiled = ch._beam
     try:
@@ -68,3 +69,6 @@ def test_compiled_beam_equals_the_reference(random_vocabulary, instance, beam, k
         ch._beam = compiled
     assert found.moves == expected.moves
     assert found.total_score == expected.total_score
+    checked = ch._check_allowed(allowed, moves, graph.adjacency(), locks, counts)
+    if checked is not None:  # the mask held: every unlocked count dances an allowed move
+        assert all(checked[m] or locks.get(i) == m for i, m in enumerate(found.moves))

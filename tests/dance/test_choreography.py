@@ -373,3 +373,43 @@ def test_a_features_tier_is_kept_through_save_and_a_calm_one_adds_nothing(random
     assert MoveFeatures.from_dict(json.loads(json.dumps(bold.to_dict()))).tier == "bold"
     with pytest.raises(ValueError, match="tier must be one of"):
         replace(calm, tier="wild")
+
+
+def test_allowed_moves_limit_the_search_and_its_alternatives_but_not_a_lock(random_vocabulary):
+    """A tempo leaves some moves out (`tempos.playable`): the beam never dances them unasked, the path
+    stays in the graph through allowed moves, and the animator's lock on one still holds."""
+    feats = random_vocabulary(40)
+    graph = build_move_graph(feats, k=3)
+    adjacency = graph.adjacency()
+    melody, segment = random_song()
+    free = choreograph(melody, segment, feats, graph)
+    allowed = np.ones(40, dtype=bool)
+    allowed[list(set(free.moves))[:5]] = False  # moves the free dance chose
+    c = choreograph(melody, segment, feats, graph, allowed=allowed)
+    assert all(allowed[m] for m in c.moves) and c.moves != free.moves
+    assert all(adjacency[a, b] for a, b in zip(c.moves, c.moves[1:]))
+    banned = int(np.flatnonzero(~allowed)[0])
+    locked = choreograph(melody, segment, feats, graph, allowed=allowed, locked={5: banned})
+    assert locked.moves[5] == banned and all(allowed[m] for i, m in enumerate(locked.moves) if i != 5)
+    for order in ("left_to_right", "highlights_first"):
+        assert all(allowed[m] for m in choreograph(melody, segment, feats, graph, allowed=allowed, order=order).moves)
+    alts = alternatives(7, c, melody, segment, feats, graph, top=40, allowed=allowed)
+    assert alts and all(allowed[a.move] for a in alts)
+    # nothing allowed cannot fill the song: the search goes on as if every move were allowed
+    none = choreograph(melody, segment, feats, graph, allowed=np.zeros(40, dtype=bool))
+    assert none.moves == free.moves
+    with pytest.raises(ValueError, match="one flag per move"):
+        choreograph(melody, segment, feats, graph, allowed=np.ones(3, dtype=bool))
+
+
+def test_allowed_moves_that_dead_end_in_the_graph_are_not_taken():
+    """On a chain 0-1-...-9 with move 5 left out, moves 6-9 cannot reach 0-4 and back: a dance that
+    starts among them must stay there, and the beam never walks into the gap."""
+    feats = ladder_vocabulary(10)
+    graph = chain_graph(10)
+    allowed = np.ones(10, dtype=bool)
+    allowed[5] = False
+    for melody in (np.full((8, 8), 0.9), np.full((8, 8), 0.1), np.linspace(0, 1, 64).reshape(8, 8)):
+        c = choreograph(melody, np.arange(8), feats, graph, allowed=allowed)
+        assert 5 not in c.moves
+        assert np.all(np.abs(np.diff(c.moves)) <= 1)
