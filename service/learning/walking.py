@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -58,7 +58,22 @@ CHARACTER_GAITS = {
     "caterpillar": {"axial_friction": 0.1, "clock_hz": 1.5, "velocity_weight": 0.8, "energy_weight": 0.2,
                     "velocity_tolerance": 0.5},
     "salamander": {"flight_rule": False, "physics_hz": 240.0, "solver_iterations": 20},
+    "kangaroo": {"physics_hz": 240.0, "solver_iterations": 20, "min_up": 0.6, "velocity_weight": 0.8,
+                 "energy_weight": 0.2, "episode_seconds": 10.0},
 }
+# PPO settings a character's gaits train with beyond `train_budget`'s (docs/design/gait.md says why)
+CHARACTER_TRAINING = {
+    "kangaroo": {"gamma": 0.99, "learning_rate": 3e-4, "judge_seconds": 20.0, "checkpoint_every": 50_000},
+}
+
+
+def character_training(character: Character, train: GaitTrainConfig) -> GaitTrainConfig:
+    """`train` with the character's own PPO settings (`CHARACTER_TRAINING`); its checkpoint interval only
+    where the budget holds five of them, so that a short budget keeps `train_budget`'s."""
+    own = dict(CHARACTER_TRAINING.get(character.name, {}))
+    if "checkpoint_every" in own:
+        own["checkpoint_every"] = max(train.checkpoint_every, min(own["checkpoint_every"], train.steps // 5))
+    return replace(train, **own)
 
 
 @dataclass
@@ -197,7 +212,8 @@ def walk(character: str | os.PathLike | Character, speed: float, out: str | os.P
             path, origin = found
             chosen = load_gait_policy(path)
         else:
-            chosen, path = _train(ch, basis, gains, gait, train, selection, rows, key, babble, progress, command)
+            chosen, path = _train(ch, basis, gains, gait, character_training(ch, train), selection, rows, key, babble,
+                                  progress, command)
             origin = "trained"
         if selection.kind == "auto":  # the pool's coactivations that training kept, as `_train` recorded them
             rows = list(chosen.meta["coactivations"])

@@ -12,7 +12,7 @@ from service.learning.gait_training import (
     policy_from_model,
     train_gait,
 )
-from service.learning.walking import GAITS, gait_key, gait_settings
+from service.learning.walking import GAITS, character_training, gait_key, gait_settings, train_budget
 from service.motion.babble import BabbleConfig
 from service.motion.gait import GaitConfig, GaitError, Selection, control_space, load_gait_policy, play_gait
 
@@ -89,3 +89,14 @@ def test_every_committed_gait_matches_todays_settings_so_walk_reuses_it(path):
     today = gait_settings(ch, policy.config.speed)
     assert policy.config == today, f"{path.name} was trained with other settings than today's: retrain it"
     assert gait_key(ch, policy.basis, policy.gains, today) == policy.meta["key"]
+
+
+def test_a_characters_own_ppo_settings_apply_and_a_short_budget_keeps_its_checkpoints():
+    """The kangaroo's gaits train with their own PPO settings (CHARACTER_TRAINING); other bodies with the budget's."""
+    kangaroo, snake = characters.load("kangaroo"), characters.load("snake")
+    long = character_training(kangaroo, train_budget(400_000))
+    assert (long.gamma, long.learning_rate, long.judge_seconds, long.checkpoint_every) == (0.99, 3e-4, 20.0, 50_000)
+    assert long.steps == 400_000 and long.n_steps == train_budget(400_000).n_steps
+    short = character_training(kangaroo, train_budget(128))
+    assert short.checkpoint_every == train_budget(128).checkpoint_every and short.gamma == 0.99
+    assert character_training(snake, train_budget(400_000)) == train_budget(400_000)
