@@ -278,50 +278,29 @@ def _lock_plan(adjacency: np.ndarray, locks: dict[int, int], p: int,
     """Moves each count may take so every later lock stays reachable through the graph, and the
     counts whose transition may leave the graph because two locks cannot be joined in time.
 
-    With `allowed` (Q,) only those moves (and the locked ones) are taken, and only where the
-    dance can go on to the song's end through allowed moves, so no path of the beam dead-ends.
+    With `allowed` (Q,) only those moves are taken (a lock holds at its own count whatever
+    it is), and only where the dance can go on to the song's end through allowed moves, so
+    no path of the beam dead-ends. A backward pass from the last count; every move is its
+    own neighbour (`_adjacency`), so without a mask the counts after the last lock allow
+    every move, and it stops where the earlier counts can only repeat the same moves.
     """
-    if allowed is not None:
-        return _allowed_plan(adjacency, locks, p, np.asarray(allowed, dtype=bool))
-    q = len(adjacency)
-    reach = np.ones((p, q), dtype=bool)
-    jump = np.zeros(p, dtype=bool)
-    if not locks:
-        return reach, jump
-    first = min(locks)
-    for count in range(max(locks), -1, -1):
-        pre = reach[count] if count == p - 1 else adjacency @ reach[count + 1]
-        if count in locks:
-            reach[count] = False
-            reach[count, locks[count]] = True
-            if not pre[locks[count]]:
-                jump[count + 1] = True
-        else:
-            reach[count] = pre
-            if count < first and pre.all():
-                break
-    return reach, jump
-
-
-def _allowed_plan(adjacency: np.ndarray, locks: dict[int, int], p: int,
-                  allowed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """`_lock_plan` restricted to the `allowed` moves: a backward pass over every count, from the last."""
-    ok = allowed
+    ok = np.ones(len(adjacency), dtype=bool) if allowed is None else np.asarray(allowed, dtype=bool)
     reach = np.tile(ok, (p, 1))
     jump = np.zeros(p, dtype=bool)
+    if not locks and ok.all():
+        return reach, jump
     first = min(locks) if locks else -1
     for count in range(p - 1, -1, -1):
         onward = np.ones_like(ok) if count == p - 1 else adjacency @ reach[count + 1]
-        pre = onward & ok
-        if count in locks:  # the animator's lock wins over the rule, at its own count
+        if count in locks:
             reach[count] = False
             reach[count, locks[count]] = True
             if not onward[locks[count]]:
                 jump[count + 1] = True
         else:
-            reach[count] = pre
-            if count < first and np.array_equal(pre, reach[count + 1]):
-                reach[:count] = pre  # a fixed point: every earlier count allows the same moves
+            reach[count] = onward & ok
+            if count < first and np.array_equal(reach[count], reach[count + 1]):
+                reach[:count] = reach[count]  # a fixed point: every earlier count allows the same moves
                 break
     return reach, jump
 
@@ -393,7 +372,7 @@ def _check_allowed(allowed, q: int, adjacency: np.ndarray, locks: dict[int, int]
     allowed = np.asarray(allowed, dtype=bool)
     if allowed.shape != (q,):
         raise ValueError(f"allowed must hold one flag per move ({q}), got shape {allowed.shape}")
-    if allowed.all() or not _allowed_plan(adjacency, locks, p, allowed)[0][0].any():
+    if allowed.all() or not _lock_plan(adjacency, locks, p, allowed)[0][0].any():
         return None
     return allowed
 
