@@ -1,15 +1,15 @@
 """Which moves a song's tempo allows: each move checked by the physics oracle at the tempos songs are danced at.
 
-Exploration validates a move at one tempo: `ValidityConfig.period` of 1 s, 120 BPM. A
-move played slower swings its joints for longer, and a few moves that stand at 120 BPM
-topple the body at 80: the snake's calm vocabulary holds two that flip it below 100 BPM,
-and songs at 80 and 95 BPM danced them and fell. `playable` says which moves a song at a
-tempo may dance: those the oracle (`moves.simulate_move`, from rest, for the validation's
-periods) keeps up at each checked tempo next to the song's. Each tempo is checked once per
-vocabulary, when a song first needs it, and kept in the vocabulary's folder
-(`tempos.json`); 120 BPM is exploration's own, which every move passed to enter. Moves only the trained policy holds were judged by it at their own
-tempos (`energy.HOLD_TEMPOS`) and are not checked again. The choreography leaves the
-others out (`choreography.choreograph(allowed=...)`).
+Exploration validates a move at one tempo (`ValidityConfig.period`, 1 s: 120 BPM). Played
+slower, a move swings its joints for longer, so a move that stands at 120 BPM may topple
+the body at a slow song's tempo (docs/design/dance.md, "The song's tempo", has the case
+that showed it). `playable` says which moves a song may dance: those the same oracle
+(`moves.simulate_move`, from rest, for the validation's periods) keeps up at each checked
+tempo next to the song's. Each tempo is checked once per vocabulary, when a song first
+needs it, and kept in the vocabulary's folder (`tempos.json`); 120 BPM is exploration's
+own, which every move passed to enter. Moves only the trained policy holds were judged by
+it at their own tempos (`energy.HOLD_TEMPOS`) and are not checked again. The choreography
+leaves the others out (`choreography.choreograph(allowed=...)`).
 """
 
 from __future__ import annotations
