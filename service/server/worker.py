@@ -21,7 +21,7 @@ from service.dance.choreography import DEFAULT_BEAM_WIDTH, choreograph, compile_
 from service.dance.controller import ControlConfig
 from service.dance.energy import space_of
 from service.dance.preparation import DanceOptions, artifact_folder, prepare
-from service.dance.tempos import TEMPO_CHECKS, playable, save_validity, stored_validity, tempo_validity
+from service.dance.tempos import TEMPO_CHECKS, playable, stored_validity, tempo_validity
 from service.dance.vocabulary import Vocabulary
 from service.learning.search import InProcess, search, validate, vocabulary_from
 from service.motion.babble import BabbleConfig
@@ -68,8 +68,8 @@ def vocabulary_ready(character, options: ServiceOptions, energy: str = "calm") -
     whole = Vocabulary.load(folder.parent)
     cut, index = pipeline.limit_energy(character, whole, folder.parent.name, energy, controller="clock")
     cut.save(folder)
-    save_validity(folder, cut.moves, {t: v[index] for t, v in stored_validity(folder.parent, whole.moves).items()})
-    store.write_json(folder / "complete", {"energy": energy, "of": folder.parent.name})
+    store.write_json(folder / "complete", {"energy": energy, "of": folder.parent.name,
+                                           "index": [int(i) for i in index]})
     return True
 
 
@@ -97,8 +97,22 @@ def build_vocabulary(character: str, options: ServiceOptions, checkpoints: str =
 
 def playable_moves(folder: Path, vocab: Vocabulary, tempo: float | None) -> np.ndarray | None:
     """The moves a song at `tempo` may dance, from the tempo checks the vocabulary job kept (`tempos.playable`);
-    None (every move) for an analysis without a tempo."""
-    return None if tempo is None else playable(stored_validity(folder, vocab.moves), float(tempo), vocab.holders)
+    None (every move) for an analysis without a tempo.
+
+    An energy's cut reads the checks of the bold vocabulary it was cut from, through the
+    indices its `complete` record keeps, so that checks the job finishes after the cut count too.
+    """
+    if tempo is None:
+        return None
+    marker = folder / "complete"
+    made = store.read_json(marker) if marker.is_file() else {}
+    if "index" in made:
+        whole = Vocabulary.load(folder.parent)
+        index = np.asarray(made["index"], dtype=int)
+        checks = {t: v[index] for t, v in stored_validity(folder.parent, whole.moves).items()}
+    else:
+        checks = stored_validity(folder, vocab.moves)
+    return playable(checks, float(tempo), vocab.holders)
 
 
 def checkpoint_summary(checkpoints: str) -> str:
