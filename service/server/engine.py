@@ -155,15 +155,15 @@ class Engine:
 
     def context(self, song_id: str, name: str, beam_width: int, seed: int,
                 analysis_path: str | None = None, energy: str = "calm") -> editing.Context:
-        k = (song_id, name, beam_width, seed, analysis_path, energy)
+        folder = worker.vocabulary_folder(self.character(name), self.options, energy)
+        k = (song_id, name, beam_width, seed, analysis_path, energy, worker.checks_stamp(folder))
         with self._lock:
             cached = self.contexts.get(k)
         if cached is not None:
             return cached
         analysis = self.analysis(song_id, analysis_path)
         vocab = self.vocabulary(name, energy)
-        allowed = worker.playable_moves(worker.vocabulary_folder(self.character(name), self.options, energy), vocab,
-                                        analysis.get("tempo"))
+        allowed = worker.playable_moves(folder, vocab, analysis.get("tempo"))
         ctx = editing.Context(np.asarray(analysis["count_melody"]), np.asarray(analysis["count_segments"]),
                               vocab.features, vocab.graph, beam_width=beam_width, seed=seed, allowed=allowed)
         with self._lock:

@@ -21,7 +21,7 @@ from service.dance.choreography import DEFAULT_BEAM_WIDTH, choreograph, compile_
 from service.dance.controller import ControlConfig
 from service.dance.energy import space_of
 from service.dance.preparation import DanceOptions, artifact_folder, prepare
-from service.dance.tempos import TEMPO_CHECKS, playable, stored_validity, tempo_validity
+from service.dance.tempos import TEMPO_CHECKS, TEMPOS_FILE, playable, stored_validity, tempo_validity
 from service.dance.vocabulary import Vocabulary
 from service.learning.search import InProcess, search, validate, vocabulary_from
 from service.motion.babble import BabbleConfig
@@ -90,8 +90,13 @@ def build_vocabulary(character: str, options: ServiceOptions, checkpoints: str =
     ch = characters.load(character)
     dance = options.dance(energy)
     artifacts = prepare(ch, dance, progress, checkpoints=checkpoints or None)
-    # every checked tempo now, so that no search waits for physics (they read these, `tempos.stored_validity`)
-    tempo_validity(ch, artifacts.vocabulary.moves, TEMPO_CHECKS, artifacts.folder, workers=dance.babble.workers)
+    # every checked tempo now, so that no search waits for physics (they read these, `tempos.stored_validity`);
+    # a bold job prepared the calm vocabulary on the way, and its searches read its checks too
+    folders = [artifacts.folder]
+    if dance.exploration.space != "calm":
+        folders.insert(0, artifact_folder(ch, replace(dance, exploration=replace(dance.exploration, space="calm"))))
+    for folder in folders:
+        tempo_validity(ch, Vocabulary.load(folder).moves, TEMPO_CHECKS, folder, workers=dance.babble.workers)
     return {"vocabulary_size": len(artifacts.vocabulary), "cached": artifacts.cached, "resumed": artifacts.resumed}
 
 
@@ -113,6 +118,22 @@ def playable_moves(folder: Path, vocab: Vocabulary, tempo: float | None) -> np.n
     else:
         checks = stored_validity(folder, vocab.moves)
     return playable(checks, float(tempo), vocab.holders)
+
+
+def checks_stamp(folder: Path) -> tuple[int, int]:
+    """When the tempo checks that `playable_moves` reads for this vocabulary folder last changed (0: none yet).
+
+    Caches of what a song may dance key on it, so that a search or an edit that loaded a song
+    before the vocabulary job finished its checks reads them once they are there. A cut's
+    checks are its bold vocabulary's, one folder up.
+    """
+    stamps = []
+    for f in (folder / TEMPOS_FILE, folder.parent / TEMPOS_FILE):
+        try:
+            stamps.append(f.stat().st_mtime_ns)
+        except OSError:
+            stamps.append(0)
+    return stamps[0], stamps[1]
 
 
 def checkpoint_summary(checkpoints: str) -> str:
@@ -264,7 +285,7 @@ def recommend_moves(search: tuple) -> list[int]:
     builds their unit-weight score tables once, which each animator's weights then only scale.
     """
     analysis_path, vocabulary, beam_width, seed, locked, weights, liked, order = search
-    key = (analysis_path, vocabulary)
+    key = (analysis_path, vocabulary, checks_stamp(Path(vocabulary)))
     if key not in _SEARCHES:
         _yield_to_the_server()
         if len(_SEARCHES) >= 32:

@@ -7,6 +7,9 @@ from service.dance import tempos
 from service.dance.vocabulary import Vocabulary
 from service.motion.move_graph import build_move_graph
 from service.server import worker
+from service.server.config import Config
+from service.server.db import Store
+from service.server.engine import Engine
 
 
 def _vocabulary(features, moves):
@@ -35,3 +38,62 @@ def test_a_cut_sees_checks_its_whole_vocabulary_gets_after_the_cut(random_vocabu
     tempos._save_validity(folder, cut.moves, {80.0: np.array([False, True, True, True])})
     (folder / "complete").unlink()
     assert worker.playable_moves(folder, cut, 80.0).tolist() == [False, True, True, True]
+
+
+def test_a_search_that_loaded_the_song_before_the_checks_reads_them_once_kept(random_vocabulary, tmp_path):
+    """The executor's processes cache a song's search; checks the vocabulary job keeps later reach it."""
+    feats = random_vocabulary(6, seed=1)
+    moves = np.random.default_rng(1).uniform(-0.5, 0.5, (6, 12, 2))
+    folder = tmp_path / "calm"
+    _vocabulary(feats, moves).save(folder)
+    rng = np.random.default_rng(2)
+    analysis = tmp_path / "analysis.json"
+    store.write_json(analysis, {"count_melody": rng.random((8, 16)).tolist(), "count_segments": [0] * 4 + [1] * 4,
+                                "tempo": 90.0})
+    search = (str(analysis), str(folder), 8, 0, {}, None, [], "left_to_right")
+    before = worker.recommend_moves(search)
+    assert worker.recommend_moves(search) == before  # cached, and the same
+    toppled = max(set(before), key=before.count)  # the job now finds that the song's tempo topples this move
+    checks = tempos.stored_validity(folder, moves)
+    for bpm in (80.0, 100.0):
+        checks[bpm] = np.arange(6) != toppled
+    tempos._save_validity(folder, moves, checks)
+    after = worker.recommend_moves(search)
+    assert toppled not in after and len(after) == len(before)
+
+
+def test_an_edit_context_made_before_the_checks_reads_them_once_kept(random_vocabulary, tmp_path, monkeypatch):
+    feats = random_vocabulary(6, seed=1)
+    moves = np.random.default_rng(1).uniform(-0.5, 0.5, (6, 12, 2))
+    folder = tmp_path / "calm"
+    vocab = _vocabulary(feats, moves)
+    vocab.save(folder)
+    engine = Engine(Config(), Store(tmp_path / "store"), executor=None)
+    analysis = {"count_melody": np.zeros((4, 8)).tolist(), "count_segments": [0, 0, 1, 1], "tempo": 90.0}
+    engine.analysis = lambda song_id, path=None: analysis
+    engine.vocabulary = lambda name, energy="calm": vocab
+    monkeypatch.setattr(worker, "vocabulary_folder", lambda character, options, energy="calm": folder)
+    assert engine.context("song", "salamander", 8, 0).allowed.all()  # nothing checked yet
+    checks = tempos.stored_validity(folder, moves)
+    for bpm in (80.0, 100.0):
+        checks[bpm] = np.arange(6) != 2
+    tempos._save_validity(folder, moves, checks)
+    assert engine.context("song", "salamander", 8, 0).allowed.tolist() == [True, True, False, True, True, True]
+
+
+def test_a_bold_vocabulary_job_checks_the_calm_vocabulary_it_prepared_on_the_way(random_vocabulary, tmp_path,
+                                                                                  monkeypatch):
+    """Both vocabularies' searches read checks, so the job keeps them for both (real oracle, one small move)."""
+    from service.dance.preparation import Artifacts
+
+    moves = np.zeros((1, worker.characters.load("snake").dof_count, 2))
+    moves[0, :, 0], moves[0, :, 1] = 0.05, 1.0  # a small sway, one cycle a beat
+    folders = {"calm": tmp_path / "calm", "bold": tmp_path / "bold"}
+    for f in folders.values():
+        _vocabulary(random_vocabulary(1, d=moves.shape[1]), moves).save(f)
+    monkeypatch.setattr(worker, "artifact_folder", lambda ch, dance: folders[dance.exploration.space])
+    monkeypatch.setattr(worker, "prepare", lambda ch, dance, progress, checkpoints=None: Artifacts(
+        None, None, Vocabulary.load(folders[dance.exploration.space]), False, folders[dance.exploration.space]))
+    worker.build_vocabulary("snake", worker.ServiceOptions(), energy="bold")
+    for f in folders.values():
+        assert set(tempos.stored_validity(f, moves)) == set(tempos.TEMPO_CHECKS)
