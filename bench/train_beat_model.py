@@ -4,9 +4,14 @@ The held-out split is never read here. A tenth of the train split's pieces is ke
 aside to print a validation F-measure per run, so a bad run shows before the benchmark.
 The pseudo-labelled recordings of bench/pseudolabels.py are trained on too (`--pseudo 0`
 leaves them out); their labels are a tracker's, so they are never used to validate.
+The aside pieces share their packages with the fitted ones, so they show a bad run but
+not how the model meets a composer it has not heard: `--leave-out PACKAGE` trains without
+one train package and reports on its songs instead (for choosing between configurations;
+the committed model is trained on every package).
 
     python -m bench.train_beat_model              # about the default config, writes the model
-    python -m bench.train_beat_model --epochs 2   # a smoke run into /tmp
+    python -m bench.train_beat_model --epochs 2 --out /tmp/m.npz   # a smoke run
+    python -m bench.train_beat_model --leave-out mma --out /tmp/m.npz  # a package it never heard
 """
 
 from __future__ import annotations
@@ -43,8 +48,18 @@ def main() -> None:
                              "(beat_training.recorded); 0 trains on the clean renders alone (default: 1)")
     parser.add_argument("--pseudo", type=int, default=1,
                         help="1 trains on bench/pseudolabels.py's recordings too, 0 leaves them out (default: 1)")
+    parser.add_argument("--channels", type=int, default=BeatTrainConfig.channels,
+                        help="the network's width (default: %(default)s)")
+    parser.add_argument("--leave-out", default=None, metavar="PACKAGE",
+                        help="a train package to leave out of fitting and validate on instead of the aside pieces")
     args = parser.parse_args()
+    if args.leave_out is not None and Path(args.out).resolve() == beat_model.MODEL.resolve():
+        raise SystemExit("--leave-out trains a model without one package, which is never the committed one: "
+                         "give --out a path of its own (e.g. /tmp/m.npz)")
     songs = corpus("train")
+    if args.leave_out is not None and args.leave_out not in {s.source for s in songs}:
+        raise SystemExit(f"--leave-out {args.leave_out}: not a train package of bench/realmusic.py "
+                         f"(one of {', '.join(sorted({s.source for s in songs}))})")
     feats, copies = [], []
     for i, s in enumerate(songs):
         y, sr = music.load_audio(s.path)
@@ -52,7 +67,10 @@ def main() -> None:
         rng = np.random.default_rng([args.seed, i])
         copies.append([(beat_model.features(recorded(y, sr, rng), sr), s.beats, s.downbeats)
                        for _ in range(args.recorded if s.kind.startswith("midi render") else 0)])
-    aside = [aside_for_validation(s) for s in songs]  # by piece, so no soundfont of a checked piece is fitted
+    if args.leave_out is None:  # by piece, so no soundfont of a checked piece is fitted
+        aside = [aside_for_validation(s) for s in songs]
+    else:
+        aside = [s.source == args.leave_out for s in songs]
     fit = [f for f, a in zip(feats, aside) if not a] + [c for cs, a in zip(copies, aside) if not a for c in cs]
     if args.pseudo:  # recordings already: no recorded copies, and never aside (their labels are not truth)
         pseudo = pseudo_corpus()
@@ -60,7 +78,7 @@ def main() -> None:
         print(f"{len(pseudo)} pseudo-labelled recordings")
     check = [(f, s) for f, s, a in zip(feats, songs, aside) if a]
     check_recorded = [(cs[0], s) for cs, s, a in zip(copies, songs, aside) if a and cs]
-    config = replace(BeatTrainConfig(), epochs=args.epochs, seed=args.seed)
+    config = replace(BeatTrainConfig(), epochs=args.epochs, seed=args.seed, channels=args.channels)
     t = time.perf_counter()
     weights = train(fit, config)
     print(f"trained on {len(fit)} songs in {time.perf_counter() - t:.0f} s")
@@ -73,7 +91,8 @@ def main() -> None:
         for (X, _, _), song in pieces:
             beats, _ = beat_model.decode(model.activations(X))
             scores.append(mir_eval.beat.f_measure(song.beats, beats, 0.07))
-        print(f"validation (train split, {len(pieces)} songs kept aside, {label}): mean F {np.mean(scores):.3f}")
+        where = f"{args.leave_out}, left out" if args.leave_out else "kept aside"
+        print(f"validation (train split, {len(pieces)} songs {where}, {label}): mean F {np.mean(scores):.3f}")
     print(f"wrote {path}")
 
 
