@@ -39,7 +39,8 @@ def register(sub) -> None:
         description="Make CHARACTER move forward at --speed m/s: PPO learns the excitations of a few of its babble "
                     "coactivations (seed §3.2), the PD targets being u = a·C(k). A committed (policies/gaits/) or "
                     "cached policy for the same character file, control space and gait settings is reused; "
-                    "otherwise one is trained (--train-steps) and cached under $COACTIVE_HOME/gaits. Writes "
+                    "otherwise one is trained (--train-steps) and cached under $COACTIVE_HOME/gaits, an interrupted "
+                    "training of the same gait taken up from its last checkpoint. Writes "
                     "OUT.usda (the dance's USD conventions, link contacts in its layer data) and OUT.json.")
     p.add_argument("character", help="built-in name (see `coactive characters`) or path to a character file")
     p.add_argument("--speed", type=float, required=True, metavar="V", help="target forward speed, m/s")
@@ -78,7 +79,9 @@ def register(sub) -> None:
     p.add_argument("--babble-episodes", type=int, default=BabbleConfig().episodes,
                    help="motor babble episodes (default: %(default)s)")
     p.add_argument("--policy", type=Path, default=None, metavar="FILE", help="play this gait policy file")
-    p.add_argument("--retrain", action="store_true", help="train even when a committed or cached policy matches")
+    p.add_argument("--retrain", action="store_true",
+                   help="train from scratch even when a committed or cached policy matches or an interrupted "
+                        "training of the same gait could be taken up")
     p.add_argument("--train-steps", type=int, default=t.steps, metavar="N",
                    help="PPO environment steps when a policy is trained (default: %(default)s)")
     p.add_argument("--seed", type=int, default=t.seed, help="seed of PPO and its episodes (default: %(default)s)")
@@ -127,7 +130,9 @@ def run(args) -> int:
                   acceleration=args.acceleration, ramp=not args.no_acceleration)
     m = report.measures
     space = "the joint space" if not report.coactivations else "coactivations " + ",".join(map(str, report.coactivations))
-    print(f"{report.character}: {report.policy['origin']} gait in {space} ({report.policy['path']})")
+    resumed = report.policy.get("resumed_from")
+    print(f"{report.character}: {report.policy['origin']} gait in {space} ({report.policy['path']})"
+          + (f", its interrupted training taken up from step {resumed}" if resumed else ""))
     print(f"  target {report.speed:g} m/s, mean {m['mean_speed']:.2f} m/s (mean abs error {m['mean_abs_speed_error']:.2f}); "
           + ("stayed up" if m["survived"] else f"ended at {m['fall_time']:.1f} s: {m['fall_reason']}")
           + f" over {report.seconds:.1f} s; " + ("no forward progress" if m['energy_per_metre'] is None else f"{m['energy_per_metre']:.3g} J/m"))

@@ -74,6 +74,45 @@ def _judge(character: Character, basis, gains, gait: GaitConfig, seconds: float)
     return judge
 
 
+# the settings a resumed training may change: how long it runs, and so how often it is judged
+RESUMABLE_CHANGES = ("steps", "checkpoint_every")
+
+
+def _plain(value):
+    return json.loads(json.dumps(value))
+
+
+def _resume_problem(state: dict, character: Character, gait: GaitConfig, config: GaitTrainConfig,
+                    gate_sparsity: float | None) -> str | None:
+    """What makes a checkpoint's training another than this one ("another character file or gait"), or None."""
+    if state["source_hash"] != character.source_hash or state["gait"] != _plain(asdict(gait)):
+        return "another character file or gait"
+    if state.get("gate_sparsity") != gate_sparsity:
+        return "another gate cost (--sparsity)"
+    trained = {k: v for k, v in state.get("train", {}).items() if k not in RESUMABLE_CHANGES}
+    if trained != {k: v for k, v in _plain(asdict(config)).items() if k not in RESUMABLE_CHANGES}:
+        return "other PPO settings"
+    return None
+
+
+def resumable_steps(folder: Path, character: Character, gait: GaitConfig, config: GaitTrainConfig,
+                    gate_sparsity: float | None = None) -> int | None:
+    """The steps of an unfinished training in `folder` that `train_gait(..., resume=True)` can take up, or None.
+
+    An interrupted training (a killed `coactive walk`, a cancelled or restarted gait job) can
+    be taken up when its latest checkpoint is of the same character file, gait, selection
+    and PPO settings (its budget aside) and no further on than `config.steps`.
+    """
+    latest = Path(folder) / "latest.json"
+    try:
+        state = read_json(Path(folder) / read_json(latest)["checkpoint"] / "state.json")
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    if _resume_problem(state, character, gait, config, gate_sparsity) or not 0 < int(state["steps"]) <= config.steps:
+        return None
+    return int(state["steps"])
+
+
 def train_gait(character: Character, basis: np.ndarray, gains: np.ndarray, folder: Path,
                gait: GaitConfig = GaitConfig(), config: GaitTrainConfig = GaitTrainConfig(), resume: bool = False,
                progress: Callable[[int, int], None] | None = None, gate_sparsity: float | None = None) -> dict:
@@ -106,9 +145,9 @@ def train_gait(character: Character, basis: np.ndarray, gains: np.ndarray, folde
                                         info_keywords=("survived",))])
     if resume:
         state = read_json(folder / read_json(latest)["checkpoint"] / "state.json")
-        if (state["source_hash"] != character.source_hash or state["gait"] != json.loads(json.dumps(asdict(gait)))
-                or state.get("gate_sparsity") != gate_sparsity):
-            raise GaitTrainingError(f"the checkpoint in {folder} is of another character file or gait; "
+        problem = _resume_problem(state, character, gait, config, gate_sparsity)
+        if problem:
+            raise GaitTrainingError(f"the checkpoint in {folder} is of {problem}; "
                                     f"use another folder or train without --resume")
         ck = folder / read_json(latest)["checkpoint"]
         venv = VecNormalize.load(str(ck / "vecnormalize.pkl"), venv)

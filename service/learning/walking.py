@@ -26,6 +26,7 @@ from service.learning.gait_training import (
     GaitTrainConfig,
     GaitTrainingError,
     export_gait_policy,
+    resumable_steps,
     train_gait,
 )
 from service.motion.babble import BabbleConfig
@@ -213,7 +214,7 @@ def walk(character: str | os.PathLike | Character, speed: float, out: str | os.P
             chosen = load_gait_policy(path)
         else:
             chosen, path = _train(ch, basis, gains, gait, character_training(ch, train), selection, rows, key, babble,
-                                  progress, command)
+                                  progress, command, fresh=retrain)
             origin = "trained"
         if selection.kind == "auto":  # the pool's coactivations that training kept, as `_train` recorded them
             rows = list(chosen.meta["coactivations"])
@@ -238,24 +239,32 @@ def walk(character: str | os.PathLike | Character, speed: float, out: str | os.P
 
 
 def _provenance(policy: GaitPolicy) -> dict:
-    return {k: policy.meta.get(k) for k in ("steps", "exported_steps", "wall_seconds", "seed", "command", "validation")
+    return {k: policy.meta.get(k) for k in ("steps", "exported_steps", "wall_seconds", "seed", "command", "validation",
+                                            "resumed_from")
             if k in policy.meta}
 
 
 def _train(ch: Character, basis, gains, gait: GaitConfig, train: GaitTrainConfig, selection: Selection, rows: list,
-           key: str, babble: BabbleConfig, progress: Progress, command: str) -> tuple[GaitPolicy, Path]:
-    """Train a gait policy in the cache's folder for this key, export it there, and load it back."""
+           key: str, babble: BabbleConfig, progress: Progress, command: str,
+           fresh: bool = False) -> tuple[GaitPolicy, Path]:
+    """Train a gait policy in the cache's folder for this key, export it there, and load it back.
+
+    An interrupted training of the same gait and PPO settings in that folder is taken up from its
+    latest checkpoint (`resumable_steps`; the policy's meta says from which step) unless `fresh`.
+    """
     folder = store.entry("gaits", ch.name, key)
     bar: Callable[[int, int], None] = lambda done, total: progress("train", done, total)
     gates = selection.sparsity if selection.kind == "auto" else None
-    state = train_gait(ch, basis, gains, folder / "training", gait, train, progress=bar, gate_sparsity=gates)
+    resumed = None if fresh else resumable_steps(folder / "training", ch, gait, train, gates)
+    state = train_gait(ch, basis, gains, folder / "training", gait, train, resume=resumed is not None, progress=bar,
+                       gate_sparsity=gates)
     if gates is not None:  # the pool's coactivations that the exported policy kept
         rows = [rows[i] for i in state["best"]["kept"]]
     meta = {"character": ch.name, "source_hash": ch.source_hash, "key": key, "config": asdict(gait),
             "selection": asdict(selection), "coactivations": rows, "babble": asdict(babble), "train": asdict(train),
             "steps": state["steps"], "exported_steps": state["best"]["steps"], "seed": train.seed,
             "wall_seconds": round(state["wall_seconds"], 1), "validation": state["validations"],
-            "command": command}
+            "command": command, **({"resumed_from": resumed} if resumed is not None else {})}
     path = export_gait_policy(folder / "policy.pt", state["best_model"], state["best_normalizer"], basis, gains, meta)
     return load_gait_policy(path), path
 

@@ -1,4 +1,4 @@
-"""Jobs: long work (a vocabulary, move discovery, a dance policy) run whatever happens to the call that started it.
+"""Jobs: long work (a vocabulary, move discovery, a dance policy, a gait) run whatever happens to the call that started it.
 
 Each job's parameters and result are kept beside its checkpoint folder (Store.job_record,
 Store.job_folder), so a failed, cancelled or interrupted job resumes from its last checkpoint.
@@ -164,7 +164,11 @@ def job_result(job: dict, out: dict, folder: Path) -> tuple[dict, str]:
         message = (f"{out['policy']['origin']} gait at {out['speed']:g} m/s: mean {m['mean_speed']:.2f} m/s over "
                    f"{out['seconds']:.1f} s, " + ("stayed up" if m["survived"] else f"ended: {m['fall_reason']}")
                    + "; Jobs.GetGaitClip streams the clip")
-        return {**out, "artifact": out["outputs"]["usd"], "steps": int(out["policy"].get("steps") or 0)}, message
+        resumed = int(out["policy"].get("resumed_from") or 0)
+        if resumed:
+            message += f"; resumed from the checkpoint of step {resumed}"
+        return {**out, "artifact": out["outputs"]["usd"], "steps": int(out["policy"].get("steps") or 0),
+                "resumed_from": resumed}, message
     if job["kind"] == "dance-policy":
         message = (f"{out['steps']} steps; exported the checkpoint of step {out['exported_steps']} (validation "
                    f"BAS {out['validation_bas']:.3f}, {out['validation_falls']} falls); Perform dances "
@@ -239,9 +243,12 @@ class Jobs(rpc.JobsServicer):
             if running:
                 raise Precondition(f"job {running[0]['id']} ({job['kind']}) of {job['character']} is "
                                    f"{running[0]['state']}; watch it instead (Jobs.WatchJob)")
-            saved = worker.checkpoint_summary(str(engine.db.job_folder(job["id"])))
-            engine.db.update_job(job["id"], state="queued",
-                                 message=f"resumed from the checkpoint: {saved}" if saved else "resumed from the start")
+            if job["kind"] == "gait":  # its checkpoints are the gait cache's, keyed on the gait (walking._train)
+                message = "resumed: a training of the same gait is taken up from its last checkpoint, if it left one"
+            else:
+                saved = worker.checkpoint_summary(str(engine.db.job_folder(job["id"])))
+                message = f"resumed from the checkpoint: {saved}" if saved else "resumed from the start"
+            engine.db.update_job(job["id"], state="queued", message=message)
             self._run(job)
         return self._message(job["id"])
 

@@ -113,7 +113,7 @@ def test_a_gated_gait_trains_judges_and_exports_the_coactivations_it_kept(tmp_pa
     assert len(policy.obs_mean) == len(state["best_normalizer"].obs_rms.mean) - (4 - len(policy.basis))
     run = play_gait(snake, policy, 1.0)
     assert run.actions.shape[1] == len(policy.basis)
-    with pytest.raises(GaitTrainingError, match="another character file or gait"):
+    with pytest.raises(GaitTrainingError, match="another gate cost"):
         train_gait(snake, basis, gains, folder, GAIT, config, resume=True, gate_sparsity=0.01)
     more = train_gait(snake, basis, gains, folder, GAIT, GaitTrainConfig(**{**config.__dict__, "steps": 384}),
                       resume=True, gate_sparsity=50.0)

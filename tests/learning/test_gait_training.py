@@ -10,9 +10,10 @@ from service.learning.gait_training import (
     GaitTrainingError,
     export_gait_policy,
     policy_from_model,
+    resumable_steps,
     train_gait,
 )
-from service.learning.walking import GAITS, character_training, gait_key, gait_settings, train_budget
+from service.learning.walking import GAITS, character_training, gait_key, gait_settings, train_budget, walk
 from service.motion.babble import BabbleConfig
 from service.motion.gait import GaitConfig, GaitError, Selection, control_space, load_gait_policy, play_gait
 
@@ -69,6 +70,37 @@ def test_training_resumes_from_its_checkpoint(trained):
     assert [v["trained_steps"] for v in more["validations"]] == [0, 128, 256, 256, 384]
     with pytest.raises(GaitTrainingError, match="another character file or gait"):
         train_gait(snake, basis, gains, folder, GaitConfig(speed=2.0), TINY, resume=True)
+
+
+class Interrupted(Exception):
+    """Stands for a killed `coactive walk` or a cancelled gait job."""
+
+
+@pytest.mark.slow
+def test_an_interrupted_walk_takes_its_training_up_from_the_last_checkpoint(tmp_path, monkeypatch):
+    monkeypatch.setenv("COACTIVE_HOME", str(tmp_path / "home"))
+    settings = {"selection": Selection("top", k=2), "seconds": 1.0, "train": TINY, "babble": BabbleConfig(episodes=8),
+                "episode_seconds": 1.0, "axial_friction": 0.2}
+
+    def killed_after_the_first_checkpoint(stage, done, total):
+        if stage == "train" and done > TINY.checkpoint_every:
+            raise Interrupted
+
+    with pytest.raises(Interrupted):
+        walk("snake", 0.5, tmp_path / "a.usda", progress=killed_after_the_first_checkpoint, **settings)
+    assert not (tmp_path / "a.usda").exists()
+    (folder,) = (tmp_path / "home" / "gaits").glob("snake-*")
+    snake = characters.load("snake")
+    gait = gait_settings(snake, 0.5, episode_seconds=1.0, axial_friction=0.2)
+    assert resumable_steps(folder / "training", snake, gait, TINY) == TINY.checkpoint_every
+    other = GaitTrainConfig(**{**TINY.__dict__, "learning_rate": 0.05})
+    assert resumable_steps(folder / "training", snake, gait, other) is None  # other PPO settings start afresh
+    report = walk("snake", 0.5, tmp_path / "b.usda", **settings)
+    assert report.policy["origin"] == "trained" and report.policy["resumed_from"] == TINY.checkpoint_every
+    assert report.policy["steps"] == TINY.steps and report.measures["seconds"] == pytest.approx(1.0)
+    assert [v["steps"] for v in report.policy["validation"]][0] == TINY.checkpoint_every  # kept from the first try
+    fresh = walk("snake", 0.5, tmp_path / "c.usda", retrain=True, **settings)
+    assert "resumed_from" not in fresh.policy and fresh.policy["steps"] == TINY.steps
 
 
 def test_a_file_that_is_no_gait_policy_is_refused(tmp_path):

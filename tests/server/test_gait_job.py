@@ -4,6 +4,7 @@ and USD's validators accept; the same request again reuses the cached gait; bad 
 INVALID_ARGUMENT naming the field, and a clip asked of the wrong job is FAILED_PRECONDITION."""
 
 import json
+import time
 
 import grpc
 import pytest
@@ -16,8 +17,13 @@ GAIT = {"kind": pb.JOB_KIND_GAIT, "character": "snake", "speed": 0.5, "top_k": 2
 
 
 @pytest.fixture(scope="module")
-def server(tmp_path_factory, small_server_args, local_server):
-    s = local_server(tmp_path_factory.mktemp("gait-home"), *small_server_args, "--workers", "1")
+def home(tmp_path_factory):
+    return tmp_path_factory.mktemp("gait-home")
+
+
+@pytest.fixture(scope="module")
+def server(home, small_server_args, local_server):
+    s = local_server(home, *small_server_args, "--workers", "1")
     yield s
     s.stop()
 
@@ -58,6 +64,33 @@ def test_a_gait_job_trains_plays_and_streams_a_valid_clip_then_reuses_its_gait(c
     assert json.loads(again.result.json)["policy"]["origin"] == "cached"
     # the same policy played from rest: the same animation (the layer's metadata says where the policy came from)
     assert clip_of(client, again.id)[0].split(b"\n)\n", 1)[1] == data.split(b"\n)\n", 1)[1]
+
+
+@pytest.mark.slow
+def test_kill_9_during_a_gait_training_then_resume_takes_it_up_from_the_last_checkpoint(server, home):
+    client = Client(server.channel(), retries=0)
+    # a speed of its own, so that no gait another test cached matches; 3 rollouts of 1024, a checkpoint after each
+    before = set(home.glob("gaits/snake-*/training/latest.json"))  # other tests' trainings
+    job = client.jobs.StartJob(pb.StartJobRequest(**{**GAIT, "speed": 0.4, "steps": 3000}), timeout=30)
+    deadline = time.monotonic() + 180
+    while not (latest := next(iter(set(home.glob("gaits/snake-*/training/latest.json")) - before), None)):
+        got = client.jobs.GetJob(pb.GetJobRequest(job_id=job.id), timeout=30)
+        assert time.monotonic() < deadline and got.state != pb.JOB_STATE_SUCCEEDED, "no checkpoint before the end"
+        time.sleep(0.05)
+    server.kill()
+    client.channel.close()
+
+    server.start()
+    client = Client(server.channel(), retries=0)
+    assert client.jobs.GetJob(pb.GetJobRequest(job_id=job.id), timeout=30).state == pb.JOB_STATE_INTERRUPTED
+    saved = json.loads(latest.read_text())["steps"]
+    resumed = client.jobs.ResumeJob(pb.GetJobRequest(job_id=job.id), timeout=30)
+    assert resumed.id == job.id and "taken up from its last checkpoint" in resumed.message
+    end = finished(client, job.id)
+    assert end.state == pb.JOB_STATE_SUCCEEDED, end.message
+    assert end.result.resumed_from == saved >= 1024 and end.result.steps == 3072
+    assert f"resumed from the checkpoint of step {saved}" in end.message
+    client.channel.close()
 
 
 @pytest.mark.slow
