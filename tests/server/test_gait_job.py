@@ -4,7 +4,6 @@ and USD's validators accept; the same request again reuses the cached gait; bad 
 INVALID_ARGUMENT naming the field, and a clip asked of the wrong job is FAILED_PRECONDITION."""
 
 import json
-import time
 
 import grpc
 import pytest
@@ -67,23 +66,15 @@ def test_a_gait_job_trains_plays_and_streams_a_valid_clip_then_reuses_its_gait(c
 
 
 @pytest.mark.slow
-def test_kill_9_during_a_gait_training_then_resume_takes_it_up_from_the_last_checkpoint(server, home):
+def test_kill_9_during_a_gait_training_then_resume_takes_it_up_from_the_last_checkpoint(server, home,
+                                                                                      kill_at_checkpoint):
     client = Client(server.channel(), retries=0)
     # a speed of its own, so that no gait another test cached matches; 3 rollouts of 1024, a checkpoint after each
     before = set(home.glob("gaits/snake-*/training/latest.json"))  # other tests' trainings
     job = client.jobs.StartJob(pb.StartJobRequest(**{**GAIT, "speed": 0.4, "steps": 3000}), timeout=30)
-    deadline = time.monotonic() + 180
-    while not (latest := next(iter(set(home.glob("gaits/snake-*/training/latest.json")) - before), None)):
-        got = client.jobs.GetJob(pb.GetJobRequest(job_id=job.id), timeout=30)
-        assert time.monotonic() < deadline and got.state != pb.JOB_STATE_SUCCEEDED, "no checkpoint before the end"
-        time.sleep(0.05)
-    server.kill()
     client.channel.close()
-
-    server.start()
-    client = Client(server.channel(), retries=0)
-    assert client.jobs.GetJob(pb.GetJobRequest(job_id=job.id), timeout=30).state == pb.JOB_STATE_INTERRUPTED
-    saved = json.loads(latest.read_text())["steps"]
+    client, _, saved = kill_at_checkpoint(
+        server, job.id, lambda: next(iter(set(home.glob("gaits/snake-*/training/latest.json")) - before), None))
     resumed = client.jobs.ResumeJob(pb.GetJobRequest(job_id=job.id), timeout=30)
     assert resumed.id == job.id and "taken up from its last checkpoint" in resumed.message
     end = finished(client, job.id)

@@ -154,23 +154,14 @@ def test_a_training_job_is_cancelled(client, vocabulary, code_of):
 
 
 @pytest.mark.slow
-def test_kill_9_during_training_then_resume_goes_on_from_the_last_checkpoint(server, home, vocabulary):
+def test_kill_9_during_training_then_resume_goes_on_from_the_last_checkpoint(server, home, vocabulary,
+                                                                            kill_at_checkpoint):
     client = Client(server.channel(), retries=0)
     job = client.jobs.StartJob(pb.StartJobRequest(kind=pb.JOB_KIND_DANCE_POLICY, character="snake", steps=300,
                                                   seed=1, **TINY_TRAINING), timeout=30)
-    latest = home / "service" / "artifacts" / "jobs" / job.id / "train" / "latest.json"
-    deadline = time.monotonic() + 180
-    while not (latest.exists() and json.loads(latest.read_text())["steps"] > 0):
-        got = client.jobs.GetJob(pb.GetJobRequest(job_id=job.id), timeout=30)
-        assert time.monotonic() < deadline and got.state != pb.JOB_STATE_SUCCEEDED, "no checkpoint before the end"
-        time.sleep(0.05)
-    server.kill()
     client.channel.close()
-
-    server.start()
-    client = Client(server.channel(), retries=0)
-    assert client.jobs.GetJob(pb.GetJobRequest(job_id=job.id), timeout=30).state == pb.JOB_STATE_INTERRUPTED
-    saved = json.loads(latest.read_text())["steps"]
+    latest = home / "service" / "artifacts" / "jobs" / job.id / "train" / "latest.json"
+    client, latest, saved = kill_at_checkpoint(server, job.id, lambda: latest)
     resumed = client.jobs.ResumeJob(pb.GetJobRequest(job_id=job.id), timeout=30)
     assert resumed.id == job.id and f"checkpoint: training step {saved}" in resumed.message
     seen = watch(client, job.id)
