@@ -46,7 +46,7 @@ def progress_bar(quiet: bool = False) -> Progress:
             bar = bars[stage] = tqdm(total=round(total, 1), desc=stage, unit=UNITS.get(stage, "moves"), leave=False,
                                      file=sys.stderr,
                                      bar_format="{desc:>12} {bar} {n:.0f}/{total:.0f} {unit} [{elapsed}<{remaining}]")
-        if done > bar.total:  # work that overshoots its estimate (PPO's last rollout) grows the bar: tqdm cannot draw n > total
+        if done > bar.total:  # work past its estimate (PPO's last rollout) grows the bar: tqdm fails on n > total
             bar.total = done
         bar.update(done - bar.n)
 

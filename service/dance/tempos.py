@@ -120,11 +120,11 @@ def tempo_validity(character: Character, moves: np.ndarray, tempos: tuple[float,
             out[i::n] = flags
         known[tempo] = out
     if missing and folder is not None:
-        _save_validity(folder, moves, known, validity)
+        save_validity(folder, moves, known, validity)
     return known
 
 
-def _save_validity(folder: str | Path, moves: np.ndarray, checks: dict[float, np.ndarray],
+def save_validity(folder: str | Path, moves: np.ndarray, checks: dict[float, np.ndarray],
                   validity: ValidityConfig = ValidityConfig()) -> None:
     """Keep tempo checks of these moves in the folder's `tempos.json` (not at all where it is read-only:
     they are checked again when next needed)."""

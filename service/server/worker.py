@@ -127,13 +127,13 @@ def checks_stamp(folder: Path) -> tuple[int, int]:
     before the vocabulary job finished its checks reads them once they are there. A cut's
     checks are its bold vocabulary's, one folder up.
     """
-    stamps = []
-    for f in (folder / TEMPOS_FILE, folder.parent / TEMPOS_FILE):
+    def stamp(f: Path) -> int:
         try:
-            stamps.append(f.stat().st_mtime_ns)
+            return f.stat().st_mtime_ns
         except OSError:
-            stamps.append(0)
-    return stamps[0], stamps[1]
+            return 0
+
+    return stamp(folder / TEMPOS_FILE), stamp(folder.parent / TEMPOS_FILE)
 
 
 def checkpoint_summary(checkpoints: str) -> str:

@@ -30,12 +30,12 @@ def test_a_cut_sees_checks_its_whole_vocabulary_gets_after_the_cut(random_vocabu
     checks = tempos.stored_validity(whole, moves)
     checks[80.0] = np.array([True, True, True, False, True, True])
     checks[100.0] = np.ones(6, dtype=bool)
-    tempos._save_validity(whole, moves, checks)
+    tempos.save_validity(whole, moves, checks)
     assert worker.playable_moves(folder, cut, 90.0).tolist() == [True, True, False, True]
     assert worker.playable_moves(folder, cut, 120.0).all()
     assert worker.playable_moves(folder, cut, None) is None
     # a vocabulary of its own (the calm one) reads its own checks
-    tempos._save_validity(folder, cut.moves, {80.0: np.array([False, True, True, True])})
+    tempos.save_validity(folder, cut.moves, {80.0: np.array([False, True, True, True])})
     (folder / "complete").unlink()
     assert worker.playable_moves(folder, cut, 80.0).tolist() == [False, True, True, True]
 
@@ -57,7 +57,7 @@ def test_a_search_that_loaded_the_song_before_the_checks_reads_them_once_kept(ra
     checks = tempos.stored_validity(folder, moves)
     for bpm in (80.0, 100.0):
         checks[bpm] = np.arange(6) != toppled
-    tempos._save_validity(folder, moves, checks)
+    tempos.save_validity(folder, moves, checks)
     after = worker.recommend_moves(search)
     assert toppled not in after and len(after) == len(before)
 
@@ -77,7 +77,7 @@ def test_an_edit_context_made_before_the_checks_reads_them_once_kept(random_voca
     checks = tempos.stored_validity(folder, moves)
     for bpm in (80.0, 100.0):
         checks[bpm] = np.arange(6) != 2
-    tempos._save_validity(folder, moves, checks)
+    tempos.save_validity(folder, moves, checks)
     assert engine.context("song", "salamander", 8, 0).allowed.tolist() == [True, True, False, True, True, True]
 
 
