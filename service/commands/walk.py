@@ -11,7 +11,7 @@ from service.body.character import CharacterError
 from service.learning.gait_training import GaitTrainConfig, GaitTrainingError
 from service.learning.walking import CHARACTER_GAITS, train_budget, walk
 from service.motion.babble import PREFERRED_AXES, BabbleConfig
-from service.motion.gait import DEFAULT_SPARSITY, GaitError, Selection, parse_indices
+from service.motion.gait import ALTERNATION_WEIGHT, DEFAULT_SPARSITY, GaitError, Selection, parse_indices
 from service.progress import progress_bar
 from service.seeing.gait_plot import GaitPlotError, gait_plot
 
@@ -74,6 +74,12 @@ def register(sub) -> None:
     p.add_argument("--clock-hz", type=float, default=None, metavar="F",
                    help="frequency of the clock in the policy's observation, 0 for none (default: 1"
                         + _own("clock_hz") + ")")
+    p.add_argument("--alternate", default=None, metavar="LINK,LINK",
+                   help="two links (each with the links below it: a side's foot) that must take turns on the "
+                        "ground by the clock, a run's footfalls, e.g. left_heel,right_heel (default: none)")
+    p.add_argument("--alternation-weight", type=float, default=None, metavar="W",
+                   help="weight of the footfall term that --alternate adds to the reward "
+                        f"(default: {ALTERNATION_WEIGHT:g})")
     p.add_argument("--preferred-axis", choices=PREFERRED_AXES, default=BabbleConfig().preferred_axis,
                    help="the babble's preferred axis of motion, which shapes the coactivations (default: %(default)s)")
     p.add_argument("--babble-episodes", type=int, default=BabbleConfig().episodes,
@@ -114,6 +120,18 @@ def selection_of(args) -> Selection:
     return Selection("top", k=4 if args.top is None else args.top)
 
 
+def footfalls_of(args) -> tuple[tuple[str, ...] | None, float | None]:
+    """The sides --alternate names and the weight of their term (None: not asked for)."""
+    if args.alternate is None:
+        if args.alternation_weight is not None:
+            raise GaitError("--alternation-weight weighs the footfalls of --alternate; give --alternate too")
+        return None, None
+    sides = tuple(s.strip() for s in args.alternate.split(","))
+    if len(sides) != 2 or not all(sides):
+        raise GaitError(f"--alternate takes two link names, e.g. left_heel,right_heel; got {args.alternate!r}")
+    return sides, ALTERNATION_WEIGHT if args.alternation_weight is None else args.alternation_weight
+
+
 def run(args) -> int:
     if args.train_steps < 1:
         raise GaitTrainingError(f"--train-steps must be at least 1, got {args.train_steps}")
@@ -121,12 +139,14 @@ def run(args) -> int:
     if args.babble_episodes < 2:
         raise GaitError(f"--babble-episodes must be at least 2, got {args.babble_episodes}")
     selection = selection_of(args)
+    alternate, weight = footfalls_of(args)
     babble = BabbleConfig(episodes=args.babble_episodes, preferred_axis=args.preferred_axis)
     report = walk(args.character, args.speed, args.output, selection, seconds=args.seconds, policy=args.policy,
                   retrain=args.retrain, train=train, babble=babble, progress=progress_bar(args.quiet),
                   command="coactive " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
                   lateral_speed=args.lateral_speed, flight_rule=args.flight_rule,
                   axial_friction=args.axial_friction, clock_hz=args.clock_hz,
+                  alternate=alternate, alternation_weight=weight,
                   acceleration=args.acceleration, ramp=not args.no_acceleration)
     m = report.measures
     space = "the joint space" if not report.coactivations else "coactivations " + ",".join(map(str, report.coactivations))

@@ -41,6 +41,7 @@ from service.motion.gait import (
     load_gait_policy,
     play_gait,
     select_rows,
+    side_links,
 )
 from service.progress import Progress, silent
 
@@ -66,6 +67,8 @@ CHARACTER_GAITS = {
 CHARACTER_TRAINING = {
     "kangaroo": {"gamma": 0.99, "learning_rate": 3e-4, "judge_seconds": 20.0, "checkpoint_every": 50_000},
 }
+# GaitConfig fields added after the first gaits were committed, with the defaults a key leaves out
+UNKEYED_DEFAULTS = {"alternate": (), "alternation_weight": 0.0}
 
 
 def character_training(character: Character, train: GaitTrainConfig) -> GaitTrainConfig:
@@ -113,8 +116,11 @@ def gait_settings(character: Character, speed: float, ramp: bool = True, **overr
 def gait_key(character: Character, basis: np.ndarray, gains: np.ndarray, gait: GaitConfig,
              selection: Selection | None = None) -> str:
     """What a reusable gait policy must match: the character file, the control space and the gait settings
-    (and, for an automatic selection, its sparsity cost: the pool alone does not say what was kept)."""
-    parts = [character.source_hash, np.round(basis, 9).tolist(), np.round(gains, 9).tolist(), asdict(gait)]
+    (and, for an automatic selection, its sparsity cost: the pool alone does not say what was kept).
+    Settings added after gaits were committed (`UNKEYED_DEFAULTS`) count only away from their defaults,
+    so that those gaits keep their keys."""
+    settings = {k: v for k, v in asdict(gait).items() if not (k in UNKEYED_DEFAULTS and v == UNKEYED_DEFAULTS[k])}
+    parts = [character.source_hash, np.round(basis, 9).tolist(), np.round(gains, 9).tolist(), settings]
     if selection is not None and selection.kind == "auto":
         parts.append({"auto_sparsity": selection.sparsity})
     return store.key(*parts)
@@ -202,6 +208,8 @@ def walk(character: str | os.PathLike | Character, speed: float, out: str | os.P
         problems = gait.problems()
         if problems:
             raise GaitError("; ".join(problems))
+        for name in gait.alternate:
+            side_links(ch, name)  # names the links there are when one is not the character's
         coacts = None
         if selection.kind != "joints":
             coacts, _ = prepared_coactivations(ch, babble, progress)
@@ -220,7 +228,7 @@ def walk(character: str | os.PathLike | Character, speed: float, out: str | os.P
             rows = list(chosen.meta["coactivations"])
     run = play_gait(ch, chosen, seconds, gait)
     foot_links = feet(ch)
-    measures = gait_measures(run, gait, foot_links)
+    measures = gait_measures(run, gait, foot_links, [side_links(ch, n) for n in gait.alternate])
     contacts = {"links": run.link_names, "feet": foot_links, "fps": run.fps,
                 "frames": ["".join("1" if c else "0" for c in run.contacts[:, j]) for j in range(len(run.link_names))]}
     info = {"character": ch.name, "speed": float(gait.speed), "selection": asdict(selection), "coactivations": rows,

@@ -27,6 +27,8 @@ from service.motion.coactivation import Coactivations
 SELECTION_KINDS = ("manual", "top", "random", "joints", "auto")
 DEFAULT_SPARSITY = 0.005  # λ of an automatic selection (learning.gait_gates)
 MAX_JOINT_VELOCITY = 80.0  # rad/s: past this the simulation has blown up (as in babble)
+ALTERNATION_WEIGHT = 0.4  # w_a of a run when its feet are named without a weight (CLI, service)
+ALTERNATION_MARGIN = 0.3  # |sin| of the clock under which either side may be down (GaitConfig.alternate)
 
 
 class GaitError(ValueError):
@@ -120,6 +122,15 @@ class GaitConfig:
     (forward x, lateral y) against the target v̂, σ = `velocity_tolerance`·max(speed, 0.5);
     r_e = exp(-`energy_scale`·P/m), P the joints' mechanical power |τ·ω| summed, m the
     body's mass. With `acceleration`, the forward target ramps up from rest at that rate.
+    With `alternate` (two links, each standing for itself and the links below it: a
+    side's foot), r_a asks the sides to take turns on the ground by the clock, a run's
+    footfalls: in the half of each clock period where sin > `ALTERNATION_MARGIN` the first
+    side is the stance side and the second must be off the ground, in the other half the
+    reverse, and near the turns either may be down. Each side scores 1 when it keeps to
+    that (0.5 for a stance side in the air: a run has flights), 0 when it is down in its
+    swing, and r_a is the mean of the two. The seed's kangaroo runs on its opposite-phase
+    coactivation alone; PPO on that reward found a one-footed hop instead, so r_a, a
+    periodic footfall reward as in Siekmann et al. 2021, is beyond the seed.
     """
 
     speed: float = 1.0  # target forward velocity, m/s
@@ -141,6 +152,11 @@ class GaitConfig:
     clock_hz: float = 1.0  # a sine/cosine clock in the observation; 0 leaves it out
     start_noise: float = 0.05  # rad of uniform noise on the rest pose at a training reset
     axial_friction: float = 1.0  # share of each link's friction along its own x axis (belly scales); 1: isotropic
+    alternate: tuple[str, ...] = ()  # two links whose sides take turns on the ground (a run); (): no footfall term
+    alternation_weight: float = 0.0  # w_a of r_a, with `alternate`
+
+    def __post_init__(self):
+        object.__setattr__(self, "alternate", tuple(self.alternate))  # a list when read back from a policy's JSON
 
     def problems(self) -> list[str]:
         """What is wrong with these settings, as sentences; empty when they are usable."""
@@ -155,7 +171,20 @@ class GaitConfig:
             out.append(f"the axial friction share must be in (0, 1], got {self.axial_friction}")
         if self.episode_seconds <= 0:
             out.append(f"episodes must last a positive time, got {self.episode_seconds}")
+        if self.alternate and (len(self.alternate) != 2 or self.alternate[0] == self.alternate[1]):
+            out.append(f"feet that take turns are two different links, got {list(self.alternate)}")
+        if self.alternate and self.clock_hz <= 0:
+            out.append("feet that take turns follow the clock: give a clock rate above 0")
+        if not (np.isfinite(self.alternation_weight) and self.alternation_weight >= 0):
+            out.append(f"the footfall weight must be 0 or more, got {self.alternation_weight}")
+        elif self.alternate and self.alternation_weight == 0:
+            out.append("feet that take turns need a footfall weight above 0")
         return out
+
+    @property
+    def reward_weight(self) -> float:
+        """R_max of one step: the weights of the terms this gait's reward has."""
+        return self.velocity_weight + self.energy_weight + (self.alternation_weight if self.alternate else 0.0)
 
     @property
     def substeps(self) -> int:
@@ -185,6 +214,22 @@ def excitations_to_targets(action: np.ndarray, basis: np.ndarray, gains: np.ndar
     """u = a·C(k) with a = action ⊙ g, clipped to the joint limits (the seed's transformation)."""
     a = np.clip(np.asarray(action, dtype=float), -1.0, 1.0) * gains
     return np.clip(a @ basis, lower, upper)
+
+
+def side_links(character: Character, link: str) -> set[str]:
+    """A link and every link below it in the body's tree: what touches the ground for that side's foot."""
+    names = {l.name for l in character.links}
+    if link not in names:
+        raise GaitError(f"{character.name} has no link {link!r}; its links are {', '.join(sorted(names))}")
+    children: dict[str, list[str]] = {}
+    for j in character.joints:
+        children.setdefault(j.parent, []).append(j.child)
+    out, todo = set(), [link]
+    while todo:
+        n = todo.pop()
+        out.add(n)
+        todo += children.get(n, [])
+    return out
 
 
 def feet(character: Character) -> list[str]:
@@ -223,6 +268,7 @@ class GaitBody:
         self.total_mass = float(self._mass.sum())
         self.link_names = [l.name for l in character.links]
         self.rest_height = character.root_height
+        self.sides = [side_links(character, name) for name in config.alternate]
         self.reset()
 
     def close(self) -> None:
@@ -313,7 +359,28 @@ class GaitBody:
         sigma = c.velocity_tolerance * max(c.speed, 0.5)
         r_v = float(np.exp(-float(err @ err) / sigma**2))
         r_e = float(np.exp(-c.energy_scale * self.power / self.total_mass))
-        return c.velocity_weight * r_v + c.energy_weight * r_e, {"velocity": r_v, "energy": r_e}
+        r = c.velocity_weight * r_v + c.energy_weight * r_e
+        terms = {"velocity": r_v, "energy": r_e}
+        if self.sides:
+            terms["alternation"] = r_a = self.alternation()
+            r += c.alternation_weight * r_a
+        return r, terms
+
+    def alternation(self) -> float:
+        """r_a of the footfalls now against the clock (see `GaitConfig`)."""
+        s = np.sin(2 * np.pi * self.config.clock_hz * self.t)
+        down = set(self.contacts)
+        score = 0.0
+        for i, side in enumerate(self.sides):
+            stance = s if i == 0 else -s
+            on = bool(side & down)
+            if stance > ALTERNATION_MARGIN:
+                score += 1.0 if on else 0.5
+            elif stance < -ALTERNATION_MARGIN:
+                score += 0.0 if on else 1.0
+            else:
+                score += 1.0
+        return score / len(self.sides)
 
     def failure(self) -> str:
         """Why the episode must end now, or "" while the gait goes on (the seed's termination rules)."""
@@ -327,8 +394,7 @@ class GaitBody:
         c = self.config
         if c.flight_rule and self.t - self.last_contact_t > c.max_flight:
             return f"no link touched the ground for {c.max_flight:g} s (flight phase)"
-        total = c.velocity_weight + c.energy_weight
-        if self.t > c.rho_grace and self.total_reward < c.rho * total * self.steps:
+        if self.t > c.rho_grace and self.total_reward < c.rho * c.reward_weight * self.steps:
             return "the reward summed so far is under rho * R_max"
         return ""
 
@@ -450,13 +516,16 @@ def play_gait(character: Character, policy: GaitPolicy, seconds: float, config: 
                    fell=fell, fall_time=fall_time, fall_reason=reason)
 
 
-def gait_measures(run: GaitRun, config: GaitConfig, feet_links: list[str] | None = None) -> dict:
+def gait_measures(run: GaitRun, config: GaitConfig, feet_links: list[str] | None = None,
+                  sides: list[set[str]] | None = None) -> dict:
     """What a gait did: speed, its error to the target, energy per metre, joint jerk, survival, footfalls.
 
     The speed error is the mean |v_x - v̂_x| of the centre of mass's velocity over 1 s
     windows (a stride's undulation averaged out) once the ramp to the target is over;
     energy per metre is the joints' work over the forward distance; jerk the mean squared
-    third difference of the joint angles over the control step cubed.
+    third difference of the joint angles over the control step cubed. With `sides` (the
+    link sets of `GaitConfig.alternate`), the shares of frames with one side down, both
+    and neither: a run has one side down, a hop both.
     """
     dt = 1.0 / run.fps
     t = np.arange(len(run.com)) * dt
@@ -492,7 +561,16 @@ def gait_measures(run: GaitRun, config: GaitConfig, feet_links: list[str] | None
         "mean_squared_jerk": float(np.mean(jerk**2)),
         "duty_factor": {n: float(c[:, j].mean()) for j, n in enumerate(names)},
         "touchdown_order": [n for _, n in touchdowns[-8:]],
+        **({"sides": side_shares(run, sides)} if sides else {}),
     }
+
+
+def side_shares(run: GaitRun, sides: list[set[str]]) -> dict:
+    """Shares of a run's frames in which one of two sides (link sets) is on the ground, both, or neither."""
+    down = [run.contacts[:, [i for i, n in enumerate(run.link_names) if n in side]].any(axis=1) for side in sides]
+    a, b = down
+    return {"one_down": float((a ^ b).mean()), "both_down": float((a & b).mean()),
+            "neither_down": float((~a & ~b).mean())}
 
 
 def config_dict(config: GaitConfig) -> dict:

@@ -19,7 +19,7 @@ from service.dance.controller import balance_problems
 from service.dance.energy import check_energy
 from service.executor import Busy, Cancelled
 from service.motion.babble import PREFERRED_AXES
-from service.motion.gait import DEFAULT_SPARSITY
+from service.motion.gait import ALTERNATION_WEIGHT, DEFAULT_SPARSITY, GaitError, side_links
 from service.server import worker
 from service.server.engine import Engine
 from service.server.errors import NotFound, Precondition, handled
@@ -117,14 +117,30 @@ def gait_request(request) -> dict:
     axis = request.preferred_axis or "character"
     if axis not in PREFERRED_AXES:
         raise ValueError(f"preferred_axis must be one of {', '.join(PREFERRED_AXES)} (empty: character), got {axis!r}")
-    return {"speed": speed, "preferred_axis": axis, "seconds": seconds, "steps": steps, "seed": request.seed, "coactivations": indices,
+    alternate = list(request.alternate)
+    if alternate and (len(alternate) != 2 or len(set(alternate)) != 2):
+        raise ValueError(f"alternate must name two different links (a foot on each side), got {alternate}")
+    weight = request.alternation_weight
+    if not (math.isfinite(weight) and weight >= 0):
+        raise ValueError(f"alternation_weight must be 0 or more (0 for {ALTERNATION_WEIGHT:g}), got {weight:g}")
+    if weight and not alternate:
+        raise ValueError("alternation_weight weighs the footfalls of alternate; name the two links too, or leave it 0")
+    footfalls = {"alternate": alternate, "alternation_weight": weight or ALTERNATION_WEIGHT} if alternate else {}
+    return {**footfalls,"speed": speed, "preferred_axis": axis, "seconds": seconds, "steps": steps, "seed": request.seed, "coactivations": indices,
             "top_k": request.top_k, "random_k": request.random_k, "selection_seed": request.selection_seed,
             "joint_space": request.joint_space, "auto_k": request.auto_k,
             "sparsity": (request.sparsity or DEFAULT_SPARSITY) if request.auto_k else 0.0}
 
 
-def check_gait_space(params: dict, dof_count: int) -> None:
-    """ValueError when a gait job's control space asks for more than the character's DOFs give."""
+def check_gait_space(params: dict, ch) -> None:
+    """ValueError when a gait job's control space asks for more than the character's DOFs give, or its
+    footfalls name links it does not have."""
+    for name in params.get("alternate", []):
+        try:
+            side_links(ch, name)
+        except GaitError as e:
+            raise ValueError(f"alternate: {e}") from None
+    dof_count = ch.dof_count
     big = [i for i in params["coactivations"] if i > dof_count]
     k = max(params["top_k"], params["random_k"], params.get("auto_k", 0))
     if big or k > dof_count:
@@ -214,7 +230,7 @@ class Jobs(rpc.JobsServicer):
         name, _ = engine.resolve(request.character)
         ch = engine.character(name)
         if kind == "gait":
-            check_gait_space(params, ch.dof_count)
+            check_gait_space(params, ch)
         if kind == "dance-policy" and not engine.vocabulary_ready(ch):
             raise Precondition(f"{name} has no move vocabulary yet, and a dance policy trains on it; start a "
                                "JOB_KIND_VOCABULARY job for it (Jobs.StartJob) and wait for it to succeed")

@@ -358,6 +358,7 @@ def walk_gait(character: str, options: ServiceOptions, request: dict, folder: st
     report = walk(characters.load(character), request["speed"], Path(folder) / "gait.usda", gait_selection(request),
                   seconds=request["seconds"], train=train_budget(request["steps"], request["seed"]),
                   babble=replace(options.dance().babble, preferred_axis=request.get("preferred_axis", "character")),
-                  progress=progress,
+                  progress=progress, alternate=tuple(request.get("alternate", ())) or None,
+                  alternation_weight=request.get("alternation_weight"),
                   command="coactive serve, Jobs.StartJob JOB_KIND_GAIT " + " ".join(f"{k}={v}" for k, v in request.items()))
     return report.to_dict()

@@ -50,6 +50,28 @@ def test_walk_with_an_automatic_selection_reports_the_coactivations_training_kep
     assert json.loads(again.with_suffix(".json").read_text())["coactivations"] == kept
 
 
+@pytest.mark.slow
+def test_a_run_names_the_feet_that_take_turns_and_reports_how_they_did(tmp_path, capsys):
+    run = ["walk", "kangaroo", "--speed", "0.5", "--coactivations", "1,9", *SHORT]
+    feet = ["--alternate", "left_heel,right_heel", "--clock-hz", "1.5"]
+    out = tmp_path / "run.usda"
+    assert main([*run, *feet, "-o", str(out)]) == 0
+    assert "trained gait" in capsys.readouterr().out
+    report = json.loads(out.with_suffix(".json").read_text())
+    assert report["gait"]["alternate"] == ["left_heel", "right_heel"] and report["gait"]["alternation_weight"] == 0.4
+    sides = report["measures"]["sides"]
+    assert sum(sides.values()) == pytest.approx(1.0) and set(sides) == {"one_down", "both_down", "neither_down"}
+    assert validate(out) == []
+    assert main([*run, *feet, "-o", str(tmp_path / "again.usda")]) == 0
+    assert "cached gait" in capsys.readouterr().out
+    # the footfalls are part of the gait: without them, or with another weight, another policy trains
+    assert main([*run, "-o", str(tmp_path / "hop.usda")]) == 0
+    assert "trained gait" in capsys.readouterr().out
+    assert "sides" not in json.loads((tmp_path / "hop.json").read_text())["measures"]
+    assert main([*run, *feet, "--alternation-weight", "1", "-o", str(tmp_path / "heavier.usda")]) == 0
+    assert "trained gait" in capsys.readouterr().out
+
+
 @pytest.mark.parametrize("args, words", [
     (["walk", "snake", "--speed", "1", "--sparsity", "0.1"], "give --auto too"),
     (["walk", "snake", "--speed", "1", "--auto", "3", "--sparsity", "-1"], "must be 0 or more"),
@@ -63,6 +85,11 @@ def test_walk_with_an_automatic_selection_reports_the_coactivations_training_kep
     (["walk", "snake", "--speed", "1", "-o", "nowhere/x.usda"], "does not exist"),
     (["walk", "snake", "--speed", "1", "-o", "x.txt"], "must end in .usda"),
     (["walk", "snake", "--speed", "1", "--axial-friction", "2"], "axial friction"),
+    (["walk", "kangaroo", "--speed", "0.5", "--alternation-weight", "0.5"], "give --alternate too"),
+    (["walk", "kangaroo", "--speed", "0.5", "--alternate", "left_heel"], "two link names"),
+    (["walk", "kangaroo", "--speed", "0.5", "--alternate", "left_heel,hoof"], "no link 'hoof'; its links are"),
+    (["walk", "kangaroo", "--speed", "0.5", "--alternate", "left_heel,right_heel", "--clock-hz", "0"],
+     "follow the clock"),
 ])
 def test_bad_walk_input_is_one_clear_error(args, words, tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)

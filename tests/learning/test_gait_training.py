@@ -118,7 +118,9 @@ def test_every_committed_gait_matches_todays_settings_so_walk_reuses_it(path):
     policy = load_gait_policy(path)
     ch = characters.load(policy.meta["character"])
     assert policy.meta["source_hash"] == ch.source_hash, f"{path.name} is of another {ch.name} file: retrain it"
-    today = gait_settings(ch, policy.config.speed)
+    # the feet that take turns are the gait's own (a run's, as `walk --alternate` asks), not the character's
+    own = {"alternate": policy.config.alternate, "alternation_weight": policy.config.alternation_weight}
+    today = gait_settings(ch, policy.config.speed, **own)
     assert policy.config == today, f"{path.name} was trained with other settings than today's: retrain it"
     assert gait_key(ch, policy.basis, policy.gains, today) == policy.meta["key"]
 

@@ -16,6 +16,7 @@ from service.motion.gait import (
     feet,
     parse_indices,
     select_rows,
+    side_links,
 )
 
 BABBLE = BabbleConfig(episodes=8)
@@ -156,3 +157,80 @@ def test_observation_size_and_feet():
         body.close()
     assert set(feet(sal)) >= {"fl_limb", "fr_limb", "hl_limb", "hr_limb"}
     assert feet(characters.load("snake")) == [link.name for link in characters.load("snake").links]
+
+
+@pytest.fixture(scope="module")
+def kangaroo():
+    return characters.load("kangaroo")
+
+
+def _run_body(kangaroo, **settings):
+    basis, gains = control_space(kangaroo, None, Selection("joints"))
+    config = GaitConfig(alternate=("left_heel", "right_heel"), alternation_weight=0.4, clock_hz=1.0, **settings)
+    return GaitBody(kangaroo, basis, gains, config)
+
+
+def test_a_side_is_a_link_and_the_links_below_it(kangaroo):
+    assert side_links(kangaroo, "left_heel") == {"left_heel", "left_toe"}
+    assert side_links(kangaroo, "right_thigh") == {"right_thigh", "right_leg", "right_heel", "right_toe"}
+    with pytest.raises(GaitError, match="no link 'left_hoof'; its links are .*left_heel"):
+        side_links(kangaroo, "left_hoof")
+
+
+def test_the_footfall_term_pays_for_the_sides_taking_turns_by_the_clock(kangaroo):
+    """A quarter period in, the first side is the stance side and the second must be up; near the turns either may be down."""
+    body = _run_body(kangaroo)
+    try:
+        for _ in range(10):  # settles from its rest height onto both hind feet
+            body.advance(np.zeros(body.k))
+        assert {"left_toe", "right_toe"} <= set(body.contacts)
+        body.t = 0.25  # sin = 1: left stance, right swing
+        assert body.alternation() == pytest.approx(0.5)  # the right foot is down in its swing
+        r, terms = body.reward()
+        assert terms["alternation"] == pytest.approx(0.5)
+        assert r == pytest.approx(body.config.velocity_weight * terms["velocity"]
+                                  + body.config.energy_weight * terms["energy"] + 0.4 * 0.5)
+        body.t = 0.75  # sin = -1: the sides' roles swap, and both are down still
+        assert body.alternation() == pytest.approx(0.5)
+        body.t = 0.0  # at a turn either may be down
+        assert body.alternation() == pytest.approx(1.0)
+        body.t = 0.25
+        body.contacts = {"left_toe", "tail3"}  # the run's stance: the first side down, the second up
+        assert body.alternation() == pytest.approx(1.0)
+        body.contacts = {"right_heel"}  # the wrong side down, the stance side in the air
+        assert body.alternation() == pytest.approx(0.25)
+        _airborne(body, 2.0)  # a flight: the stance side in the air costs half
+        body.advance(np.zeros(body.k))
+        body.t = 0.25
+        assert not body.contacts and body.alternation() == pytest.approx(0.75)
+    finally:
+        body.close()
+
+
+def test_without_feet_that_take_turns_the_reward_has_no_footfall_term(kangaroo):
+    basis, gains = control_space(kangaroo, None, Selection("joints"))
+    body = GaitBody(kangaroo, basis, gains, GaitConfig(alternation_weight=0.4))
+    try:
+        body.advance(np.zeros(body.k))
+        assert set(body.reward()[1]) == {"velocity", "energy"}
+        assert body.config.reward_weight == pytest.approx(1.0)
+    finally:
+        body.close()
+    assert GaitConfig(alternate=("a", "b"), alternation_weight=0.4).reward_weight == pytest.approx(1.4)
+
+
+@pytest.mark.parametrize("settings, words", [
+    ({"alternate": ("left_heel",)}, "two different links"),
+    ({"alternate": ("left_heel", "left_heel")}, "two different links"),
+    ({"alternate": ("left_heel", "right_heel"), "clock_hz": 0.0}, "follow the clock"),
+    ({"alternate": ("left_heel", "right_heel")}, "footfall weight above 0"),
+    ({"alternation_weight": -1.0}, "footfall weight must be 0 or more"),
+])
+def test_bad_footfall_settings_are_named(settings, words):
+    problems = GaitConfig(**settings).problems()
+    assert any(words in p for p in problems), problems
+
+
+def test_a_policys_json_list_of_feet_reads_back_as_the_same_settings():
+    saved = GaitConfig(alternate=("left_heel", "right_heel"), alternation_weight=0.4)
+    assert GaitConfig(**{**saved.__dict__, "alternate": ["left_heel", "right_heel"]}) == saved

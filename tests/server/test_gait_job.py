@@ -95,6 +95,17 @@ def test_a_gait_job_with_an_automatic_selection_names_the_coactivations_it_kept(
     assert report["coactivations"] and set(report["coactivations"]) <= {1, 2, 3}
 
 
+@pytest.mark.slow
+def test_a_gait_job_runs_with_feet_that_take_turns(client):
+    request = {**GAIT, "character": "kangaroo", "alternate": ["left_heel", "right_heel"]}
+    end = finished(client, client.jobs.StartJob(pb.StartJobRequest(**request), timeout=30).id)
+    assert end.state == pb.JOB_STATE_SUCCEEDED, end.message
+    assert list(end.request.alternate) == ["left_heel", "right_heel"] and end.request.alternation_weight == 0.4
+    report = json.loads(end.result.json)
+    assert report["gait"]["alternate"] == ["left_heel", "right_heel"] and report["gait"]["alternation_weight"] == 0.4
+    assert sum(report["measures"]["sides"].values()) == pytest.approx(1.0)
+
+
 @pytest.mark.parametrize("change, message", [
     ({"speed": 0.0}, "speed must be"),
     ({"speed": 50.0}, "at most 10 m/s"),
@@ -107,6 +118,11 @@ def test_a_gait_job_with_an_automatic_selection_names_the_coactivations_it_kept(
     ({"top_k": 0, "auto_k": 99}, "this character has"),
     ({"top_k": 0, "auto_k": 3, "sparsity": -0.5}, "sparsity must be 0 or more"),
     ({"sparsity": 0.1}, "set auto_k too"),
+    ({"alternate": ["head"]}, "alternate must name two different links"),
+    ({"alternate": ["head", "head"]}, "alternate must name two different links"),
+    ({"alternation_weight": 0.5}, "name the two links too"),
+    ({"alternate": ["seg1", "hoof"]}, "alternate: snake has no link 'hoof'; its links are"),
+    ({"alternate": ["seg1", "seg9"], "alternation_weight": -1.0}, "alternation_weight must be 0 or more"),
 ])
 def test_bad_gait_requests_name_the_field(client, code_of, change, message):
     code, details = code_of(client.jobs.StartJob, pb.StartJobRequest(**{**GAIT, **change}), timeout=30)
