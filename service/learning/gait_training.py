@@ -64,12 +64,17 @@ def _judge(character: Character, basis, gains, gait: GaitConfig, seconds: float)
     def judge(model, normalizer) -> dict:
         policy = policy_from_model(model, normalizer, basis, gains, {"kind": "gait", "config": asdict(gait),
                                                                      "source_hash": character.source_hash})
-        m = gait_measures(play_gait(character, policy, seconds), gait)
-        # surviving counts first, then the speed error as a share of the target
+        footfalls = []  # a run's r_a at each step: its judge asks for feet taking turns too
+        on_step = (lambda body: footfalls.append(body.alternation())) if gait.alternate else None
+        m = gait_measures(play_gait(character, policy, seconds, on_step=on_step), gait)
+        # surviving counts first, then the speed error as a share of the target (and a run's mean r_a)
         value = (m["seconds"] / seconds) * max(0.0, 1.0 - m["mean_abs_speed_error"] / gait.speed)
+        if footfalls:
+            value *= float(np.mean(footfalls))
         gated = {"gates": policy.meta["gates"], "kept": policy.meta["gate_kept"]} if "gates" in policy.meta else {}
         return {"value": float(value), "seconds": m["seconds"], "mean_speed": m["mean_speed"],
-                "mean_abs_speed_error": m["mean_abs_speed_error"], "fall_reason": m["fall_reason"], **gated}
+                "mean_abs_speed_error": m["mean_abs_speed_error"], "fall_reason": m["fall_reason"], **gated,
+                **({"alternation": float(np.mean(footfalls))} if footfalls else {})}
 
     return judge
 

@@ -61,6 +61,8 @@ def test_a_run_names_the_feet_that_take_turns_and_reports_how_they_did(tmp_path,
     assert report["gait"]["alternate"] == ["left_heel", "right_heel"] and report["gait"]["alternation_weight"] == 0.4
     sides = report["measures"]["sides"]
     assert sum(sides.values()) == pytest.approx(1.0) and set(sides) == {"one_down", "both_down", "neither_down"}
+    # a run's checkpoints are judged on their footfalls too, not on speed and survival alone
+    assert all(0.0 <= v["alternation"] <= 1.0 for v in report["policy"]["validation"])
     assert validate(out) == []
     assert main([*run, *feet, "-o", str(tmp_path / "again.usda")]) == 0
     assert "cached gait" in capsys.readouterr().out
