@@ -66,12 +66,10 @@ def test_a_run_names_the_feet_that_take_turns_and_reports_how_they_did(tmp_path,
     assert validate(out) == []
     assert main([*run, *feet, "-o", str(tmp_path / "again.usda")]) == 0
     assert "cached gait" in capsys.readouterr().out
-    # the footfalls are part of the gait: without them, or with another weight, another policy trains
+    # the footfalls are part of the gait: without them another policy trains
     assert main([*run, "-o", str(tmp_path / "hop.usda")]) == 0
     assert "trained gait" in capsys.readouterr().out
     assert "sides" not in json.loads((tmp_path / "hop.json").read_text())["measures"]
-    assert main([*run, *feet, "--alternation-weight", "1", "-o", str(tmp_path / "heavier.usda")]) == 0
-    assert "trained gait" in capsys.readouterr().out
 
 
 @pytest.mark.parametrize("args, words", [

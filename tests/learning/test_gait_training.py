@@ -1,8 +1,11 @@
 """Gait training end to end on a real snake: PPO with a fixed covariance, export, a player without SB3, resume."""
 
+from dataclasses import asdict
+
 import numpy as np
 import pytest
 
+from service import store
 from service.body import character as characters
 from service.dance.coactivation_cache import prepared_coactivations
 from service.learning.gait_training import (
@@ -123,6 +126,19 @@ def test_every_committed_gait_matches_todays_settings_so_walk_reuses_it(path):
     today = gait_settings(ch, policy.config.speed, **own)
     assert policy.config == today, f"{path.name} was trained with other settings than today's: retrain it"
     assert gait_key(ch, policy.basis, policy.gains, today) == policy.meta["key"]
+
+
+def test_a_runs_footfalls_are_part_of_its_gaits_key_and_a_gait_without_them_keeps_its_key():
+    ch = characters.load("kangaroo")
+    basis, gains = np.eye(ch.dof_count)[:2], np.ones(2)
+    hop = gait_settings(ch, 0.5)
+    run = gait_settings(ch, 0.5, alternate=("left_heel", "right_heel"), alternation_weight=0.4)
+    heavier = gait_settings(ch, 0.5, alternate=("left_heel", "right_heel"), alternation_weight=1.0)
+    keys = {gait_key(ch, basis, gains, g) for g in (hop, run, heavier)}
+    assert len(keys) == 3
+    # the settings a key leaves out at their defaults are those a gait committed before them lacks
+    before = {k: v for k, v in asdict(hop).items() if k not in ("alternate", "alternation_weight")}
+    assert gait_key(ch, basis, gains, hop) == store.key(ch.source_hash, basis.tolist(), gains.tolist(), before)
 
 
 def test_a_characters_own_ppo_settings_apply_and_a_short_budget_keeps_its_checkpoints():

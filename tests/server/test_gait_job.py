@@ -97,12 +97,13 @@ def test_a_gait_job_with_an_automatic_selection_names_the_coactivations_it_kept(
 
 @pytest.mark.slow
 def test_a_gait_job_runs_with_feet_that_take_turns(client):
-    request = {**GAIT, "character": "kangaroo", "alternate": ["left_heel", "right_heel"]}
+    # the snake's two ends stand in for a pair of feet: the plumbing is the kangaroo's run's, at a snake's cost
+    request = {**GAIT, "alternate": ["seg1", "seg9"]}
     end = finished(client, client.jobs.StartJob(pb.StartJobRequest(**request), timeout=30).id)
     assert end.state == pb.JOB_STATE_SUCCEEDED, end.message
-    assert list(end.request.alternate) == ["left_heel", "right_heel"] and end.request.alternation_weight == 0.4
+    assert list(end.request.alternate) == ["seg1", "seg9"] and end.request.alternation_weight == 0.4
     report = json.loads(end.result.json)
-    assert report["gait"]["alternate"] == ["left_heel", "right_heel"] and report["gait"]["alternation_weight"] == 0.4
+    assert report["gait"]["alternate"] == ["seg1", "seg9"] and report["gait"]["alternation_weight"] == 0.4
     assert sum(report["measures"]["sides"].values()) == pytest.approx(1.0)
 
 
