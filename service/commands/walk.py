@@ -85,6 +85,9 @@ def register(sub) -> None:
     p.add_argument("--babble-episodes", type=int, default=BabbleConfig().episodes,
                    help="motor babble episodes (default: %(default)s)")
     p.add_argument("--policy", type=Path, default=None, metavar="FILE", help="play this gait policy file")
+    p.add_argument("--train-further", action="store_true",
+                   help="train the cached gait further, to --train-steps, from its last checkpoint, instead of "
+                        "playing it")
     p.add_argument("--retrain", action="store_true",
                    help="train from scratch even when a committed or cached policy matches or an interrupted "
                         "training of the same gait could be taken up")
@@ -142,7 +145,7 @@ def run(args) -> int:
     alternate, weight = footfalls_of(args)
     babble = BabbleConfig(episodes=args.babble_episodes, preferred_axis=args.preferred_axis)
     report = walk(args.character, args.speed, args.output, selection, seconds=args.seconds, policy=args.policy,
-                  retrain=args.retrain, train=train, babble=babble, progress=progress_bar(args.quiet),
+                  retrain=args.retrain, further=args.train_further, train=train, babble=babble, progress=progress_bar(args.quiet),
                   command="coactive " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
                   lateral_speed=args.lateral_speed, flight_rule=args.flight_rule,
                   axial_friction=args.axial_friction, clock_hz=args.clock_hz,
@@ -152,7 +155,7 @@ def run(args) -> int:
     space = "the joint space" if not report.coactivations else "coactivations " + ",".join(map(str, report.coactivations))
     resumed = report.policy.get("resumed_from")
     print(f"{report.character}: {report.policy['origin']} gait in {space} ({report.policy['path']})"
-          + (f", its interrupted training taken up from step {resumed}" if resumed else ""))
+          + (f", its training taken up from the checkpoint of step {resumed}" if resumed else ""))
     print(f"  target {report.speed:g} m/s, mean {m['mean_speed']:.2f} m/s (mean abs error {m['mean_abs_speed_error']:.2f}); "
           + ("stayed up" if m["survived"] else f"ended at {m['fall_time']:.1f} s: {m['fall_reason']}")
           + f" over {report.seconds:.1f} s; " + ("no forward progress" if m['energy_per_metre'] is None else f"{m['energy_per_metre']:.3g} J/m"))

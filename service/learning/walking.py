@@ -151,7 +151,8 @@ def _check_output(out: Path) -> None:
 def walk(character: str | os.PathLike | Character, speed: float, out: str | os.PathLike,
          selection: Selection = Selection(), seconds: float = 20.0, policy: str | os.PathLike | None = None,
          retrain: bool = False, train: GaitTrainConfig = GaitTrainConfig(), babble: BabbleConfig = BabbleConfig(),
-         progress: Progress = silent, command: str = "", ramp: bool = True, **gait_overrides) -> WalkReport:
+         progress: Progress = silent, command: str = "", ramp: bool = True, further: bool = False,
+         **gait_overrides) -> WalkReport:
     """Make a character walk (slither, crawl) at `speed` m/s for `seconds`, and write OUT.usda and OUT.json.
 
     Parameters
@@ -181,6 +182,9 @@ def walk(character: str | os.PathLike | Character, speed: float, out: str | os.P
         The command line, kept in a trained policy's provenance.
     ramp : bool
         Ramp the target up from rest (the initial acceleration); False: the full target at once.
+    further : bool
+        Take the cached gait's finished training further, to `train.steps`, from its last checkpoint,
+        instead of playing it (GaitError when there is none, or it has trained that far already).
     **gait_overrides
         GaitConfig fields (None: the character's default, see `gait_settings`).
 
@@ -217,6 +221,9 @@ def walk(character: str | os.PathLike | Character, speed: float, out: str | os.P
         rows = [] if selection.kind == "joints" else [int(r) + 1 for r in select_rows(selection, coacts, ch.dof_count)]
         key = gait_key(ch, basis, gains, gait, selection)
         found = None if retrain else find_policy(ch, key)
+        if further and not retrain:
+            _check_further(ch, key, gait, character_training(ch, train), selection, found)
+            found = None
         if found is not None:
             path, origin = found
             chosen = load_gait_policy(path)
@@ -244,6 +251,22 @@ def walk(character: str | os.PathLike | Character, speed: float, out: str | os.P
         out.unlink(missing_ok=True)
         raise
     return report
+
+
+def _check_further(ch: Character, key: str, gait: GaitConfig, train: GaitTrainConfig, selection: Selection,
+                   found: tuple[Path, str] | None) -> None:
+    """GaitError unless the cache holds a training of this gait that can go on to `train.steps`."""
+    if found is not None and found[1] == "committed":
+        raise GaitError(f"this gait is the committed {found[0].name}, which has no training here to take further; "
+                        "give --retrain to train one afresh")
+    gates = selection.sparsity if selection.kind == "auto" else None
+    steps = resumable_steps(store.entry("gaits", ch.name, key) / "training", ch, gait, replace(train, steps=2**62), gates)
+    if steps is None:
+        raise GaitError("no cached training of this gait with these PPO settings to take further; "
+                        "leave out --train-further to train one")
+    if steps >= train.steps:
+        raise GaitError(f"the cached training of this gait has run {steps} steps; give --train-steps above that "
+                        "to train it further")
 
 
 def _provenance(policy: GaitPolicy) -> dict:

@@ -51,6 +51,26 @@ def test_walk_with_an_automatic_selection_reports_the_coactivations_training_kep
 
 
 @pytest.mark.slow
+def test_a_cached_gait_is_trained_further_on_request(tmp_path, capsys):
+    walk = ["walk", "snake", "--speed", "1", "--top", "2", "--babble-episodes", "8", "--seconds", "1", "--quiet"]
+    # budgets of whole default rollouts (1024 steps), so that both trainings have the same PPO settings
+    assert main([*walk, "--train-steps", "1024", "-o", str(tmp_path / "a.usda")]) == 0
+    capsys.readouterr()
+    # what it has trained already is not further
+    assert main([*walk, "--train-steps", "1024", "--train-further", "-o", str(tmp_path / "b.usda")]) == 3
+    assert "has run 1024 steps; give --train-steps above that" in capsys.readouterr().err
+    assert main([*walk, "--train-steps", "2048", "--train-further", "-o", str(tmp_path / "c.usda")]) == 0
+    assert "its training taken up from the checkpoint of step 1024" in capsys.readouterr().out
+    report = json.loads((tmp_path / "c.json").read_text())
+    assert report["policy"]["origin"] == "trained" and report["policy"]["resumed_from"] == 1024
+    assert report["policy"]["steps"] == 2048
+    # and without the flag the further-trained gait is the one played
+    assert main([*walk, "--train-steps", "1024", "-o", str(tmp_path / "d.usda")]) == 0
+    assert "cached gait" in capsys.readouterr().out
+    assert json.loads((tmp_path / "d.json").read_text())["policy"]["steps"] == report["policy"]["steps"]
+
+
+@pytest.mark.slow
 def test_a_run_names_the_feet_that_take_turns_and_reports_how_they_did(tmp_path, capsys):
     run = ["walk", "kangaroo", "--speed", "0.5", "--coactivations", "1,9", *SHORT]
     feet = ["--alternate", "left_heel,right_heel", "--clock-hz", "1.5"]
@@ -85,6 +105,7 @@ def test_a_run_names_the_feet_that_take_turns_and_reports_how_they_did(tmp_path,
     (["walk", "snake", "--speed", "1", "-o", "nowhere/x.usda"], "does not exist"),
     (["walk", "snake", "--speed", "1", "-o", "x.txt"], "must end in .usda"),
     (["walk", "snake", "--speed", "1", "--axial-friction", "2"], "axial friction"),
+    (["walk", "snake", "--speed", "1", "--train-further"], "no cached training of this gait"),
     (["walk", "kangaroo", "--speed", "0.5", "--alternation-weight", "0.5"], "give --alternate too"),
     (["walk", "kangaroo", "--speed", "0.5", "--alternate", "left_heel"], "two link names"),
     (["walk", "kangaroo", "--speed", "0.5", "--alternate", "left_heel,hoof"], "no link 'hoof'; its links are"),
