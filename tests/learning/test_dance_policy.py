@@ -11,6 +11,7 @@ import pytest
 import soundfile as sf
 
 from service.body.character import load
+from service.cli import main
 from service.dance.controller import (
     POLICIES,
     ControlConfig,
@@ -292,34 +293,26 @@ def test_dance_says_which_controller_it_used(tmp_path):
         assert out.exists() and report["frames"] > 200
 
 
-@pytest.mark.slow
-def test_train_dance_refuses_bad_flags(tmp_path):
-    run = coactive("train-dance", "salamander", "--steps", "0", home=tmp_path)
-    assert run.returncode == 3 and "--steps must be at least 1" in run.stderr
-    run = coactive("train-dance", "salamander", "--learning-rate", "0", home=tmp_path)
-    assert run.returncode == 3 and "--learning-rate must be above 0" in run.stderr
-    run = coactive("train-dance", "salamander", "--beat-feedback", "1.5", home=tmp_path)
-    assert run.returncode == 3 and "--beat-feedback must be from 0 to 1" in run.stderr
-    run = coactive("train-dance", "salamander", "--balance-guard", "0.05", home=tmp_path)
-    assert run.returncode == 3 and "--balance-guard must be 0 (off) or from 0.1 to 1" in run.stderr
-    run = coactive("train-dance", "salamander", "--balance-reflex", "-0.5", home=tmp_path)
-    assert run.returncode == 3 and "--balance-reflex must be from 0 (off) to 2" in run.stderr
-    run = coactive("train-dance", "salamander", "--residual", "1.5", home=tmp_path)
-    assert run.returncode == 3 and "--residual must be from 0 (off) to 1 radians" in run.stderr
-    run = coactive("train-dance", "salamander", "--bold-practice", "-2", home=tmp_path)
-    assert run.returncode == 3 and "--bold-practice must be 0 or more" in run.stderr
-    run = coactive("train-dance", "salamander", "--amplitude-curriculum", home=tmp_path)
-    assert run.returncode == 3 and "--amplitude-curriculum needs bold moves to practise" in run.stderr
-    run = coactive("train-dance", "salamander", "--rollout", "0", home=tmp_path)
-    assert run.returncode == 3 and "--rollout must be at least 1" in run.stderr
-    run = coactive("train-dance", "salamander", "--resume", "--checkpoints", tmp_path / "none", home=tmp_path)
-    assert run.returncode == 3 and "nothing to resume" in run.stderr
-    run = coactive("train-dance", "salamander", "--beat-weight", "-1", home=tmp_path)
-    assert run.returncode == 3 and "--beat-weight must be 0 or more" in run.stderr
-    run = coactive("train-dance", "salamander", "--validation-episodes", "0", home=tmp_path)
-    assert run.returncode == 3 and "--validation-episodes must be at least 1" in run.stderr
-    run = coactive("train-dance", "salamander", "--validation-moves", "-1", home=tmp_path)
-    assert run.returncode == 3 and "--validation-moves must be 0 or more" in run.stderr
+@pytest.mark.parametrize("args, words", [
+    (["--steps", "0"], "--steps must be at least 1"),
+    (["--learning-rate", "0"], "--learning-rate must be above 0"),
+    (["--beat-feedback", "1.5"], "--beat-feedback must be from 0 to 1"),
+    (["--balance-guard", "0.05"], "--balance-guard must be 0 (off) or from 0.1 to 1"),
+    (["--balance-reflex", "-0.5"], "--balance-reflex must be from 0 (off) to 2"),
+    (["--residual", "1.5"], "--residual must be from 0 (off) to 1 radians"),
+    (["--bold-practice", "-2"], "--bold-practice must be 0 or more"),
+    (["--amplitude-curriculum"], "--amplitude-curriculum needs bold moves to practise"),
+    (["--rollout", "0"], "--rollout must be at least 1"),
+    (["--resume", "--checkpoints", "{missing}"], "nothing to resume"),
+    (["--beat-weight", "-1"], "--beat-weight must be 0 or more"),
+    (["--validation-episodes", "0"], "--validation-episodes must be at least 1"),
+    (["--validation-moves", "-1"], "--validation-moves must be 0 or more"),
+])
+def test_train_dance_refuses_bad_flags(args, words, tmp_path, capsys):
+    """In process (`service.cli.main`, which `coactive` runs): each refusal comes before any babble or training."""
+    args = [a.format(missing=tmp_path / "none") for a in args]
+    assert main(["train-dance", "salamander", *args]) == 3
+    assert words in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("name", __import__("service.body.character", fromlist=["builtin_names"]).builtin_names())
