@@ -260,6 +260,7 @@ def _check_further(ch: Character, key: str, gait: GaitConfig, train: GaitTrainCo
         raise GaitError(f"this gait is the committed {found[0].name}, which has no training here to take further; "
                         "give --retrain to train one afresh")
     gates = selection.sparsity if selection.kind == "auto" else None
+    # asked with an unbounded budget, so that a training already at or past train.steps is found and named
     steps = resumable_steps(store.entry("gaits", ch.name, key) / "training", ch, gait, replace(train, steps=2**62), gates)
     if steps is None:
         raise GaitError("no cached training of this gait with these PPO settings to take further; "
