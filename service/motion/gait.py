@@ -369,11 +369,10 @@ class GaitBody:
     def alternation(self) -> float:
         """r_a of the footfalls now against the clock (see `GaitConfig`)."""
         s = np.sin(2 * np.pi * self.config.clock_hz * self.t)
-        down = set(self.contacts)
         score = 0.0
         for i, side in enumerate(self.sides):
             stance = s if i == 0 else -s
-            on = bool(side & down)
+            on = not side.isdisjoint(self.contacts)
             if stance > ALTERNATION_MARGIN:
                 score += 1.0 if on else 0.5
             elif stance < -ALTERNATION_MARGIN:

@@ -126,7 +126,8 @@ def gait_request(request) -> dict:
     if weight and not alternate:
         raise ValueError("alternation_weight weighs the footfalls of alternate; name the two links too, or leave it 0")
     footfalls = {"alternate": alternate, "alternation_weight": weight or ALTERNATION_WEIGHT} if alternate else {}
-    return {**footfalls,"speed": speed, "preferred_axis": axis, "seconds": seconds, "steps": steps, "seed": request.seed, "coactivations": indices,
+    return {**footfalls, "speed": speed, "preferred_axis": axis, "seconds": seconds, "steps": steps, "seed": request.seed,
+            "coactivations": indices,
             "top_k": request.top_k, "random_k": request.random_k, "selection_seed": request.selection_seed,
             "joint_space": request.joint_space, "auto_k": request.auto_k,
             "sparsity": (request.sparsity or DEFAULT_SPARSITY) if request.auto_k else 0.0}
