@@ -80,6 +80,10 @@ def register(sub) -> None:
     p.add_argument("--alternation-weight", type=float, default=None, metavar="W",
                    help="weight of the footfall term that --alternate adds to the reward "
                         f"(default: {ALTERNATION_WEIGHT:g})")
+    p.add_argument("--pattern", default=None, metavar="I:A,...",
+                   help="a rhythm under the policy: A·sin(clock) added to coactivation I's excitation (A a share "
+                        "of the action range, -1 to 1; I as --coactivations numbers them, one of the selected), "
+                        "e.g. 9:-0.3 to swing the legs in turn (default: none)")
     p.add_argument("--preferred-axis", choices=PREFERRED_AXES, default=BabbleConfig().preferred_axis,
                    help="the babble's preferred axis of motion, which shapes the coactivations (default: %(default)s)")
     p.add_argument("--babble-episodes", type=int, default=BabbleConfig().episodes,
@@ -135,6 +139,23 @@ def footfalls_of(args) -> tuple[tuple[str, ...] | None, float | None]:
     return sides, ALTERNATION_WEIGHT if args.alternation_weight is None else args.alternation_weight
 
 
+def pattern_of(args) -> dict[int, float] | None:
+    """The amplitudes --pattern gives, by 1-based coactivation (None: not asked for)."""
+    if args.pattern is None:
+        return None
+    out: dict[int, float] = {}
+    for part in args.pattern.split(","):
+        index, _, amplitude = part.partition(":")
+        try:
+            i, a = int(index), float(amplitude)
+        except ValueError:
+            raise GaitError(f"--pattern takes INDEX:AMPLITUDE pairs, e.g. 9:-0.3,11:0.2; got {part.strip()!r}") from None
+        if i < 1 or i in out:
+            raise GaitError(f"--pattern names each coactivation once, by its 1-based index; got {args.pattern!r}")
+        out[i] = a
+    return out
+
+
 def run(args) -> int:
     if args.train_steps < 1:
         raise GaitTrainingError(f"--train-steps must be at least 1, got {args.train_steps}")
@@ -149,7 +170,7 @@ def run(args) -> int:
                   command="coactive " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
                   lateral_speed=args.lateral_speed, flight_rule=args.flight_rule,
                   axial_friction=args.axial_friction, clock_hz=args.clock_hz,
-                  alternate=alternate, alternation_weight=weight,
+                  alternate=alternate, alternation_weight=weight, pattern=pattern_of(args),
                   acceleration=args.acceleration, ramp=not args.no_acceleration)
     m = report.measures
     space = "the joint space" if not report.coactivations else "coactivations " + ",".join(map(str, report.coactivations))

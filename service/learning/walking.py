@@ -11,7 +11,7 @@ conventions, the link contacts in its layer data for `coactive gait-plot`.
 from __future__ import annotations
 
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
@@ -68,7 +68,7 @@ CHARACTER_TRAINING = {
     "kangaroo": {"gamma": 0.99, "learning_rate": 3e-4, "judge_seconds": 20.0, "checkpoint_every": 50_000},
 }
 # GaitConfig fields added after the first gaits were committed, with the defaults a key leaves out
-UNKEYED_DEFAULTS = {"alternate": (), "alternation_weight": 0.0}
+UNKEYED_DEFAULTS = {"alternate": (), "alternation_weight": 0.0, "pattern": ()}
 
 
 def character_training(character: Character, train: GaitTrainConfig) -> GaitTrainConfig:
@@ -152,7 +152,7 @@ def walk(character: str | os.PathLike | Character, speed: float, out: str | os.P
          selection: Selection = Selection(), seconds: float = 20.0, policy: str | os.PathLike | None = None,
          retrain: bool = False, train: GaitTrainConfig = GaitTrainConfig(), babble: BabbleConfig = BabbleConfig(),
          progress: Progress = silent, command: str = "", ramp: bool = True, further: bool = False,
-         **gait_overrides) -> WalkReport:
+         pattern: Mapping[int, float] | None = None, **gait_overrides) -> WalkReport:
     """Make a character walk (slither, crawl) at `speed` m/s for `seconds`, and write OUT.usda and OUT.json.
 
     Parameters
@@ -185,6 +185,10 @@ def walk(character: str | os.PathLike | Character, speed: float, out: str | os.P
     further : bool
         Take the cached gait's finished training further, to `train.steps`, from its last checkpoint,
         instead of playing it (GaitError when there is none, or it has trained that far already).
+    pattern : mapping of int to float, optional
+        A rhythm under the policy: coactivation (1-based, of the selection; a DOF in the joint space) to
+        the amplitude, a share of the action range, of sin(clock) added to its excitation
+        (`GaitConfig.pattern`). Not with an automatic selection.
     **gait_overrides
         GaitConfig fields (None: the character's default, see `gait_settings`).
 
@@ -219,6 +223,8 @@ def walk(character: str | os.PathLike | Character, speed: float, out: str | os.P
             coacts, _ = prepared_coactivations(ch, babble, progress)
         basis, gains = control_space(ch, coacts, selection)
         rows = [] if selection.kind == "joints" else [int(r) + 1 for r in select_rows(selection, coacts, ch.dof_count)]
+        if pattern:
+            gait = _with_pattern(gait, pattern, selection, rows or list(range(1, ch.dof_count + 1)))
         key = gait_key(ch, basis, gains, gait, selection)
         found = None if retrain else find_policy(ch, key)
         if further and not retrain:
@@ -251,6 +257,23 @@ def walk(character: str | os.PathLike | Character, speed: float, out: str | os.P
         out.unlink(missing_ok=True)
         raise
     return report
+
+
+def _with_pattern(gait: GaitConfig, pattern: Mapping[int, float], selection: Selection, rows: list[int]) -> GaitConfig:
+    """`gait` with the pattern's amplitudes laid on the control space's rows; GaitError naming a bad one."""
+    if selection.kind == "auto":
+        raise GaitError("a pattern plays on chosen coactivations; an automatic selection (--auto) chooses them "
+                        "only in training, so give --coactivations instead")
+    outside = sorted(set(pattern) - set(rows))
+    if outside:
+        space = "DOFs 1.." + str(len(rows)) if selection.kind == "joints" else "coactivations " + ",".join(map(str, rows))
+        raise GaitError(f"the pattern names {outside}, outside the control space ({space}); "
+                        "a pattern plays on the selected ones")
+    gait = replace(gait, pattern=tuple(float(pattern.get(r, 0.0)) for r in rows))
+    problems = gait.problems()
+    if problems:
+        raise GaitError("; ".join(problems))
+    return gait
 
 
 def _check_further(ch: Character, key: str, gait: GaitConfig, train: GaitTrainConfig, selection: Selection,

@@ -131,6 +131,11 @@ class GaitConfig:
     swing, and r_a is the mean of the two. The seed's kangaroo runs on its opposite-phase
     coactivation alone; PPO on that reward found a one-footed hop instead, so r_a, a
     periodic footfall reward as in Siekmann et al. 2021, is beyond the seed.
+    With `pattern` (one amplitude per row of the control space), A·sin(clock) is added to
+    the policy's action before it excites the coactivations: an open-loop rhythm that the
+    policy modulates and corrects, as in policies modulating trajectory generators (Iscen
+    et al. 2018), so that PPO starts from legs that already swing in turn. Also beyond the
+    seed.
     """
 
     speed: float = 1.0  # target forward velocity, m/s
@@ -154,9 +159,12 @@ class GaitConfig:
     axial_friction: float = 1.0  # share of each link's friction along its own x axis (belly scales); 1: isotropic
     alternate: tuple[str, ...] = ()  # two links whose sides take turns on the ground (a run); (): no footfall term
     alternation_weight: float = 0.0  # w_a of r_a, with `alternate`
+    pattern: tuple[float, ...] = ()  # per control-space row, the amplitude of sin(clock) added to the action; ()
 
     def __post_init__(self):
-        object.__setattr__(self, "alternate", tuple(self.alternate))  # a list when read back from a policy's JSON
+        # lists when read back from a policy's JSON
+        object.__setattr__(self, "alternate", tuple(self.alternate))
+        object.__setattr__(self, "pattern", tuple(float(a) for a in self.pattern))
 
     def problems(self) -> list[str]:
         """What is wrong with these settings, as sentences; empty when they are usable."""
@@ -179,6 +187,10 @@ class GaitConfig:
             out.append(f"the footfall weight must be 0 or more, got {self.alternation_weight}")
         elif self.alternate and self.alternation_weight == 0:
             out.append("feet that take turns need a footfall weight above 0")
+        if self.pattern and self.clock_hz <= 0:
+            out.append("a pattern plays on the clock: give a clock rate above 0")
+        if not all(np.isfinite(a) and abs(a) <= 1 for a in self.pattern):
+            out.append(f"pattern amplitudes are shares of the action range, within [-1, 1], got {list(self.pattern)}")
         return out
 
     @property
@@ -255,6 +267,10 @@ class GaitBody:
             raise GaitError(f"a control space of {character.name} must be (k, {character.dof_count}) with k gains, "
                             f"got {self.basis.shape} and {self.gains.shape}")
         self.k = len(self.basis)
+        if config.pattern and len(config.pattern) != self.k:
+            raise GaitError(f"a pattern has one amplitude per coactivation of the control space ({self.k}), "
+                            f"got {len(config.pattern)}")
+        self.pattern = np.array(config.pattern) if config.pattern else np.zeros(self.k)
         self.world = World(character, dt=1.0 / config.physics_hz, solver_iterations=config.solver_iterations)
         if config.axial_friction != 1.0:  # scales along the link frames' x, the spine of a chain body
             for link in [-1] + self.world.joint_ids:
@@ -335,10 +351,17 @@ class GaitBody:
     def targets(self, action: np.ndarray) -> np.ndarray:
         return excitations_to_targets(action, self.basis, self.gains, self.world.lower, self.world.upper)
 
+    def excitation(self, action: np.ndarray) -> np.ndarray:
+        """The policy's action plus the pattern's sinusoids at the clock's phase now, in [-1, 1]."""
+        if not self.config.pattern:
+            return action
+        return np.clip(action + self.pattern * np.sin(2 * np.pi * self.config.clock_hz * self.t), -1.0, 1.0)
+
     def advance(self, action: np.ndarray) -> None:
-        """One control step: drive the PD to u = a·C(k), step the physics, read the body back."""
+        """One control step: drive the PD to u = a·C(k) (a the action and the pattern), step the physics, read
+        the body back."""
         self.action = np.clip(np.asarray(action, dtype=float).reshape(self.k), -1.0, 1.0)
-        self.world.drive(self.targets(self.action))
+        self.world.drive(self.targets(self.excitation(self.action)))
         energy = 0.0
         sub = self.config.substeps
         for _ in range(sub):

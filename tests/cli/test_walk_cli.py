@@ -90,6 +90,10 @@ def test_a_run_names_the_feet_that_take_turns_and_reports_how_they_did(tmp_path,
     assert main([*run, "-o", str(tmp_path / "hop.usda")]) == 0
     assert "trained gait" in capsys.readouterr().out
     assert "sides" not in json.loads((tmp_path / "hop.json").read_text())["measures"]
+    # a rhythm under the policy is part of the gait as well, laid on the selection's rows
+    assert main([*run, *feet, "--pattern", "9:-0.3", "-o", str(tmp_path / "paced.usda")]) == 0
+    assert "trained gait" in capsys.readouterr().out
+    assert json.loads((tmp_path / "paced.json").read_text())["gait"]["pattern"] == [0.0, -0.3]
 
 
 @pytest.mark.parametrize("args, words", [
@@ -111,6 +115,13 @@ def test_a_run_names_the_feet_that_take_turns_and_reports_how_they_did(tmp_path,
     (["walk", "kangaroo", "--speed", "0.5", "--alternate", "left_heel,hoof"], "no link 'hoof'; its links are"),
     (["walk", "kangaroo", "--speed", "0.5", "--alternate", "left_heel,right_heel", "--clock-hz", "0"],
      "follow the clock"),
+    (["walk", "kangaroo", "--speed", "0.5", "--coactivations", "1,9", "--pattern", "9"], "INDEX:AMPLITUDE pairs"),
+    (["walk", "kangaroo", "--speed", "0.5", "--coactivations", "1,9", "--pattern", "9:x"], "INDEX:AMPLITUDE pairs"),
+    (["walk", "kangaroo", "--speed", "0.5", "--coactivations", "1,9", "--pattern", "9:0.1,9:0.2"], "each coactivation once"),
+    (["walk", "kangaroo", "--speed", "0.5", "--coactivations", "1,9", "--pattern", "4:0.3"],
+     "the pattern names [4], outside the control space (coactivations 1,9)"),
+    (["walk", "kangaroo", "--speed", "0.5", "--coactivations", "1,9", "--pattern", "9:1.5"], "within [-1, 1]"),
+    (["walk", "kangaroo", "--speed", "0.5", "--auto", "4", "--pattern", "1:0.3"], "give --coactivations instead"),
 ])
 def test_bad_walk_input_is_one_clear_error(args, words, tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)

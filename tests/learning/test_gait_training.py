@@ -122,22 +122,24 @@ def test_every_committed_gait_matches_todays_settings_so_walk_reuses_it(path):
     ch = characters.load(policy.meta["character"])
     assert policy.meta["source_hash"] == ch.source_hash, f"{path.name} is of another {ch.name} file: retrain it"
     # the feet that take turns are the gait's own (a run's, as `walk --alternate` asks), not the character's
-    own = {"alternate": policy.config.alternate, "alternation_weight": policy.config.alternation_weight}
+    own = {"alternate": policy.config.alternate, "alternation_weight": policy.config.alternation_weight,
+           "pattern": policy.config.pattern}
     today = gait_settings(ch, policy.config.speed, **own)
     assert policy.config == today, f"{path.name} was trained with other settings than today's: retrain it"
     assert gait_key(ch, policy.basis, policy.gains, today) == policy.meta["key"]
 
 
-def test_a_runs_footfalls_are_part_of_its_gaits_key_and_a_gait_without_them_keeps_its_key():
+def test_a_runs_footfalls_and_pattern_are_part_of_its_gaits_key_and_a_gait_without_them_keeps_its_key():
     ch = characters.load("kangaroo")
     basis, gains = np.eye(ch.dof_count)[:2], np.ones(2)
     hop = gait_settings(ch, 0.5)
     run = gait_settings(ch, 0.5, alternate=("left_heel", "right_heel"), alternation_weight=0.4)
     heavier = gait_settings(ch, 0.5, alternate=("left_heel", "right_heel"), alternation_weight=1.0)
-    keys = {gait_key(ch, basis, gains, g) for g in (hop, run, heavier)}
-    assert len(keys) == 3
+    paced = gait_settings(ch, 0.5, alternate=("left_heel", "right_heel"), alternation_weight=0.4, pattern=(0.0, -0.3))
+    keys = {gait_key(ch, basis, gains, g) for g in (hop, run, heavier, paced)}
+    assert len(keys) == 4
     # the settings a key leaves out at their defaults are those a gait committed before them lacks
-    before = {k: v for k, v in asdict(hop).items() if k not in ("alternate", "alternation_weight")}
+    before = {k: v for k, v in asdict(hop).items() if k not in ("alternate", "alternation_weight", "pattern")}
     assert gait_key(ch, basis, gains, hop) == store.key(ch.source_hash, basis.tolist(), gains.tolist(), before)
 
 

@@ -234,3 +234,37 @@ def test_bad_footfall_settings_are_named(settings, words):
 def test_a_policys_json_list_of_feet_reads_back_as_the_same_settings():
     saved = GaitConfig(alternate=("left_heel", "right_heel"), alternation_weight=0.4)
     assert GaitConfig(**{**saved.__dict__, "alternate": ["left_heel", "right_heel"]}) == saved
+
+
+def test_a_pattern_adds_its_sinusoids_on_the_clock_to_the_action(snake, snake_coacts):
+    """The rhythm is A·sin(clock) on each row, added to the action and clipped; the observation keeps the policy's own."""
+    basis, gains = control_space(snake, snake_coacts, Selection("manual", indices=(1, 3)))
+    body = GaitBody(snake, basis, gains, GaitConfig(clock_hz=1.0, pattern=(0.0, -0.5)))
+    plain = GaitBody(snake, basis, gains, GaitConfig(clock_hz=1.0))
+    try:
+        action = np.array([0.2, 0.8])
+        body.t = 0.25  # sin = 1
+        assert np.allclose(body.excitation(action), [0.2, 0.3])
+        body.t = 0.75  # sin = -1: 0.8 + 0.5 clipped to the action range
+        assert np.allclose(body.excitation(action), [0.2, 1.0])
+        body.t = plain.t = 0.25
+        body.advance(action)
+        plain.advance(np.array([0.2, 0.3]))
+        assert np.allclose(body.world.joint_state()[0], plain.world.joint_state()[0])  # the same PD targets
+        assert np.allclose(body.observation()[-2:], action)  # the last action in the observation is the policy's
+    finally:
+        body.close()
+        plain.close()
+    with pytest.raises(GaitError, match="one amplitude per coactivation of the control space \\(2\\), got 3"):
+        GaitBody(snake, basis, gains, GaitConfig(clock_hz=1.0, pattern=(0.1, 0.2, 0.3)))
+
+
+@pytest.mark.parametrize("settings, words", [
+    ({"pattern": (0.3,), "clock_hz": 0.0}, "plays on the clock"),
+    ({"pattern": (1.5,)}, "within [-1, 1]"),
+    ({"pattern": (float("nan"),)}, "within [-1, 1]"),
+])
+def test_bad_patterns_are_named(settings, words):
+    problems = GaitConfig(**settings).problems()
+    assert any(words in p for p in problems), problems
+    assert GaitConfig(pattern=[0, -0.3]) == GaitConfig(pattern=(0.0, -0.3))  # a policy's JSON list reads back the same
