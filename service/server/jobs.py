@@ -40,6 +40,7 @@ TRAIN_DEFAULTS = {"steps": 50_000, "checkpoint_every": 10_000, "validation_episo
 GAIT_DEFAULTS = {"steps": 100_000, "seconds": 20.0}
 MAX_GAIT_SPEED = 10.0  # m/s
 MAX_GAIT_SECONDS = 120.0
+MAX_CLOCK_HZ = 10.0
 CLIP_CHUNK = 64 * 1024  # bytes of a clip per GetGaitClip message
 PROGRESS_EVERY = 0.2  # seconds between the store writes of a job's progress (its last one is always written)
 
@@ -126,7 +127,20 @@ def gait_request(request) -> dict:
     if weight and not alternate:
         raise ValueError("alternation_weight weighs the footfalls of alternate; name the two links too, or leave it 0")
     footfalls = {"alternate": alternate, "alternation_weight": weight or ALTERNATION_WEIGHT} if alternate else {}
-    return {**footfalls, "speed": speed, "preferred_axis": axis, "seconds": seconds, "steps": steps, "seed": request.seed,
+    clock = request.clock_hz
+    if not (math.isfinite(clock) and 0 <= clock <= MAX_CLOCK_HZ):
+        raise ValueError(f"clock_hz must be above 0 and at most {MAX_CLOCK_HZ:g} Hz (0 for the character's own), "
+                         f"got {clock:g}")
+    pattern = dict(request.pattern)
+    bad = {i: a for i, a in pattern.items() if i < 1 or not (math.isfinite(a) and abs(a) <= 1)}
+    if bad:
+        raise ValueError(f"pattern maps 1-based coactivations to amplitudes from -1 to 1, got {bad}")
+    if pattern and request.auto_k:
+        raise ValueError("pattern plays on chosen coactivations, and auto_k chooses them only in training; "
+                         "give coactivations instead")
+    rhythm = {**({"clock_hz": clock} if clock else {}),
+              **({"pattern": {str(i): a for i, a in sorted(pattern.items())}} if pattern else {})}
+    return {**footfalls, **rhythm, "speed": speed, "preferred_axis": axis, "seconds": seconds, "steps": steps, "seed": request.seed,
             "coactivations": indices,
             "top_k": request.top_k, "random_k": request.random_k, "selection_seed": request.selection_seed,
             "joint_space": request.joint_space, "auto_k": request.auto_k,
@@ -142,6 +156,17 @@ def check_gait_space(params: dict, ch) -> None:
         except GaitError as e:
             raise ValueError(f"alternate: {e}") from None
     dof_count = ch.dof_count
+    if params["coactivations"]:
+        space = params["coactivations"]
+    elif params["joint_space"]:
+        space = range(1, dof_count + 1)
+    elif params["random_k"]:
+        space = None  # drawn in the job, where `walk` names a pattern outside it
+    else:
+        space = range(1, (params["top_k"] or 4) + 1)
+    outside = [i for i in sorted(int(i) for i in params.get("pattern", {})) if space is not None and i not in space]
+    if outside:
+        raise ValueError(f"pattern names {outside}, outside the control space; it plays on the selected coactivations")
     big = [i for i in params["coactivations"] if i > dof_count]
     k = max(params["top_k"], params["random_k"], params.get("auto_k", 0))
     if big or k > dof_count:
@@ -154,6 +179,8 @@ def job_message(job: dict, record: dict) -> pb.Job:
     request = dict(record.get("request", {}))
     if "method" in request:
         request["method"] = pb.DISCOVERY_METHOD_GAN if request["method"] == "gan" else pb.DISCOVERY_METHOD_RANDOM
+    if "pattern" in request:  # JSON keeps a map's keys as strings
+        request["pattern"] = {int(i): a for i, a in request["pattern"].items()}
     result = record.get("result")
     message = pb.Job(id=job["id"], kind=KINDS[job["kind"]], character=job["character"],
                      state=JOB_STATES[job["state"]], stage=job["stage"], done=job["done"], total=job["total"],

@@ -359,6 +359,7 @@ def walk_gait(character: str, options: ServiceOptions, request: dict, folder: st
                   seconds=request["seconds"], train=train_budget(request["steps"], request["seed"]),
                   babble=replace(options.dance().babble, preferred_axis=request.get("preferred_axis", "character")),
                   progress=progress, alternate=tuple(request.get("alternate", ())) or None,
-                  alternation_weight=request.get("alternation_weight"),
+                  alternation_weight=request.get("alternation_weight"), clock_hz=request.get("clock_hz"),
+                  pattern={int(i): a for i, a in request.get("pattern", {}).items()} or None,
                   command="coactive serve, Jobs.StartJob JOB_KIND_GAIT " + " ".join(f"{k}={v}" for k, v in request.items()))
     return report.to_dict()

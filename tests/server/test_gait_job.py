@@ -107,6 +107,16 @@ def test_a_gait_job_runs_with_feet_that_take_turns(client):
     assert sum(report["measures"]["sides"].values()) == pytest.approx(1.0)
 
 
+@pytest.mark.slow
+def test_a_gait_job_plays_its_pattern_on_its_own_clock(client):
+    request = {**GAIT, "clock_hz": 2.0, "pattern": {2: -0.3}}
+    end = finished(client, client.jobs.StartJob(pb.StartJobRequest(**request), timeout=30).id)
+    assert end.state == pb.JOB_STATE_SUCCEEDED, end.message
+    assert end.request.clock_hz == 2.0 and dict(end.request.pattern) == {2: -0.3}
+    report = json.loads(end.result.json)
+    assert report["gait"]["clock_hz"] == 2.0 and report["gait"]["pattern"] == [0.0, -0.3]  # on the top 2's rows
+
+
 @pytest.mark.parametrize("change, message", [
     ({"speed": 0.0}, "speed must be"),
     ({"speed": 50.0}, "at most 10 m/s"),
@@ -124,6 +134,12 @@ def test_a_gait_job_runs_with_feet_that_take_turns(client):
     ({"alternation_weight": 0.5}, "name the two links too"),
     ({"alternate": ["seg1", "hoof"]}, "alternate: snake has no link 'hoof'; its links are"),
     ({"alternate": ["seg1", "seg9"], "alternation_weight": -1.0}, "alternation_weight must be 0 or more"),
+    ({"clock_hz": -1.0}, "clock_hz must be above 0 and at most 10 Hz"),
+    ({"clock_hz": 20.0}, "clock_hz must be above 0 and at most 10 Hz"),
+    ({"pattern": {2: 1.5}}, "amplitudes from -1 to 1"),
+    ({"pattern": {0: 0.3}}, "pattern maps 1-based coactivations"),
+    ({"pattern": {3: 0.3}}, "pattern names [3], outside the control space"),
+    ({"top_k": 0, "auto_k": 3, "pattern": {1: 0.3}}, "give coactivations instead"),
 ])
 def test_bad_gait_requests_name_the_field(client, code_of, change, message):
     code, details = code_of(client.jobs.StartJob, pb.StartJobRequest(**{**GAIT, **change}), timeout=30)
