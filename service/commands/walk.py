@@ -180,6 +180,11 @@ def run(args) -> int:
     print(f"  target {report.speed:g} m/s, mean {m['mean_speed']:.2f} m/s (mean abs error {m['mean_abs_speed_error']:.2f}); "
           + ("stayed up" if m["survived"] else f"ended at {m['fall_time']:.1f} s: {m['fall_reason']}")
           + f" over {report.seconds:.1f} s; " + ("no forward progress" if m['energy_per_metre'] is None else f"{m['energy_per_metre']:.3g} J/m"))
+    if "sides" in m:
+        sides, turns = m["sides"], m["turns"]
+        print(f"  feet: one side down {sides['one_down']:.0%}, both {sides['both_down']:.0%}, "
+              f"neither {sides['neither_down']:.0%}; down in their stance / swing half of the clock: "
+              + ", ".join(f"{name} {t['stance']:.0%} / {t['swing']:.0%}" for name, t in zip(report.gait["alternate"], turns)))
     print(f"  wrote {report.outputs['usd']} and {report.outputs['json']}")
     return 0
 

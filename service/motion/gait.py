@@ -547,7 +547,9 @@ def gait_measures(run: GaitRun, config: GaitConfig, feet_links: list[str] | None
     energy per metre is the joints' work over the forward distance; jerk the mean squared
     third difference of the joint angles over the control step cubed. With `sides` (the
     link sets of `GaitConfig.alternate`), the shares of frames with one side down, both
-    and neither: a run has one side down, a hop both.
+    and neither: a run has one side down, a hop both; and each side's share of frames down
+    in its stance half of the clock against its swing half: feet that keep their turns are
+    down far more in the first.
     """
     dt = 1.0 / run.fps
     t = np.arange(len(run.com)) * dt
@@ -583,7 +585,7 @@ def gait_measures(run: GaitRun, config: GaitConfig, feet_links: list[str] | None
         "mean_squared_jerk": float(np.mean(jerk**2)),
         "duty_factor": {n: float(c[:, j].mean()) for j, n in enumerate(names)},
         "touchdown_order": [n for _, n in touchdowns[-8:]],
-        **({"sides": side_shares(run, sides)} if sides else {}),
+        **({"sides": side_shares(run, sides), "turns": turn_shares(run, sides, config.clock_hz)} if sides else {}),
     }
 
 
@@ -593,6 +595,21 @@ def side_shares(run: GaitRun, sides: list[set[str]]) -> dict:
     a, b = down
     return {"one_down": float((a ^ b).mean()), "both_down": float((a & b).mean()),
             "neither_down": float((~a & ~b).mean())}
+
+
+def turn_shares(run: GaitRun, sides: list[set[str]], clock_hz: float) -> list[dict]:
+    """Per side, the share of frames it is down in its stance half of the clock and in its swing half.
+
+    The halves are `GaitBody.alternation`'s: sin of the clock above `ALTERNATION_MARGIN` is the
+    first side's stance and the second's swing, below its negative the reverse.
+    """
+    s = np.sin(2 * np.pi * clock_hz * np.arange(len(run.contacts)) / run.fps)
+    out = []
+    for stance, side in zip((s, -s), sides):
+        down = run.contacts[:, [j for j, n in enumerate(run.link_names) if n in side]].any(axis=1)
+        halves = {"stance": stance > ALTERNATION_MARGIN, "swing": stance < -ALTERNATION_MARGIN}
+        out.append({h: float(down[m].mean()) if m.any() else 0.0 for h, m in halves.items()})
+    return out
 
 
 def config_dict(config: GaitConfig) -> dict:

@@ -76,11 +76,15 @@ def test_a_run_names_the_feet_that_take_turns_and_reports_how_they_did(tmp_path,
     feet = ["--alternate", "left_heel,right_heel", "--clock-hz", "1.5"]
     out = tmp_path / "run.usda"
     assert main([*run, *feet, "-o", str(out)]) == 0
-    assert "trained gait" in capsys.readouterr().out
+    said = capsys.readouterr().out
+    assert "trained gait" in said
     report = json.loads(out.with_suffix(".json").read_text())
     assert report["gait"]["alternate"] == ["left_heel", "right_heel"] and report["gait"]["alternation_weight"] == 0.4
     sides = report["measures"]["sides"]
     assert sum(sides.values()) == pytest.approx(1.0) and set(sides) == {"one_down", "both_down", "neither_down"}
+    turns = report["measures"]["turns"]
+    assert len(turns) == 2 and all(0.0 <= t[half] <= 1.0 for t in turns for half in ("stance", "swing"))
+    assert f"left_heel {turns[0]['stance']:.0%} / {turns[0]['swing']:.0%}" in said
     # a run's checkpoints are judged on their footfalls too, not on speed and survival alone
     assert all(0.0 <= v["alternation"] <= 1.0 for v in report["policy"]["validation"])
     assert validate(out) == []

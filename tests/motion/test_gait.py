@@ -10,6 +10,7 @@ from service.motion.gait import (
     GaitBody,
     GaitConfig,
     GaitError,
+    GaitRun,
     Selection,
     control_space,
     excitations_to_targets,
@@ -17,6 +18,7 @@ from service.motion.gait import (
     parse_indices,
     select_rows,
     side_links,
+    turn_shares,
 )
 
 BABBLE = BabbleConfig(episodes=8)
@@ -268,3 +270,16 @@ def test_bad_patterns_are_named(settings, words):
     problems = GaitConfig(**settings).problems()
     assert any(words in p for p in problems), problems
     assert GaitConfig(pattern=[0, -0.3]) == GaitConfig(pattern=(0.0, -0.3))  # a policy's JSON list reads back the same
+
+
+def test_turn_shares_tell_feet_that_keep_the_clock_from_feet_that_ignore_it():
+    fps, hz = 30.0, 1.0
+    t = np.arange(90) / fps
+    left_turn = np.sin(2 * np.pi * hz * t) > 0
+    contacts = np.stack([left_turn, ~left_turn, np.ones_like(left_turn)], axis=1)  # left, right, a foot always down
+    run = GaitRun(fps, ["l", "r", "x"], np.zeros((90, 3, 3)), np.zeros((90, 3, 4)), np.zeros((90, 3)), contacts,
+                  np.zeros(90), np.zeros((90, 1)), np.zeros((90, 1)), False, None, "")
+    kept = turn_shares(run, [{"l"}, {"r"}], hz)
+    assert kept == [{"stance": 1.0, "swing": 0.0}, {"stance": 1.0, "swing": 0.0}]
+    ignored = turn_shares(run, [{"x"}, {"r"}], hz)  # always down: as often in its swing as in its stance
+    assert ignored[0] == {"stance": 1.0, "swing": 1.0}
