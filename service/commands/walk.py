@@ -80,10 +80,11 @@ def register(sub) -> None:
     p.add_argument("--alternation-weight", type=float, default=None, metavar="W",
                    help="weight of the footfall term that --alternate adds to the reward "
                         f"(default: {ALTERNATION_WEIGHT:g})")
-    p.add_argument("--pattern", default=None, metavar="I:A,...",
-                   help="a rhythm under the policy: A·sin(clock) added to coactivation I's excitation (A a share "
-                        "of the action range, -1 to 1; I as --coactivations numbers them, one of the selected), "
-                        "e.g. 9:-0.3 to swing the legs in turn (default: none)")
+    p.add_argument("--pattern", default=None, metavar="I:A[@P],...",
+                   help="a rhythm under the policy: A·sin(2π(clock + P)) added to coactivation I's excitation (A a "
+                        "share of the action range, -1 to 1; P a phase in cycles, 0 to 1, default 0; I as "
+                        "--coactivations numbers them, one of the selected), e.g. 9:-0.45@0.81,12:0.3@0.56 to "
+                        "swing the kangaroo's legs in turn and lift each foot before it swings (default: none)")
     p.add_argument("--preferred-axis", choices=PREFERRED_AXES, default=BabbleConfig().preferred_axis,
                    help="the babble's preferred axis of motion, which shapes the coactivations (default: %(default)s)")
     p.add_argument("--babble-episodes", type=int, default=BabbleConfig().episodes,
@@ -139,20 +140,22 @@ def footfalls_of(args) -> tuple[tuple[str, ...] | None, float | None]:
     return sides, ALTERNATION_WEIGHT if args.alternation_weight is None else args.alternation_weight
 
 
-def pattern_of(args) -> dict[int, float] | None:
-    """The amplitudes --pattern gives, by 1-based coactivation (None: not asked for)."""
+def pattern_of(args) -> dict[int, tuple[float, float]] | None:
+    """The (amplitude, phase) --pattern gives, by 1-based coactivation (None: not asked for)."""
     if args.pattern is None:
         return None
-    out: dict[int, float] = {}
+    out: dict[int, tuple[float, float]] = {}
     for part in args.pattern.split(","):
-        index, _, amplitude = part.partition(":")
+        index, _, term = part.partition(":")
+        amplitude, _, phase = term.partition("@")
         try:
-            i, a = int(index), float(amplitude)
+            i, a, p = int(index), float(amplitude), float(phase or 0.0)
         except ValueError:
-            raise GaitError(f"--pattern takes INDEX:AMPLITUDE pairs, e.g. 9:-0.3,11:0.2; got {part.strip()!r}") from None
+            raise GaitError(f"--pattern takes INDEX:AMPLITUDE or INDEX:AMPLITUDE@PHASE terms, e.g. 9:-0.45@0.81,12:0.3; "
+                            f"got {part.strip()!r}") from None
         if i < 1 or i in out:
             raise GaitError(f"--pattern names each coactivation once, by its 1-based index; got {args.pattern!r}")
-        out[i] = a
+        out[i] = (a, p)
     return out
 
 

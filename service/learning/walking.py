@@ -68,7 +68,7 @@ CHARACTER_TRAINING = {
     "kangaroo": {"gamma": 0.99, "learning_rate": 3e-4, "judge_seconds": 20.0, "checkpoint_every": 50_000},
 }
 # GaitConfig fields added after the first gaits were committed, with the defaults a key leaves out
-UNKEYED_DEFAULTS = {"alternate": (), "alternation_weight": 0.0, "pattern": ()}
+UNKEYED_DEFAULTS = {"alternate": (), "alternation_weight": 0.0, "pattern": (), "pattern_phase": ()}
 
 
 def character_training(character: Character, train: GaitTrainConfig) -> GaitTrainConfig:
@@ -152,7 +152,7 @@ def walk(character: str | os.PathLike | Character, speed: float, out: str | os.P
          selection: Selection = Selection(), seconds: float = 20.0, policy: str | os.PathLike | None = None,
          retrain: bool = False, train: GaitTrainConfig = GaitTrainConfig(), babble: BabbleConfig = BabbleConfig(),
          progress: Progress = silent, command: str = "", ramp: bool = True, further: bool = False,
-         pattern: Mapping[int, float] | None = None, **gait_overrides) -> WalkReport:
+         pattern: Mapping[int, tuple[float, float]] | None = None, **gait_overrides) -> WalkReport:
     """Make a character walk (slither, crawl) at `speed` m/s for `seconds`, and write OUT.usda and OUT.json.
 
     Parameters
@@ -185,10 +185,10 @@ def walk(character: str | os.PathLike | Character, speed: float, out: str | os.P
     further : bool
         Take the cached gait's finished training further, to `train.steps`, from its last checkpoint,
         instead of playing it (GaitError when there is none, or it has trained that far already).
-    pattern : mapping of int to float, optional
+    pattern : mapping of int to (float, float), optional
         A rhythm under the policy: coactivation (1-based, of the selection; a DOF in the joint space) to
-        the amplitude, a share of the action range, of sin(clock) added to its excitation
-        (`GaitConfig.pattern`). Not with an automatic selection.
+        the amplitude A, a share of the action range, and the phase φ, in cycles, of A·sin(2π(f·t + φ))
+        on the clock, added to its excitation (`GaitConfig.pattern`). Not with an automatic selection.
     **gait_overrides
         GaitConfig fields (None: the character's default, see `gait_settings`).
 
@@ -259,8 +259,9 @@ def walk(character: str | os.PathLike | Character, speed: float, out: str | os.P
     return report
 
 
-def _with_pattern(gait: GaitConfig, pattern: Mapping[int, float], selection: Selection, rows: list[int]) -> GaitConfig:
-    """`gait` with the pattern's amplitudes laid on the control space's rows; GaitError naming a bad one."""
+def _with_pattern(gait: GaitConfig, pattern: Mapping[int, tuple[float, float]], selection: Selection,
+                  rows: list[int]) -> GaitConfig:
+    """`gait` with the pattern's amplitudes and phases laid on the control space's rows; GaitError naming a bad one."""
     if selection.kind == "auto":
         raise GaitError("a pattern plays on chosen coactivations; an automatic selection (--auto) chooses them "
                         "only in training, so give --coactivations instead")
@@ -269,7 +270,9 @@ def _with_pattern(gait: GaitConfig, pattern: Mapping[int, float], selection: Sel
         space = "DOFs 1.." + str(len(rows)) if selection.kind == "joints" else "coactivations " + ",".join(map(str, rows))
         raise GaitError(f"the pattern names {outside}, outside the control space ({space}); "
                         "a pattern plays on the selected ones")
-    gait = replace(gait, pattern=tuple(float(pattern.get(r, 0.0)) for r in rows))
+    terms = [pattern.get(r, (0.0, 0.0)) for r in rows]
+    phases = tuple(float(p) for _, p in terms)
+    gait = replace(gait, pattern=tuple(float(a) for a, _ in terms), pattern_phase=phases if any(phases) else ())
     problems = gait.problems()
     if problems:
         raise GaitError("; ".join(problems))

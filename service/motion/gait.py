@@ -131,8 +131,9 @@ class GaitConfig:
     swing, and r_a is the mean of the two. The seed's kangaroo runs on its opposite-phase
     coactivation alone; PPO on that reward found a one-footed hop instead, so r_a, a
     periodic footfall reward as in Siekmann et al. 2021, is beyond the seed.
-    With `pattern` (one amplitude per row of the control space), A·sin(clock) is added to
-    the policy's action before it excites the coactivations: an open-loop rhythm that the
+    With `pattern` (one amplitude A per row of the control space, and `pattern_phase` one
+    phase φ in cycles, 0 when empty), A·sin(2π(f·t + φ)) on the clock f is added to the
+    policy's action before it excites the coactivations: an open-loop rhythm that the
     policy modulates and corrects, as in policies modulating trajectory generators (Iscen
     et al. 2018), so that PPO starts from legs that already swing in turn. Also beyond the
     seed.
@@ -159,12 +160,14 @@ class GaitConfig:
     axial_friction: float = 1.0  # share of each link's friction along its own x axis (belly scales); 1: isotropic
     alternate: tuple[str, ...] = ()  # two links whose sides take turns on the ground (a run); (): no footfall term
     alternation_weight: float = 0.0  # w_a of r_a, with `alternate`
-    pattern: tuple[float, ...] = ()  # per control-space row, the amplitude of sin(clock) added to the action; ()
+    pattern: tuple[float, ...] = ()  # per control-space row, the amplitude of the sinusoid added to the action
+    pattern_phase: tuple[float, ...] = ()  # per row, its phase in cycles of the clock; (): all 0
 
     def __post_init__(self):
         # lists when read back from a policy's JSON
         object.__setattr__(self, "alternate", tuple(self.alternate))
         object.__setattr__(self, "pattern", tuple(float(a) for a in self.pattern))
+        object.__setattr__(self, "pattern_phase", tuple(float(p) for p in self.pattern_phase))
 
     def problems(self) -> list[str]:
         """What is wrong with these settings, as sentences; empty when they are usable."""
@@ -191,6 +194,10 @@ class GaitConfig:
             out.append("a pattern plays on the clock: give a clock rate above 0")
         if not all(np.isfinite(a) and abs(a) <= 1 for a in self.pattern):
             out.append(f"pattern amplitudes are shares of the action range, within [-1, 1], got {list(self.pattern)}")
+        if self.pattern_phase and len(self.pattern_phase) != len(self.pattern):
+            out.append(f"a pattern has one phase per amplitude, got {len(self.pattern_phase)} for {len(self.pattern)}")
+        if not all(np.isfinite(p) and 0 <= p < 1 for p in self.pattern_phase):
+            out.append(f"pattern phases are in cycles of the clock, from 0 up to 1, got {list(self.pattern_phase)}")
         return out
 
     @property
@@ -271,6 +278,7 @@ class GaitBody:
             raise GaitError(f"a pattern has one amplitude per coactivation of the control space ({self.k}), "
                             f"got {len(config.pattern)}")
         self.pattern = np.array(config.pattern) if config.pattern else np.zeros(self.k)
+        self.pattern_phase = 2 * np.pi * np.array(config.pattern_phase) if config.pattern_phase else np.zeros(self.k)
         self.world = World(character, dt=1.0 / config.physics_hz, solver_iterations=config.solver_iterations)
         if config.axial_friction != 1.0:  # scales along the link frames' x, the spine of a chain body
             for link in [-1] + self.world.joint_ids:
@@ -355,7 +363,8 @@ class GaitBody:
         """The policy's action plus the pattern's sinusoids at the clock's phase now, in [-1, 1]."""
         if not self.config.pattern:
             return action
-        return np.clip(action + self.pattern * np.sin(2 * np.pi * self.config.clock_hz * self.t), -1.0, 1.0)
+        rhythm = self.pattern * np.sin(2 * np.pi * self.config.clock_hz * self.t + self.pattern_phase)
+        return np.clip(action + rhythm, -1.0, 1.0)
 
     def advance(self, action: np.ndarray) -> None:
         """One control step: drive the PD to u = a·C(k) (a the action and the pattern), step the physics, read

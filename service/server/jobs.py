@@ -131,15 +131,18 @@ def gait_request(request) -> dict:
     if not (math.isfinite(clock) and 0 <= clock <= MAX_CLOCK_HZ):
         raise ValueError(f"clock_hz must be above 0 and at most {MAX_CLOCK_HZ:g} Hz (0 for the character's own), "
                          f"got {clock:g}")
-    pattern = dict(request.pattern)
-    bad = {i: a for i, a in pattern.items() if i < 1 or not (math.isfinite(a) and abs(a) <= 1)}
-    if bad:
-        raise ValueError(f"pattern maps 1-based coactivations to amplitudes from -1 to 1, got {bad}")
+    pattern = [{"coactivation": t.coactivation, "amplitude": t.amplitude, "phase": t.phase} for t in request.pattern]
+    for t in pattern:
+        if t["coactivation"] < 1 or not (math.isfinite(t["amplitude"]) and abs(t["amplitude"]) <= 1) \
+                or not (math.isfinite(t["phase"]) and 0 <= t["phase"] < 1):
+            raise ValueError("each pattern term is a 1-based coactivation, an amplitude from -1 to 1 and a phase "
+                             f"from 0 up to 1, got {t}")
+    if len({t["coactivation"] for t in pattern}) != len(pattern):
+        raise ValueError(f"pattern names each coactivation once, got {[t['coactivation'] for t in pattern]}")
     if pattern and request.auto_k:
         raise ValueError("pattern plays on chosen coactivations, and auto_k chooses them only in training; "
                          "give coactivations instead")
-    rhythm = {**({"clock_hz": clock} if clock else {}),
-              **({"pattern": {str(i): a for i, a in sorted(pattern.items())}} if pattern else {})}
+    rhythm = {**({"clock_hz": clock} if clock else {}), **({"pattern": pattern} if pattern else {})}
     return {**footfalls, **rhythm, "speed": speed, "preferred_axis": axis, "seconds": seconds, "steps": steps, "seed": request.seed,
             "coactivations": indices,
             "top_k": request.top_k, "random_k": request.random_k, "selection_seed": request.selection_seed,
@@ -164,7 +167,7 @@ def check_gait_space(params: dict, ch) -> None:
         space = None  # drawn in the job, where `walk` names a pattern outside it
     else:
         space = range(1, (params["top_k"] or 4) + 1)
-    outside = [i for i in sorted(int(i) for i in params.get("pattern", {})) if space is not None and i not in space]
+    outside = [t["coactivation"] for t in params.get("pattern", []) if space is not None and t["coactivation"] not in space]
     if outside:
         raise ValueError(f"pattern names {outside}, outside the control space; it plays on the selected coactivations")
     big = [i for i in params["coactivations"] if i > dof_count]
@@ -179,8 +182,6 @@ def job_message(job: dict, record: dict) -> pb.Job:
     request = dict(record.get("request", {}))
     if "method" in request:
         request["method"] = pb.DISCOVERY_METHOD_GAN if request["method"] == "gan" else pb.DISCOVERY_METHOD_RANDOM
-    if "pattern" in request:  # JSON keeps a map's keys as strings
-        request["pattern"] = {int(i): a for i, a in request["pattern"].items()}
     result = record.get("result")
     message = pb.Job(id=job["id"], kind=KINDS[job["kind"]], character=job["character"],
                      state=JOB_STATES[job["state"]], stage=job["stage"], done=job["done"], total=job["total"],

@@ -95,9 +95,10 @@ def test_a_run_names_the_feet_that_take_turns_and_reports_how_they_did(tmp_path,
     assert "trained gait" in capsys.readouterr().out
     assert "sides" not in json.loads((tmp_path / "hop.json").read_text())["measures"]
     # a rhythm under the policy is part of the gait as well, laid on the selection's rows
-    assert main([*run, *feet, "--pattern", "9:-0.3", "-o", str(tmp_path / "paced.usda")]) == 0
+    assert main([*run, *feet, "--pattern", "9:-0.3@0.75", "-o", str(tmp_path / "paced.usda")]) == 0
     assert "trained gait" in capsys.readouterr().out
-    assert json.loads((tmp_path / "paced.json").read_text())["gait"]["pattern"] == [0.0, -0.3]
+    paced = json.loads((tmp_path / "paced.json").read_text())["gait"]
+    assert paced["pattern"] == [0.0, -0.3] and paced["pattern_phase"] == [0.0, 0.75]
 
 
 @pytest.mark.parametrize("args, words", [
@@ -119,8 +120,10 @@ def test_a_run_names_the_feet_that_take_turns_and_reports_how_they_did(tmp_path,
     (["walk", "kangaroo", "--speed", "0.5", "--alternate", "left_heel,hoof"], "no link 'hoof'; its links are"),
     (["walk", "kangaroo", "--speed", "0.5", "--alternate", "left_heel,right_heel", "--clock-hz", "0"],
      "follow the clock"),
-    (["walk", "kangaroo", "--speed", "0.5", "--coactivations", "1,9", "--pattern", "9"], "INDEX:AMPLITUDE pairs"),
-    (["walk", "kangaroo", "--speed", "0.5", "--coactivations", "1,9", "--pattern", "9:x"], "INDEX:AMPLITUDE pairs"),
+    (["walk", "kangaroo", "--speed", "0.5", "--coactivations", "1,9", "--pattern", "9"], "INDEX:AMPLITUDE or"),
+    (["walk", "kangaroo", "--speed", "0.5", "--coactivations", "1,9", "--pattern", "9:x"], "INDEX:AMPLITUDE or"),
+    (["walk", "kangaroo", "--speed", "0.5", "--coactivations", "1,9", "--pattern", "9:0.3@y"], "INDEX:AMPLITUDE@PHASE"),
+    (["walk", "kangaroo", "--speed", "0.5", "--coactivations", "1,9", "--pattern", "9:0.3@1.5"], "from 0 up to 1"),
     (["walk", "kangaroo", "--speed", "0.5", "--coactivations", "1,9", "--pattern", "9:0.1,9:0.2"], "each coactivation once"),
     (["walk", "kangaroo", "--speed", "0.5", "--coactivations", "1,9", "--pattern", "4:0.3"],
      "the pattern names [4], outside the control space (coactivations 1,9)"),

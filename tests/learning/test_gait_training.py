@@ -123,7 +123,7 @@ def test_every_committed_gait_matches_todays_settings_so_walk_reuses_it(path):
     assert policy.meta["source_hash"] == ch.source_hash, f"{path.name} is of another {ch.name} file: retrain it"
     # the feet that take turns are the gait's own (a run's, as `walk --alternate` asks), not the character's
     own = {"alternate": policy.config.alternate, "alternation_weight": policy.config.alternation_weight,
-           "pattern": policy.config.pattern}
+           "pattern": policy.config.pattern, "pattern_phase": policy.config.pattern_phase}
     today = gait_settings(ch, policy.config.speed, **own)
     assert policy.config == today, f"{path.name} was trained with other settings than today's: retrain it"
     assert gait_key(ch, policy.basis, policy.gains, today) == policy.meta["key"]
@@ -136,10 +136,13 @@ def test_a_runs_footfalls_and_pattern_are_part_of_its_gaits_key_and_a_gait_witho
     run = gait_settings(ch, 0.5, alternate=("left_heel", "right_heel"), alternation_weight=0.4)
     heavier = gait_settings(ch, 0.5, alternate=("left_heel", "right_heel"), alternation_weight=1.0)
     paced = gait_settings(ch, 0.5, alternate=("left_heel", "right_heel"), alternation_weight=0.4, pattern=(0.0, -0.3))
-    keys = {gait_key(ch, basis, gains, g) for g in (hop, run, heavier, paced)}
-    assert len(keys) == 4
+    phased = gait_settings(ch, 0.5, alternate=("left_heel", "right_heel"), alternation_weight=0.4, pattern=(0.0, -0.3),
+                           pattern_phase=(0.0, 0.75))
+    keys = {gait_key(ch, basis, gains, g) for g in (hop, run, heavier, paced, phased)}
+    assert len(keys) == 5
     # the settings a key leaves out at their defaults are those a gait committed before them lacks
-    before = {k: v for k, v in asdict(hop).items() if k not in ("alternate", "alternation_weight", "pattern")}
+    before = {k: v for k, v in asdict(hop).items()
+              if k not in ("alternate", "alternation_weight", "pattern", "pattern_phase")}
     assert gait_key(ch, basis, gains, hop) == store.key(ch.source_hash, basis.tolist(), gains.tolist(), before)
 
 

@@ -249,6 +249,10 @@ def test_a_pattern_adds_its_sinusoids_on_the_clock_to_the_action(snake, snake_co
         assert np.allclose(body.excitation(action), [0.2, 0.3])
         body.t = 0.75  # sin = -1: 0.8 + 0.5 clipped to the action range
         assert np.allclose(body.excitation(action), [0.2, 1.0])
+        phased = GaitBody(snake, basis, gains, GaitConfig(clock_hz=1.0, pattern=(0.0, -0.5), pattern_phase=(0.0, 0.25)))
+        phased.t = 0.0  # sin(2π(0 + 0.25)) = 1: a quarter cycle ahead
+        assert np.allclose(phased.excitation(action), [0.2, 0.3])
+        phased.close()
         body.t = plain.t = 0.25
         body.advance(action)
         plain.advance(np.array([0.2, 0.3]))
@@ -265,6 +269,8 @@ def test_a_pattern_adds_its_sinusoids_on_the_clock_to_the_action(snake, snake_co
     ({"pattern": (0.3,), "clock_hz": 0.0}, "plays on the clock"),
     ({"pattern": (1.5,)}, "within [-1, 1]"),
     ({"pattern": (float("nan"),)}, "within [-1, 1]"),
+    ({"pattern": (0.3, 0.2), "pattern_phase": (0.5,)}, "one phase per amplitude"),
+    ({"pattern": (0.3,), "pattern_phase": (1.0,)}, "from 0 up to 1"),
 ])
 def test_bad_patterns_are_named(settings, words):
     problems = GaitConfig(**settings).problems()

@@ -109,12 +109,13 @@ def test_a_gait_job_runs_with_feet_that_take_turns(client):
 
 @pytest.mark.slow
 def test_a_gait_job_plays_its_pattern_on_its_own_clock(client):
-    request = {**GAIT, "clock_hz": 2.0, "pattern": {2: -0.3}}
+    request = {**GAIT, "clock_hz": 2.0, "pattern": [pb.PatternTerm(coactivation=2, amplitude=-0.3, phase=0.75)]}
     end = finished(client, client.jobs.StartJob(pb.StartJobRequest(**request), timeout=30).id)
     assert end.state == pb.JOB_STATE_SUCCEEDED, end.message
-    assert end.request.clock_hz == 2.0 and dict(end.request.pattern) == {2: -0.3}
-    report = json.loads(end.result.json)
-    assert report["gait"]["clock_hz"] == 2.0 and report["gait"]["pattern"] == [0.0, -0.3]  # on the top 2's rows
+    assert end.request.clock_hz == 2.0
+    assert [(t.coactivation, t.amplitude, t.phase) for t in end.request.pattern] == [(2, -0.3, 0.75)]
+    gait = json.loads(end.result.json)["gait"]
+    assert gait["clock_hz"] == 2.0 and gait["pattern"] == [0.0, -0.3] and gait["pattern_phase"] == [0.0, 0.75]
 
 
 @pytest.mark.parametrize("change, message", [
@@ -136,10 +137,12 @@ def test_a_gait_job_plays_its_pattern_on_its_own_clock(client):
     ({"alternate": ["seg1", "seg9"], "alternation_weight": -1.0}, "alternation_weight must be 0 or more"),
     ({"clock_hz": -1.0}, "clock_hz must be above 0 and at most 10 Hz"),
     ({"clock_hz": 20.0}, "clock_hz must be above 0 and at most 10 Hz"),
-    ({"pattern": {2: 1.5}}, "amplitudes from -1 to 1"),
-    ({"pattern": {0: 0.3}}, "pattern maps 1-based coactivations"),
-    ({"pattern": {3: 0.3}}, "pattern names [3], outside the control space"),
-    ({"top_k": 0, "auto_k": 3, "pattern": {1: 0.3}}, "give coactivations instead"),
+    ({"pattern": [pb.PatternTerm(coactivation=2, amplitude=1.5)]}, "an amplitude from -1 to 1"),
+    ({"pattern": [pb.PatternTerm(coactivation=0, amplitude=0.3)]}, "each pattern term is a 1-based coactivation"),
+    ({"pattern": [pb.PatternTerm(coactivation=2, amplitude=0.3, phase=1.0)]}, "a phase from 0 up to 1"),
+    ({"pattern": [pb.PatternTerm(coactivation=2, amplitude=0.3)] * 2}, "names each coactivation once"),
+    ({"pattern": [pb.PatternTerm(coactivation=3, amplitude=0.3)]}, "pattern names [3], outside the control space"),
+    ({"top_k": 0, "auto_k": 3, "pattern": [pb.PatternTerm(coactivation=1, amplitude=0.3)]}, "give coactivations instead"),
 ])
 def test_bad_gait_requests_name_the_field(client, code_of, change, message):
     code, details = code_of(client.jobs.StartJob, pb.StartJobRequest(**{**GAIT, **change}), timeout=30)
