@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import math
 import shlex
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 from service.body.character import CharacterError
@@ -98,6 +100,10 @@ def register(sub) -> None:
                         "training of the same gait could be taken up")
     p.add_argument("--train-steps", type=int, default=t.steps, metavar="N",
                    help="PPO environment steps when a policy is trained (default: %(default)s)")
+    p.add_argument("--log-std", type=float, default=t.log_std, metavar="L",
+                   help="the fixed log standard deviation of PPO's Gaussian policy, per excitation (default: "
+                        "%(default)s, σ ≈ 0.6 of the action range); a --pattern's rhythm is drowned by less than about "
+                        "-1")
     p.add_argument("--seed", type=int, default=t.seed, help="seed of PPO and its episodes (default: %(default)s)")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bars")
     p.set_defaults(func=run)
@@ -162,7 +168,9 @@ def pattern_of(args) -> dict[int, tuple[float, float]] | None:
 def run(args) -> int:
     if args.train_steps < 1:
         raise GaitTrainingError(f"--train-steps must be at least 1, got {args.train_steps}")
-    train = train_budget(args.train_steps, args.seed)
+    if not (math.isfinite(args.log_std) and -5 <= args.log_std <= 1):
+        raise GaitTrainingError(f"--log-std must be from -5 to 1 (σ from 0.007 to 2.7), got {args.log_std}")
+    train = replace(train_budget(args.train_steps, args.seed), log_std=args.log_std)
     if args.babble_episodes < 2:
         raise GaitError(f"--babble-episodes must be at least 2, got {args.babble_episodes}")
     selection = selection_of(args)

@@ -59,6 +59,9 @@ def test_a_cached_gait_is_trained_further_on_request(tmp_path, capsys):
     # what it has trained already is not further
     assert main([*walk, "--train-steps", "1024", "--train-further", "-o", str(tmp_path / "b.usda")]) == 3
     assert "has run 1024 steps; give --train-steps above that" in capsys.readouterr().err
+    # another exploration noise is another training, which the cache does not hold
+    assert main([*walk, "--train-steps", "2048", "--log-std", "-1.5", "--train-further", "-o", str(tmp_path / "x.usda")]) == 3
+    assert "no cached training of this gait with these PPO settings" in capsys.readouterr().err
     assert main([*walk, "--train-steps", "2048", "--train-further", "-o", str(tmp_path / "c.usda")]) == 0
     assert "its training taken up from the checkpoint of step 1024" in capsys.readouterr().out
     report = json.loads((tmp_path / "c.json").read_text())
@@ -129,6 +132,8 @@ def test_a_run_names_the_feet_that_take_turns_and_reports_how_they_did(tmp_path,
      "the pattern names [4], outside the control space (coactivations 1,9)"),
     (["walk", "kangaroo", "--speed", "0.5", "--coactivations", "1,9", "--pattern", "9:1.5"], "within [-1, 1]"),
     (["walk", "kangaroo", "--speed", "0.5", "--auto", "4", "--pattern", "1:0.3"], "give --coactivations instead"),
+    (["walk", "snake", "--speed", "1", "--log-std", "3"], "--log-std must be from -5 to 1"),
+    (["walk", "snake", "--speed", "1", "--log-std", "nan"], "--log-std must be from -5 to 1"),
 ])
 def test_bad_walk_input_is_one_clear_error(args, words, tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
