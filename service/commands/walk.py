@@ -85,8 +85,8 @@ def register(sub) -> None:
     p.add_argument("--pattern", default=None, metavar="I:A[@P],...",
                    help="a rhythm under the policy: A·sin(2π(clock + P)) added to coactivation I's excitation (A a "
                         "share of the action range, -1 to 1; P a phase in cycles, 0 to 1, default 0; I as "
-                        "--coactivations numbers them, one of the selected), e.g. 9:-0.45@0.81,12:0.3@0.56 to "
-                        "swing the kangaroo's legs in turn and lift each foot before it swings (default: none)")
+                        "--coactivations numbers them, one of the selected), e.g. 9:-0.45,12:0.3@0.75 to "
+                        "swing the kangaroo's legs in turn and lift each heel a quarter cycle later (default: none)")
     p.add_argument("--preferred-axis", choices=PREFERRED_AXES, default=BabbleConfig().preferred_axis,
                    help="the babble's preferred axis of motion, which shapes the coactivations (default: %(default)s)")
     p.add_argument("--babble-episodes", type=int, default=BabbleConfig().episodes,
@@ -102,8 +102,8 @@ def register(sub) -> None:
                    help="PPO environment steps when a policy is trained (default: %(default)s)")
     p.add_argument("--log-std", type=float, default=t.log_std, metavar="L",
                    help="the fixed log standard deviation of PPO's Gaussian policy, per excitation (default: "
-                        "%(default)s, σ ≈ 0.6 of the action range); a --pattern's rhythm is drowned by less than about "
-                        "-1")
+                        "%(default)s, σ ≈ 0.6 of the action range); that noise drowns a --pattern's rhythm, which "
+                        "wants less (the kangaroo's run: -1.5)")
     p.add_argument("--seed", type=int, default=t.seed, help="seed of PPO and its episodes (default: %(default)s)")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bars")
     p.set_defaults(func=run)
@@ -157,7 +157,7 @@ def pattern_of(args) -> dict[int, tuple[float, float]] | None:
         try:
             i, a, p = int(index), float(amplitude), float(phase or 0.0)
         except ValueError:
-            raise GaitError(f"--pattern takes INDEX:AMPLITUDE or INDEX:AMPLITUDE@PHASE terms, e.g. 9:-0.45@0.81,12:0.3; "
+            raise GaitError(f"--pattern takes INDEX:AMPLITUDE or INDEX:AMPLITUDE@PHASE terms, e.g. 9:-0.45,12:0.3@0.75; "
                             f"got {part.strip()!r}") from None
         if i < 1 or i in out:
             raise GaitError(f"--pattern names each coactivation once, by its 1-based index; got {args.pattern!r}")
