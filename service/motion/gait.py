@@ -600,8 +600,7 @@ def gait_measures(run: GaitRun, config: GaitConfig, feet_links: list[str] | None
 
 def side_shares(run: GaitRun, sides: list[set[str]]) -> dict:
     """Shares of a run's frames in which one of two sides (link sets) is on the ground, both, or neither."""
-    down = [run.contacts[:, [i for i, n in enumerate(run.link_names) if n in side]].any(axis=1) for side in sides]
-    a, b = down
+    a, b = (_down(run, side) for side in sides)
     return {"one_down": float((a ^ b).mean()), "both_down": float((a & b).mean()),
             "neither_down": float((~a & ~b).mean())}
 
@@ -615,10 +614,15 @@ def turn_shares(run: GaitRun, sides: list[set[str]], clock_hz: float) -> list[di
     s = np.sin(2 * np.pi * clock_hz * np.arange(len(run.contacts)) / run.fps)
     out = []
     for stance, side in zip((s, -s), sides):
-        down = run.contacts[:, [j for j, n in enumerate(run.link_names) if n in side]].any(axis=1)
+        down = _down(run, side)
         halves = {"stance": stance > ALTERNATION_MARGIN, "swing": stance < -ALTERNATION_MARGIN}
         out.append({h: float(down[m].mean()) if m.any() else 0.0 for h, m in halves.items()})
     return out
+
+
+def _down(run: GaitRun, side: set[str]) -> np.ndarray:
+    """Per frame, whether any link of a side touches the ground."""
+    return run.contacts[:, [j for j, n in enumerate(run.link_names) if n in side]].any(axis=1)
 
 
 def config_dict(config: GaitConfig) -> dict:
