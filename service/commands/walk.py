@@ -13,7 +13,14 @@ from service.body.character import CharacterError
 from service.learning.gait_training import GaitTrainConfig, GaitTrainingError
 from service.learning.walking import CHARACTER_GAITS, train_budget, walk
 from service.motion.babble import PREFERRED_AXES, BabbleConfig
-from service.motion.gait import ALTERNATION_WEIGHT, DEFAULT_SPARSITY, GaitError, Selection, parse_indices
+from service.motion.gait import (
+    ALTERNATION_WEIGHT,
+    DEFAULT_SPARSITY,
+    MAX_JOINT_VELOCITY,
+    GaitError,
+    Selection,
+    parse_indices,
+)
 from service.progress import progress_bar
 from service.seeing.gait_plot import GaitPlotError, gait_plot
 
@@ -87,6 +94,9 @@ def register(sub) -> None:
                         "share of the action range, -1 to 1; P a phase in cycles, 0 to 1, default 0; I as "
                         "--coactivations numbers them, one of the selected), e.g. 9:-0.45,12:0.3@0.75 to "
                         "swing the kangaroo's legs in turn and lift each heel a quarter cycle later (default: none)")
+    p.add_argument("--max-joint-velocity", type=float, default=None, metavar="R",
+                   help="rad/s: a joint faster than this ends the gait as a blown-up simulation (default: "
+                        f"{MAX_JOINT_VELOCITY:g}, as in babble; a light toe's flick on landing can pass it)")
     p.add_argument("--preferred-axis", choices=PREFERRED_AXES, default=BabbleConfig().preferred_axis,
                    help="the babble's preferred axis of motion, which shapes the coactivations (default: %(default)s)")
     p.add_argument("--babble-episodes", type=int, default=BabbleConfig().episodes,
@@ -182,6 +192,7 @@ def run(args) -> int:
                   lateral_speed=args.lateral_speed, flight_rule=args.flight_rule,
                   axial_friction=args.axial_friction, clock_hz=args.clock_hz,
                   alternate=alternate, alternation_weight=weight, pattern=pattern_of(args),
+                  max_joint_velocity=args.max_joint_velocity,
                   acceleration=args.acceleration, ramp=not args.no_acceleration)
     m = report.measures
     space = "the joint space" if not report.coactivations else "coactivations " + ",".join(map(str, report.coactivations))

@@ -31,6 +31,7 @@ from service.learning.gait_training import (
 )
 from service.motion.babble import BabbleConfig
 from service.motion.gait import (
+    MAX_JOINT_VELOCITY,
     GaitConfig,
     GaitError,
     GaitPolicy,
@@ -68,7 +69,8 @@ CHARACTER_TRAINING = {
     "kangaroo": {"gamma": 0.99, "learning_rate": 3e-4, "judge_seconds": 20.0, "checkpoint_every": 50_000},
 }
 # GaitConfig fields added after the first gaits were committed, with the defaults a key leaves out
-UNKEYED_DEFAULTS = {"alternate": (), "alternation_weight": 0.0, "pattern": (), "pattern_phase": ()}
+UNKEYED_DEFAULTS = {"alternate": (), "alternation_weight": 0.0, "pattern": (), "pattern_phase": (),
+                    "max_joint_velocity": MAX_JOINT_VELOCITY}
 
 
 def character_training(character: Character, train: GaitTrainConfig) -> GaitTrainConfig:

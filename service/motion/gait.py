@@ -26,7 +26,7 @@ from service.motion.coactivation import Coactivations
 
 SELECTION_KINDS = ("manual", "top", "random", "joints", "auto")
 DEFAULT_SPARSITY = 0.005  # λ of an automatic selection (learning.gait_gates)
-MAX_JOINT_VELOCITY = 80.0  # rad/s: past this the simulation has blown up (as in babble)
+MAX_JOINT_VELOCITY = 80.0  # rad/s: past this the simulation has blown up (as in babble); a gait's default
 ALTERNATION_WEIGHT = 0.4  # w_a of a run when its feet are named without a weight (CLI, service)
 ALTERNATION_MARGIN = 0.3  # |sin| of the clock under which either side may be down (GaitConfig.alternate)
 
@@ -137,6 +137,9 @@ class GaitConfig:
     policy modulates and corrects, as in policies modulating trajectory generators (Iscen
     et al. 2018), so that PPO starts from legs that already swing in turn. Also beyond the
     seed.
+    A joint faster than `max_joint_velocity` ends the gait as a blown-up simulation. Babble's
+    80 rad/s is the default, but a light link's flick as it lands (the kangaroo's 0.15 kg toes)
+    passes it for one control step while the body goes on as before, so a gait may raise it.
     """
 
     speed: float = 1.0  # target forward velocity, m/s
@@ -162,6 +165,7 @@ class GaitConfig:
     alternation_weight: float = 0.0  # w_a of r_a, with `alternate`
     pattern: tuple[float, ...] = ()  # per control-space row, the amplitude of the sinusoid added to the action
     pattern_phase: tuple[float, ...] = ()  # per row, its phase in cycles of the clock; (): all 0
+    max_joint_velocity: float = MAX_JOINT_VELOCITY  # rad/s: a joint past it ends the gait as a blown-up simulation
 
     def __post_init__(self):
         # lists when read back from a policy's JSON
@@ -196,6 +200,8 @@ class GaitConfig:
             out.append(f"pattern amplitudes are shares of the action range, within [-1, 1], got {list(self.pattern)}")
         if self.pattern_phase and len(self.pattern_phase) != len(self.pattern):
             out.append(f"a pattern has one phase per amplitude, got {len(self.pattern_phase)} for {len(self.pattern)}")
+        if not (np.isfinite(self.max_joint_velocity) and self.max_joint_velocity > 0):
+            out.append(f"the blow-up rule's joint speed must be a positive number of rad/s, got {self.max_joint_velocity}")
         if not all(np.isfinite(p) and 0 <= p < 1 for p in self.pattern_phase):
             out.append(f"pattern phases are in cycles of the clock, from 0 up to 1, got {list(self.pattern_phase)}")
         return out
@@ -416,7 +422,7 @@ class GaitBody:
     def failure(self) -> str:
         """Why the episode must end now, or "" while the gait goes on (the seed's termination rules)."""
         v = self.joint_velocities
-        if not (np.all(np.isfinite(v)) and np.isfinite(self.root_pos).all()) or np.abs(v).max() > MAX_JOINT_VELOCITY:
+        if not (np.all(np.isfinite(v)) and np.isfinite(self.root_pos).all()) or np.abs(v).max() > self.config.max_joint_velocity:
             return "the simulation blew up"
         if self.world.forbidden_contact():
             return "a forbidden link touched the ground"

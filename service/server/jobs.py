@@ -19,7 +19,7 @@ from service.dance.controller import balance_problems
 from service.dance.energy import check_energy
 from service.executor import Busy, Cancelled
 from service.motion.babble import PREFERRED_AXES
-from service.motion.gait import ALTERNATION_WEIGHT, DEFAULT_SPARSITY, GaitError, side_links
+from service.motion.gait import ALTERNATION_WEIGHT, DEFAULT_SPARSITY, MAX_JOINT_VELOCITY, GaitError, side_links
 from service.server import worker
 from service.server.engine import Engine
 from service.server.errors import NotFound, Precondition, handled
@@ -143,6 +143,11 @@ def gait_request(request) -> dict:
         raise ValueError("pattern plays on chosen coactivations, and auto_k chooses them only in training; "
                          "give coactivations instead")
     rhythm = {**({"clock_hz": clock} if clock else {}), **({"pattern": pattern} if pattern else {})}
+    blow_up = request.max_joint_velocity
+    if not (math.isfinite(blow_up) and blow_up >= 0):
+        raise ValueError(f"max_joint_velocity must be a positive number of rad/s (0 for {MAX_JOINT_VELOCITY:g}), "
+                         f"got {blow_up:g}")
+    rhythm.update({"max_joint_velocity": blow_up} if blow_up else {})
     return {**footfalls, **rhythm, "speed": speed, "preferred_axis": axis, "seconds": seconds, "steps": steps, "seed": request.seed,
             "coactivations": indices,
             "top_k": request.top_k, "random_k": request.random_k, "selection_seed": request.selection_seed,

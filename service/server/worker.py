@@ -360,6 +360,7 @@ def walk_gait(character: str, options: ServiceOptions, request: dict, folder: st
                   babble=replace(options.dance().babble, preferred_axis=request.get("preferred_axis", "character")),
                   progress=progress, alternate=tuple(request.get("alternate", ())) or None,
                   alternation_weight=request.get("alternation_weight"), clock_hz=request.get("clock_hz"),
+                  max_joint_velocity=request.get("max_joint_velocity"),
                   pattern={t["coactivation"]: (t["amplitude"], t["phase"]) for t in request.get("pattern", [])} or None,
                   command="coactive serve, Jobs.StartJob JOB_KIND_GAIT " + " ".join(f"{k}={v}" for k, v in request.items()))
     return report.to_dict()

@@ -134,6 +134,7 @@ def test_a_run_names_the_feet_that_take_turns_and_reports_how_they_did(tmp_path,
     (["walk", "kangaroo", "--speed", "0.5", "--auto", "4", "--pattern", "1:0.3"], "give --coactivations instead"),
     (["walk", "snake", "--speed", "1", "--log-std", "3"], "--log-std must be from -5 to 1"),
     (["walk", "snake", "--speed", "1", "--log-std", "nan"], "--log-std must be from -5 to 1"),
+    (["walk", "snake", "--speed", "1", "--max-joint-velocity", "0"], "the blow-up rule's joint speed must be a positive"),
 ])
 def test_bad_walk_input_is_one_clear_error(args, words, tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)

@@ -129,7 +129,7 @@ def test_every_committed_gait_matches_todays_settings_so_walk_reuses_it(path):
     assert gait_key(ch, policy.basis, policy.gains, today) == policy.meta["key"]
 
 
-def test_a_runs_footfalls_and_pattern_are_part_of_its_gaits_key_and_a_gait_without_them_keeps_its_key():
+def test_a_runs_footfalls_pattern_and_blow_up_speed_are_part_of_its_gaits_key_and_a_gait_without_them_keeps_its_key():
     ch = characters.load("kangaroo")
     basis, gains = np.eye(ch.dof_count)[:2], np.ones(2)
     hop = gait_settings(ch, 0.5)
@@ -138,11 +138,12 @@ def test_a_runs_footfalls_and_pattern_are_part_of_its_gaits_key_and_a_gait_witho
     paced = gait_settings(ch, 0.5, alternate=("left_heel", "right_heel"), alternation_weight=0.4, pattern=(0.0, -0.3))
     phased = gait_settings(ch, 0.5, alternate=("left_heel", "right_heel"), alternation_weight=0.4, pattern=(0.0, -0.3),
                            pattern_phase=(0.0, 0.75))
-    keys = {gait_key(ch, basis, gains, g) for g in (hop, run, heavier, paced, phased)}
-    assert len(keys) == 5
+    lenient = gait_settings(ch, 0.5, max_joint_velocity=200.0)
+    keys = {gait_key(ch, basis, gains, g) for g in (hop, run, heavier, paced, phased, lenient)}
+    assert len(keys) == 6
     # the settings a key leaves out at their defaults are those a gait committed before them lacks
     before = {k: v for k, v in asdict(hop).items()
-              if k not in ("alternate", "alternation_weight", "pattern", "pattern_phase")}
+              if k not in ("alternate", "alternation_weight", "pattern", "pattern_phase", "max_joint_velocity")}
     assert gait_key(ch, basis, gains, hop) == store.key(ch.source_hash, basis.tolist(), gains.tolist(), before)
 
 

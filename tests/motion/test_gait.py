@@ -136,6 +136,23 @@ def test_the_flight_rule_is_switchable(snake, flight_rule):
         body.close()
 
 
+def test_the_blow_up_rule_ends_a_gait_at_its_own_joint_speed(snake):
+    """A joint faster than `max_joint_velocity` ends the gait; the same swing under babble's 80 rad/s goes on."""
+    basis, gains = control_space(snake, None, Selection("joints"))
+    reasons = {}
+    for limit in (80.0, 0.5):
+        body = GaitBody(snake, basis, gains, GaitConfig(max_joint_velocity=limit, rho=0.0))
+        try:
+            body.advance(np.ones(body.k))  # every joint swung to its upper limit at once
+            assert 0.5 < np.abs(body.joint_velocities).max() < 80.0
+            reasons[limit] = body.failure()
+        finally:
+            body.close()
+    assert reasons == {80.0: "", 0.5: "the simulation blew up"}
+    assert any("blow-up rule" in p for p in GaitConfig(max_joint_velocity=0.0).problems())
+    assert any("blow-up rule" in p for p in GaitConfig(max_joint_velocity=float("inf")).problems())
+
+
 def test_a_body_upside_down_has_flipped_over(snake):
     basis, gains = control_space(snake, None, Selection("joints"))
     body = GaitBody(snake, basis, gains)

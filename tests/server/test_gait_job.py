@@ -108,14 +108,16 @@ def test_a_gait_job_runs_with_feet_that_take_turns(client):
 
 
 @pytest.mark.slow
-def test_a_gait_job_plays_its_pattern_on_its_own_clock(client):
-    request = {**GAIT, "clock_hz": 2.0, "pattern": [pb.PatternTerm(coactivation=2, amplitude=-0.3, phase=0.75)]}
+def test_a_gait_job_plays_its_pattern_on_its_own_clock_and_blow_up_rule(client):
+    request = {**GAIT, "clock_hz": 2.0, "pattern": [pb.PatternTerm(coactivation=2, amplitude=-0.3, phase=0.75)],
+               "max_joint_velocity": 200.0}
     end = finished(client, client.jobs.StartJob(pb.StartJobRequest(**request), timeout=30).id)
     assert end.state == pb.JOB_STATE_SUCCEEDED, end.message
     assert end.request.clock_hz == 2.0
     assert [(t.coactivation, t.amplitude, t.phase) for t in end.request.pattern] == [(2, -0.3, 0.75)]
     gait = json.loads(end.result.json)["gait"]
     assert gait["clock_hz"] == 2.0 and gait["pattern"] == [0.0, -0.3] and gait["pattern_phase"] == [0.0, 0.75]
+    assert end.request.max_joint_velocity == 200.0 and gait["max_joint_velocity"] == 200.0
 
 
 @pytest.mark.parametrize("change, message", [
@@ -143,6 +145,8 @@ def test_a_gait_job_plays_its_pattern_on_its_own_clock(client):
     ({"pattern": [pb.PatternTerm(coactivation=2, amplitude=0.3)] * 2}, "names each coactivation once"),
     ({"pattern": [pb.PatternTerm(coactivation=3, amplitude=0.3)]}, "pattern names [3], outside the control space"),
     ({"top_k": 0, "auto_k": 3, "pattern": [pb.PatternTerm(coactivation=1, amplitude=0.3)]}, "give coactivations instead"),
+    ({"max_joint_velocity": -5.0}, "max_joint_velocity must be a positive number of rad/s (0 for 80)"),
+    ({"max_joint_velocity": float("inf")}, "max_joint_velocity must be a positive number"),
 ])
 def test_bad_gait_requests_name_the_field(client, code_of, change, message):
     code, details = code_of(client.jobs.StartJob, pb.StartJobRequest(**{**GAIT, **change}), timeout=30)
