@@ -4,7 +4,7 @@ For each gait (character, target speed, coactivation selection), PPO trains one 
 per seed in the coactivation space and one in the full joint space (the same
 environment with C = identity), with the same budget of environment steps and the same
 PPO settings. Each trained (best-judged) policy is then played deterministically from
-rest for 20 s, a run no training episode lasted (they end at 5 s): the mean absolute
+rest for 20 s, longer than any training episode (5 s, the kangaroo's 10 s): the mean absolute
 error of the forward speed to the target (1 s windows, once the initial acceleration's
 ramp is over), the energy per metre (the joints' work over the forward distance), the
 mean squared joint jerk, the seconds survived (a termination rule ends the run), and
@@ -34,13 +34,15 @@ from bench.report import median, write_section
 from service.body.character import load
 from service.dance.coactivation_cache import prepared_coactivations
 from service.learning.gait_training import GaitTrainConfig, policy_from_model, train_gait
-from service.learning.walking import CHARACTER_GAITS, gait_settings
+from service.learning.walking import CHARACTER_GAITS, CHARACTER_TRAINING, character_training, gait_settings
 from service.motion.gait import GaitBody, Selection, control_space, feet, gait_measures, play_gait, select_rows
 
 GAITS = {
     "snake": ("snake", 1.0, Selection("top", k=4)),
     "salamander": ("salamander", 2.0, Selection("top", k=6)),
     "caterpillar": ("caterpillar", 0.15, Selection("top", k=8)),
+    # the committed hop's in-phase hind-limb coactivations (policies/README.md)
+    "kangaroo": ("kangaroo", 0.5, Selection("manual", indices=[1, 10, 11, 13, 15])),
 }
 RATES = [(240.0, 20), (120.0, 10), (120.0, 20), (60.0, 10)]
 
@@ -50,7 +52,8 @@ def train_and_play(name: str, speed: float, selection: Selection, steps: int, se
     gait = gait_settings(ch, speed)
     coacts = None if selection.kind == "joints" else prepared_coactivations(ch)[0]
     basis, gains = control_space(ch, coacts, selection)
-    config = GaitTrainConfig(steps=steps, seed=seed, checkpoint_every=max(GaitTrainConfig().n_steps, steps // 4))
+    config = character_training(ch, GaitTrainConfig(steps=steps, seed=seed,
+                                                    checkpoint_every=max(GaitTrainConfig().n_steps, steps // 4)))
     with tempfile.TemporaryDirectory() as tmp:
         started = time.perf_counter()
         state = train_gait(ch, basis, gains, Path(tmp) / "run", gait, config,
@@ -147,16 +150,21 @@ def main() -> int:
              "random episodes that blew up | at rest for 2 s |", "|---|---|---|---|---|---|"]
     rates += [f"| {n} | {r['hz']:.0f} | {r['iterations']} | {r['steps_per_second']:.0f} | {r['blew_up']:.0%} | "
               f"{r['rest']} |" for n, r in rate_rows]
+    names = sorted({GAITS[g][0] for g in args.gaits})
     settings = "; ".join(f"the {name}: " + ", ".join(f"{k} {v:g}" if not isinstance(v, bool) else f"{k} {v}"
                                                      for k, v in CHARACTER_GAITS[name].items())
-                         for name in sorted({GAITS[g][0] for g in args.gaits}) if name in CHARACTER_GAITS)
+                         for name in names if name in CHARACTER_GAITS)
+    training = "; ".join(f"the {name}: " + ", ".join(f"{k} {v:g}" for k, v in CHARACTER_TRAINING[name].items()
+                                                     if k != "checkpoint_every")
+                         for name in names if name in CHARACTER_TRAINING)
     body = f"""
-PPO ({args.steps} environment steps per run, {args.seeds} seeds, one process under `nice -n 10` on a machine
-shared with other sessions; `GaitTrainConfig` defaults otherwise: fixed log σ {GaitTrainConfig().log_std}, 2 x 64 tanh,
-rollouts of {GaitTrainConfig().n_steps}) in the coactivation space against the full joint space. Each policy is the
-best-judged checkpoint (a deterministic 10 s play at each quarter of the budget), then played from rest for
-{args.seconds:g} s (training episodes last 5 s, so this is beyond what training saw). Medians over the seeds; the
-gait settings are `coactive walk`'s for the character (`CHARACTER_GAITS`: {settings}).
+PPO ({args.steps} environment steps per run, {args.seeds} seeds, one process; `GaitTrainConfig` defaults otherwise:
+fixed log σ {GaitTrainConfig().log_std}, 2 x 64 tanh, rollouts of {GaitTrainConfig().n_steps}, except a character's
+own PPO settings (`CHARACTER_TRAINING`: {training or "none"})) in the coactivation space against the full joint
+space. Each policy is the best-judged checkpoint (a deterministic play of `judge_seconds`, 10 s unless the
+character's settings say otherwise, at each quarter of the budget), then played from rest for {args.seconds:g} s
+(training episodes last `episode_seconds`, 5 s unless the character's gait settings say otherwise). Medians over
+the seeds; the gait settings are `coactive walk`'s for the character (`CHARACTER_GAITS`: {settings}).
 
 {chr(10).join(lines)}
 
