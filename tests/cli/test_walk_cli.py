@@ -7,6 +7,7 @@ import pytest
 from exporters.usd import read_layer_data
 from exporters.validate import validate
 from service.cli import main
+from service.learning.walking import GAITS
 
 SHORT = ["--train-steps", "64", "--babble-episodes", "8", "--seconds", "2", "--quiet"]
 
@@ -148,3 +149,21 @@ def test_bad_walk_input_is_one_clear_error(args, words, tmp_path, capsys, monkey
 def test_gait_plot_refuses_what_is_no_gait_clip(tmp_path, capsys):
     assert main(["gait-plot", str(tmp_path / "none.usda")]) == 3
     assert "no gait clip" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_the_committed_kangaroo_run_runs_for_20_s_with_its_feet_taking_turns(tmp_path, capsys):
+    """The committed run (policies/README.md), played from rest as `coactive walk --policy` plays it: upright for
+    20 s within 25% of its 0.5 m/s, each foot down far more in its stance half of the clock than in its swing half,
+    and one foot down more often than both (a run, not a hop)."""
+    run = GAITS / "kangaroo-0.5mps-run-c1-3-9-11-12-13-15.pt"
+    out = tmp_path / "run.usda"
+    assert main(["walk", "kangaroo", "--speed", "0.5", "--policy", str(run), "--seconds", "20", "--quiet",
+                 "-o", str(out)]) == 0
+    report = json.loads(out.with_suffix(".json").read_text())
+    m = report["measures"]
+    assert m["survived"] and m["seconds"] == pytest.approx(20.0)
+    assert abs(m["mean_speed"] - 0.5) <= 0.25 * 0.5, m["mean_speed"]
+    assert all(t["stance"] > t["swing"] + 0.2 for t in m["turns"]), m["turns"]
+    assert m["sides"]["one_down"] > 2 * m["sides"]["both_down"], m["sides"]
+    assert validate(out) == []
