@@ -143,7 +143,11 @@ def main() -> int:
     ratio = ["| gait | speed error | energy per metre | jerk | env steps/s |", "|---|---|---|---|---|"]
     for (name, _, _, co, co_e), (_, _, _, jo, jo_e) in zip(rows[::2], rows[1::2]):
         e = f"{median(co_e) / median(jo_e):.2f}" if co_e and jo_e else "n/a"
-        ratio.append(f"| {name} | {med(co, 'mean_abs_speed_error') / med(jo, 'mean_abs_speed_error'):.2f} | {e} | "
+        speed = f"{med(co, 'mean_abs_speed_error') / med(jo, 'mean_abs_speed_error'):.2f}"
+        if not any(r["survived"] for r in co + jo):  # seconds of lurching before a fall: no gait to compare
+            last = max(r["seconds"] for r in co + jo)
+            speed, e = f"n/a: every run fell within {last:.1f} s", "n/a"
+        ratio.append(f"| {name} | {speed} | {e} | "
                      f"{med(co, 'mean_squared_jerk') / med(jo, 'mean_squared_jerk'):.2f} | "
                      f"{med(co, 'steps_per_second') / med(jo, 'steps_per_second'):.2f} |")
     rates = ["| character | physics Hz | solver iterations | env steps/s (30 Hz control, random actions) | "
