@@ -35,7 +35,7 @@ from service.body.character import load
 from service.dance.coactivation_cache import prepared_coactivations
 from service.learning.gait_training import GaitTrainConfig, policy_from_model, train_gait
 from service.learning.walking import CHARACTER_GAITS, CHARACTER_TRAINING, character_training, gait_settings
-from service.motion.gait import GaitBody, Selection, control_space, feet, gait_measures, play_gait, select_rows
+from service.motion.gait import MAX_JOINT_VELOCITY, GaitBody, Selection, control_space, feet, gait_measures, play_gait, select_rows
 
 GAITS = {
     "snake": ("snake", 1.0, Selection("top", k=4)),
@@ -177,7 +177,7 @@ Ratios, coactivation space / joint space (below 1: the coactivation space is low
 {chr(10).join(ratio)}
 
 Reading these: a policy that hardly moves has little jerk, so the jerk ratio says little where the joint-space
-policies stood still. "Blew up" is the termination rule (a joint past 80 rad/s), which counts a stiff PD's fast swing
+policies stood still. "Blew up" is the termination rule (a joint past {MAX_JOINT_VELOCITY:g} rad/s), which counts a stiff PD's fast swing
 as well as an explosion: under random full-range targets it ends most 240 Hz episodes, few at 120 Hz.
 
 Per seed (footfalls: each foot's duty factor, or for the snake the share of its links on the ground; the last four

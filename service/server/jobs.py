@@ -147,8 +147,8 @@ def gait_request(request) -> dict:
     if not (math.isfinite(blow_up) and blow_up >= 0):
         raise ValueError(f"max_joint_velocity must be a positive number of rad/s (0 for {MAX_JOINT_VELOCITY:g}), "
                          f"got {blow_up:g}")
-    rhythm.update({"max_joint_velocity": blow_up} if blow_up else {})
-    return {**footfalls, **rhythm, "speed": speed, "preferred_axis": axis, "seconds": seconds, "steps": steps, "seed": request.seed,
+    rule = {"max_joint_velocity": blow_up} if blow_up else {}
+    return {**footfalls, **rhythm, **rule, "speed": speed, "preferred_axis": axis, "seconds": seconds, "steps": steps, "seed": request.seed,
             "coactivations": indices,
             "top_k": request.top_k, "random_k": request.random_k, "selection_seed": request.selection_seed,
             "joint_space": request.joint_space, "auto_k": request.auto_k,
