@@ -5,6 +5,15 @@ import validate`: a package attribute of the same name as its module would be re
 by the module whenever the module is imported, so it is not re-exported here.
 """
 
-from exporters.usd import Clip, ExportError, read_layer_data, write_clip
+from exporters.errors import ExportError
 
 __all__ = ["Clip", "ExportError", "write_clip", "read_layer_data"]
+_USD = {"Clip", "write_clip", "read_layer_data"}  # imported from exporters.usd (and so USD) on first use
+
+
+def __getattr__(name: str):
+    if name in _USD:
+        from exporters import usd
+
+        return getattr(usd, name)
+    raise AttributeError(f"module 'exporters' has no attribute {name!r}")

@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 from pxr import Gf, Kind, Sdf, Tf, Usd, UsdGeom, UsdMedia, Vt
 
+from exporters.errors import ExportError
 from service.body.character import Character, Link
 from service.store import durable_replace
 
@@ -39,10 +40,6 @@ FORMATS = (".usda", ".usdc", ".usd")
 RESERVED_KEY = "coactive"
 GEOM_NAME = "geom"
 AUDIO_NAME = "song"
-
-
-class ExportError(ValueError):
-    """A clip, character, audio file or layer_data that cannot be written; the message says which."""
 
 
 @dataclass

@@ -9,28 +9,45 @@ from __future__ import annotations
 import argparse
 import sys
 
-from exporters.usd import ExportError
-from service.commands import COMMANDS
+from exporters.errors import ExportError
+from service.commands import COMMANDS, help_line, module_of
 
 EXIT_USAGE = 2
 EXIT_INPUT = 3
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: str | None = None, every: bool = False) -> argparse.ArgumentParser:
+    """The parser of `coactive` with the arguments of `command` (of every command with `every`).
+
+    The other commands get their one-line help alone, so that `coactive` imports the
+    module of the command it runs and no other.
+    """
     parser = argparse.ArgumentParser(
         prog="coactive",
         description="Make physically simulated characters dance to any song, without motion capture.",
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for module in COMMANDS:
-        module.register(sub)
+    full = {m for m, _ in COMMANDS.values()} if every else {COMMANDS[command][0]} if command in COMMANDS else set()
+    registered: set[str] = set()
+    for name, (module, _) in COMMANDS.items():
+        if module not in full:
+            sub.add_parser(name, help=help_line(name))
+        elif module not in registered:
+            module_of(name).register(sub)
+            registered.add(module)
     return parser
 
 
+def _command(argv: list[str]) -> str | None:
+    """The command an argument list asks for: its first argument that is not an option."""
+    return next((a for a in argv if not a.startswith("-")), None)
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    user_errors = (ExportError,) + tuple(e for m in COMMANDS for e in getattr(m, "ERRORS", ()))
+    argv = sys.argv[1:] if argv is None else [str(a) for a in argv]
+    command = _command(argv)
+    args = build_parser(command).parse_args(argv)
+    user_errors = (ExportError,) + tuple(getattr(module_of(command), "ERRORS", ()))
     try:
         return args.func(args)
     except user_errors as e:

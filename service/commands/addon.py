@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 from client_plugin.build import BuildError, build
+from service.commands import help_line
 
 ERRORS = (BuildError,)
 
 
 def register(sub) -> None:
-    p = sub.add_parser("addon", help="build the Blender add-on's installable zips, one per platform",
+    p = sub.add_parser("addon", help=help_line("addon"),
                        description="Stage client_plugin's add-on with the grpcio and protobuf wheels it needs and "
                                    "build it with Blender's extension CLI (from the bpy wheel); each zip is "
                                    "validated. Install one in Blender: Edit > Preferences > Get Extensions > "

@@ -5,12 +5,13 @@ from __future__ import annotations
 import json
 
 from service.music.analysis import AudioError, analyze, read_beats
+from service.commands import help_line
 
 ERRORS = (AudioError,)
 
 
 def register(sub) -> None:
-    p = sub.add_parser("analyze", help="print the music analysis of a song",
+    p = sub.add_parser("analyze", help=help_line("analyze"),
                        description="Beats, tempo, eight-counts, segments and melody line of SONG.")
     p.add_argument("song", help="audio file: wav, flac, ogg or mp3")
     p.add_argument("--json", action="store_true",

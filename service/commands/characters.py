@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 from service.body.character import builtin_names, load
+from service.commands import help_line
 
 
 def register(sub) -> None:
-    p = sub.add_parser("characters", help="list the built-in characters")
+    p = sub.add_parser("characters", help=help_line("characters"))
     p.set_defaults(func=run)
 
 

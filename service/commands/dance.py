@@ -17,6 +17,7 @@ from service.motion.moves import BASES, ExplorationConfig
 from service.music.analysis import AudioError
 from service.pipeline import DanceError, DanceReport, dance
 from service.progress import progress_bar
+from service.commands import help_line
 
 ERRORS = (AudioError, CharacterError, DanceError)
 
@@ -33,7 +34,7 @@ def _size(text: str) -> tuple[int, int]:
 
 
 def register(sub) -> None:
-    p = sub.add_parser("dance", help="choreograph and perform a song; write a USD clip, a JSON report and a PNG",
+    p = sub.add_parser("dance", help=help_line("dance"),
                        description="Analyse SONG, choreograph one move per eight-count, perform it in physics and "
                                    "write OUTPUT (.usda/.usdc) with OUTPUT.json and OUTPUT.png beside it. The "
                                    "character's babble corpus and move vocabulary are built on first use and "

@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 from service.music.songgen import write_demo_song
+from service.commands import help_line
 
 
 def register(sub) -> None:
-    p = sub.add_parser("demo-song", help="write the bundled demo song (generated, about 75 s)",
+    p = sub.add_parser("demo-song", help=help_line("demo-song"),
                        description="Synthesise the demo song (drums, bass and chords; verse and repeated chorus).")
     p.add_argument("output", nargs="?", default="out/demo.wav", help="wav file to write (default: out/demo.wav)")
     p.add_argument("--seed", type=int, default=0, help="seed of the generator (default: 0)")

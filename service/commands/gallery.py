@@ -13,6 +13,7 @@ from service.progress import progress_bar
 from service.seeing.babble_map import COLOUR_BY, MapSettings, babble_map
 from service.seeing.gallery import GalleryError, GallerySettings, coactivation_gallery
 from service.seeing.preview import PreviewError
+from service.commands import help_line
 
 ERRORS = (GalleryError, PreviewError)
 
@@ -83,7 +84,7 @@ def cmd_babble_map(args) -> int:
 def register(subparsers) -> None:
     g = GallerySettings()
     p = subparsers.add_parser(
-        "coactivations", help="gallery of the top coactivations: a USD clip each and a filmstrip PNG",
+        "coactivations", help=help_line("coactivations"),
         description="Excite each of the character's top-k coactivations (from its cached motor babble) with a "
                     "sinusoid a(t) = A sin(2πt/period)/√m, m the corpus' pose count, and apply the joint targets "
                     "u = a·C_i kinematically (no dynamics). Writes coactivation_NN.usda (one period each) and "
@@ -102,7 +103,7 @@ def register(subparsers) -> None:
 
     s = MapSettings()
     p = subparsers.add_parser(
-        "babble-map", help="2-D t-SNE map of the babble poses, coloured by episode or dominant coactivation",
+        "babble-map", help=help_line("babble-map"),
         description="Embed the character's (cached) motor-babble poses in 2-D with t-SNE (scikit-learn, seeded) and "
                     "write babble_map.png. Colour by episode, or by dominant coactivation: the top-k coactivation "
                     "with the largest |projection| of the pose onto its direction.")

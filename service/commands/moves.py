@@ -14,6 +14,7 @@ from service.dance.energy import ENERGIES
 from service.executor import ExecutorError, make_executor
 from service.learning.search import DiscoveryError
 from service.store import write_json
+from service.commands import help_line
 
 ERRORS = (DiscoveryError, ExecutorError)
 
@@ -24,7 +25,7 @@ def default_folder(character_name: str, method: str) -> Path:
 
 def register(sub) -> None:
     p = sub.add_parser(
-        "moves", help="discover a character's dance moves (GAN or random exploration) and save the vocabulary",
+        "moves", help=help_line("moves"),
         description="Find COUNT valid, unique dance moves for CHARACTER, validating each in physics on worker "
                     "processes (or a Ray cluster), and save the vocabulary (moves.npy, vocabulary.json) in the "
                     "output folder with discovery.json (method, seed, validations spent); the GAN also writes "

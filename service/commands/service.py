@@ -9,6 +9,7 @@ from client_plugin import batch
 from service.executor import ExecutorError
 from service.server.app import Config, ConfigError, serve
 from service.server.worker import ServiceOptions
+from service.commands import help_line
 
 
 class ServiceCommandError(RuntimeError):
@@ -63,7 +64,7 @@ def cmd_batch(args) -> int:
 
 def register(sub) -> None:
     defaults, limits = ServiceOptions(), Config()
-    p = sub.add_parser("serve", help="run the headless gRPC service",
+    p = sub.add_parser("serve", help=help_line("serve"),
                        description="Serve the coactive.v1 gRPC API (characters, songs, choreographies, performances, "
                                    "jobs) with health checking and reflection. The store lives in "
                                    "$COACTIVE_HOME/service. Binding beyond loopback requires --token.")
@@ -114,7 +115,7 @@ def register(sub) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of babble and exploration (default: 0)")
     p.set_defaults(func=cmd_serve)
 
-    p = sub.add_parser("batch", help="turn songs into USD clips through a running service",
+    p = sub.add_parser("batch", help=help_line("batch"),
                        description="For every song: upload, analyse, recommend, perform; write DIR/SONG.usda and "
                                    "DIR/SONG.json. SONGS may be files, folders or globs.")
     p.add_argument("songs", nargs="+", help="audio files, folders of them, or globs")

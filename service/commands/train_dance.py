@@ -24,6 +24,7 @@ from service.learning.dance_policy import (
 )
 from service.progress import progress_bar
 from service.store import home
+from service.commands import help_line
 
 ERRORS = (TrainingError,)
 
@@ -31,7 +32,7 @@ ERRORS = (TrainingError,)
 def register(sub) -> None:
     d = TrainConfig()
     p = sub.add_parser(
-        "train-dance", help="train a character's dance controller (PPO) and write its policy file",
+        "train-dance", help=help_line("train-dance"),
         description="Train the dance controller of CHARACTER with PPO on its move vocabulary (the one `coactive "
                     "dance` builds and caches with the default options), checkpointing every K steps under "
                     "$COACTIVE_HOME/train-dance; --resume carries on from the last checkpoint. The policy file "

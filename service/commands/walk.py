@@ -23,6 +23,7 @@ from service.motion.gait import (
 )
 from service.progress import progress_bar
 from service.seeing.gait_plot import GaitPlotError, gait_plot
+from service.commands import help_line
 
 ERRORS = (CharacterError, GaitError, GaitTrainingError, GaitPlotError)
 
@@ -44,7 +45,7 @@ def _own(setting: str, shown=lambda v: f"{v:g}") -> str:
 def register(sub) -> None:
     t = GaitTrainConfig()
     p = sub.add_parser(
-        "walk", help="learn (or reuse) a gait in coactivation space and write it as a USD clip",
+        "walk", help=help_line("walk"),
         description="Make CHARACTER move forward at --speed m/s: PPO learns the excitations of a few of its babble "
                     "coactivations (seed §3.2), the PD targets being u = a·C(k). A committed (policies/gaits/) or "
                     "cached policy for the same character file, control space and gait settings is reused; "
@@ -85,7 +86,8 @@ def register(sub) -> None:
                         + _own("clock_hz") + ")")
     p.add_argument("--alternate", default=None, metavar="LINK,LINK",
                    help="two links (each with the links below it: a side's foot) that must take turns on the "
-                        "ground by the clock, a run's footfalls, e.g. left_heel,right_heel (default: none)")
+                        "ground by the clock, a run's footfalls, e.g. left_heel,right_heel; + joins links into one side, "
+                        "e.g. fl_thigh+hr_thigh,fr_thigh+hl_thigh for a trot's diagonal pairs (default: none)")
     p.add_argument("--alternation-weight", type=float, default=None, metavar="W",
                    help="weight of the footfall term that --alternate adds to the reward "
                         f"(default: {ALTERNATION_WEIGHT:g})")
@@ -118,7 +120,7 @@ def register(sub) -> None:
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bars")
     p.set_defaults(func=run)
 
-    g = sub.add_parser("gait-plot", help="draw the foot-contact diagram of a gait clip",
+    g = sub.add_parser("gait-plot", help=help_line("gait-plot"),
                        description="Draw when each foot (each link, for a chain body) of a `coactive walk` clip "
                                    "touches the ground (seed Figure 3.10).")
     g.add_argument("clip", type=Path, help="a clip written by `coactive walk`")

@@ -147,6 +147,33 @@ def test_help_explains_every_command(tmp_path):
     assert "--character" in coactive("dance", "--help", home=tmp_path).stdout
 
 
+def test_each_command_is_registered_by_its_module_with_the_help_the_list_shows():
+    from service.cli import build_parser
+    from service.commands import COMMANDS
+
+    listed = build_parser()._subparsers._group_actions[0]
+    every = build_parser(every=True)._subparsers._group_actions[0]
+    assert list(listed.choices) == list(every.choices) == list(COMMANDS)
+    assert [a.help for a in listed._choices_actions] == [a.help for a in every._choices_actions]
+    assert all(callable(every.choices[name].get_default("func")) for name in COMMANDS)  # each runs something
+    assert not any(listed.choices[name].get_default("func") for name in COMMANDS)  # the list alone loads none
+
+
+def test_a_command_imports_only_what_it_runs(tmp_path):
+    """`coactive --help` and `coactive characters` answer without importing USD, librosa or torch."""
+    probe = ("import sys\nfrom service.cli import main\n"
+             "try:\n    main(sys.argv[1:])\nexcept SystemExit:\n    pass\n"
+             "print('LOADED', *sorted(m for m in ('pxr', 'librosa', 'torch', 'grpc') if m in sys.modules))")
+    for args in (["--help"], ["characters"]):
+        run = subprocess.run([sys.executable, "-c", probe, *args], capture_output=True, text=True, timeout=120,
+                             env=dict(os.environ, COACTIVE_HOME=str(tmp_path)))
+        assert run.returncode == 0, run.stderr
+        assert run.stdout.strip().splitlines()[-1] == "LOADED", run.stdout
+    run = subprocess.run([sys.executable, "-c", probe, "analyze", "--help"], capture_output=True, text=True,
+                         timeout=120, env=dict(os.environ, COACTIVE_HOME=str(tmp_path)))
+    assert "librosa" in run.stdout.strip().splitlines()[-1]  # the probe sees what a command does load
+
+
 def test_analyze_takes_the_animators_tempo_or_beats(song, tmp_path):
     hinted = json.loads(coactive("analyze", song[0], "--json", "--tempo", "60", home=tmp_path).stdout)
     assert hinted["tempo"] == pytest.approx(60, rel=0.05) and "tempo hint" in hinted["beat_source"]
