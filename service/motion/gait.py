@@ -123,7 +123,7 @@ class GaitConfig:
     r_e = exp(-`energy_scale`·P/m), P the joints' mechanical power |τ·ω| summed, m the
     body's mass. With `acceleration`, the forward target ramps up from rest at that rate.
     With `alternate` (two links, each standing for itself and the links below it: a
-    side's foot), r_a asks the sides to take turns on the ground by the clock, a run's
+    side's foot; "a+b" joins legs into one side, a trot's diagonal pair), r_a asks the sides to take turns on the ground by the clock, a run's
     footfalls: in the half of each clock period where sin > `ALTERNATION_MARGIN` the first
     side is the stance side and the second must be off the ground, in the other half the
     reverse, and near the turns either may be down. Each side scores 1 when it keeps to
@@ -242,14 +242,20 @@ def excitations_to_targets(action: np.ndarray, basis: np.ndarray, gains: np.ndar
 
 
 def side_links(character: Character, link: str) -> set[str]:
-    """A link and every link below it in the body's tree: what touches the ground for that side's foot."""
+    """A link and every link below it in the body's tree: what touches the ground for that side's foot.
+
+    "a+b" joins the sides of several links, so that a quadruped's diagonal pair (a trot's
+    fl_thigh+hr_thigh) or its front pair (a bound's) can take turns with the other pair.
+    """
     names = {l.name for l in character.links}
-    if link not in names:
-        raise GaitError(f"{character.name} has no link {link!r}; its links are {', '.join(sorted(names))}")
+    parts = [p.strip() for p in link.split("+")]
+    for part in parts:
+        if part not in names:
+            raise GaitError(f"{character.name} has no link {part!r}; its links are {', '.join(sorted(names))}")
     children: dict[str, list[str]] = {}
     for j in character.joints:
         children.setdefault(j.parent, []).append(j.child)
-    out, todo = set(), [link]
+    out, todo = set(), list(parts)
     while todo:
         n = todo.pop()
         out.add(n)
@@ -299,6 +305,9 @@ class GaitBody:
         self.link_names = [l.name for l in character.links]
         self.rest_height = character.root_height
         self.sides = [side_links(character, name) for name in config.alternate]
+        if len(self.sides) == 2 and self.sides[0] & self.sides[1]:
+            raise GaitError(f"the two sides that take turns share links ({', '.join(sorted(self.sides[0] & self.sides[1]))}); "
+                            "name links on different legs")
         self.reset()
 
     def close(self) -> None:

@@ -196,6 +196,30 @@ def test_a_side_is_a_link_and_the_links_below_it(kangaroo):
         side_links(kangaroo, "left_hoof")
 
 
+def test_a_side_may_join_legs_as_a_trots_diagonal_pair():
+    cheetah = characters.load("cheetah")
+    diagonal = side_links(cheetah, "fl_thigh+hr_thigh")
+    assert diagonal == side_links(cheetah, "fl_thigh") | side_links(cheetah, "hr_thigh")
+    assert {"fl_paw", "hr_paw"} <= diagonal and not {"fr_paw", "hl_paw"} & diagonal
+    with pytest.raises(GaitError, match="no link 'hr_hoof'"):
+        side_links(cheetah, "fl_thigh+hr_hoof")
+    basis, gains = control_space(cheetah, None, Selection("joints"))
+    trot = GaitConfig(alternate=("fl_thigh+hr_thigh", "fr_thigh+hl_thigh"), alternation_weight=0.4)
+    body = GaitBody(cheetah, basis, gains, trot)
+    try:
+        for _ in range(10):  # settles from its rest height onto its four paws
+            body.advance(np.zeros(body.k))
+        body.t = 0.25  # sin = 1: the first pair's stance, the second's swing, and all four paws are down
+        assert {"fl_paw", "fr_paw", "hl_paw", "hr_paw"} <= set(body.contacts)
+        assert body.alternation() == pytest.approx(0.5)
+        body.contacts = {"fl_paw"}  # one paw of the stance pair is enough for its side to be down
+        assert body.alternation() == pytest.approx(1.0)
+    finally:
+        body.close()
+    with pytest.raises(GaitError, match="share links .*fl_paw"):
+        GaitBody(cheetah, basis, gains, GaitConfig(alternate=("fl_thigh+hr_thigh", "fl_shin"), alternation_weight=0.4))
+
+
 def test_the_footfall_term_pays_for_the_sides_taking_turns_by_the_clock(kangaroo):
     """A quarter period in, the first side is the stance side and the second must be up; near the turns either may be down."""
     body = _run_body(kangaroo)
