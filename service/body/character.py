@@ -72,6 +72,9 @@ class Joint:
     babble_angle: tuple[tuple[float, float], ...]  # per DOF
     babble_velocity: tuple[tuple[float, float], ...]
     follow_parent: bool = False
+    # per DOF, the range calm dance moves swing within; None: the joint limits (a gait may need more swing
+    # than a standing dance keeps its balance with)
+    dance: tuple[tuple[float, float], ...] | None = None
 
     @property
     def dof_count(self) -> int:
@@ -123,6 +126,16 @@ class Character:
     @property
     def upper(self) -> np.ndarray:
         return self.per_dof("upper")
+
+    @property
+    def dance_lower(self) -> np.ndarray:
+        """Per DOF, the low end of the range calm dance moves swing within (the joint limit unless narrowed)."""
+        return np.array([r[0] for j in self.joints for r in (j.dance or zip(j.lower, j.upper))], dtype=float)
+
+    @property
+    def dance_upper(self) -> np.ndarray:
+        """Per DOF, the high end of the range calm dance moves swing within."""
+        return np.array([r[1] for j in self.joints for r in (j.dance or zip(j.lower, j.upper))], dtype=float)
 
     @property
     def babble_angle(self) -> np.ndarray:
@@ -325,6 +338,16 @@ def _parse_joint(d, i: int, warnings: list[str]) -> Joint:
             raise CharacterError(
                 f"{where}: babble angle range [{blo}, {bhi}] of DOF {keys[k]} lies outside its limits [{lo}, {hi}]"
             )
+    dance = None
+    if d.get("dance") is not None:  # the DOFs it leaves out dance within their limits
+        block = d["dance"]
+        if jtype == "spherical" and isinstance(block, dict) and not set(block) - set(keys):
+            block = {k: block.get(k, list(limits[i])) for i, k in enumerate(keys)}
+        dance = per_dof(block, "dance", None)
+        for k, ((lo, hi), (dlo, dhi)) in enumerate(zip(limits, dance)):
+            if dlo < lo - 1e-9 or dhi > hi + 1e-9 or not dlo <= 0 <= dhi:
+                raise CharacterError(f"{where}: dance range [{dlo}, {dhi}] of DOF {keys[k]} must hold the rest "
+                                     f"angle 0 and lie within its limits [{lo}, {hi}]")
     return Joint(
         name=name,
         type=jtype,
@@ -341,6 +364,7 @@ def _parse_joint(d, i: int, warnings: list[str]) -> Joint:
         babble_angle=angle,
         babble_velocity=velocity,
         follow_parent=bool(d.get("follow_parent", False)),
+        dance=dance,
     )
 
 

@@ -192,8 +192,9 @@ def is_unique(move: np.ndarray, vocabulary: list[np.ndarray], threshold: float =
 
 
 def amplitude_limits(character: Character, scale: float = 0.8) -> np.ndarray:
-    """Largest amplitude per DOF: a sinusoid about rest must stay inside the joint limits."""
-    return scale * np.minimum(np.abs(character.lower), np.abs(character.upper))
+    """Largest amplitude per DOF: a sinusoid about rest must stay inside the dance ranges (the joint limits
+    unless a character narrows them)."""
+    return scale * np.minimum(np.abs(character.dance_lower), np.abs(character.dance_upper))
 
 
 @dataclass(frozen=True)
@@ -213,6 +214,7 @@ class MoveSpace:
     name: str
     reach: str = "smaller"
     scale: float = 0.8
+    dance_ranges: bool = True  # within each DOF's dance range (`Joint.dance`), else its joint limits
     half_time: float = 0.0
     mixed_time: float = 0.0
     coupled: float = 0.0
@@ -221,13 +223,18 @@ class MoveSpace:
 
 MOVE_SPACES = {
     "calm": MoveSpace("calm"),
-    "bold": MoveSpace("bold", reach="larger", scale=1.0, half_time=0.25, mixed_time=0.2, coupled=0.5, least=0.5),
+    "bold": MoveSpace("bold", reach="larger", scale=1.0, half_time=0.25, mixed_time=0.2, coupled=0.5, least=0.5,
+                      dance_ranges=False),
 }
 
 
 def space_limits(character: Character, space: MoveSpace) -> np.ndarray:
-    """Largest amplitude per DOF in a move space (see `MoveSpace.reach`)."""
-    lower, upper = np.abs(character.lower), np.abs(character.upper)
+    """Largest amplitude per DOF in a move space (see `MoveSpace.reach`): calm moves stay within each DOF's
+    dance range, which a character may narrow below its joint limits, bold ones reach for the joint limits."""
+    if space.dance_ranges:
+        lower, upper = np.abs(character.dance_lower), np.abs(character.dance_upper)
+    else:
+        lower, upper = np.abs(character.lower), np.abs(character.upper)
     side = np.minimum(lower, upper) if space.reach == "smaller" else np.maximum(lower, upper)
     return space.scale * side
 

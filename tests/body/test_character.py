@@ -88,6 +88,9 @@ def _data():
         (lambda d: d["joints"][2].update(max_torque=1e12), r"\.max_torque: 1e\+12 N m lies outside"),
         (lambda d: d["joints"][2].update(origin=[1e300, 0, 0]), r"\.origin\[0\]: 1e\+300 m lies outside"),
         (lambda d: d["joints"][4]["limits"].update(yaw=[-1e300, 1]), r"limits\.yaw\[0\].*lies outside -100 to 100"),
+        (lambda d: d["joints"][4].update(dance={"yaw": [-3, 3]}), "joint 'spine_5'.*dance range .*within its limits"),
+        (lambda d: d["joints"][4].update(dance={"yaw": [0.1, 0.2]}), "spine_5.*dance range .*hold the rest angle 0"),
+        (lambda d: d["joints"][4].update(dance={"twist": [0, 0]}), r"spine_5'?\.dance: expected an object"),
     ],
 )
 def test_bad_character_files_name_the_offending_element(tmp_path, mutate, message):
@@ -116,3 +119,24 @@ def test_missing_babble_range_defaults_and_says_so(tmp_path):
     ch = C.load(path)
     assert any("spine_7" in w and "half of its joint limits" in w for w in ch.warnings)
     assert ch.joints[6].babble_angle[1] == pytest.approx((-0.6, 0.6))
+
+
+def test_a_dance_range_narrows_calm_moves_but_not_bold_ones_or_the_joint(tmp_path):
+    """A joint may dance within less than its limits (the cheetah's legs swing ±0.8 for gaits, ±0.2 in a calm
+    dance); the DOFs its dance range leaves out dance within their limits."""
+    from service.motion.moves import MOVE_SPACES, space_limits
+
+    data = _data()
+    data["joints"][4]["dance"] = {"yaw": [-0.3, 0.5]}
+    path = tmp_path / "narrow.json"
+    path.write_text(json.dumps(data))
+    narrow, plain = C.load(path), C.load("salamander")
+    i = narrow.dof_names.index("spine_5.yaw")
+    assert (narrow.dance_lower[i], narrow.dance_upper[i]) == (-0.3, 0.5)
+    np.testing.assert_array_equal(narrow.lower, plain.lower)  # the joint itself keeps its range
+    others = np.arange(narrow.dof_count) != i
+    np.testing.assert_array_equal(narrow.dance_lower[others], plain.lower[others])
+    calm, bold = MOVE_SPACES["calm"], MOVE_SPACES["bold"]
+    assert space_limits(narrow, calm)[i] == pytest.approx(0.8 * 0.3)  # the smaller side of the dance range
+    np.testing.assert_allclose(space_limits(narrow, calm)[others], space_limits(plain, calm)[others])
+    np.testing.assert_allclose(space_limits(narrow, bold), space_limits(plain, bold))  # bold reaches the limits
