@@ -165,10 +165,11 @@ def salamander() -> dict:
 Z = [0.0, 0.0]
 
 
-def _spherical(name, parent, child, origin, limits, angle=None, velocity=None, follow=False) -> dict:
-    """A spherical joint; `limits`, `angle` and `velocity` map roll/yaw/pitch to [lo, hi] (missing: no variance)."""
+def _spherical(name, parent, child, origin, limits, angle=None, velocity=None, follow=False, dance=None) -> dict:
+    """A spherical joint; `limits`, `angle` and `velocity` map roll/yaw/pitch to [lo, hi] (missing: no variance);
+    `dance` the DOFs whose calm dance moves swing within less than their limits."""
     angle, velocity = angle or {}, velocity or {}
-    return {
+    joint = {
         "name": name,
         "type": "spherical",
         "parent": parent,
@@ -181,6 +182,9 @@ def _spherical(name, parent, child, origin, limits, angle=None, velocity=None, f
         },
         "follow_parent": follow,
     }
+    if dance:
+        joint["dance"] = {k: _rng(*v) for k, v in dance.items()}
+    return joint
 
 
 def _revolute(name, parent, child, origin, axis, limits, angle, velocity, follow=False) -> dict:
@@ -289,26 +293,31 @@ def cheetah() -> dict:
     or hip, knee, ankle, heel) and a three-segment tail. At rest the legs stand straight
     under the body, paws flat. Knees and ankles turn about the lateral axis.
 
-    Babble ranges are Table 6.2 as the seed README puts it back together: the spine
-    babbles pitch (lateral axis), the shoulders and hips yaw (vertical axis, which with
-    joint frames aligned to the body twists a standing leg about its length); the
-    README's first "HR Heel" row is the HL Heel. Tail-2 and Tail-3 print a roll velocity
+    Babble ranges are Table 6.2 as the seed README puts it back together, but for the
+    remodel that gaits need (docs/design/body.md): the table's shoulder and hip "yaw"
+    (our vertical axis, which with joint frames aligned to the body would twist a
+    standing leg about its length) is read as the fore-aft swing, our pitch, narrowed to
+    ±0.7 rad with the table's swing velocity, and the spine pitch to ±0.3 rad (the table's
+    ±1.0 flipped the body under its own coactivations); the README's first "HR Heel" row
+    is the HL Heel. Tail-2 and Tail-3 print a roll velocity
     range [1, 0] (†): taken as no variance, as for every other roll velocity, since the
     babble keeps its episodes without it. Spine and thigh (shoulder, hip) joints follow
     their parent with probability 0.5; the rest, the neck included, are independent.
 
-    Standing: the limits of the DOFs the table barely babbles (leg roll and pitch, paw
-    tilt, spine roll, tail) are kept just outside their babble ranges, so the legs hold
-    the body while the spine, shoulder twist and neck dance (docs/design/body.md).
+    Standing: the limits of the DOFs the table barely babbles (leg roll, paw tilt, spine
+    roll, tail) are kept just outside their babble ranges, the legs stand 0.2 m either
+    side of the spine and the paws are 0.1 m wide. The legs swing ±0.8 rad for gaits,
+    but calm dance moves swing them within ±0.2 (their `dance` range), so that the legs
+    hold the body while the spine, the leg twist and the neck dance (docs/design/body.md).
     """
-    leg_x, leg_y = 0.2, 0.13  # shoulders and hips, from the chest3 and pelvis frames
+    leg_x, leg_y = 0.2, 0.2  # shoulders and hips, from the chest3 and pelvis frames
     thigh, shin, meta, paw_h = 0.22, 0.19, 0.1, 0.03
     spine_len, spine_h = 0.15, 0.12
     height = thigh + shin + meta + paw_h
     links = [_box("trunk", (spine_len, 0.16, spine_h), 5.0, offset=(0, 0, 0))]
     joints = []
     spine_limits = {"roll": (-0.12, 0.12), "yaw": (-0.3, 0.3), "pitch": (-1.05, 1.05)}
-    spine_babble = dict(angle={"yaw": (-0.1, 0.1), "pitch": (-1, 1)}, velocity={"pitch": (-4, 4)})
+    spine_babble = dict(angle={"yaw": (-0.1, 0.1), "pitch": (-0.3, 0.3)}, velocity={"pitch": (-4, 4)})
     parent = "trunk"
     for k, mass in zip((1, 2, 3), (3.0, 3.0, 3.0)):
         name = f"chest{k}"
@@ -333,19 +342,16 @@ def cheetah() -> dict:
             _capsule(f"{side}_thigh", 0.035, thigh - 0.07, "z", 1.5, offset=(0, 0, -thigh / 2)),
             _capsule(f"{side}_shin", 0.028, shin - 0.056, "z", 0.8, offset=(0, 0, -shin / 2)),
             _capsule(f"{side}_meta", 0.022, meta - 0.044, "z", 0.4, offset=(0, 0, -meta / 2)),
-            _box(f"{side}_paw", (0.1, 0.08, paw_h), 0.3, offset=(0.02, 0, -paw_h / 2), friction=1.2),
+            _box(f"{side}_paw", (0.1, 0.1, paw_h), 0.3, offset=(0.02, 0, -paw_h / 2), friction=1.2),
         ]
+        swing = dict(limits={"roll": (-0.12, 0.12), "yaw": (-1.3, 1.3), "pitch": (-0.8, 0.8)},
+                     angle={"roll": (-0.1, 0.1), "yaw": (-0.1, 0.1), "pitch": (-0.7, 0.7)},
+                     velocity={"pitch": (-4, 4)}, follow=True, dance={"pitch": (-0.2, 0.2)})
         if front:
-            top = _spherical(f"{side}_shoulder", body, f"{side}_thigh", (x, sign * leg_y, 0),
-                             {"roll": (-0.12, 0.12), "yaw": (-1.3, 1.3), "pitch": (-0.2, 0.2)},
-                             angle={"roll": (-0.1, 0.1), "yaw": (-1.25, 1.25), "pitch": (-0.1, 0.1)},
-                             velocity={"pitch": (-4, 4)}, follow=True)
+            top = _spherical(f"{side}_shoulder", body, f"{side}_thigh", (x, sign * leg_y, 0), **swing)
             knee, ankle = ((-0.1, 2.1), (0, 2)), ((-1.6, 0.1), (-1.5, 0))
         else:
-            top = _spherical(f"{side}_hip", body, f"{side}_thigh", (x, sign * leg_y, 0),
-                             {"roll": (-0.12, 0.12), "yaw": (-1.3, 1.3), "pitch": (-0.2, 0.2)},
-                             angle={"roll": (-0.1, 0.1), "yaw": (-1.25, 1.25), "pitch": (-0.1, 0.1)},
-                             velocity={"yaw": (-4, 4)}, follow=True)
+            top = _spherical(f"{side}_hip", body, f"{side}_thigh", (x, sign * leg_y, 0), **swing)
             knee, ankle = ((-2.1, 0.1), (-2, 0)), ((-0.5, 1.3), (-0.5, 1.2))
         joints += [
             top,
@@ -375,7 +381,7 @@ def cheetah() -> dict:
             j["kp"] = 0.3  # softer than 0.7, at which the light tail spun past the babble's velocity cap
     return {
         "name": "cheetah",
-        "description": "Cheetah (seed §3.1.1.3, Table 6.2): 26 segments, 17 spherical + 8 revolute joints, 59 DOF.",
+        "description": "Cheetah (seed §3.1.1.3, Table 6.2, its legs remodelled to swing fore and aft for gaits: docs/design/body.md): 26 segments, 17 spherical + 8 revolute joints, 59 DOF.",
         "root_height": height,
         "links": links,
         "joints": joints,

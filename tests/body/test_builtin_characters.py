@@ -44,6 +44,14 @@ CHEETAH = {  # Table 6.2; the first "HR Heel" row is HL Heel; Tail-2/3 roll velo
     **{f"{s}_knee": _rev((-2.0, 0.0), (-2.0, 2.0)) for s in ("hl", "hr")},
     **{f"{s}_ankle": _rev((-0.5, 1.2), (-2.0, 2.0)) for s in ("hl", "hr")},
 }
+# The cheetah's remodel for gaits (docs/design/body.md): the table's shoulder and hip "yaw" (about our vertical
+# axis, a twist of the leg) is read as the fore-aft swing, our pitch, narrowed to ±0.7 rad, with the table's swing
+# velocity; the spine bends ±0.3 rad instead of ±1.0. Every other row is the table's.
+CHEETAH_REMODEL = {
+    **{f"spine_{k}": _sph(Z, T01, (-0.3, 0.3), Z, Z, (-4.0, 4.0)) for k in (1, 2, 3, 4, 5)},
+    **{f"{s}_shoulder": _sph(T01, T01, (-0.7, 0.7), Z, Z, (-4.0, 4.0)) for s in ("fl", "fr")},
+    **{f"{s}_hip": _sph(T01, T01, (-0.7, 0.7), Z, Z, (-4.0, 4.0)) for s in ("hl", "hr")},
+}
 KANGAROO = {  # Table 6.3
     **{f"spine_{k}": _sph(Z, T01, (-1.0, 0.25), Z, Z, (-2.0, 4.0)) for k in (1, 2, 3)},
     "neck": _sph(Z, T01, T01, Z, Z, Z),
@@ -53,7 +61,7 @@ KANGAROO = {  # Table 6.3
     **{f"{s}_heel": _rev((0.5, 1.5), (-0.1, 0.1)) for s in ("right", "left")},
     **{f"{s}_toe": _rev((0.0, 1.0), (-0.1, 0.1)) for s in ("right", "left")},
 }
-TABLES = {"snake": SNAKE, "caterpillar": CATERPILLAR, "cheetah": CHEETAH, "kangaroo": KANGAROO}
+TABLES = {"snake": SNAKE, "caterpillar": CATERPILLAR, "cheetah": {**CHEETAH, **CHEETAH_REMODEL}, "kangaroo": KANGAROO}
 
 FOLLOWERS = {  # joints whose babble target follows the parent's with probability 0.5
     "snake": set(SNAKE),
@@ -84,7 +92,7 @@ def test_segment_joint_and_dof_counts_are_the_seeds(character):
 
 
 @pytest.mark.parametrize("name", sorted(TABLES))
-def test_babble_ranges_are_the_seed_tables(name):
+def test_babble_ranges_are_the_seed_tables_but_for_the_cheetahs_remodel(name):
     ch = load(name)
     got = {j.name: (j.babble_angle, j.babble_velocity) for j in ch.joints}
     assert got == TABLES[name]
