@@ -268,6 +268,8 @@ def main() -> int:
                     f"and {', '.join(f'{k} {v}' for k, v in MORE_EPISODES.items())})")
     ap.add_argument("--songs", type=int, default=len(SONGS))
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--print-only", action="store_true", help="print the section instead of writing BENCHMARKS.md "
+                    "(a check of some characters, which would otherwise replace the table of all five)")
     args = ap.parse_args()
     names = args.characters or sorted(p.stem for p in POLICIES.glob("*.pt"))
     load_average = os.getloadavg()[0]
@@ -334,7 +336,8 @@ def main() -> int:
         "first figure per control step; a second body in the same client costs the second for its extra stepping "
         "alone (its own pose reset not counted).\n\n" + "\n".join(speed)
     )
-    write_section("control", "Dance controller: trained policy against the open-loop beat clock", body)
+    if not args.print_only:
+        write_section("control", "Dance controller: trained policy against the open-loop beat clock", body)
     print(body)
     return 0
 
