@@ -63,10 +63,12 @@ CHARACTER_GAITS = {
     "salamander": {"flight_rule": False, "physics_hz": 240.0, "solver_iterations": 20},
     "kangaroo": {"physics_hz": 240.0, "solver_iterations": 20, "min_up": 0.6, "velocity_weight": 0.8,
                  "energy_weight": 0.2, "episode_seconds": 10.0},
+    "cheetah": {"velocity_weight": 0.8, "energy_weight": 0.2},
 }
 # PPO settings a character's gaits train with beyond `train_budget`'s (docs/design/gait.md says why)
 CHARACTER_TRAINING = {
     "kangaroo": {"gamma": 0.99, "learning_rate": 3e-4, "judge_seconds": 20.0, "checkpoint_every": 50_000},
+    "cheetah": {"gamma": 0.99, "learning_rate": 3e-4, "judge_seconds": 20.0, "checkpoint_every": 50_000},
 }
 # GaitConfig fields added after the first gaits were committed, with the defaults a key leaves out
 UNKEYED_DEFAULTS = {"alternate": (), "alternation_weight": 0.0, "pattern": (), "pattern_phase": (),
