@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import json
 
-from service.music.analysis import AudioError, analyze, read_beats
 from service.commands import help_line
+from service.music.analysis import AudioError, analyze, read_beats
 
 ERRORS = (AudioError,)
 

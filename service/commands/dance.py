@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from service.body.character import CharacterError
+from service.commands import help_line
 from service.commands.analyze import add_beat_options, beat_options
 from service.dance.controller import CONTROLLERS
 from service.dance.energy import ENERGIES
@@ -17,7 +18,6 @@ from service.motion.moves import BASES, ExplorationConfig
 from service.music.analysis import AudioError
 from service.pipeline import DanceError, DanceReport, dance
 from service.progress import progress_bar
-from service.commands import help_line
 
 ERRORS = (AudioError, CharacterError, DanceError)
 

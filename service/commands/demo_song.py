@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from service.music.songgen import write_demo_song
 from service.commands import help_line
+from service.music.songgen import write_demo_song
 
 
 def register(sub) -> None:

@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from service.body.character import load
+from service.commands import help_line
 from service.dance.preparation import DanceOptions
 from service.motion.babble import BabbleConfig
 from service.motion.moves import ExplorationConfig
@@ -13,7 +14,6 @@ from service.progress import progress_bar
 from service.seeing.babble_map import COLOUR_BY, MapSettings, babble_map
 from service.seeing.gallery import GalleryError, GallerySettings, coactivation_gallery
 from service.seeing.preview import PreviewError
-from service.commands import help_line
 
 ERRORS = (GalleryError, PreviewError)
 

@@ -10,11 +10,11 @@ from pathlib import Path
 from tqdm import tqdm
 
 from service.body.character import load
+from service.commands import help_line
 from service.dance.energy import ENERGIES
 from service.executor import ExecutorError, make_executor
 from service.learning.search import DiscoveryError
 from service.store import write_json
-from service.commands import help_line
 
 ERRORS = (DiscoveryError, ExecutorError)
 

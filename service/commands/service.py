@@ -6,10 +6,10 @@ import os
 from pathlib import Path
 
 from client_plugin import batch
+from service.commands import help_line
 from service.executor import ExecutorError
 from service.server.app import Config, ConfigError, serve
 from service.server.worker import ServiceOptions
-from service.commands import help_line
 
 
 class ServiceCommandError(RuntimeError):

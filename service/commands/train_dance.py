@@ -11,6 +11,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from service.body import character as characters
+from service.commands import help_line
 from service.dance.controller import POLICIES, ControlConfig, balance_problems
 from service.dance.energy import bold_practice
 from service.dance.preparation import DanceOptions, artifact_folder, prepare
@@ -24,7 +25,6 @@ from service.learning.dance_policy import (
 )
 from service.progress import progress_bar
 from service.store import home
-from service.commands import help_line
 
 ERRORS = (TrainingError,)
 

@@ -10,6 +10,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from service.body.character import CharacterError
+from service.commands import help_line
 from service.learning.gait_training import GaitTrainConfig, GaitTrainingError
 from service.learning.walking import CHARACTER_GAITS, train_budget, walk
 from service.motion.babble import PREFERRED_AXES, BabbleConfig
@@ -23,7 +24,6 @@ from service.motion.gait import (
 )
 from service.progress import progress_bar
 from service.seeing.gait_plot import GaitPlotError, gait_plot
-from service.commands import help_line
 
 ERRORS = (CharacterError, GaitError, GaitTrainingError, GaitPlotError)
 
