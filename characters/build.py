@@ -385,7 +385,7 @@ def cheetah() -> dict:
         "root_height": height,
         "links": links,
         "joints": joints,
-        "forbidden_ground_links": ["trunk", "chest1", "chest2", "chest3", "loin", "pelvis"],
+        "forbidden_ground_links": ["trunk", "chest1", "chest2", "chest3", "loin", "pelvis", "head"],
         "mirror": {f"fl_{j}": f"fr_{j}" for j in ("shoulder", "knee", "ankle", "heel")}
         | {f"hl_{j}": f"hr_{j}" for j in ("hip", "knee", "ankle", "heel")},
     }
