@@ -10,7 +10,9 @@ import argparse
 import sys
 
 from exporters.errors import ExportError
+from service.body.rules import CharacterError
 from service.commands import COMMANDS, help_line, module_of
+from service.executor import ExecutorError
 
 EXIT_USAGE = 2
 EXIT_INPUT = 3
@@ -47,7 +49,8 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else [str(a) for a in argv]
     command = _command(argv)
     args = build_parser(command).parse_args(argv)
-    user_errors = (ExportError,) + tuple(getattr(module_of(command), "ERRORS", ()))
+    # what any command may meet (a clip, a character, a worker pool) and what its own module lists
+    user_errors = (ExportError, CharacterError, ExecutorError) + tuple(getattr(module_of(command), "ERRORS", ()))
     try:
         return args.func(args)
     except user_errors as e:
