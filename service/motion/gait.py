@@ -305,9 +305,6 @@ class GaitBody:
         self.link_names = [l.name for l in character.links]
         self.rest_height = character.root_height
         self.sides = [side_links(character, name) for name in config.alternate]
-        if len(self.sides) == 2 and self.sides[0] & self.sides[1]:
-            raise GaitError(f"the two sides that take turns share links ({', '.join(sorted(self.sides[0] & self.sides[1]))}); "
-                            "name links on different legs")
         self.reset()
 
     def close(self) -> None:

@@ -216,8 +216,6 @@ def test_a_side_may_join_legs_as_a_trots_diagonal_pair():
         assert body.alternation() == pytest.approx(1.0)
     finally:
         body.close()
-    with pytest.raises(GaitError, match="share links .*fl_paw"):
-        GaitBody(cheetah, basis, gains, GaitConfig(alternate=("fl_thigh+hr_thigh", "fl_shin"), alternation_weight=0.4))
 
 
 def test_the_footfall_term_pays_for_the_sides_taking_turns_by_the_clock(kangaroo):
