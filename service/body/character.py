@@ -128,14 +128,17 @@ class Character:
         return self.per_dof("upper")
 
     @property
+    def dance_range(self) -> np.ndarray:
+        """(d, 2) per DOF, the range calm dance moves swing within (the joint limits unless narrowed)."""
+        return np.array([r for j in self.joints for r in (j.dance or zip(j.lower, j.upper))], dtype=float)
+
+    @property
     def dance_lower(self) -> np.ndarray:
-        """Per DOF, the low end of the range calm dance moves swing within (the joint limit unless narrowed)."""
-        return np.array([r[0] for j in self.joints for r in (j.dance or zip(j.lower, j.upper))], dtype=float)
+        return self.dance_range[:, 0]
 
     @property
     def dance_upper(self) -> np.ndarray:
-        """Per DOF, the high end of the range calm dance moves swing within."""
-        return np.array([r[1] for j in self.joints for r in (j.dance or zip(j.lower, j.upper))], dtype=float)
+        return self.dance_range[:, 1]
 
     @property
     def babble_angle(self) -> np.ndarray:
