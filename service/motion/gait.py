@@ -122,15 +122,16 @@ class GaitConfig:
     (forward x, lateral y) against the target v̂, σ = `velocity_tolerance`·max(speed, 0.5);
     r_e = exp(-`energy_scale`·P/m), P the joints' mechanical power |τ·ω| summed, m the
     body's mass. With `acceleration`, the forward target ramps up from rest at that rate.
-    With `alternate` (two links, each standing for itself and the links below it: a
-    side's foot; "a+b" joins legs into one side, a trot's diagonal pair), r_a asks the
-    sides to take turns on the ground by the clock, a run's footfalls: in the half of each
-    clock period where sin > `ALTERNATION_MARGIN` the first side is the stance side and the
-    second must be off the ground, in the other half the reverse, and near the turns
-    either may be down. Each side scores 1 when it keeps to that (0.5 for a stance side in
-    the air: a run has flights), 0 when it is down in its swing, and r_a is the mean of the two. The seed's kangaroo runs on its opposite-phase
-    coactivation alone; PPO on that reward found a one-footed hop instead, so r_a, a
-    periodic footfall reward as in Siekmann et al. 2021, is beyond the seed.
+    With `alternate` (two links, each standing for itself and the links below it: a side's
+    foot; "a+b" joins legs into one side, a trot's diagonal pair), r_a asks the sides to
+    take turns on the ground by the clock, a run's footfalls: in the half of each clock
+    period where sin > `ALTERNATION_MARGIN` the first side is the stance side and the second
+    must be off the ground, in the other half the reverse, and near the turns either may be
+    down. Each side scores 1 when it keeps to that (0.5 for a stance side in the air: a run
+    has flights), 0 when it is down in its swing, and r_a is the mean of the two. The seed's
+    kangaroo runs on its opposite-phase coactivation alone; PPO on that reward found a
+    one-footed hop instead, so r_a, a periodic footfall reward as in Siekmann et al. 2021,
+    is beyond the seed.
     With `pattern` (one amplitude A per row of the control space, and `pattern_phase` one
     phase φ in cycles, 0 when empty), A·sin(2π(f·t + φ)) on the clock f is added to the
     policy's action before it excites the coactivations: an open-loop rhythm that the
