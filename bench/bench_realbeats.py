@@ -46,6 +46,13 @@ def learned_as_decoded(y, sr):
     return t.beats, t.downbeats
 
 
+def learned_bar_line_halving(y, sr):
+    """The dancer's level as it was chosen before 2026-12-24: a fast tempo halved to the half holding
+    the fast decode's bar lines (`dancer_level` without activations), on `track`'s beats alone."""
+    t = tracker.track(y, sr, method="learned", dancer_level=False)
+    return tracker.dancer_level(t.beats, t.downbeats)
+
+
 def other_model(path: str, label: str):
     """A tracker row for the beat model in `path`, at the level it decodes (for before/after rows)."""
     model = beat_model.load(path)
@@ -70,6 +77,8 @@ TRACKERS = {
     "librosa beat_track (stock)": stock_librosa,
     "rule-based tracker (`track_rules`, the default until now)": rules,
     "learned TCN + DBN, level as decoded": learned_as_decoded,
+    "learned, dancer's level by the fast decode's bar lines (the rule before 2026-12-24; `track` alone)":
+        learned_bar_line_halving,
     "`music.analyze`: learned, dancer's level (the default)": service_analyze,
 }
 

@@ -310,15 +310,22 @@ def track_learned(y: np.ndarray, sr: int, model: beat_model.BeatModel, tempo: fl
         y, sr = librosa.resample(y, orig_sr=sr, target_sr=beat_model.SR), beat_model.SR
     act = model.activations(beat_model.features(y, sr))
     lo, hi = (tempo / HINT_SLACK, tempo * HINT_SLACK) if tempo else (beat_model.MIN_BPM, beat_model.MAX_BPM)
-    times, downbeats = beat_model.decode(act, lo, hi)
-    times = strong_ends(times, act)
-    downbeats = downbeats[(downbeats >= times[0] - 1e-6) & (downbeats <= times[-1] + 1e-6)] if len(times) else downbeats[:0]
+    times, downbeats = decode_strong(act, lo, hi)
     if dancer:
-        times = dancer_level(times, downbeats)
+        times, downbeats = dancer_level(times, downbeats, act)
     frames = 1 + len(y) // HOP
     return BeatTrack(tempo=median_tempo(times) if len(times) > 1 else 0.0, beats=times,
                      local_tempo=curve_of(times, frames, sr), hop_length=HOP, sr=sr,
                      downbeat_index=bar_phase(times, downbeats), method="learned", downbeats=downbeats)
+
+
+def decode_strong(act: np.ndarray, min_bpm: float, max_bpm: float) -> tuple[np.ndarray, np.ndarray]:
+    """Beats and bar lines decoded within a tempo range, without the weak beats at either end (`strong_ends`)."""
+    times, downbeats = beat_model.decode(act, min_bpm, max_bpm)
+    times = strong_ends(times, act)
+    if not len(times):
+        return times, downbeats[:0]
+    return times, downbeats[(downbeats >= times[0] - 1e-6) & (downbeats <= times[-1] + 1e-6)]
 
 
 def strong_ends(times: np.ndarray, act: np.ndarray, share: float = WEAK_END) -> np.ndarray:
@@ -349,23 +356,46 @@ def bar_phase(times: np.ndarray, downbeats: np.ndarray, beats_per_count: int = 4
     return int(on_bar[0] % beats_per_count) if len(on_bar) else None
 
 
-def dancer_level(times: np.ndarray, downbeats: np.ndarray, bpm_range: tuple[float, float] | None = None) -> np.ndarray:
-    """The beats at the level a dancer steps to: a tempo above the range halved, below it doubled.
+def dancer_level(times: np.ndarray, downbeats: np.ndarray, act: np.ndarray | None = None,
+                 bpm_range: tuple[float, float] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The beats and bar lines at the level a dancer steps to: a tempo above the range halved, below it doubled.
 
-    Halving keeps the beats of the phase that holds the most bar lines; doubling adds the
+    Halving decodes the activations `act` again within the half tempo's range, so that the
+    decoder chooses which half of the beats the slower pulse keeps, and its bars, from all
+    the evidence: where the network hears the slow pulse (every other beat stronger) the
+    fast decode's bar lines may sit on the weak half. Without activations, or where that
+    decode finds no pulse, the half holding the most bar lines is kept. Doubling adds the
     midpoints. A song written at 200 BPM is danced at 100, one at 50 at 100.
+
+    Parameters
+    ----------
+    times, downbeats : np.ndarray
+        Beats and bar lines (s) as decoded.
+    act : np.ndarray, optional
+        The network's (T, 3) activations they were decoded from.
+    bpm_range : (float, float), optional
+        The dancer's range; `DANCER_RANGE` by default.
+
+    Returns
+    -------
+    (np.ndarray, np.ndarray)
+        The beats and bar lines to dance to.
     """
     lo, hi = bpm_range or DANCER_RANGE
     if len(times) < 4:
-        return times
+        return times, downbeats
     bpm = median_tempo(times)
     if bpm > hi and bpm / 2 >= lo / 1.2:
+        if act is not None:
+            slow, bars = decode_strong(act, bpm / 2 / HINT_SLACK, bpm / 2 * HINT_SLACK)
+            if len(slow) >= 4:
+                return slow, bars
         on_bar = on_bar_lines(times, downbeats)
         phase = int(np.argmax([on_bar[0::2].sum(), on_bar[1::2].sum()]))
-        return times[phase::2]
+        return times[phase::2], downbeats
     if bpm < lo and bpm * 2 <= hi * 1.2:
-        return doubled(times)
-    return times
+        return doubled(times), downbeats
+    return times, downbeats
 
 
 def track_rules(y: np.ndarray, sr: int, hop_length: int = HOP, tightness: float = TIGHTNESS,

@@ -5,6 +5,7 @@ import mir_eval
 import numpy as np
 import pytest
 
+from service.music import beat_model
 from service.music import beats as beat_tracker
 from service.music.songgen import SongSpec, synthesize
 
@@ -121,10 +122,32 @@ def test_a_tempo_hint_sets_the_level_and_bad_methods_are_refused():
 def test_dancer_level_halves_fast_and_doubles_slow_tempi_keeping_bar_lines():
     fast = np.arange(0.0, 10.0, 60 / 200)  # 200 BPM
     bars = fast[1::4]
-    half = beat_tracker.dancer_level(fast, bars)
+    half, half_bars = beat_tracker.dancer_level(fast, bars)
     assert beat_tracker.median_tempo(half) == pytest.approx(100, rel=0.01)
     assert set(np.round(bars, 6)) <= set(np.round(half, 6))
+    np.testing.assert_array_equal(half_bars, bars)
     slow = np.arange(0.0, 20.0, 60 / 50)  # 50 BPM
-    assert beat_tracker.median_tempo(beat_tracker.dancer_level(slow, slow[::4])) == pytest.approx(100, rel=0.01)
+    doubled, _ = beat_tracker.dancer_level(slow, slow[::4])
+    assert beat_tracker.median_tempo(doubled) == pytest.approx(100, rel=0.01)
     steady = np.arange(0.0, 10.0, 0.5)
-    np.testing.assert_array_equal(beat_tracker.dancer_level(steady, steady[::4]), steady)
+    np.testing.assert_array_equal(beat_tracker.dancer_level(steady, steady[::4])[0], steady)
+
+
+def test_halving_keeps_the_half_the_network_hears_as_the_slow_pulse():
+    """Activations strong on every other beat of a 200 BPM grid: halving keeps that half, even where
+    the fast decode's bar lines sit on the weak half (the rule before, which kept the bar lines' half)."""
+    fps = beat_model.FPS
+    fast = np.arange(1.0, 30.0, 60 / 200)
+    act = np.zeros((int(31 * fps), 3))
+    for i, t in enumerate(fast):
+        f = int(round(t * fps))
+        cls, p = (2, 0.9) if i % 8 == 0 else (1, 0.9) if i % 2 == 0 else (1, 0.45)
+        act[f - 1:f + 2, cls] = [p / 2, p, p / 2]
+    act[:, 0] = 1.0 - act[:, 1:].sum(axis=1)
+    weak_bars = fast[1::4]  # bar lines on the weak half
+    half, bars = beat_tracker.dancer_level(fast, weak_bars, act)
+    assert beat_tracker.median_tempo(half) == pytest.approx(100, rel=0.02)
+    strong = fast[0::2]
+    matched = np.abs(half[:, None] - strong[None, :]).min(axis=1) < 0.03
+    assert matched.mean() > 0.9
+    assert len(bars) and np.abs(bars[:, None] - fast[0::8][None, :]).min(axis=1).max() < 0.03
