@@ -60,6 +60,19 @@ def test_the_decoder_follows_a_clean_activation_and_finds_its_bars():
     np.testing.assert_allclose(downbeats, beats[::4], atol=1.5 / fps)
 
 
+def test_the_decoder_reaches_fast_notated_tempi():
+    """A clean 225 BPM pulse is decoded at 225, not at a slower level: songs are written that fast."""
+    fps = beat_model.FPS
+    act = np.zeros((int(20 * fps), 3))
+    act[:, 0] = 1.0
+    beats = np.arange(0.3, 19.5, 60 / 225)
+    for i, t in enumerate(beats):
+        f = int(round(t * fps))
+        act[f, 0], act[f, 2 if i % 4 == 0 else 1] = 0.1, 0.9
+    got, _ = beat_model.decode(act)
+    assert 60 / np.median(np.diff(got)) == pytest.approx(225, rel=0.03)
+
+
 def test_the_compiled_viterbi_finds_madmom_infers_path():
     rng = np.random.default_rng(0)
     fps = beat_model.FPS
