@@ -29,7 +29,7 @@ N_FFT = 2048
 N_MELS = 64
 FMIN, FMAX = 30.0, 11000.0
 MODEL = Path(__file__).with_name("beat_model.npz")
-MIN_BPM, MAX_BPM = 55.0, 240.0  # the decoder's tempo range: songs are notated up to about 240 BPM
+MIN_BPM, MAX_BPM = 55.0, 240.0  # the decoder's tempo range (docs/design/music.md says why)
 
 
 def features(y: np.ndarray, sr: int = SR) -> np.ndarray:
