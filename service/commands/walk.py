@@ -98,7 +98,8 @@ def register(sub) -> None:
                         "swing the kangaroo's legs in turn and lift each heel a quarter cycle later (default: none)")
     p.add_argument("--max-joint-velocity", type=float, default=None, metavar="R",
                    help="rad/s: a joint faster than this ends the gait as a blown-up simulation (default: "
-                        f"{MAX_JOINT_VELOCITY:g}, as in babble; a light toe's flick on landing can pass it)")
+                        f"{MAX_JOINT_VELOCITY:g}, as in babble" + _own("max_joint_velocity")
+                        + "; a light toe's flick on landing can pass it)")
     p.add_argument("--preferred-axis", choices=PREFERRED_AXES, default=BabbleConfig().preferred_axis,
                    help="the babble's preferred axis of motion, which shapes the coactivations (default: %(default)s)")
     p.add_argument("--babble-episodes", type=int, default=BabbleConfig().episodes,

@@ -55,7 +55,9 @@ GAITS = Path(__file__).resolve().parents[2] / "policies" / "gaits"
 # a tighter speed tolerance, since the tolerance's floor of 0.5 m/s left standing still nearly
 # as well rewarded as its target; the salamander trains without the flight rule (seed §3.3)
 # and in the dance's 240 Hz world with 20 solver iterations, since at 120 Hz its limbs give
-# way at rest and its head, a forbidden link, lands (BENCHMARKS.md, *Gaits*).
+# way at rest and its head, a forbidden link, lands (BENCHMARKS.md, *Gaits*); the cheetah's
+# blow-up rule is 200 rad/s, since under babble's 80 its light paws' flicks on landing ended
+# the same training's episodes and its gait went a third as fast (docs/design/gait.md).
 CHARACTER_GAITS = {
     "snake": {"axial_friction": 0.1, "clock_hz": 1.5, "velocity_weight": 0.8, "energy_weight": 0.2},
     "caterpillar": {"axial_friction": 0.1, "clock_hz": 1.5, "velocity_weight": 0.8, "energy_weight": 0.2,
@@ -63,7 +65,7 @@ CHARACTER_GAITS = {
     "salamander": {"flight_rule": False, "physics_hz": 240.0, "solver_iterations": 20},
     "kangaroo": {"physics_hz": 240.0, "solver_iterations": 20, "min_up": 0.6, "velocity_weight": 0.8,
                  "energy_weight": 0.2, "episode_seconds": 10.0},
-    "cheetah": {"velocity_weight": 0.8, "energy_weight": 0.2},
+    "cheetah": {"velocity_weight": 0.8, "energy_weight": 0.2, "max_joint_velocity": 200.0},
 }
 # PPO settings a character's gaits train with beyond `train_budget`'s (docs/design/gait.md says why)
 CHARACTER_TRAINING = {

@@ -145,8 +145,8 @@ def gait_request(request) -> dict:
     rhythm = {**({"clock_hz": clock} if clock else {}), **({"pattern": pattern} if pattern else {})}
     blow_up = request.max_joint_velocity
     if not (math.isfinite(blow_up) and blow_up >= 0):
-        raise ValueError(f"max_joint_velocity must be a positive number of rad/s (0 for {MAX_JOINT_VELOCITY:g}), "
-                         f"got {blow_up:g}")
+        raise ValueError(f"max_joint_velocity must be a positive number of rad/s (0 for the character's own: "
+                         f"{MAX_JOINT_VELOCITY:g}, as in babble, for most), got {blow_up:g}")
     rule = {"max_joint_velocity": blow_up} if blow_up else {}
     return {**footfalls, **rhythm, **rule, "speed": speed, "preferred_axis": axis, "seconds": seconds, "steps": steps, "seed": request.seed,
             "coactivations": indices,

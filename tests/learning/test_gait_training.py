@@ -159,3 +159,13 @@ def test_a_characters_own_ppo_settings_apply_and_a_short_budget_keeps_its_checkp
     short = character_training(kangaroo, train_budget(128))
     assert short.checkpoint_every == train_budget(128).checkpoint_every and short.gamma == 0.99
     assert character_training(snake, train_budget(400_000)) == train_budget(400_000)
+
+
+def test_the_cheetahs_own_blow_up_rule_finds_its_committed_gait_without_a_flag():
+    """`coactive walk cheetah --speed 1 --top 8` plays the committed shuffle: its 200 rad/s rule is the cheetah's own
+    (`CHARACTER_GAITS`), while another body keeps babble's 80 and the keys it was committed under."""
+    policy = load_gait_policy(GAITS / "cheetah-1mps-top8.pt")
+    ch = characters.load("cheetah")
+    today = gait_settings(ch, 1.0)
+    assert today.max_joint_velocity == 200.0 and gait_settings(characters.load("snake"), 1.0).max_joint_velocity == 80.0
+    assert gait_key(ch, policy.basis, policy.gains, today) == policy.meta["key"]

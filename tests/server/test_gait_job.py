@@ -145,7 +145,7 @@ def test_a_gait_job_plays_its_pattern_on_its_own_clock_and_blow_up_rule(client):
     ({"pattern": [pb.PatternTerm(coactivation=2, amplitude=0.3)] * 2}, "names each coactivation once"),
     ({"pattern": [pb.PatternTerm(coactivation=3, amplitude=0.3)]}, "pattern names [3], outside the control space"),
     ({"top_k": 0, "auto_k": 3, "pattern": [pb.PatternTerm(coactivation=1, amplitude=0.3)]}, "give coactivations instead"),
-    ({"max_joint_velocity": -5.0}, "max_joint_velocity must be a positive number of rad/s (0 for 80)"),
+    ({"max_joint_velocity": -5.0}, "max_joint_velocity must be a positive number of rad/s (0 for the character's own"),
     ({"max_joint_velocity": float("inf")}, "max_joint_velocity must be a positive number"),
 ])
 def test_bad_gait_requests_name_the_field(client, code_of, change, message):
