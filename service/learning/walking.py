@@ -56,8 +56,9 @@ GAITS = Path(__file__).resolve().parents[2] / "policies" / "gaits"
 # as well rewarded as its target; the salamander trains without the flight rule (seed §3.3)
 # and in the dance's 240 Hz world with 20 solver iterations, since at 120 Hz its limbs give
 # way at rest and its head, a forbidden link, lands (BENCHMARKS.md, *Gaits*); the cheetah's
-# blow-up rule is 200 rad/s, since under babble's 80 its light paws' flicks on landing end
-# episodes whose body goes on (docs/design/gait.md has the paired trainings).
+# blow-up rule is 200 rad/s, as the kangaroo's run's is, since under babble's 80 the rule
+# ended its training's later judgements and the gait went slower (docs/design/gait.md has
+# the paired trainings).
 CHARACTER_GAITS = {
     "snake": {"axial_friction": 0.1, "clock_hz": 1.5, "velocity_weight": 0.8, "energy_weight": 0.2},
     "caterpillar": {"axial_friction": 0.1, "clock_hz": 1.5, "velocity_weight": 0.8, "energy_weight": 0.2,
