@@ -105,6 +105,9 @@ def register(sub) -> None:
     p.add_argument("--babble-episodes", type=int, default=BabbleConfig().episodes,
                    help="motor babble episodes (default: %(default)s)")
     p.add_argument("--policy", type=Path, default=None, metavar="FILE", help="play this gait policy file")
+    p.add_argument("--start-from", type=Path, default=None, metavar="FILE",
+                   help="train starting from this gait policy's actor (same character and coactivations, "
+                        "another speed: a speed curriculum), e.g. policies/gaits/cheetah-1mps-top8.pt")
     p.add_argument("--train-further", action="store_true",
                    help="train the cached gait further, to --train-steps, from its last checkpoint, instead of "
                         "playing it")
@@ -195,7 +198,7 @@ def run(args) -> int:
                   lateral_speed=args.lateral_speed, flight_rule=args.flight_rule,
                   axial_friction=args.axial_friction, clock_hz=args.clock_hz,
                   alternate=alternate, alternation_weight=weight, pattern=pattern_of(args),
-                  max_joint_velocity=args.max_joint_velocity,
+                  max_joint_velocity=args.max_joint_velocity, start_from=args.start_from,
                   acceleration=args.acceleration, ramp=not args.no_acceleration)
     m = report.measures
     space = "the joint space" if not report.coactivations else "coactivations " + ",".join(map(str, report.coactivations))

@@ -27,7 +27,7 @@ import numpy as np
 from service.body.character import Character
 from service.learning.dance_policy import actor_layers, plain_value
 from service.learning.gait_env import GaitEnv
-from service.motion.gait import GaitConfig, GaitPolicy, gait_measures, play_gait
+from service.motion.gait import GaitConfig, GaitPolicy, gait_measures, play_gait, target_velocity_slice
 from service.store import atomic_path, read_json, write_json
 
 
@@ -49,6 +49,7 @@ class GaitTrainConfig:
     net: tuple[int, ...] = (64, 64)
     log_std: float = -0.5  # the fixed log standard deviation of every excitation (σ ≈ 0.6 of the action range)
     judge_seconds: float = 10.0
+    start_from: str = ""  # "NAME@SHA" of the gait policy file the actor starts from (`warm_start`); "": afresh
 
 
 def _frozen_log_std(model) -> None:
@@ -94,7 +95,7 @@ def _resume_problem(state: dict, character: Character, gait: GaitConfig, config:
         return "another character file or gait"
     if state.get("gate_sparsity") != gate_sparsity:
         return "another gate cost (--sparsity)"
-    trained = {k: v for k, v in state.get("train", {}).items() if k not in RESUMABLE_CHANGES}
+    trained = {"start_from": "", **{k: v for k, v in state.get("train", {}).items() if k not in RESUMABLE_CHANGES}}
     if trained != {k: v for k, v in _plain(asdict(config)).items() if k not in RESUMABLE_CHANGES}:
         return "other PPO settings"
     return None
@@ -120,12 +121,14 @@ def resumable_steps(folder: Path, character: Character, gait: GaitConfig, config
 
 def train_gait(character: Character, basis: np.ndarray, gains: np.ndarray, folder: Path,
                gait: GaitConfig = GaitConfig(), config: GaitTrainConfig = GaitTrainConfig(), resume: bool = False,
-               progress: Callable[[int, int], None] | None = None, gate_sparsity: float | None = None) -> dict:
+               progress: Callable[[int, int], None] | None = None, gate_sparsity: float | None = None,
+               start: GaitPolicy | None = None) -> dict:
     """Train (or resume) a gait policy in the control space (basis C(k), gains g); returns the final state.
 
     The state holds the judged checkpoints and, under "best_model" and "best_normalizer", the
     best one. `gate_sparsity` λ (None: no gates) trains a `GatedPolicy` that chooses among the
-    k coactivations, each open gate costing λ.
+    k coactivations, each open gate costing λ. `start`, with `config.start_from` naming it, is a
+    gait of the same control space whose actor a fresh training starts from (`warm_start`).
     """
     import torch  # heavy: only training loads it
     from stable_baselines3 import PPO  # heavy: only training loads it
@@ -146,6 +149,10 @@ def train_gait(character: Character, basis: np.ndarray, gains: np.ndarray, folde
     latest = folder / "latest.json"
     if resume and not latest.exists():
         raise GaitTrainingError(f"nothing to resume in {folder}: no checkpoint there yet (train without --resume)")
+    if (start is None) != (not config.start_from):
+        raise GaitTrainingError("a warm start needs both the starting policy and its name in config.start_from")
+    if start is not None and gate_sparsity is not None:
+        raise GaitTrainingError("a gated training (--auto) cannot start from a gait policy: give --coactivations")
     venv = DummyVecEnv([lambda: Monitor(GaitEnv(character, basis, gains, gait, seed=config.seed),
                                         info_keywords=("survived",))])
     if resume:
@@ -175,6 +182,8 @@ def train_gait(character: Character, basis: np.ndarray, gains: np.ndarray, folde
         model = PPO(policy_class, venv, n_steps=config.n_steps, batch_size=config.batch_size, n_epochs=config.epochs,
                     learning_rate=config.learning_rate, gamma=config.gamma, gae_lambda=config.gae_lambda,
                     policy_kwargs=kwargs, seed=config.seed, device="cpu", verbose=0)
+        if start is not None:
+            warm_start(model, venv, start, gait)
     _frozen_log_std(model)
     model.set_logger(Logger(folder=None, output_formats=[]))
     judge = _judge(character, basis, gains, gait, config.judge_seconds)
@@ -235,6 +244,51 @@ def train_gait(character: Character, basis: np.ndarray, gains: np.ndarray, folde
         normalizer = pickle.load(f)
     state["best_model"], state["best_normalizer"] = best, normalizer
     return state
+
+
+def start_problem(start: GaitPolicy, character: Character, basis: np.ndarray, gains: np.ndarray,
+                  gait: GaitConfig, net: tuple[int, ...]) -> str | None:
+    """Why a training of this character, control space and gait cannot start from `start`, or None."""
+    if start.meta.get("source_hash") != character.source_hash:
+        return f"it was trained on another character file ({start.meta.get('character')})"
+    if start.basis.shape != np.shape(basis) or not np.allclose(start.basis, basis, atol=1e-9) \
+            or not np.allclose(start.gains, gains, atol=1e-9):
+        return "its control space is another one (give the coactivations it was trained on)"
+    if (start.config.clock_hz > 0) != (gait.clock_hz > 0):
+        return "one of the two gaits has a clock in its observation and the other has none"
+    hidden = tuple(int(w.shape[0]) for w, _ in start.layers[:-1])
+    if hidden != tuple(net):
+        return f"its actor's layers are {list(hidden)}, this training's {list(net)}"
+    return None
+
+
+def warm_start(model, venv, start: GaitPolicy, gait: GaitConfig) -> None:
+    """Start a fresh PPO model's actor and observation normaliser from another gait's (a speed curriculum).
+
+    The critic starts afresh. The normaliser's statistics of the target velocity are scaled by
+    the ratio of the two targets, so that the starting actor sees the new target as it saw its
+    own and first moves as that gait did; the reward then asks for the new speed. The
+    normaliser counts the start's training steps, so that its statistics change slowly.
+    """
+    import torch  # heavy: only training loads it
+
+    sd = model.policy.state_dict()
+    names = sorted({k.rsplit(".", 1)[0] for k in sd if k.startswith("mlp_extractor.policy_net.")},
+                   key=lambda k: int(k.split(".")[-1])) + ["action_net"]
+    if len(names) != len(start.layers):
+        raise GaitTrainingError(f"the starting actor has {len(start.layers)} layers, this one {len(names)}")
+    for name, (w, b) in zip(names, start.layers):
+        sd[f"{name}.weight"] = torch.as_tensor(w, dtype=sd[f"{name}.weight"].dtype)
+        sd[f"{name}.bias"] = torch.as_tensor(b, dtype=sd[f"{name}.bias"].dtype)
+    model.policy.load_state_dict(sd)
+    rms = venv.obs_rms
+    mean, var = np.array(start.obs_mean, dtype=np.float64), np.array(start.obs_var, dtype=np.float64)
+    if mean.shape != rms.mean.shape:
+        raise GaitTrainingError(f"the starting gait observes {mean.size} numbers, this one {rms.mean.size}")
+    target = target_velocity_slice(gait, mean.size, model.action_space.shape[0])
+    ratio = np.array([gait.speed / start.config.speed, 1.0])
+    mean[target], var[target] = mean[target] * ratio, var[target] * ratio**2
+    rms.mean, rms.var, rms.count = mean, var, float(start.meta.get("steps", 1e4))
 
 
 def _save(folder: Path, model, venv, state: dict) -> Path:

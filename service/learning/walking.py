@@ -10,6 +10,7 @@ conventions, the link contacts in its layer data for `coactive gait-plot`.
 
 from __future__ import annotations
 
+import hashlib
 import os
 from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field, replace
@@ -27,6 +28,7 @@ from service.learning.gait_training import (
     GaitTrainingError,
     export_gait_policy,
     resumable_steps,
+    start_problem,
     train_gait,
 )
 from service.motion.babble import BabbleConfig
@@ -159,7 +161,8 @@ def walk(character: str | os.PathLike | Character, speed: float, out: str | os.P
          selection: Selection = Selection(), seconds: float = 20.0, policy: str | os.PathLike | None = None,
          retrain: bool = False, train: GaitTrainConfig = GaitTrainConfig(), babble: BabbleConfig = BabbleConfig(),
          progress: Progress = silent, command: str = "", ramp: bool = True, further: bool = False,
-         pattern: Mapping[int, tuple[float, float]] | None = None, **gait_overrides) -> WalkReport:
+         pattern: Mapping[int, tuple[float, float]] | None = None, start_from: str | os.PathLike | None = None,
+         **gait_overrides) -> WalkReport:
     """Make a character walk (slither, crawl) at `speed` m/s for `seconds`, and write OUT.usda and OUT.json.
 
     Parameters
@@ -196,6 +199,10 @@ def walk(character: str | os.PathLike | Character, speed: float, out: str | os.P
         A rhythm under the policy: coactivation (1-based, of the selection; a DOF in the joint space) to
         the amplitude A, a share of the action range, and the phase φ, in cycles, of A·sin(2π(f·t + φ))
         on the clock, added to its excitation (`GaitConfig.pattern`). Not with an automatic selection.
+    start_from : path, optional
+        A gait policy file of the same character and control space (another speed, say) whose actor a
+        training starts from (`gait_training.warm_start`), a speed curriculum. A policy is then reused
+        only when it was trained from the same file.
     **gait_overrides
         GaitConfig fields (None: the character's default, see `gait_settings`).
 
@@ -211,6 +218,8 @@ def walk(character: str | os.PathLike | Character, speed: float, out: str | os.P
         raise GaitError(f"--seconds must be positive, got {seconds}")
     _check_output(out)
     ch = character if isinstance(character, Character) else character_files.load(character)
+    if policy is not None and start_from is not None:
+        raise GaitError("--start-from starts a training, and --policy plays a file without one: give one of them")
     if policy is not None:
         chosen = load_gait_policy(policy)
         if chosen.meta.get("source_hash") != ch.source_hash:
@@ -233,7 +242,13 @@ def walk(character: str | os.PathLike | Character, speed: float, out: str | os.P
         if pattern:
             gait = _with_pattern(gait, pattern, selection, rows or list(range(1, ch.dof_count + 1)))
         key = gait_key(ch, basis, gains, gait, selection)
+        start = None
+        if start_from is not None:
+            start, train = _starting_gait(start_from, ch, basis, gains, gait, selection, train)
         found = None if retrain else find_policy(ch, key)
+        if found is not None and start is not None \
+                and load_gait_policy(found[0]).meta.get("train", {}).get("start_from", "") != train.start_from:
+            found = None  # trained another way: train this one from the start asked for
         if further and not retrain:
             _check_further(ch, key, gait, character_training(ch, train), selection, found)
             found = None
@@ -242,7 +257,7 @@ def walk(character: str | os.PathLike | Character, speed: float, out: str | os.P
             chosen = load_gait_policy(path)
         else:
             chosen, path = _train(ch, basis, gains, gait, character_training(ch, train), selection, rows, key, babble,
-                                  progress, command, fresh=retrain)
+                                  progress, command, fresh=retrain, start=start)
             origin = "trained"
         if selection.kind == "auto":  # the pool's coactivations that training kept, as `_train` recorded them
             rows = list(chosen.meta["coactivations"])
@@ -286,6 +301,20 @@ def _with_pattern(gait: GaitConfig, pattern: Mapping[int, tuple[float, float]], 
     return gait
 
 
+def _starting_gait(path: str | os.PathLike, ch: Character, basis, gains, gait: GaitConfig, selection: Selection,
+                   train: GaitTrainConfig) -> tuple[GaitPolicy, GaitTrainConfig]:
+    """The gait policy a training starts from, and `train` naming it ("FILE@SHA"); GaitError when it cannot be."""
+    if selection.kind == "auto":
+        raise GaitError("--start-from gives a gated training (--auto) nothing to start its gates from; "
+                        "give the coactivations the starting gait was trained on (--coactivations or --top)")
+    start = load_gait_policy(path)
+    problem = start_problem(start, ch, basis, gains, gait, train.net)
+    if problem:
+        raise GaitError(f"cannot start from {path}: {problem}")
+    digest = hashlib.sha256(Path(path).read_bytes()).hexdigest()[:12]
+    return start, replace(train, start_from=f"{Path(path).name}@{digest}")
+
+
 def _check_further(ch: Character, key: str, gait: GaitConfig, train: GaitTrainConfig, selection: Selection,
                    found: tuple[Path, str] | None) -> None:
     """GaitError unless the cache holds a training of this gait that can go on to `train.steps`."""
@@ -304,14 +333,15 @@ def _check_further(ch: Character, key: str, gait: GaitConfig, train: GaitTrainCo
 
 
 def _provenance(policy: GaitPolicy) -> dict:
-    return {k: policy.meta.get(k) for k in ("steps", "exported_steps", "wall_seconds", "seed", "command", "validation",
-                                            "resumed_from")
-            if k in policy.meta}
+    start = policy.meta.get("train", {}).get("start_from", "")
+    return {**{k: policy.meta.get(k) for k in ("steps", "exported_steps", "wall_seconds", "seed", "command",
+                                               "validation", "resumed_from")
+               if k in policy.meta}, **({"start_from": start} if start else {})}
 
 
 def _train(ch: Character, basis, gains, gait: GaitConfig, train: GaitTrainConfig, selection: Selection, rows: list,
            key: str, babble: BabbleConfig, progress: Progress, command: str,
-           fresh: bool = False) -> tuple[GaitPolicy, Path]:
+           fresh: bool = False, start: GaitPolicy | None = None) -> tuple[GaitPolicy, Path]:
     """Train a gait policy in the cache's folder for this key, export it there, and load it back.
 
     An interrupted training of the same gait and PPO settings in that folder is taken up from its
@@ -322,7 +352,7 @@ def _train(ch: Character, basis, gains, gait: GaitConfig, train: GaitTrainConfig
     gates = selection.sparsity if selection.kind == "auto" else None
     resumed = None if fresh else resumable_steps(folder / "training", ch, gait, train, gates)
     state = train_gait(ch, basis, gains, folder / "training", gait, train, resume=resumed is not None, progress=bar,
-                       gate_sparsity=gates)
+                       gate_sparsity=gates, start=start)
     if gates is not None:  # the pool's coactivations that the exported policy kept
         rows = [rows[i] for i in state["best"]["kept"]]
     meta = {"character": ch.name, "source_hash": ch.source_hash, "key": key, "config": asdict(gait),

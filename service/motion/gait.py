@@ -217,6 +217,13 @@ class GaitConfig:
         return max(1, round(self.physics_hz / self.control_hz))
 
 
+def target_velocity_slice(config: GaitConfig, obs_size: int, action_size: int) -> slice:
+    """Where the target velocity (forward, lateral) lies in `GaitBody.observation()`: just before the
+    clock (when there is one) and the last action."""
+    end = obs_size - action_size - (2 if config.clock_hz > 0 else 0)
+    return slice(end - 2, end)
+
+
 def control_space(character: Character, coacts: Coactivations | None, selection: Selection) -> tuple[np.ndarray, np.ndarray]:
     """C(k) (k, n) and the per-coactivation excitation gains g (k,).
 

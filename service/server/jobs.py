@@ -148,16 +148,31 @@ def gait_request(request) -> dict:
         raise ValueError(f"max_joint_velocity must be a positive number of rad/s (0 for the character's own: "
                          f"{MAX_JOINT_VELOCITY:g}, as in babble, for most), got {blow_up:g}")
     rule = {"max_joint_velocity": blow_up} if blow_up else {}
-    return {**footfalls, **rhythm, **rule, "speed": speed, "preferred_axis": axis, "seconds": seconds, "steps": steps, "seed": request.seed,
+    start = {"start_from": committed_gait(request.start_from)} if request.start_from else {}
+    return {**footfalls, **rhythm, **rule, **start, "speed": speed, "preferred_axis": axis, "seconds": seconds, "steps": steps, "seed": request.seed,
             "coactivations": indices,
             "top_k": request.top_k, "random_k": request.random_k, "selection_seed": request.selection_seed,
             "joint_space": request.joint_space, "auto_k": request.auto_k,
             "sparsity": (request.sparsity or DEFAULT_SPARSITY) if request.auto_k else 0.0}
 
 
+def committed_gait(name: str) -> str:
+    """`name` when it is a committed gait's file in policies/gaits; ValueError naming those there otherwise."""
+    from service.learning.walking import GAITS  # the gait layer: only a request that names a start loads it
+
+    committed = sorted(p.name for p in GAITS.glob("*.pt"))
+    if name not in committed:
+        raise ValueError(f"start_from must name a committed gait, a file in policies/gaits ({', '.join(committed)}), "
+                         f"got {name!r}")
+    return name
+
+
 def check_gait_space(params: dict, ch) -> None:
     """ValueError when a gait job's control space asks for more than the character's DOFs give, or its
     footfalls name links it does not have."""
+    if params.get("start_from") and not params["start_from"].startswith(ch.name + "-"):
+        raise ValueError(f"start_from {params['start_from']} is another character's gait; give one of {ch.name}'s "
+                         f"(policies/gaits/{ch.name}-*.pt)")
     for name in params.get("alternate", []):
         try:
             side_links(ch, name)

@@ -352,7 +352,7 @@ def walk_gait(character: str, options: ServiceOptions, request: dict, folder: st
     and seed), along the request's preferred axis. The gait policy is reused from the committed ones or the store's cache when one
     matches, or trained (and cached, so the next job with the same settings plays it at once).
     """
-    from service.learning.walking import train_budget, walk  # SB3 and torch: only gait jobs load them
+    from service.learning.walking import GAITS, train_budget, walk  # SB3 and torch: only gait jobs load them
 
     Path(folder).mkdir(parents=True, exist_ok=True)
     report = walk(characters.load(character), request["speed"], Path(folder) / "gait.usda", gait_selection(request),
@@ -361,6 +361,7 @@ def walk_gait(character: str, options: ServiceOptions, request: dict, folder: st
                   progress=progress, alternate=tuple(request.get("alternate", ())) or None,
                   alternation_weight=request.get("alternation_weight"), clock_hz=request.get("clock_hz"),
                   max_joint_velocity=request.get("max_joint_velocity"),
+                  start_from=GAITS / request["start_from"] if request.get("start_from") else None,
                   pattern={t["coactivation"]: (t["amplitude"], t["phase"]) for t in request.get("pattern", [])} or None,
                   command="coactive serve, Jobs.StartJob JOB_KIND_GAIT " + " ".join(f"{k}={v}" for k, v in request.items()))
     return report.to_dict()

@@ -120,6 +120,17 @@ def test_a_gait_job_plays_its_pattern_on_its_own_clock_and_blow_up_rule(client):
     assert end.request.max_joint_velocity == 200.0 and gait["max_joint_velocity"] == 200.0
 
 
+@pytest.mark.slow
+def test_a_gait_job_hands_its_start_to_the_walk_which_refuses_another_control_space(client):
+    """The committed snake gait was trained on the default babble's coactivations; this server's small babble
+    gives others, so the job fails naming why instead of training from an actor of another control space."""
+    request = {**GAIT, "top_k": 4, "speed": 1.5, "start_from": "snake-1mps-top4.pt"}
+    end = finished(client, client.jobs.StartJob(pb.StartJobRequest(**request), timeout=30).id)
+    assert end.request.start_from == "snake-1mps-top4.pt"
+    assert end.state == pb.JOB_STATE_FAILED and "cannot start from" in end.message
+    assert "control space is another one" in end.message, end.message
+
+
 @pytest.mark.parametrize("change, message", [
     ({"speed": 0.0}, "speed must be"),
     ({"speed": 50.0}, "at most 10 m/s"),
@@ -145,6 +156,9 @@ def test_a_gait_job_plays_its_pattern_on_its_own_clock_and_blow_up_rule(client):
     ({"pattern": [pb.PatternTerm(coactivation=2, amplitude=0.3)] * 2}, "names each coactivation once"),
     ({"pattern": [pb.PatternTerm(coactivation=3, amplitude=0.3)]}, "pattern names [3], outside the control space"),
     ({"top_k": 0, "auto_k": 3, "pattern": [pb.PatternTerm(coactivation=1, amplitude=0.3)]}, "give coactivations instead"),
+    ({"start_from": "snake-9mps.pt"}, "start_from must name a committed gait, a file in policies/gaits"),
+    ({"start_from": "../gaits/snake-1mps-top4.pt"}, "start_from must name a committed gait"),
+    ({"start_from": "cheetah-1mps-top8.pt"}, "start_from cheetah-1mps-top8.pt is another character's gait"),
     ({"max_joint_velocity": -5.0}, "max_joint_velocity must be a positive number of rad/s (0 for the character's own"),
     ({"max_joint_velocity": float("inf")}, "max_joint_velocity must be a positive number"),
 ])
