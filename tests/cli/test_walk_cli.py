@@ -136,6 +136,11 @@ def test_a_run_names_the_feet_that_take_turns_and_reports_how_they_did(tmp_path,
     (["walk", "snake", "--speed", "1", "--log-std", "3"], "--log-std must be from -5 to 1"),
     (["walk", "snake", "--speed", "1", "--log-std", "nan"], "--log-std must be from -5 to 1"),
     (["walk", "snake", "--speed", "1", "--max-joint-velocity", "0"], "the blow-up rule's joint speed must be a positive"),
+    (["walk", "snake", "--speed", "2", "--start-from", str(GAITS / "snake-1mps-top4.pt"), "--policy",
+      str(GAITS / "snake-1mps-top4.pt")], "give one of them"),
+    (["walk", "snake", "--speed", "2", "--top", "4", "--start-from", str(GAITS / "cheetah-1mps-top8.pt")],
+     "cannot start from"),
+    (["walk", "snake", "--speed", "2", "--start-from", "missing.pt"], "no gait policy at missing.pt"),
 ])
 def test_bad_walk_input_is_one_clear_error(args, words, tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
