@@ -43,6 +43,8 @@ GAITS = {
     "caterpillar": ("caterpillar", 0.15, Selection("top", k=8)),
     # the committed hop's in-phase hind-limb coactivations (policies/README.md)
     "kangaroo": ("kangaroo", 0.5, Selection("manual", indices=[1, 10, 11, 13, 15])),
+    # the committed 1 m/s shuffle's control space (policies/README.md)
+    "cheetah": ("cheetah", 1.0, Selection("top", k=8)),
 }
 RATES = [(240.0, 20), (120.0, 10), (120.0, 20), (60.0, 10)]
 
@@ -177,7 +179,8 @@ Ratios, coactivation space / joint space (below 1: the coactivation space is low
 {chr(10).join(ratio)}
 
 Reading these: a policy that hardly moves has little jerk, so the jerk ratio says little where the joint-space
-policies stood still. "Blew up" is the termination rule (a joint past {MAX_JOINT_VELOCITY:g} rad/s), which counts a stiff PD's fast swing
+policies stood still. "Blew up" is the termination rule (a joint past {MAX_JOINT_VELOCITY:g} rad/s, or the character's own
+`max_joint_velocity` in `CHARACTER_GAITS`), which counts a stiff PD's fast swing
 as well as an explosion: under random full-range targets it ends most 240 Hz episodes, few at 120 Hz.
 
 Per seed (footfalls: each foot's duty factor, or for the snake the share of its links on the ground; the last four
