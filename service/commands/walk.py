@@ -78,6 +78,10 @@ def register(sub) -> None:
                    help="end training episodes after 0.3 s with no ground contact (default: on"
                         + _own("flight_rule", lambda v: "on" if v else "off") + "; the seed trains the salamander "
                         "without it)")
+    p.add_argument("--velocity-tolerance", type=float, default=None, metavar="T",
+                   help="width of the speed reward: r_v = exp(-(|v - v̂|/σ)²), σ = T·max(speed, 0.5) (default: 1"
+                        + _own("velocity_tolerance") + "); under 1 a gait far from its target is rewarded less, "
+                        "so that going faster pays more")
     p.add_argument("--axial-friction", type=float, default=None, metavar="S",
                    help="share of each link's friction along its spine axis, belly scales (default: 1"
                         + _own("axial_friction") + ")")
@@ -197,6 +201,7 @@ def run(args) -> int:
                   command="coactive " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
                   lateral_speed=args.lateral_speed, flight_rule=args.flight_rule,
                   axial_friction=args.axial_friction, clock_hz=args.clock_hz,
+                  velocity_tolerance=args.velocity_tolerance,
                   alternate=alternate, alternation_weight=weight, pattern=pattern_of(args),
                   max_joint_velocity=args.max_joint_velocity, start_from=args.start_from,
                   acceleration=args.acceleration, ramp=not args.no_acceleration)

@@ -183,6 +183,8 @@ class GaitConfig:
             out.append(f"the initial acceleration must be positive (or none), got {self.acceleration}")
         if not (self.control_hz > 0 and self.physics_hz >= self.control_hz):
             out.append(f"need 0 < control rate <= physics rate, got {self.control_hz} and {self.physics_hz}")
+        if not (np.isfinite(self.velocity_tolerance) and self.velocity_tolerance > 0):
+            out.append(f"the speed reward's tolerance must be a positive number, got {self.velocity_tolerance}")
         if not 0 < self.axial_friction <= 1:
             out.append(f"the axial friction share must be in (0, 1], got {self.axial_friction}")
         if self.episode_seconds <= 0:

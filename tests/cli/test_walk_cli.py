@@ -28,6 +28,12 @@ def test_walk_trains_then_reuses_a_gait_and_writes_a_valid_clip(tmp_path, capsys
     assert main(["walk", "snake", "--speed", "1", "--coactivations", "1,2,3", *SHORT, "-o", str(again)]) == 0
     assert "cached gait" in capsys.readouterr().out
     assert read_layer_data(again)["contacts"] == data["contacts"]  # the same policy replays the same gait
+    # a narrower speed reward is another gait: trained anew, and the report says so
+    narrow = tmp_path / "narrow.usda"
+    assert main(["walk", "snake", "--speed", "1", "--coactivations", "1,2,3", *SHORT, "--velocity-tolerance", "0.5",
+                 "-o", str(narrow)]) == 0
+    assert "trained gait" in capsys.readouterr().out
+    assert json.loads(narrow.with_suffix(".json").read_text())["gait"]["velocity_tolerance"] == 0.5
     png = tmp_path / "feet.png"
     assert main(["gait-plot", str(out), "-o", str(png)]) == 0
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -141,6 +147,8 @@ def test_a_run_names_the_feet_that_take_turns_and_reports_how_they_did(tmp_path,
     (["walk", "snake", "--speed", "2", "--top", "4", "--start-from", str(GAITS / "cheetah-1mps-top8.pt")],
      "cannot start from"),
     (["walk", "snake", "--speed", "2", "--start-from", "missing.pt"], "no gait policy at missing.pt"),
+    (["walk", "snake", "--speed", "1", "--velocity-tolerance", "0"], "the speed reward's tolerance must be a positive"),
+    (["walk", "snake", "--speed", "1", "--velocity-tolerance", "nan"], "the speed reward's tolerance must be a positive"),
 ])
 def test_bad_walk_input_is_one_clear_error(args, words, tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
