@@ -462,7 +462,7 @@ class ClipResponse(_message.Message):
     def __init__(self, usda_chunk: _Optional[bytes] = ..., report_json: _Optional[str] = ...) -> None: ...
 
 class StartJobRequest(_message.Message):
-    __slots__ = ("kind", "character", "method", "count", "budget", "seed", "steps", "checkpoint_every", "validation_episodes", "validation_beats", "validation_moves", "balance_guard", "balance_reflex", "energy", "speed", "coactivations", "top_k", "random_k", "selection_seed", "joint_space", "seconds", "preferred_axis", "residual", "auto_k", "sparsity", "alternate", "alternation_weight", "clock_hz", "pattern", "max_joint_velocity", "start_from")
+    __slots__ = ("kind", "character", "method", "count", "budget", "seed", "steps", "checkpoint_every", "validation_episodes", "validation_beats", "validation_moves", "balance_guard", "balance_reflex", "energy", "speed", "coactivations", "top_k", "random_k", "selection_seed", "joint_space", "seconds", "preferred_axis", "residual", "auto_k", "sparsity", "alternate", "alternation_weight", "clock_hz", "pattern", "max_joint_velocity", "start_from", "velocity_tolerance")
     KIND_FIELD_NUMBER: _ClassVar[int]
     CHARACTER_FIELD_NUMBER: _ClassVar[int]
     METHOD_FIELD_NUMBER: _ClassVar[int]
@@ -494,6 +494,7 @@ class StartJobRequest(_message.Message):
     PATTERN_FIELD_NUMBER: _ClassVar[int]
     MAX_JOINT_VELOCITY_FIELD_NUMBER: _ClassVar[int]
     START_FROM_FIELD_NUMBER: _ClassVar[int]
+    VELOCITY_TOLERANCE_FIELD_NUMBER: _ClassVar[int]
     kind: JobKind
     character: str
     method: DiscoveryMethod
@@ -525,7 +526,8 @@ class StartJobRequest(_message.Message):
     pattern: _containers.RepeatedCompositeFieldContainer[PatternTerm]
     max_joint_velocity: float
     start_from: str
-    def __init__(self, kind: _Optional[_Union[JobKind, str]] = ..., character: _Optional[str] = ..., method: _Optional[_Union[DiscoveryMethod, str]] = ..., count: _Optional[int] = ..., budget: _Optional[int] = ..., seed: _Optional[int] = ..., steps: _Optional[int] = ..., checkpoint_every: _Optional[int] = ..., validation_episodes: _Optional[int] = ..., validation_beats: _Optional[int] = ..., validation_moves: _Optional[int] = ..., balance_guard: _Optional[float] = ..., balance_reflex: _Optional[float] = ..., energy: _Optional[str] = ..., speed: _Optional[float] = ..., coactivations: _Optional[_Iterable[int]] = ..., top_k: _Optional[int] = ..., random_k: _Optional[int] = ..., selection_seed: _Optional[int] = ..., joint_space: _Optional[bool] = ..., seconds: _Optional[float] = ..., preferred_axis: _Optional[str] = ..., residual: _Optional[float] = ..., auto_k: _Optional[int] = ..., sparsity: _Optional[float] = ..., alternate: _Optional[_Iterable[str]] = ..., alternation_weight: _Optional[float] = ..., clock_hz: _Optional[float] = ..., pattern: _Optional[_Iterable[_Union[PatternTerm, _Mapping]]] = ..., max_joint_velocity: _Optional[float] = ..., start_from: _Optional[str] = ...) -> None: ...
+    velocity_tolerance: float
+    def __init__(self, kind: _Optional[_Union[JobKind, str]] = ..., character: _Optional[str] = ..., method: _Optional[_Union[DiscoveryMethod, str]] = ..., count: _Optional[int] = ..., budget: _Optional[int] = ..., seed: _Optional[int] = ..., steps: _Optional[int] = ..., checkpoint_every: _Optional[int] = ..., validation_episodes: _Optional[int] = ..., validation_beats: _Optional[int] = ..., validation_moves: _Optional[int] = ..., balance_guard: _Optional[float] = ..., balance_reflex: _Optional[float] = ..., energy: _Optional[str] = ..., speed: _Optional[float] = ..., coactivations: _Optional[_Iterable[int]] = ..., top_k: _Optional[int] = ..., random_k: _Optional[int] = ..., selection_seed: _Optional[int] = ..., joint_space: _Optional[bool] = ..., seconds: _Optional[float] = ..., preferred_axis: _Optional[str] = ..., residual: _Optional[float] = ..., auto_k: _Optional[int] = ..., sparsity: _Optional[float] = ..., alternate: _Optional[_Iterable[str]] = ..., alternation_weight: _Optional[float] = ..., clock_hz: _Optional[float] = ..., pattern: _Optional[_Iterable[_Union[PatternTerm, _Mapping]]] = ..., max_joint_velocity: _Optional[float] = ..., start_from: _Optional[str] = ..., velocity_tolerance: _Optional[float] = ...) -> None: ...
 
 class PatternTerm(_message.Message):
     __slots__ = ("coactivation", "amplitude", "phase")

@@ -41,6 +41,7 @@ GAIT_DEFAULTS = {"steps": 100_000, "seconds": 20.0}
 MAX_GAIT_SPEED = 10.0  # m/s
 MAX_GAIT_SECONDS = 120.0
 MAX_CLOCK_HZ = 10.0
+MAX_VELOCITY_TOLERANCE = 10.0
 CLIP_CHUNK = 64 * 1024  # bytes of a clip per GetGaitClip message
 PROGRESS_EVERY = 0.2  # seconds between the store writes of a job's progress (its last one is always written)
 
@@ -149,7 +150,12 @@ def gait_request(request) -> dict:
                          f"{MAX_JOINT_VELOCITY:g}, as in babble, for most), got {blow_up:g}")
     rule = {"max_joint_velocity": blow_up} if blow_up else {}
     start = {"start_from": committed_gait(request.start_from)} if request.start_from else {}
-    return {**footfalls, **rhythm, **rule, **start, "speed": speed, "preferred_axis": axis, "seconds": seconds, "steps": steps, "seed": request.seed,
+    width = request.velocity_tolerance
+    if not (math.isfinite(width) and 0 <= width <= MAX_VELOCITY_TOLERANCE):
+        raise ValueError(f"velocity_tolerance must be above 0 and at most {MAX_VELOCITY_TOLERANCE:g} (0 for the "
+                         f"character's own), got {width:g}")
+    tolerance = {"velocity_tolerance": width} if width else {}
+    return {**footfalls, **rhythm, **rule, **start, **tolerance, "speed": speed, "preferred_axis": axis, "seconds": seconds, "steps": steps, "seed": request.seed,
             "coactivations": indices,
             "top_k": request.top_k, "random_k": request.random_k, "selection_seed": request.selection_seed,
             "joint_space": request.joint_space, "auto_k": request.auto_k,

@@ -361,6 +361,7 @@ def walk_gait(character: str, options: ServiceOptions, request: dict, folder: st
                   progress=progress, alternate=tuple(request.get("alternate", ())) or None,
                   alternation_weight=request.get("alternation_weight"), clock_hz=request.get("clock_hz"),
                   max_joint_velocity=request.get("max_joint_velocity"),
+                  velocity_tolerance=request.get("velocity_tolerance"),
                   start_from=GAITS / request["start_from"] if request.get("start_from") else None,
                   pattern={t["coactivation"]: (t["amplitude"], t["phase"]) for t in request.get("pattern", [])} or None,
                   command="coactive serve, Jobs.StartJob JOB_KIND_GAIT " + " ".join(f"{k}={v}" for k, v in request.items()))

@@ -108,9 +108,9 @@ def test_a_gait_job_runs_with_feet_that_take_turns(client):
 
 
 @pytest.mark.slow
-def test_a_gait_job_plays_its_pattern_on_its_own_clock_and_blow_up_rule(client):
+def test_a_gait_job_plays_its_pattern_on_its_own_clock_blow_up_rule_and_speed_reward(client):
     request = {**GAIT, "clock_hz": 2.0, "pattern": [pb.PatternTerm(coactivation=2, amplitude=-0.3, phase=0.75)],
-               "max_joint_velocity": 200.0}
+               "max_joint_velocity": 200.0, "velocity_tolerance": 0.5}
     end = finished(client, client.jobs.StartJob(pb.StartJobRequest(**request), timeout=30).id)
     assert end.state == pb.JOB_STATE_SUCCEEDED, end.message
     assert end.request.clock_hz == 2.0
@@ -118,6 +118,7 @@ def test_a_gait_job_plays_its_pattern_on_its_own_clock_and_blow_up_rule(client):
     gait = json.loads(end.result.json)["gait"]
     assert gait["clock_hz"] == 2.0 and gait["pattern"] == [0.0, -0.3] and gait["pattern_phase"] == [0.0, 0.75]
     assert end.request.max_joint_velocity == 200.0 and gait["max_joint_velocity"] == 200.0
+    assert end.request.velocity_tolerance == 0.5 and gait["velocity_tolerance"] == 0.5
 
 
 @pytest.mark.slow
@@ -159,6 +160,8 @@ def test_a_gait_job_hands_its_start_to_the_walk_which_refuses_another_control_sp
     ({"start_from": "snake-9mps.pt"}, "start_from must name a committed gait, a file in policies/gaits"),
     ({"start_from": "../gaits/snake-1mps-top4.pt"}, "start_from must name a committed gait"),
     ({"start_from": "cheetah-1mps-top8.pt"}, "start_from cheetah-1mps-top8.pt is another character's gait"),
+    ({"velocity_tolerance": -0.5}, "velocity_tolerance must be above 0 and at most 10"),
+    ({"velocity_tolerance": 20.0}, "velocity_tolerance must be above 0 and at most 10"),
     ({"max_joint_velocity": -5.0}, "max_joint_velocity must be a positive number of rad/s (0 for the character's own"),
     ({"max_joint_velocity": float("inf")}, "max_joint_velocity must be a positive number"),
 ])
