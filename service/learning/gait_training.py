@@ -251,9 +251,11 @@ def start_problem(start: GaitPolicy, character: Character, basis: np.ndarray, ga
     """Why a training of this character, control space and gait cannot start from `start`, or None."""
     if start.meta.get("source_hash") != character.source_hash:
         return f"it was trained on another character file ({start.meta.get('character')})"
-    if start.basis.shape != np.shape(basis) or not np.allclose(start.basis, basis, atol=1e-9) \
-            or not np.allclose(start.gains, gains, atol=1e-9):
-        return "its control space is another one (give the coactivations it was trained on)"
+    k0, basis = start.basis.shape[0], np.asarray(basis)
+    if start.basis.shape[1] != basis.shape[1] or k0 > basis.shape[0] \
+            or not np.allclose(start.basis, basis[:k0], atol=1e-9) or not np.allclose(start.gains, gains[:k0], atol=1e-9):
+        return ("its control space is another one (give the coactivations it was trained on, "
+                "then any it should gain)")
     if (start.config.clock_hz > 0) != (gait.clock_hz > 0):
         return "one of the two gaits has a clock in its observation and the other has none"
     hidden = tuple(int(w.shape[0]) for w, _ in start.layers[:-1])
@@ -269,20 +271,28 @@ def warm_start(model, venv, start: GaitPolicy, gait: GaitConfig) -> None:
     the ratio of the two targets, so that the starting actor sees the new target as it saw its
     own and first moves as that gait did; the reward then asks for the new speed. The
     normaliser counts the start's training steps, so that its statistics change slowly.
+    A control space that extends the start's (its rows first, then new ones) starts the new
+    coactivations' excitations at 0 and their last actions unseen (zero weights), so the
+    start's gait is where training begins and exploration adds the new ones.
     """
     import torch  # heavy: only training loads it
 
+    gained = model.action_space.shape[0] - start.basis.shape[0]
+    layers = [[np.asarray(w, dtype=np.float64), np.asarray(b, dtype=np.float64)] for w, b in start.layers]
+    layers[0][0] = np.hstack([layers[0][0], np.zeros((layers[0][0].shape[0], gained))])  # the last action's new entries
+    layers[-1] = [np.vstack([layers[-1][0], np.zeros((gained, layers[-1][0].shape[1]))]), np.r_[layers[-1][1], np.zeros(gained)]]
     sd = model.policy.state_dict()
     names = sorted({k.rsplit(".", 1)[0] for k in sd if k.startswith("mlp_extractor.policy_net.")},
                    key=lambda k: int(k.split(".")[-1])) + ["action_net"]
-    if len(names) != len(start.layers):
-        raise GaitTrainingError(f"the starting actor has {len(start.layers)} layers, this one {len(names)}")
-    for name, (w, b) in zip(names, start.layers):
+    if len(names) != len(layers):
+        raise GaitTrainingError(f"the starting actor has {len(layers)} layers, this one {len(names)}")
+    for name, (w, b) in zip(names, layers):
         sd[f"{name}.weight"] = torch.as_tensor(w, dtype=sd[f"{name}.weight"].dtype)
         sd[f"{name}.bias"] = torch.as_tensor(b, dtype=sd[f"{name}.bias"].dtype)
     model.policy.load_state_dict(sd)
     rms = venv.obs_rms
-    mean, var = np.array(start.obs_mean, dtype=np.float64), np.array(start.obs_var, dtype=np.float64)
+    mean = np.r_[np.array(start.obs_mean, dtype=np.float64), np.zeros(gained)]
+    var = np.r_[np.array(start.obs_var, dtype=np.float64), np.ones(gained)]
     if mean.shape != rms.mean.shape:
         raise GaitTrainingError(f"the starting gait observes {mean.size} numbers, this one {rms.mean.size}")
     target = target_velocity_slice(gait, mean.size, model.action_space.shape[0])

@@ -76,12 +76,32 @@ def test_a_warm_started_actor_acts_as_its_start_does_on_the_new_target_seen_as_t
     assert venv.obs_rms.count == first.meta["steps"]
 
 
+def test_a_control_space_that_extends_the_starts_begins_with_its_gait_and_the_new_coactivation_at_rest(start):
+    snake, coacts, basis, gains, path, _ = start
+    first = load_gait_policy(path)
+    wider, wider_gains = control_space(snake, coacts, Selection("manual", indices=[1, 2, 5]))
+    assert start_problem(first, snake, wider, wider_gains, SLOW, TINY.net) is None
+    venv = VecNormalize(DummyVecEnv([lambda: GaitEnv(snake, wider, wider_gains, SLOW, seed=0)]), gamma=TINY.gamma)
+    model = PPO("MlpPolicy", venv, n_steps=64, batch_size=64, seed=3, device="cpu",
+                policy_kwargs={"net_arch": list(TINY.net), "log_std_init": TINY.log_std})
+    warm_start(model, venv, first, SLOW)
+    grown = policy_from_model(model, venv, wider, wider_gains, {})
+    rng = np.random.default_rng(2)
+    for _ in range(5):
+        seen = (first.obs_mean + rng.normal(size=first.obs_mean.shape) * np.sqrt(first.obs_var)).astype(np.float64)
+        told = np.r_[seen, rng.uniform(-1, 1)]  # the new coactivation's last action, whatever it was, is not heard
+        act = grown.act(told)
+        assert act.shape == (3,) and np.allclose(act[:2], first.act(seen), atol=1e-5) and act[2] == 0.0
+
+
 def test_a_start_of_another_control_space_character_or_clock_is_refused(start):
     snake, coacts, basis, gains, path, _ = start
     first = load_gait_policy(path)
     assert start_problem(first, snake, basis, gains, SLOW, TINY.net) is None
-    wider, wider_gains = control_space(snake, coacts, Selection("top", k=3))
-    assert "control space" in start_problem(first, snake, wider, wider_gains, SLOW, TINY.net)
+    other, other_gains = control_space(snake, coacts, Selection("manual", indices=[2, 1, 3]))
+    assert "control space" in start_problem(first, snake, other, other_gains, SLOW, TINY.net)  # not its rows first
+    fewer, fewer_gains = control_space(snake, coacts, Selection("top", k=1))
+    assert "control space" in start_problem(first, snake, fewer, fewer_gains, SLOW, TINY.net)
     assert "another character file" in start_problem(first, characters.load("caterpillar"), basis, gains, SLOW,
                                                      TINY.net)
     assert "clock" in start_problem(first, snake, basis, gains, replace(SLOW, clock_hz=0.0), TINY.net)
@@ -107,7 +127,8 @@ def test_walk_trains_from_the_start_asked_for_and_reuses_only_a_gait_trained_fro
     with pytest.raises(GaitError, match="--policy"):
         walk("snake", 1.0, tmp_path / "both.usda", policy=path, start_from=path, **settings)
     with pytest.raises(GaitError, match="control space"):
-        walk("snake", 1.0, tmp_path / "wider.usda", start_from=path, **{**settings, "selection": Selection("top", k=3)})
+        walk("snake", 1.0, tmp_path / "wider.usda", start_from=path,
+             **{**settings, "selection": Selection("manual", indices=[3, 1, 2])})
     with pytest.raises(GaitError, match="--auto"):
         walk("snake", 1.0, tmp_path / "auto.usda", start_from=path, **{**settings, "selection": Selection("auto", k=2)})
     assert not (tmp_path / "both.usda").exists() and not (tmp_path / "wider.usda").exists()
