@@ -110,7 +110,7 @@ def register(sub) -> None:
                    help="motor babble episodes (default: %(default)s)")
     p.add_argument("--policy", type=Path, default=None, metavar="FILE", help="play this gait policy file")
     p.add_argument("--start-from", type=Path, default=None, metavar="FILE",
-                   help="train starting from this gait policy's actor (same character and coactivations, "
+                   help="train starting from this gait policy's actor (same character, its coactivations first, "
                         "another speed: a speed curriculum), e.g. policies/gaits/cheetah-1mps-top8.pt")
     p.add_argument("--train-further", action="store_true",
                    help="train the cached gait further, to --train-steps, from its last checkpoint, instead of "
