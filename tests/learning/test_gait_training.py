@@ -121,11 +121,13 @@ def test_every_committed_gait_matches_todays_settings_so_walk_reuses_it(path):
     policy = load_gait_policy(path)
     ch = characters.load(policy.meta["character"])
     assert policy.meta["source_hash"] == ch.source_hash, f"{path.name} is of another {ch.name} file: retrain it"
-    # the feet that take turns, the rhythm and the blow-up speed are the gait's own (a run's, as `walk --alternate`,
-    # `--pattern` and `--max-joint-velocity` ask), not the character's, and so is the clock that feet and rhythm follow
+    # the feet that take turns, the rhythm and the blow-up speed are the gait's own (as `walk --alternate`,
+    # `--pattern` and `--max-joint-velocity` ask), not the character's, and so is the clock that feet and rhythm
+    # follow; the speed reward's width is where its command gave `--velocity-tolerance`
     c = policy.config
     own = {"alternate": c.alternate, "alternation_weight": c.alternation_weight, "pattern": c.pattern,
            "pattern_phase": c.pattern_phase, "max_joint_velocity": c.max_joint_velocity,
+           **({"velocity_tolerance": c.velocity_tolerance} if "--velocity-tolerance" in policy.meta["command"] else {}),
            **({"clock_hz": c.clock_hz} if c.alternate or c.pattern else {})}
     today = gait_settings(ch, policy.config.speed, **own)
     assert policy.config == today, f"{path.name} was trained with other settings than today's: retrain it"
