@@ -11,7 +11,6 @@ from service.body import character as characters
 from service.dance.coactivation_cache import prepared_coactivations
 from service.learning.gait_env import GaitEnv
 from service.learning.gait_training import (
-    GaitTrainConfig,
     GaitTrainingError,
     policy_from_model,
     start_problem,
@@ -22,17 +21,15 @@ from service.learning.gait_training import (
 from service.learning.walking import walk
 from service.motion.babble import BabbleConfig
 from service.motion.gait import (
-    GaitConfig,
     GaitError,
     Selection,
     control_space,
     load_gait_policy,
     target_velocity_slice,
 )
+from tests.learning.test_gait_training import GAIT as SLOW
+from tests.learning.test_gait_training import TINY
 
-TINY = GaitTrainConfig(steps=256, n_steps=128, batch_size=64, epochs=2, checkpoint_every=128, judge_seconds=1.0,
-                       log_std=-1.0)
-SLOW = GaitConfig(speed=0.5, episode_seconds=1.0, axial_friction=0.2)
 BABBLE = BabbleConfig(episodes=8)
 
 
@@ -77,7 +74,7 @@ def test_a_warm_started_actor_acts_as_its_start_does_on_the_new_target_seen_as_t
 
 
 def test_a_control_space_that_extends_the_starts_begins_with_its_gait_and_the_new_coactivation_at_rest(start):
-    snake, coacts, basis, gains, path, _ = start
+    snake, coacts, _, _, path, _ = start
     first = load_gait_policy(path)
     wider, wider_gains = control_space(snake, coacts, Selection("manual", indices=[1, 2, 5]))
     assert start_problem(first, snake, wider, wider_gains, SLOW, TINY.net) is None
@@ -112,7 +109,7 @@ def test_a_start_of_another_control_space_character_or_clock_is_refused(start):
 
 @pytest.mark.slow
 def test_walk_trains_from_the_start_asked_for_and_reuses_only_a_gait_trained_from_it(start, tmp_path, monkeypatch):
-    snake, _, _, _, path, home = start
+    _, _, _, _, path, home = start
     monkeypatch.setenv("COACTIVE_HOME", str(home))
     settings = {"selection": Selection("top", k=2), "seconds": 1.0, "train": TINY, "babble": BABBLE,
                 "episode_seconds": 1.0, "axial_friction": 0.2}
