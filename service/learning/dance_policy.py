@@ -302,12 +302,17 @@ def train(character: Character, moves: np.ndarray, lead: float, folder: Path, co
 
 # --- the exported policy --------------------------------------------------------------------
 
+def actor_layer_names(state_dict) -> list[str]:
+    """The names of an SB3 policy's actor layers in its state dict, input layer first, the action layer last."""
+    linear = sorted({k.rsplit(".", 1)[0] for k in state_dict if k.startswith("mlp_extractor.policy_net.")},
+                    key=lambda k: int(k.split(".")[-1]))
+    return linear + ["action_net"]
+
+
 def actor_layers(model) -> list:
     """The actor's (weight, bias) tensors, input layer first, the action layer last."""
     sd = model.policy.state_dict()
-    linear = sorted({k.rsplit(".", 1)[0] for k in sd if k.startswith("mlp_extractor.policy_net.")},
-                    key=lambda k: int(k.split(".")[-1]))
-    return [[sd[f"{n}.weight"].float().clone(), sd[f"{n}.bias"].float().clone()] for n in linear + ["action_net"]]
+    return [[sd[f"{n}.weight"].float().clone(), sd[f"{n}.bias"].float().clone()] for n in actor_layer_names(sd)]
 
 
 def policy_from_model(model, normalizer, meta: dict) -> DancePolicy:

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from service.body.character import Character
-from service.learning.dance_policy import actor_layers, plain_value
+from service.learning.dance_policy import actor_layer_names, actor_layers, plain_value
 from service.learning.gait_env import GaitEnv
 from service.motion.gait import GaitConfig, GaitPolicy, gait_measures, play_gait, target_velocity_slice
 from service.store import atomic_path, read_json, write_json
@@ -80,6 +80,8 @@ def _judge(character: Character, basis, gains, gait: GaitConfig, seconds: float)
     return judge
 
 
+START_COUNT = 10_000  # observations the warm start's normaliser counts when its start's file says no steps
+
 # the settings a resumed training may change: how long it runs, and so how often it is judged
 RESUMABLE_CHANGES = ("steps", "checkpoint_every")
 
@@ -128,7 +130,7 @@ def train_gait(character: Character, basis: np.ndarray, gains: np.ndarray, folde
     The state holds the judged checkpoints and, under "best_model" and "best_normalizer", the
     best one. `gate_sparsity` λ (None: no gates) trains a `GatedPolicy` that chooses among the
     k coactivations, each open gate costing λ. `start`, with `config.start_from` naming it, is a
-    gait of the same control space whose actor a fresh training starts from (`warm_start`).
+    gait whose actor a fresh training starts from (`warm_start`; `start_problem` says which can).
     """
     import torch  # heavy: only training loads it
     from stable_baselines3 import PPO  # heavy: only training loads it
@@ -282,8 +284,7 @@ def warm_start(model, venv, start: GaitPolicy, gait: GaitConfig) -> None:
     layers[0][0] = np.hstack([layers[0][0], np.zeros((layers[0][0].shape[0], gained))])  # the last action's new entries
     layers[-1] = [np.vstack([layers[-1][0], np.zeros((gained, layers[-1][0].shape[1]))]), np.r_[layers[-1][1], np.zeros(gained)]]
     sd = model.policy.state_dict()
-    names = sorted({k.rsplit(".", 1)[0] for k in sd if k.startswith("mlp_extractor.policy_net.")},
-                   key=lambda k: int(k.split(".")[-1])) + ["action_net"]
+    names = actor_layer_names(sd)
     if len(names) != len(layers):
         raise GaitTrainingError(f"the starting actor has {len(layers)} layers, this one {len(names)}")
     for name, (w, b) in zip(names, layers):
@@ -298,7 +299,7 @@ def warm_start(model, venv, start: GaitPolicy, gait: GaitConfig) -> None:
     target = target_velocity_slice(gait, mean.size, model.action_space.shape[0])
     ratio = np.array([gait.speed / start.config.speed, 1.0])
     mean[target], var[target] = mean[target] * ratio, var[target] * ratio**2
-    rms.mean, rms.var, rms.count = mean, var, float(start.meta.get("steps", 1e4))
+    rms.mean, rms.var, rms.count = mean, var, float(start.meta.get("steps", START_COUNT))
 
 
 def _save(folder: Path, model, venv, state: dict) -> Path:
