@@ -200,9 +200,9 @@ def walk(character: str | os.PathLike | Character, speed: float, out: str | os.P
         the amplitude A, a share of the action range, and the phase φ, in cycles, of A·sin(2π(f·t + φ))
         on the clock, added to its excitation (`GaitConfig.pattern`). Not with an automatic selection.
     start_from : path, optional
-        A gait policy file of the same character and control space (another speed, say) whose actor a
-        training starts from (`gait_training.warm_start`), a speed curriculum. A policy is then reused
-        only when it was trained from the same file.
+        A gait policy file of the same character (another speed, say), on this control space or on its
+        first rows, whose actor a training starts from (`gait_training.warm_start`), a speed curriculum.
+        A policy is then reused only when it was trained from the same file.
     **gait_overrides
         GaitConfig fields (None: the character's default, see `gait_settings`).
 
