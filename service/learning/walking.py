@@ -246,15 +246,15 @@ def walk(character: str | os.PathLike | Character, speed: float, out: str | os.P
         if start_from is not None:
             start, train = _starting_gait(start_from, ch, basis, gains, gait, selection, train)
         found = None if retrain else find_policy(ch, key)
-        if found is not None and start is not None \
-                and load_gait_policy(found[0]).meta.get("train", {}).get("start_from", "") != train.start_from:
+        chosen = None if found is None else load_gait_policy(found[0])
+        if chosen is not None and start is not None \
+                and chosen.meta.get("train", {}).get("start_from", "") != train.start_from:
             found = None  # trained another way: train this one from the start asked for
         if further and not retrain:
             _check_further(ch, key, gait, character_training(ch, train), selection, found)
             found = None
         if found is not None:
             path, origin = found
-            chosen = load_gait_policy(path)
         else:
             chosen, path = _train(ch, basis, gains, gait, character_training(ch, train), selection, rows, key, babble,
                                   progress, command, fresh=retrain, start=start)
