@@ -40,7 +40,7 @@ from service import store
 from service.body.character import load
 from service.dance.choreography import choreograph_song
 from service.dance.controller import committed_policy, load_policy, perform_with_policy
-from service.dance.energy import bold_vocabulary, energy_vocabulary, judging_policy, retier
+from service.dance.energy import JUDGE_RULE, bold_vocabulary, energy_vocabulary, judging_policy, retier
 from service.dance.performance import Score, beat_alignment_score, kinematic_beats
 from service.dance.preparation import DanceOptions, prepare
 from service.dance.vocabulary import Vocabulary
@@ -59,14 +59,14 @@ BOLD_SEED = 1  # the bold exploration's seed
 
 def bold_folder(ch, calm_artifacts, count: int) -> Path:
     """Where `cached_bold` keeps the bold vocabulary of `count` bold-space moves on the calm one."""
-    key = store.key(ch.source_hash, calm_artifacts.folder.name, count, BOLD_SEED, judging_policy(ch)[1])
+    key = store.key(ch.source_hash, calm_artifacts.folder.name, count, BOLD_SEED, judging_policy(ch)[1], JUDGE_RULE)
     return CACHE / f"{ch.name}-{key}"
 
 
 def cached_bold(ch, calm_artifacts, count: int) -> tuple[Vocabulary, float, bool]:
     """The bold vocabulary of `count` bold-space moves on the calm one, the seconds its build took and whether it
     came from the cache (~/.cache/coactive-bench/bold, keyed by the character file, the calm vocabulary, the count,
-    the seed and the judging policy's hash, so a retrained policy builds it again)."""
+    the seed, the judging policy's hash and the judge's rule, so a retrained policy or a new rule builds it again)."""
     folder = bold_folder(ch, calm_artifacts, count)
     if (folder / "vocabulary.json").exists():
         built = read_json(folder / "build.json")["seconds"] if (folder / "build.json").exists() else float("nan")

@@ -19,7 +19,14 @@ import numpy as np
 
 from service.body.character import Character
 from service.body.physics import rotate
-from service.dance.controller import Performer, committed_policy, load_policy, perform_with_policy, policy_hash
+from service.dance.controller import (
+    ControlConfig,
+    Performer,
+    committed_policy,
+    load_policy,
+    perform_with_policy,
+    policy_hash,
+)
 from service.dance.performance import Score, measure_lags
 from service.dance.vocabulary import Vocabulary, VocabularyError, vocabulary_of
 from service.motion.move_graph import TIERS, build_move_graph
@@ -37,6 +44,11 @@ ENERGIES = TIERS  # an energy allows the moves of its tier and the calmer ones
 # the reference tempo first (its run gives the move's features, as the calm oracle's 1 s period does),
 # then the practice range's ends: a song is danced anywhere between them
 HOLD_TEMPOS = (120.0, 80.0, 160.0)
+# the root's up axis must keep this much of world z throughout a judged practice (about 45 degrees of tilt),
+# where a dance calls a fall only under ControlConfig.min_up: a whole dance enters each move from states a
+# practice from rest never shows, so a move held only near the point of rolling over falls there (docs/bold.md)
+HOLD_MIN_UP = 0.7
+JUDGE_RULE = {"tempos": list(HOLD_TEMPOS), "min_up": HOLD_MIN_UP}  # keys the caches of judged vocabularies
 BOLD_FACTOR = 2.0  # a bold move moves the bodies at least this many times as far as the character's typical calm move
 
 
@@ -71,11 +83,13 @@ def excursions(link_positions: np.ndarray, body_length: float) -> np.ndarray:
     return np.sqrt((d * d).sum(axis=2).mean(axis=0)) / body_length
 
 
-def play(character: Character, move: np.ndarray, tempo: float, policy=None, lead: float = 0.0) -> Trajectory:
+def play(character: Character, move: np.ndarray, tempo: float, policy=None, lead: float = 0.0,
+         min_up: float = HOLD_MIN_UP) -> Trajectory:
     """One practice score of the move under the open-loop clock (`policy` None) or a policy, as a Trajectory.
 
     The trajectory is sampled at the controller's rate over the whole score; `excursion` is
-    measured over the judged (second) count, and `valid` is whether the body stayed up.
+    measured over the judged (second) count, and `valid` is whether the body stayed up with
+    its root's up axis above `min_up` of world z and no forbidden link on the ground.
     """
     score = practice_score(move, tempo)
     vels, links = [], []
@@ -86,7 +100,7 @@ def play(character: Character, move: np.ndarray, tempo: float, policy=None, lead
         vels.append(stage.sensed["ang_vel"].copy())
         links.append(stage.sensed["pos"].copy())
 
-    perf = perform_with_policy(character, score, policy, lead=lead, on_step=record)
+    perf = perform_with_policy(character, score, policy, lead=lead, on_step=record, min_up=min_up)
     links_a, times_a = np.array(links), np.array(times)
     judged = (times_a >= score.beats[BEATS_PER_COUNT]) & (times_a <= score.beats[2 * BEATS_PER_COUNT])
     moved = excursions(links_a[judged], body_length_cache(character)) if judged.sum() > 1 else np.zeros(1)
@@ -94,13 +108,24 @@ def play(character: Character, move: np.ndarray, tempo: float, policy=None, lead
     return Trajectory(dt=1.0 / 30.0 if len(times_a) < 2 else float(np.median(np.diff(times_a))),
                       joint_velocities=np.array(vels), link_positions=links_a, root_positions=links_a[:, 0],
                       forward=forward, valid=not perf.fell,
-                      reason="" if not perf.fell else f"{perf.fall_reason} at {tempo:g} BPM",
+                      reason="" if not perf.fell else f"{tipped(perf.fall_reason, min_up)} at {tempo:g} BPM",
                       holder="policy" if policy is not None else "clock", excursion=float(np.median(moved)))
+
+
+def tipped(reason: str, min_up: float) -> str:
+    """A fall's reason as a judge with a margin says it: a body under `min_up` (above a dance's own fall line)
+    has tipped too far rather than flipped over."""
+    if reason == "the body flipped over" and min_up > ControlConfig.min_up:
+        return f"the body tipped past the judge's margin (its root's up axis under {min_up:g} of world z)"
+    return reason
 
 
 def judge_move(character: Character, move: np.ndarray, policy=None, lead: float = 0.0,
                tempos: tuple[float, ...] = HOLD_TEMPOS) -> Trajectory:
     """Does the controller that will dance the move keep the body up for a whole count at every tempo?
+
+    Up means with a margin: the root's up axis above `HOLD_MIN_UP` throughout, and no
+    forbidden link on the ground.
 
     The open-loop clock is tried first; where it lets the body fall at any tempo and a policy
     is given, the policy is tried at every tempo. The Trajectory returned is the holder's run
@@ -111,7 +136,7 @@ def judge_move(character: Character, move: np.ndarray, policy=None, lead: float 
     for who in (None, policy) if policy is not None else (None,):
         runs = []
         for tempo in tempos:
-            run = play(character, move, tempo, who, lead)
+            run = play(character, move, tempo, who, lead, HOLD_MIN_UP)
             if not run.valid:
                 failed = failed or run
                 break

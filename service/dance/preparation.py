@@ -18,7 +18,7 @@ import numpy as np
 from service import store
 from service.body.character import Character
 from service.dance.choreography import DEFAULT_BEAM_WIDTH
-from service.dance.energy import bold_vocabulary, judging_policy
+from service.dance.energy import JUDGE_RULE, bold_vocabulary, judging_policy
 from service.dance.vocabulary import Vocabulary, build_vocabulary
 from service.motion.babble import BabbleConfig, BabbleCorpus, babble, corpus_from_episodes, run_episodes
 from service.motion.coactivation import Coactivations, coactivations
@@ -56,7 +56,8 @@ def artifact_folder(character: Character, options: DanceOptions = DanceOptions()
 
     The worker count is left out: babble and the lags come out the same on any number of workers. The
     calm space is left out too, so today's vocabularies keep their folders (and the policies trained on
-    them their keys); a bold vocabulary's key holds the hash of the policy that judged its moves.
+    them their keys); a bold vocabulary's key holds the hash of the policy that judged its moves and the
+    judge's rule (`energy.JUDGE_RULE`).
     """
     babble_key = {k: v for k, v in asdict(options.babble).items() if k != "workers"}
     exploration = asdict(options.exploration)
@@ -66,7 +67,8 @@ def artifact_folder(character: Character, options: DanceOptions = DanceOptions()
         del exploration["space"]
         return store.entry("characters", character.name, store.key(character.source_hash, babble_key, exploration))
     return store.entry("characters", character.name,
-                       store.key(character.source_hash, babble_key, exploration, judging_policy(character)[1]))
+                       store.key(character.source_hash, babble_key, exploration, judging_policy(character)[1],
+                                 JUDGE_RULE))
 
 
 def is_prepared(character: Character, options: DanceOptions = DanceOptions()) -> bool:

@@ -6,7 +6,9 @@ import pytest
 
 from service.body.character import load
 from service.cli import main
+from service.dance import preparation
 from service.dance.energy import (
+    HOLD_MIN_UP,
     EnergyError,
     bold_practice,
     check_energy,
@@ -85,6 +87,29 @@ def test_a_move_that_topples_the_body_is_held_by_no_controller(salamander):
     wild[:, 1] = 0.5
     judged = judge_move(salamander, wild, tempos=(160.0,))
     assert not judged.valid and "BPM" in judged.reason
+
+
+def test_the_judge_refuses_a_move_that_tips_the_body_near_rolling_over_though_a_dance_would_call_it_up():
+    """The snake's head and tail raised while its front sweeps sideways: up by a dance's fall line (0.3 of world z),
+    but under the judge's margin, so no bold vocabulary takes it; a cached one judged by another rule is not reused."""
+    snake = load("snake")
+    move = np.zeros((snake.dof_count, 2))
+    move[:, 1] = 1.0
+    for name, amplitude in {"joint_1.yaw": -0.9, "joint_1.pitch": -0.95, "joint_2.yaw": -1.1, "joint_6.pitch": -0.8,
+                            "joint_7.yaw": -0.8, "joint_7.pitch": 0.65, "joint_8.pitch": 0.7}.items():
+        move[snake.dof_names.index(name), 0] = amplitude
+    assert HOLD_MIN_UP > 0.3
+    danced = play(snake, move, 120.0, min_up=0.3)
+    assert danced.valid and danced.holder == "clock"
+    judged = judge_move(snake, move, tempos=(120.0,))
+    assert not judged.valid and "margin" in judged.reason and "120 BPM" in judged.reason
+    bold = preparation.DanceOptions(exploration=ExplorationConfig(space="bold"))
+    here = preparation.artifact_folder(snake, bold)
+    assert here != preparation.artifact_folder(snake, preparation.DanceOptions())
+    other = dict(preparation.JUDGE_RULE, min_up=0.3)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(preparation, "JUDGE_RULE", other)
+        assert preparation.artifact_folder(snake, bold) != here
 
 
 def test_tiers_follow_the_rule(salamander):
