@@ -11,7 +11,7 @@ Reported per character and energy: survival, the Beat Alignment Score against th
 dance was choreographed to (σ = 50 ms, the report's own), and the share of counts danced by
 lively and by bold moves. Uses $COACTIVE_HOME's cached default vocabularies.
 
-    nice -n 10 python -m bench.bench_bold_real [--songs N] [--bold N] [CHARACTER ...]
+    nice -n 10 python -m bench.bench_bold_real [--songs N] [--skip K] [--bold N] [CHARACTER ...]
 """
 
 from __future__ import annotations
@@ -32,24 +32,27 @@ from service.motion.babble import BabbleConfig
 from service.pipeline import dance
 
 
-def held_out(count: int) -> list:
-    """`count` held-out songs, renders and recordings alternating, so that both kinds are in any prefix."""
+def held_out(count: int, skip: int = 0) -> list:
+    """`count` held-out songs after the first `skip`, renders and recordings alternating, so that both kinds are
+    in any prefix."""
     songs = corpus("heldout")
     renders = [s for s in songs if s.kind != "recording"]
     recordings = [s for s in songs if s.kind == "recording"]
     mixed = [s for pair in zip(recordings, renders) for s in pair]
     mixed += renders[len(recordings):] + recordings[len(renders):]
-    return mixed[:count]
+    return mixed[skip:skip + count]
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("characters", nargs="*", default=list(CHARACTERS))
     ap.add_argument("--songs", type=int, default=4, help="held-out songs per character (default: 4)")
+    ap.add_argument("--skip", type=int, default=0,
+                    help="held-out songs to pass over first, e.g. those a diagnosis has looked at (default: 0)")
     ap.add_argument("--bold", type=int, default=6, help="bold-space moves of the bold vocabulary (default: 6)")
     ap.add_argument("--print-only", action="store_true", help="print the section instead of writing BENCHMARKS.md")
     args = ap.parse_args()
-    songs = held_out(args.songs)
+    songs = held_out(args.songs, args.skip)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for name in args.characters:
