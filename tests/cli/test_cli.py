@@ -144,7 +144,7 @@ def test_help_explains_every_command(tmp_path):
     for cmd in ([], ["dance"], ["analyze"], ["demo-song"]):
         run = coactive(*cmd, "--help", home=tmp_path)
         assert run.returncode == 0 and "usage: coactive" in run.stdout
-    assert "--character" in coactive("dance", "--help", home=tmp_path).stdout
+        assert ("--character" in run.stdout) == (cmd == ["dance"])
 
 
 def test_each_command_is_registered_by_its_module_with_the_help_the_list_shows():
