@@ -136,7 +136,7 @@ def judge_move(character: Character, move: np.ndarray, policy=None, lead: float 
     for who in (None, policy) if policy is not None else (None,):
         runs = []
         for tempo in tempos:
-            run = play(character, move, tempo, who, lead, HOLD_MIN_UP)
+            run = play(character, move, tempo, who, lead)
             if not run.valid:
                 failed = failed or run
                 break
