@@ -23,6 +23,7 @@ from service.dance.energy import EnergyError, check_energy, energy_vocabulary, r
 from service.dance.evaluation import evaluate
 from service.dance.performance import Performance, perform
 from service.dance.preparation import DanceOptions, check_basis, prepare
+from service.dance.steadying import RETRIES, sounding_starts, steady
 from service.dance.tempos import bracket, playable, tempo_validity
 from service.dance.vocabulary import Vocabulary, VocabularyError, load_saved
 from service.music.analysis import analyze
@@ -49,7 +50,9 @@ class DanceReport:
     `beat_alignment` is `beat_alignment_score`, kept at the top level for the readers that
     came before it. `choreography_id` and `version` name the stored choreography a service
     performance came from (None from the CLI). `energy` is the energy the vocabulary was
-    limited to, `tiers` the eight-counts danced per energy tier.
+    limited to, `tiers` the eight-counts danced per energy tier. `rechosen` holds each count
+    chosen anew because the dance fell there (`steadying.Rechoice`: count, the move it fell in,
+    when and why), in order; `eight_counts` and `choreography` are the dance as delivered.
     """
 
     song: str  # the song file's name
@@ -81,6 +84,7 @@ class DanceReport:
     energy: str = "calm"  # the energy the choreography was limited to (its tier and the calmer ones)
     tiers: dict[str, int] = field(default_factory=dict)  # moves danced per energy tier
     tempo_left_out: list[int] = field(default_factory=list)  # moves the song's tempo topples, left out (`tempos`)
+    rechosen: list[dict] = field(default_factory=list)  # counts chosen anew where the dance fell (`steadying`)
     timings: dict[str, float] = field(default_factory=dict)
     outputs: dict[str, str] = field(default_factory=dict)
 
@@ -112,8 +116,8 @@ def _check_preview(path, fps: float, size: tuple[int, int]) -> Path:
 def perform_dance(character: Character, vocabulary: Vocabulary, vocabulary_key: str, analysis: dict, moves,
                   song: str | os.PathLike, out: str | os.PathLike, controller: str = "auto",
                   policy: str | os.PathLike | None = None, fps: float = 30.0, progress: Progress = silent,
-                  timings: Timings | None = None, cached: bool = True,
-                  energy: str = "calm") -> tuple[DanceReport, Performance]:
+                  timings: Timings | None = None, cached: bool = True, energy: str = "calm",
+                  rechoose=None, retries: int = RETRIES) -> tuple[DanceReport, Performance]:
     """Play one move per eight-count in physics, write the USD clip to `out`, and report.
 
     Parameters
@@ -143,6 +147,12 @@ def perform_dance(character: Character, vocabulary: Vocabulary, vocabulary_key: 
         Whether the vocabulary came from the cache (reported as `artifacts_cached`).
     energy : str
         The energy the vocabulary was limited to (`energy.energy_vocabulary`), reported as it is.
+    rechoose : callable, optional
+        rechoose(locked, allowed) searches the choreography again (`steadying.steady`): where
+        it is given and the body falls, the count it fell in is chosen anew and danced again,
+        up to `retries` times. None dances `moves` as they are.
+    retries : int
+        The most counts chosen anew.
 
     Returns
     -------
@@ -154,7 +164,6 @@ def perform_dance(character: Character, vocabulary: Vocabulary, vocabulary_key: 
     beats, eight_counts = np.asarray(analysis["beats"]), np.asarray(analysis["eight_counts"])
     duration = float(analysis["duration"])
     moves = [int(m) for m in moves]
-    score = vocabulary.score(beats, analysis["count_beats"], moves, duration)
     try:
         name, chosen = choose_controller(character, vocabulary_key, controller,
                                          path=Path(policy) if policy else None, judged_with=vocabulary.judged_with)
@@ -166,12 +175,24 @@ def perform_dance(character: Character, vocabulary: Vocabulary, vocabulary_key: 
         raise DanceError(f"moves {', '.join(map(str, held))} are held only by the trained policy, and the open-loop "
                          "clock would dance them; dance with --controller policy or choose them out")
     tiers = vocabulary.tiers or ["calm"] * len(vocabulary)
-    with timings.stage("performance"):
-        play = counter(progress, "performance", duration)
+    clock_holds = np.array([h == "clock" or chosen is not None for h in holders], dtype=bool)
+
+    def choose_again(locked: dict[int, int], allowed: np.ndarray) -> list[int]:
+        return rechoose(locked, allowed & clock_holds)  # the clock is never given a move only the policy holds
+
+    def play(danced: list[int], until_fall: bool) -> Performance:
+        score = vocabulary.score(beats, analysis["count_beats"], danced, duration)
+        played = counter(progress, "performance", duration)
         if chosen is None:
-            perf = perform(character, score, lead=vocabulary.lag, fps=fps, progress=play)
-        else:
-            perf = perform_with_policy(character, score, chosen, lead=vocabulary.lag, fps=fps, progress=play)
+            return perform(character, score, lead=vocabulary.lag, fps=fps, progress=played, until_fall=until_fall)
+        return perform_with_policy(character, score, chosen, lead=vocabulary.lag, fps=fps, progress=played,
+                                   until_fall=until_fall)
+
+    with timings.stage("performance"):
+        starts = sounding_starts(vocabulary.score(beats, analysis["count_beats"], moves, duration), vocabulary.lag)
+        moves, perf, rechosen = steady(moves, play, starts, None if rechoose is None else choose_again,
+                                       len(vocabulary), retries)
+    score = vocabulary.score(beats, analysis["count_beats"], moves, duration)
     measured = evaluate(moves, analysis["count_segments"], analysis["count_melody"], eight_counts, beats,
                         perf.speed_times, perf.body_speed, sigma=BAS_SIGMA)
     counts = [{"index": i, "start": float(s), "end": float(e), "move": m, "lead": vocabulary.lag + float(lead)}
@@ -195,6 +216,7 @@ def perform_dance(character: Character, vocabulary: Vocabulary, vocabulary_key: 
         danced=dict(zip(("start", "end"), (round(t, 3) for t in score.dance_span()))),
         timings={k: round(v, 3) for k, v in timings.stages.items()},
         energy=energy, tiers={t: sum(tiers[m] == t for m in moves) for t in ("calm", "lively", "bold")},
+        rechosen=[r.to_dict() for r in rechosen],
     )
     return report, perf
 
@@ -289,11 +311,17 @@ def dance(song: str | os.PathLike, character: str | os.PathLike = "salamander", 
     with timings.stage("tempo checks"):
         checks = tempo_validity(ch, vocab.moves, bracket(music.tempo), folder, workers=options.babble.workers)
         allowed = playable(checks, music.tempo, vocab.holders)[index]
+
+    def search(locked: dict[int, int] | None = None, per_count: np.ndarray | None = None) -> list[int]:
+        return choreograph(music.count_melody(), music.count_segment(), danced.features, danced.graph,
+                           beam_width=options.beam_width, seed=options.seed, locked=locked,
+                           allowed=allowed if per_count is None else per_count & allowed).moves
+
     with timings.stage("choreography"):
-        moves = choreograph(music.count_melody(), music.count_segment(), danced.features, danced.graph,
-                            beam_width=options.beam_width, seed=options.seed, allowed=allowed).moves
+        moves = search()
     report, perf = perform_dance(ch, danced, vocab_key, analysis, moves, song, out, controller, fps=options.fps,
-                                 progress=progress, timings=timings, cached=cached, energy=energy)
+                                 progress=progress, timings=timings, cached=cached, energy=energy,
+                                 rechoose=search, retries=options.retries)
     report.tempo_left_out = [int(i) for i in np.flatnonzero(~allowed)]
     json_path, png_path = out.with_suffix(".json"), out.with_suffix(".png")
     with timings.stage("export"):

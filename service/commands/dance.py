@@ -33,6 +33,17 @@ def _size(text: str) -> tuple[int, int]:
     return w, h
 
 
+def _retries(text: str) -> int:
+    """A count of re-choices: a whole number, 0 or more."""
+    try:
+        n = int(text)
+    except ValueError:
+        n = -1
+    if n < 0:
+        raise argparse.ArgumentTypeError(f"expected a whole number of retries, 0 or more, got {text!r}")
+    return n
+
+
 def register(sub) -> None:
     p = sub.add_parser("dance", help=help_line("dance"),
                        description="Analyse SONG, choreograph one move per eight-count, perform it in physics and "
@@ -79,6 +90,10 @@ def register(sub) -> None:
     p.add_argument("--vocabulary", type=Path, default=None, metavar="FOLDER",
                    help="dance with a vocabulary saved by `coactive moves` instead of the cached one (no babble)")
     add_beat_options(p)
+    p.add_argument("--retries", type=_retries, default=DanceOptions().retries, metavar="N",
+                   help="when the character falls, choose the eight-count it fell in anew (the counts before it "
+                        "kept) and dance again, up to N times; the dance that stayed up longest is written "
+                        "(default: %(default)s; 0 dances the first choreography as it is)")
     p.add_argument("--fail-on-fall", action="store_true", help="exit with status 1 when the character falls")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bars")
     p.set_defaults(func=run)
@@ -93,6 +108,9 @@ def summary(report: DanceReport) -> str:
         f"energy {report.energy} (" + ", ".join(f"{n} {t}" for t, n in report.tiers.items() if n) + " counts)",
         "  moves per eight-count: " + " ".join(str(c["move"]) for c in report.eight_counts),
     ]
+    for again in report.rechosen:
+        lines.append(f"  eight-count {again['count']} chosen anew: it fell in move {again['move']} at "
+                     f"{again['fall_time']:.2f} s ({again['fall_reason']})")
     if report.fell:
         lines.append(f"  FELL at {report.fall_time:.2f} s: {report.fall_reason}")
     else:
@@ -135,6 +153,7 @@ def run(args) -> int:
         beam_width=args.beam_width,
         fps=args.fps,
         seed=args.seed,
+        retries=args.retries,
     )
     report = dance(args.song, args.character, args.output, options, progress_bar(args.quiet), preview=args.preview,
                    preview_fps=args.preview_fps, preview_size=args.preview_size, controller=args.controller,

@@ -278,28 +278,32 @@ def _lock_plan(adjacency: np.ndarray, locks: dict[int, int], p: int,
     """Moves each count may take so every later lock stays reachable through the graph, and the
     counts whose transition may leave the graph because two locks cannot be joined in time.
 
-    With `allowed` (Q,) only those moves are taken (a lock holds at its own count whatever
-    it is), and only where the dance can go on to the song's end through allowed moves, so
-    no path of the beam dead-ends. A backward pass from the last count; every move is its
-    own neighbour (`_adjacency`), so without a mask the counts after the last lock allow
-    every move, and it stops where the earlier counts can only repeat the same moves.
+    With `allowed` (Q,) or (P, Q) only those moves are taken (at every count, or each count
+    its own; a lock holds at its own count whatever it is), and only where the dance can go
+    on to the song's end through allowed moves, so no path of the beam dead-ends. A backward
+    pass from the last count; every move is its own neighbour (`_adjacency`), so under one
+    mask for every count the counts after the last lock allow every move it does, and it
+    stops where the earlier counts can only repeat the same moves.
     """
-    ok = np.ones(len(adjacency), dtype=bool) if allowed is None else np.asarray(allowed, dtype=bool)
-    reach = np.tile(ok, (p, 1))
+    q = len(adjacency)
+    ok = np.ones(q, dtype=bool) if allowed is None else np.asarray(allowed, dtype=bool)
+    per_count = ok.ndim == 2
+    ok = np.broadcast_to(ok, (p, q))
+    reach = ok.copy()
     jump = np.zeros(p, dtype=bool)
     if not locks and ok.all():
         return reach, jump
     first = min(locks) if locks else -1
     for count in range(p - 1, -1, -1):
-        onward = np.ones_like(ok) if count == p - 1 else adjacency @ reach[count + 1]
+        onward = np.ones(q, dtype=bool) if count == p - 1 else adjacency @ reach[count + 1]
         if count in locks:
             reach[count] = False
             reach[count, locks[count]] = True
             if not onward[locks[count]]:
                 jump[count + 1] = True
         else:
-            reach[count] = onward & ok
-            if count < first and np.array_equal(reach[count], reach[count + 1]):
+            reach[count] = onward & ok[count]
+            if not per_count and count < first and np.array_equal(reach[count], reach[count + 1]):
                 reach[:count] = reach[count]  # a fixed point: every earlier count allows the same moves
                 break
     return reach, jump
@@ -342,8 +346,9 @@ def choreograph(count_melody, count_segment, features: list[MoveFeatures], graph
     are kept in both orders. `tables` are unit-weight tables of this song and vocabulary
     from `score_tables`, built once and scaled here by `weights` and `liking`, so repeated
     searches of one song skip building them. `allowed` (Q,) bool limits the search to those
-    moves (`tempos.playable`: the ones the song's tempo does not topple), locked moves
-    aside; where they cannot fill the song through the graph, it is ignored.
+    moves (`tempos.playable`: the ones the song's tempo does not topple), or (P, Q) each
+    count to its own (`steadying`: not the move a dance fell in there), locked moves aside;
+    where they cannot fill the song through the graph, it is ignored.
     """
     melody, segment = _validate(count_melody, count_segment, features, graph)
     if isinstance(beam_width, bool) or not isinstance(beam_width, (int, np.integer)) or beam_width < 1:
@@ -366,12 +371,13 @@ def choreograph(count_melody, count_segment, features: list[MoveFeatures], graph
 
 
 def _check_allowed(allowed, q: int, adjacency: np.ndarray, locks: dict[int, int], p: int) -> np.ndarray | None:
-    """`allowed` as a (Q,) bool array, or None when it allows every move or cannot fill the song."""
+    """`allowed` as a (Q,) or (P, Q) bool array, or None when it allows every move or cannot fill the song."""
     if allowed is None:
         return None
     allowed = np.asarray(allowed, dtype=bool)
-    if allowed.shape != (q,):
-        raise ValueError(f"allowed must hold one flag per move ({q}), got shape {allowed.shape}")
+    if allowed.shape not in ((q,), (p, q)):
+        raise ValueError(f"allowed must hold one flag per move ({q}), for every count or for each of the {p}, "
+                         f"got shape {allowed.shape}")
     if allowed.all() or not _lock_plan(adjacency, locks, p, allowed)[0][0].any():
         return None
     return allowed

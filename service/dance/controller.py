@@ -545,7 +545,7 @@ def perform_with_policy(character: Character, score: Score, policy: DancePolicy 
                         fps: float = 30.0, speed_hz: float = 120.0, min_up: float = 0.3,
                         progress: Callable[[float], None] | None = None, control: ControlConfig | None = None,
                         performer: type[Performer] = Performer,
-                        on_step: Callable[[Performer], None] | None = None) -> Performance:
+                        on_step: Callable[[Performer], None] | None = None, until_fall: bool = False) -> Performance:
     """Simulate the score from rest under the policy and record it as `performance.perform` does.
 
     Parameters
@@ -566,6 +566,8 @@ def perform_with_policy(character: Character, score: Score, policy: DancePolicy 
         The Performer class to dance on (training passes one that also scores each step).
     on_step : callable, optional
         Called with the performer after every control step.
+    until_fall : bool
+        Stop at the end of the control step in which the body has fallen.
 
     Returns
     -------
@@ -605,7 +607,7 @@ def perform_with_policy(character: Character, score: Score, policy: DancePolicy 
         if sensed_frames:
             sensed_frame()
         zero = np.zeros(stage.action_size)
-        while count[0] < steps:
+        while count[0] < steps and not (until_fall and rec.fell):
             action = policy.act(stage.observation()) if policy is not None else zero
             stage.advance(action, on_substep)
             if sensed_speeds and count[0] <= steps:
@@ -616,6 +618,6 @@ def perform_with_policy(character: Character, score: Score, policy: DancePolicy 
                 on_step(stage)
             if progress:
                 progress(stage.dt)
-        return rec.performance(lead, steps * world.dt)
+        return rec.performance(lead, min(count[0], steps) * world.dt)
     finally:
         stage.close()

@@ -244,6 +244,7 @@ def perform(
     speed_hz: float = 120.0,
     min_up: float = 0.3,
     progress: Callable[[float], None] | None = None,
+    until_fall: bool = False,
 ) -> Performance:
     """Simulate the score from rest for the whole song under the open-loop beat clock and record the animation.
 
@@ -260,6 +261,8 @@ def perform(
         The root's up axis must keep this much of world z, or the body has fallen.
     progress : callable, optional
         Called with the seconds danced since its last call.
+    until_fall : bool
+        Stop at the first frame the body has fallen on (the frames end there).
 
     Returns
     -------
@@ -277,7 +280,7 @@ def perform(
                 rec.frame(t, *world.link_frames(), world.forbidden_contact, world.root_up, world.joint_state()[0])
             if i % rec.speed_every == 0:
                 rec.speed(t, world.link_speeds().mean())
-            if i == steps:
+            if i == steps or (until_fall and rec.fell):
                 break
             if i % 240 == 0:
                 drives = world.joint_targets(targets[i:i + 240])
@@ -285,7 +288,7 @@ def perform(
             world.step()
             if progress and i % report_every == 0:
                 progress(min(report_every, steps - i) * world.dt)
-        return rec.performance(lead, steps * world.dt)
+        return rec.performance(lead, i * world.dt)
 
 
 def measure_lags(character: Character, moves: list[np.ndarray], tempos: tuple[float, ...] = (100.0, 140.0),

@@ -19,6 +19,7 @@ from service import store
 from service.body.character import Character
 from service.dance.choreography import DEFAULT_BEAM_WIDTH
 from service.dance.energy import JUDGE_RULE, bold_vocabulary, judging_policy
+from service.dance.steadying import RETRIES
 from service.dance.vocabulary import Vocabulary, build_vocabulary
 from service.motion.babble import BabbleConfig, BabbleCorpus, babble, corpus_from_episodes, run_episodes
 from service.motion.coactivation import Coactivations, coactivations
@@ -30,13 +31,15 @@ CHECKPOINT_EPISODES = 16  # babble episodes between two checkpoints of a resumab
 
 @dataclass(frozen=True)
 class DanceOptions:
-    """The knobs of a dance: babble and exploration (which key the cache), beam width, frame rate, seed."""
+    """The knobs of a dance: babble and exploration (which key the cache), beam width, frame rate, seed, and
+    how many counts a dance that falls may choose anew (`steadying`)."""
 
     babble: BabbleConfig = BabbleConfig()
     exploration: ExplorationConfig = ExplorationConfig()
     beam_width: int = DEFAULT_BEAM_WIDTH
     fps: float = 30.0
     seed: int = 0
+    retries: int = RETRIES
 
 
 @dataclass
