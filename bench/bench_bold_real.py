@@ -11,7 +11,7 @@ Reported per character and energy: survival, the Beat Alignment Score against th
 dance was choreographed to (σ = 50 ms, the report's own), and the share of counts danced by
 lively and by bold moves. Uses $COACTIVE_HOME's cached default vocabularies.
 
-    nice -n 10 python -m bench.bench_bold_real [--songs N] [--skip K] [--bold N] [CHARACTER ...]
+    nice -n 10 python -m bench.bench_bold_real [--songs N] [--skip K] [--bold N] [--retries N] [CHARACTER ...]
 """
 
 from __future__ import annotations
@@ -50,6 +50,8 @@ def main() -> int:
     ap.add_argument("--skip", type=int, default=0,
                     help="held-out songs to pass over first, e.g. those a diagnosis has looked at (default: 0)")
     ap.add_argument("--bold", type=int, default=6, help="bold-space moves of the bold vocabulary (default: 6)")
+    ap.add_argument("--retries", type=int, default=DanceOptions().retries,
+                    help="counts a falling dance may choose anew, as `coactive dance --retries` (default: %(default)s)")
     ap.add_argument("--print-only", action="store_true", help="print the section instead of writing BENCHMARKS.md")
     args = ap.parse_args()
     songs = held_out(args.songs, args.skip)
@@ -65,10 +67,12 @@ def main() -> int:
                 for i, song in enumerate(songs):
                     t0 = time.perf_counter()
                     r = dance(song.path, name, Path(tmp) / f"{name}-{energy}-{i}.usda", vocabulary=vocabulary,
-                              energy=energy)
+                              energy=energy, options=DanceOptions(babble=BabbleConfig(workers=1),
+                                                                  retries=args.retries))
                     reports.append(r)
                     print(f"{name} {energy} {song.name[:30]:30s} fell {r.fell} BAS {r.beat_alignment_score:.3f} "
-                          f"tiers {r.tiers} {r.controller[:40]} {time.perf_counter() - t0:.0f} s", flush=True)
+                          f"tiers {r.tiers} chosen anew {[(c['count'], c['move']) for c in r.rechosen]} "
+                          f"{r.controller[:40]} {time.perf_counter() - t0:.0f} s", flush=True)
                 counts = sum(sum(r.tiers.values()) for r in reports)
                 rows.append(
                     f"| {name} | {energy} | {'policy' if reports[0].policy else 'open-loop clock'} | "
@@ -76,15 +80,19 @@ def main() -> int:
                     f"{np.mean([r.beat_alignment_score for r in reports]):.3f} | "
                     f"{min(r.beat_alignment_score for r in reports):.3f} | "
                     f"{sum(r.tiers['lively'] for r in reports) / counts:.0%} | "
-                    f"{sum(r.tiers['bold'] for r in reports) / counts:.0%} |")
+                    f"{sum(r.tiers['bold'] for r in reports) / counts:.0%} | "
+                    f"{sum(len(r.rechosen) for r in reports)} |")
     body = (
         f"Each built-in character danced {len(songs)} held-out real songs ({', '.join(s.name for s in songs)}; 60 s "
         "at most, first note at 0) through `pipeline.dance`, the function `coactive dance` runs, controller auto: "
         "energy calm with the default vocabulary, and energy bold with bench_bold's small bold vocabulary "
-        f"(24 calm and {args.bold} bold-space moves, `--vocabulary FOLDER --energy bold`). BAS: the report's "
-        "own, σ = 50 ms against the beats the dance was choreographed to. Goals (issue 28): no fall, BAS >= 0.80.\n\n"
-        "| character | energy | controller | survival (n) | BAS mean | BAS worst | counts lively | counts bold |\n"
-        "|---|---|---|---|---|---|---|---|\n" + "\n".join(rows)
+        f"(24 calm and {args.bold} bold-space moves, `--vocabulary FOLDER --energy bold`), with up to "
+        f"{args.retries} counts of a falling dance chosen anew (`--retries`, docs/bold.md *Steadying*; the "
+        "last column counts them over the songs). BAS: the report's own, σ = 50 ms against the beats the dance "
+        "was choreographed to. Goals (issue 28): no fall, BAS >= 0.80.\n\n"
+        "| character | energy | controller | survival (n) | BAS mean | BAS worst | counts lively | counts bold "
+        "| counts chosen anew |\n"
+        "|---|---|---|---|---|---|---|---|---|\n" + "\n".join(rows)
     )
     if not args.print_only:
         write_section("bold-real", "Energy bold on held-out real songs", body)
