@@ -164,16 +164,18 @@ def place_song(song: Path, clip: Path) -> None:
         raise BatchError(f"{clip.name} does not validate: {'; '.join(issues)}")
 
 
-def dance_song(client: Client, song: Path, character: str, out: Path) -> dict:
+def dance_song(client: Client, song: Path, character: str, out: Path, fall_retries: int = 3) -> dict:
     """Upload, analyse, recommend and perform one song; write OUT/SONG.usda, the song beside it (where the clip
-    references it) and OUT/SONG.json."""
+    references it) and OUT/SONG.json. Where the character falls, the server chooses the count anew up to
+    `fall_retries` times (PerformRequest.fall_retries; `coactive dance --fall-retries`, whose default this is)."""
     uploaded = client.call(client.songs.UploadSong, lambda: upload_requests(song))
     analysis = client.call(client.songs.AnalyzeSong, pb.AnalyzeSongRequest(song_id=uploaded.id))
     chor = client.call(client.choreographies.Recommend,
                        pb.RecommendRequest(song_id=uploaded.id, character=character))
     usda, report = bytearray(), None
     for part in client.call(client.performances.Perform,
-                            pb.PerformRequest(choreography_id=chor.id, version=chor.version), timeout=3600):
+                            pb.PerformRequest(choreography_id=chor.id, version=chor.version,
+                                              fall_retries=fall_retries), timeout=3600):
         if part.HasField("usda_chunk"):
             usda += part.usda_chunk
         elif part.HasField("report_json"):
@@ -238,7 +240,7 @@ def run(args) -> int:
                     ensure_vocabulary(client, character,
                                       lambda job: bar.set_postfix_str(f"{character}: {job.stage} "
                                                                       f"{job.done:.0f}/{job.total:.0f}"))
-                    row.update(dance_song(client, song, character, out), status="done")
+                    row.update(dance_song(client, song, character, out, args.fall_retries), status="done")
                 except grpc.RpcError as e:
                     row.update(status="failed", error=f"{e.code().name}: {e.details()}")
                 except BatchError as e:

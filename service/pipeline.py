@@ -117,7 +117,7 @@ def perform_dance(character: Character, vocabulary: Vocabulary, vocabulary_key: 
                   song: str | os.PathLike, out: str | os.PathLike, controller: str = "auto",
                   policy: str | os.PathLike | None = None, fps: float = 30.0, progress: Progress = silent,
                   timings: Timings | None = None, cached: bool = True, energy: str = "calm",
-                  rechoose=None, retries: int = RETRIES) -> tuple[DanceReport, Performance]:
+                  rechoose=None, retries: int = RETRIES, fixed=()) -> tuple[DanceReport, Performance]:
     """Play one move per eight-count in physics, write the USD clip to `out`, and report.
 
     Parameters
@@ -153,6 +153,8 @@ def perform_dance(character: Character, vocabulary: Vocabulary, vocabulary_key: 
         up to `retries` times. None dances `moves` as they are.
     retries : int
         The most counts chosen anew.
+    fixed : collection of int
+        Counts never chosen anew (the animator's locks), which `rechoose` keeps.
 
     Returns
     -------
@@ -191,7 +193,7 @@ def perform_dance(character: Character, vocabulary: Vocabulary, vocabulary_key: 
     with timings.stage("performance"):
         starts = sounding_starts(vocabulary.score(beats, analysis["count_beats"], moves, duration), vocabulary.lag)
         moves, perf, rechosen = steady(moves, play, starts, None if rechoose is None else choose_again,
-                                       len(vocabulary), retries)
+                                       len(vocabulary), retries, fixed)
     score = vocabulary.score(beats, analysis["count_beats"], moves, duration)
     measured = evaluate(moves, analysis["count_segments"], analysis["count_melody"], eight_counts, beats,
                         perf.speed_times, perf.body_speed, sigma=BAS_SIGMA)
@@ -321,7 +323,7 @@ def dance(song: str | os.PathLike, character: str | os.PathLike = "salamander", 
         moves = search()
     report, perf = perform_dance(ch, danced, vocab_key, analysis, moves, song, out, controller, fps=options.fps,
                                  progress=progress, timings=timings, cached=cached, energy=energy,
-                                 rechoose=search, retries=options.retries)
+                                 rechoose=search, retries=options.fall_retries)
     report.tempo_left_out = [int(i) for i in np.flatnonzero(~allowed)]
     json_path, png_path = out.with_suffix(".json"), out.with_suffix(".png")
     with timings.stage("export"):

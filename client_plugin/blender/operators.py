@@ -341,16 +341,21 @@ class COACTIVE_OT_perform(Operator):
         folder = bpy.path.abspath(props.take_folder)
         if folder.startswith("//") or not folder:
             raise CoactiveError("save the .blend first, or set an absolute Takes folder", "FAILED_PRECONDITION")
-        controller, keep = props.controller, props.keep_previous
+        controller, keep, retries = props.controller, props.keep_previous, props.fall_retries
 
         def apply(take):
             collection = scene.import_take(context.scene, take, keep)
             report = take.report
+            rechosen = report.get("rechosen") or []
+            if rechosen:  # the server kept the dance it danced as a new version
+                scene.fill_rows(props, runner.SESSION)
             return (f"take v{take.version}: {take.frames} frames at {take.fps:g} fps, {len(scene.links_of(collection))} "
                     f"links, BAS {report['beat_alignment_score']:.2f}, {report['controller']}"
+                    + (f", {len(rechosen)} counts chosen anew where it fell" if rechosen else "")
                     + (", fell" if report.get("fell") else ""))
 
-        runner.start("performance", "performing", lambda work: runner.SESSION.perform(folder, controller, work), apply)
+        runner.start("performance", "performing",
+                     lambda work: runner.SESSION.perform(folder, controller, work, retries), apply)
 
 
 class COACTIVE_OT_cancel(Operator):

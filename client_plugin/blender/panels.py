@@ -130,6 +130,7 @@ class COACTIVE_PT_perform(Panel):
     def draw(self, context):
         layout, props = self.layout, context.scene.coactive
         layout.prop(props, "controller")
+        layout.prop(props, "fall_retries")
         layout.prop(props, "take_folder")
         layout.prop(props, "keep_previous")
         row = layout.row(align=True)

@@ -129,6 +129,10 @@ class CoactiveScene(bpy.types.PropertyGroup):
     controller: EnumProperty(name="Controller", items=[("", "Auto", "the trained policy when there is one, else the beat clock"),
                                                         ("policy", "Policy", "the trained dance policy"),
                                                         ("clock", "Clock", "the open-loop beat clock")])
+    fall_retries: IntProperty(name="Fall retries", default=3, min=0, max=10,
+                              description="where the character falls, choose the unlocked eight-count it fell in "
+                                          "anew and dance again, up to this many times (kept as a new version, "
+                                          "which Undo takes back); 0 performs the dance as it is")
     keep_previous: BoolProperty(name="Keep previous take", description="hide the previous take as an alternative "
                                                                        "instead of replacing it")
     take_folder: StringProperty(name="Takes", subtype="DIR_PATH", default="//coactive_takes",

@@ -15,6 +15,8 @@ from .api import coactive_pb2 as pb
 from .connection import HEAVY_DEADLINE, Cancelled, CoactiveError, Connection, error_of
 from .tasks import Work
 
+FALL_RETRIES = 3  # counts a performance may choose anew where the body falls: `coactive dance`'s default
+
 
 @dataclass(frozen=True)
 class Take:
@@ -56,16 +58,20 @@ def place_song(song: str | Path, folder: Path) -> None:
 
 
 def perform(conn: Connection, choreography_id: str, version: int, folder: str | Path, name: str,
-            controller: str = "", work: Work | None = None, song: str | Path = "") -> Take:
+            controller: str = "", work: Work | None = None, song: str | Path = "",
+            fall_retries: int = FALL_RETRIES) -> Take:
     """Simulate the choreography at `version` and write its clip to FOLDER/NAME-vVERSION.usda.
 
     Progress (seconds danced out of the song's) goes to `work`; cancelling it cancels the call and
     the simulation on the server, and writes nothing. `song`, the audio file uploaded, is placed
-    beside the clip so that the clip's sound resolves.
+    beside the clip so that the clip's sound resolves. Where the character falls, the server
+    chooses the unlocked count anew up to `fall_retries` times and keeps the dance it danced as
+    the next version, whose number the take (and its file name) carries.
     """
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    request = pb.PerformRequest(choreography_id=choreography_id, version=version, controller=controller)
+    request = pb.PerformRequest(choreography_id=choreography_id, version=version, controller=controller,
+                                fall_retries=fall_retries)
     call = conn.stream(conn.performances.Perform, request, timeout=HEAVY_DEADLINE)
     if work is not None:
         work.on_cancel(call.cancel)

@@ -162,12 +162,17 @@ class Session:
 
     # ------------------------------------------------------------ performance
 
-    def perform(self, folder: str | Path, controller: str = "", work: Work | None = None) -> Take:
-        """Simulate the current version; the clip goes to FOLDER/SONG-vVERSION.usda."""
+    def perform(self, folder: str | Path, controller: str = "", work: Work | None = None,
+                fall_retries: int = performance.FALL_RETRIES) -> Take:
+        """Simulate the current version; the clip goes to FOLDER/SONG-vVERSION.usda. Where the server chose
+        counts anew because the character fell (`fall_retries`), it kept that dance as a new version, which
+        the session fetches so that the next edit applies to it."""
         chor = self._editing()
         name = Path(self.song_path).stem or "take"
         self.take = performance.perform(self.need(), chor.id, chor.version, folder, name, controller, work,
-                                        self.song_path)
+                                        self.song_path, fall_retries)
+        if self.take.version != chor.version:
+            self.refresh()
         return self.take
 
     def close(self) -> None:

@@ -422,16 +422,18 @@ class Choreography(_message.Message):
     def __init__(self, id: _Optional[str] = ..., song_id: _Optional[str] = ..., character: _Optional[str] = ..., version: _Optional[int] = ..., moves: _Optional[_Iterable[int]] = ..., locked: _Optional[_Iterable[int]] = ..., choices: _Optional[_Iterable[_Union[Choice, _Mapping]]] = ..., total_score: _Optional[float] = ..., vocabulary_size: _Optional[int] = ..., can_undo: _Optional[bool] = ..., can_redo: _Optional[bool] = ..., beats: _Optional[_Iterable[float]] = ..., count_starts: _Optional[_Iterable[float]] = ..., beat_source: _Optional[str] = ..., user: _Optional[str] = ..., project: _Optional[str] = ..., energy: _Optional[str] = ...) -> None: ...
 
 class PerformRequest(_message.Message):
-    __slots__ = ("choreography_id", "version", "fps", "controller")
+    __slots__ = ("choreography_id", "version", "fps", "controller", "fall_retries")
     CHOREOGRAPHY_ID_FIELD_NUMBER: _ClassVar[int]
     VERSION_FIELD_NUMBER: _ClassVar[int]
     FPS_FIELD_NUMBER: _ClassVar[int]
     CONTROLLER_FIELD_NUMBER: _ClassVar[int]
+    FALL_RETRIES_FIELD_NUMBER: _ClassVar[int]
     choreography_id: str
     version: int
     fps: float
     controller: str
-    def __init__(self, choreography_id: _Optional[str] = ..., version: _Optional[int] = ..., fps: _Optional[float] = ..., controller: _Optional[str] = ...) -> None: ...
+    fall_retries: int
+    def __init__(self, choreography_id: _Optional[str] = ..., version: _Optional[int] = ..., fps: _Optional[float] = ..., controller: _Optional[str] = ..., fall_retries: _Optional[int] = ...) -> None: ...
 
 class PerformProgress(_message.Message):
     __slots__ = ("stage", "done", "total")

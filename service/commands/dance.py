@@ -40,7 +40,7 @@ def _retries(text: str) -> int:
     except ValueError:
         n = -1
     if n < 0:
-        raise argparse.ArgumentTypeError(f"expected a whole number of retries, 0 or more, got {text!r}")
+        raise argparse.ArgumentTypeError(f"expected a whole number of fall retries, 0 or more, got {text!r}")
     return n
 
 
@@ -90,7 +90,7 @@ def register(sub) -> None:
     p.add_argument("--vocabulary", type=Path, default=None, metavar="FOLDER",
                    help="dance with a vocabulary saved by `coactive moves` instead of the cached one (no babble)")
     add_beat_options(p)
-    p.add_argument("--retries", type=_retries, default=DanceOptions().retries, metavar="N",
+    p.add_argument("--fall-retries", type=_retries, default=DanceOptions().fall_retries, metavar="N",
                    help="when the character falls, choose the eight-count it fell in anew (the counts before it "
                         "kept) and dance again, up to N times; the dance that stayed up longest is written "
                         "(default: %(default)s; 0 dances the first choreography as it is)")
@@ -153,7 +153,7 @@ def run(args) -> int:
         beam_width=args.beam_width,
         fps=args.fps,
         seed=args.seed,
-        retries=args.retries,
+        fall_retries=args.fall_retries,
     )
     report = dance(args.song, args.character, args.output, options, progress_bar(args.quiet), preview=args.preview,
                    preview_fps=args.preview_fps, preview_size=args.preview_size, controller=args.controller,

@@ -240,6 +240,16 @@ def rerecommend(session: Session, ctx: Context, version: int, search=None, weigh
     return _commit(session, replace(session.state, moves=tuple(int(m) for m in moves)))
 
 
+def steadied(session: Session, version: int, moves) -> Session:
+    """The dance a performance danced after choosing the counts it fell in anew (`steadying`), as an edit of
+    `version`: undo gives the animator's dance back. The locked counts must keep their moves."""
+    check_version(session, version)
+    moves = tuple(int(m) for m in moves)
+    if len(moves) != len(session.state.moves) or any(moves[c] != session.state.moves[c] for c in session.state.locked):
+        raise RuntimeError("a steadied dance must keep the choreography's counts and its locked moves")
+    return _commit(session, replace(session.state, moves=moves))
+
+
 def undo(session: Session, version: int) -> Session:
     check_version(session, version)
     if not session.undo:

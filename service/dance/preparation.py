@@ -39,7 +39,7 @@ class DanceOptions:
     beam_width: int = DEFAULT_BEAM_WIDTH
     fps: float = 30.0
     seed: int = 0
-    retries: int = RETRIES
+    fall_retries: int = RETRIES
 
 
 @dataclass

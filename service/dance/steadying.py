@@ -58,7 +58,7 @@ def blamed_count(starts: np.ndarray, time: float) -> int:
 
 def steady(moves, play: Callable[[list[int], bool], Performance], starts: np.ndarray,
            rechoose: Callable[[dict[int, int], np.ndarray], list[int]] | None, move_count: int,
-           retries: int = RETRIES) -> tuple[list[int], Performance, list[Rechoice]]:
+           retries: int = RETRIES, fixed=()) -> tuple[list[int], Performance, list[Rechoice]]:
     """Dance `moves`, and while the body falls and retries remain, choose the count it fell in again.
 
     Parameters
@@ -78,6 +78,9 @@ def steady(moves, play: Callable[[list[int], bool], Performance], starts: np.nda
         Q, the moves of the vocabulary.
     retries : int
         The most counts chosen anew.
+    fixed : collection of int
+        Counts whose move is never chosen anew (the animator's locks): a fall blamed on one
+        ends the retries. `rechoose` is expected to keep them.
 
     Returns
     -------
@@ -101,6 +104,8 @@ def steady(moves, play: Callable[[list[int], bool], Performance], starts: np.nda
         count = blamed_count(starts, perf.fall_time)
         if rechoices and rechoices[-1].count == count and count > 0:
             count -= 1  # choosing this count again did not keep the body up: the move before led it in
+        if count in fixed:
+            break
         rechoices.append(Rechoice(count, current[count], float(perf.fall_time), perf.fall_reason))
         allowed[count, current[count]] = False
         if not allowed[count].any():

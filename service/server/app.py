@@ -72,8 +72,9 @@ def add_servicers(engine: Engine, server: grpc.Server) -> None:
     rpc.add_ServerServicer_to_server(Server(engine), server)
     rpc.add_CharactersServicer_to_server(Characters(engine), server)
     rpc.add_SongsServicer_to_server(Songs(engine), server)
-    rpc.add_ChoreographiesServicer_to_server(Choreographies(engine, book), server)
-    rpc.add_PerformancesServicer_to_server(Performances(engine, book), server)
+    choreographies = Choreographies(engine, book)
+    rpc.add_ChoreographiesServicer_to_server(choreographies, server)
+    rpc.add_PerformancesServicer_to_server(Performances(engine, book, choreographies.tastes), server)
     rpc.add_JobsServicer_to_server(Jobs(engine), server)
 
 

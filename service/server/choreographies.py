@@ -128,6 +128,18 @@ def check_user(user: str, project: str) -> None:
         check_name(project, "project", "name the project as in the add-on's preferences")
 
 
+def search_spec(engine: Engine, tastes: Tastes, chor: dict, beam: int, seed: int,
+                locked: dict[int, int] | None = None) -> tuple:
+    """What `worker.recommend_moves` searches for this choreography: its song's analysis, its vocabulary, the
+    beam, seed and order, the locked counts, and the weights and liked transitions of its user."""
+    options = chor.get("options", {})
+    taste = tastes.get(options.get("user", ""), options.get("project", ""))
+    return (options.get("analysis") or engine.db.analysis_path(chor["song_id"]),
+            str(worker.vocabulary_folder(engine.character(chor["character"]), engine.options,
+                                         options.get("energy", "calm"))), beam, seed,
+            locked or {}, taste.weights, taste.liked(chor["character"]), options.get("order", "left_to_right"))
+
+
 class Choreographies(rpc.ChoreographiesServicer):
     def __init__(self, engine: Engine, book: ChoreographyBook):
         self.engine, self.book = engine, book
@@ -185,14 +197,8 @@ class Choreographies(rpc.ChoreographiesServicer):
     def _search(self, context, chor: dict, beam: int, seed: int, locked: dict[int, int] | None = None) -> list[int]:
         """The beam search on one of the executor's long-lived processes, so it holds their GIL, not the server's;
         waited for no longer than the call's deadline, and cancelled when its client goes away."""
-        engine = self.engine
-        options = chor.get("options", {})
-        taste = self.tastes.get(options.get("user", ""), options.get("project", ""))
-        search = (options.get("analysis") or engine.db.analysis_path(chor["song_id"]),
-                  str(worker.vocabulary_folder(engine.character(chor["character"]), engine.options,
-                                               options.get("energy", "calm"))), beam, seed,
-                  locked or {}, taste.weights, taste.liked(chor["character"]), options.get("order", "left_to_right"))
-        return engine.search(context, "the search", worker.recommend_moves, search)
+        search = search_spec(self.engine, self.tastes, chor, beam, seed, locked)
+        return self.engine.search(context, "the search", worker.recommend_moves, search)
 
     @handled
     def Recommend(self, request, context):

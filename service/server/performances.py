@@ -1,7 +1,9 @@
 """Performances: a choreography danced in physics, streamed back as a USD clip and a report.
 
-A performance is kept per choreography version, fps and controller, so asking again streams
-the stored files; it is built in a staging folder and renamed into place whole.
+A performance is kept per choreography version, fps, controller and fall retries, so asking again
+streams the stored files; it is built in a staging folder and renamed into place whole. A
+performance with fall retries that chose counts anew (`steadying`) commits the dance it danced as
+the choreography's next version.
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ from service.api import coactive_pb2_grpc as rpc
 from service.dance import editing
 from service.dance.controller import CONTROLLERS, POLICIES
 from service.server import worker
-from service.server.choreographies import ChoreographyBook
+from service.server.choreographies import ChoreographyBook, Tastes, search_spec
 from service.server.config import CHUNK
 from service.server.engine import Engine
 from service.server.errors import Precondition, handled
@@ -32,9 +34,13 @@ def progress_parts(following):
         yield pb.PerformResponse(progress=pb.PerformProgress(stage=stage, done=done, total=total))
 
 
+MAX_RETRIES = 10  # counts a performance may choose anew where the body falls
+
+
 class Performances(rpc.PerformancesServicer):
-    def __init__(self, engine: Engine, book: ChoreographyBook):
+    def __init__(self, engine: Engine, book: ChoreographyBook, tastes: Tastes | None = None):
         self.engine, self.book = engine, book
+        self.tastes = tastes or Tastes(engine)
 
     def _controller(self, name: str, mode: str) -> tuple[str, str]:
         """The server's policy file for the character's vocabulary ("" for none) and a tag of what may dance:
@@ -66,6 +72,17 @@ class Performances(rpc.PerformancesServicer):
                                        f"version {session.version}; fetch it again")
         return chor, session
 
+    def _steadied(self, chor: dict, session: editing.Session, report: dict) -> int:
+        """Commit the dance a performance danced after choosing counts anew as the version after the one performed;
+        its number. StaleVersion where another edit of that version was accepted first."""
+        new = editing.steadied(session, session.version, [c["move"] for c in report["eight_counts"]])
+        args = {"version": session.version, "rechosen": report["rechosen"]}
+        if not self.engine.db.commit_edit(chor["id"], "steady", args, session.version, new.to_dict()):
+            raise editing.StaleVersion(f"another edit of version {session.version} was accepted while it was "
+                                       "performed; fetch the choreography again and perform it")
+        self.book.remember(chor["id"], new)
+        return new.version
+
     @handled
     def Perform(self, request, context):
         engine = self.engine
@@ -73,24 +90,32 @@ class Performances(rpc.PerformancesServicer):
         fps = request.fps or engine.options.fps
         if not 1 <= fps <= 240:
             raise ValueError(f"fps must be 1 to 240 (0 for 30), got {fps}")
+        retries = request.fall_retries
+        if not 0 <= retries <= MAX_RETRIES:
+            raise ValueError(f"fall_retries must be 0 to {MAX_RETRIES} (0 performs the choreography as it is), got {retries}")
         song = engine.song(chor["song_id"])
         analysis = engine.analysis(song["id"], chor["options"].get("analysis"))
         energy = chor["options"].get("energy", "calm")
         engine.vocabulary(chor["character"], energy)
         policy, controller = self._controller(chor["character"], request.controller or "auto")
-        folder = engine.db.artifact("performances", f"{chor['id']}-v{session.version}-{fps:g}-{controller}")
+        folder = engine.db.artifact("performances", f"{chor['id']}-v{session.version}-{fps:g}-{controller}"
+                                    + (f"-r{retries}" if retries else ""))
         usd = folder / f"{Path(song['filename']).stem}.usda"
         report_path = folder / "report.json"
         if not report_path.exists():
             with engine.db.staging() as work:
                 audio = engine.db.link(song["path"], work / song["filename"])
                 options = ServiceOptions(**{**engine.options.__dict__, "fps": fps})
+                locked = {c: session.state.moves[c] for c in session.state.locked}
+                search = search_spec(engine, self.tastes, chor, chor["options"]["beam_width"],
+                                     chor["options"]["seed"], locked) if retries else None
                 following = engine.follow(context, "the performance", worker.perform_dance,
                                           engine.resolve(chor["character"])[1], options, str(audio), analysis,
                                           list(session.state.moves), str(work / usd.name), policy,
-                                          request.controller or "auto", energy)
+                                          request.controller or "auto", energy, search, retries)
                 report = yield from progress_parts(following)
-                report.update(song=song["filename"], choreography_id=chor["id"], version=session.version)
+                version = self._steadied(chor, session, report) if report["rechosen"] else session.version
+                report.update(song=song["filename"], choreography_id=chor["id"], version=version)
                 (work / "report.json").write_text(json.dumps(report, indent=1))
                 engine.db.publish(work, folder)  # False: another call finished the same performance first
         with open(usd, "rb") as f:

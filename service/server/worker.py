@@ -284,6 +284,11 @@ def recommend_moves(search: tuple) -> list[int]:
     GIL and not the server's; each process loads a song's analysis and a vocabulary once, and
     builds their unit-weight score tables once, which each animator's weights then only scale.
     """
+    return search_moves(search)
+
+
+def search_moves(search: tuple, per_count: np.ndarray | None = None) -> list[int]:
+    """`recommend_moves`, with each count's allowed moves (P, Q) where `per_count` is given (`steadying`)."""
     analysis_path, vocabulary, beam_width, seed, locked, weights, liked, order = search
     key = (analysis_path, vocabulary, checks_stamp(Path(vocabulary)))
     if key not in _SEARCHES:
@@ -300,6 +305,8 @@ def recommend_moves(search: tuple) -> list[int]:
         liking = np.zeros((len(features), len(features)))
         for a, b, v in liked:
             liking[a, b] = v
+    if per_count is not None:
+        allowed = per_count if allowed is None else per_count & allowed
     chor = choreograph(melody, segments, features, graph, beam_width=beam_width, locked=locked, seed=seed,
                        weights=weights, liking=liking, order=order, tables=tables, allowed=allowed)
     return [int(m) for m in chor.moves]
@@ -307,19 +314,29 @@ def recommend_moves(search: tuple) -> list[int]:
 
 def perform_dance(character: str, options: ServiceOptions, song_path: str, analysis: dict, moves: list[int],
                   out: str, policy: str = "", controller: str = "auto", energy: str = "calm",
-                  progress: Progress = silent) -> dict:
+                  search: tuple | None = None, retries: int = 0, progress: Progress = silent) -> dict:
     """`pipeline.perform_dance` on the service's vocabulary of the character: the clip to `out`, the report back.
 
     `policy` is the server's trained policy file for this vocabulary ("" for none: `auto`
     then looks for the committed one); `controller` is "auto", "policy" or "clock", as
     `coactive dance --controller` takes it. `energy` is the choreography's, which names its vocabulary.
+    With `search` (`recommend_moves`'s, its locked counts the animator's) and `retries`, a count
+    the body falls in is chosen anew by that search, the animator's locks kept (`steadying`).
     """
     ch = characters.load(character)
     folder = vocabulary_folder(ch, options, energy)
     if not (folder / "complete").exists():
         raise RuntimeError(f"the {energy} vocabulary of {character} is not built; start a vocabulary job first")
+    rechoose, fixed = None, ()
+    if search is not None and retries:
+        fixed = set(search[4])
+
+        def rechoose(locked: dict[int, int], allowed: np.ndarray) -> list[int]:
+            return search_moves((*search[:4], {**locked, **search[4]}, *search[5:]), allowed)
+
     report, _ = pipeline.perform_dance(ch, Vocabulary.load(folder), folder.name, analysis, moves, song_path, out,
-                                       controller, policy or None, fps=options.fps, progress=progress, energy=energy)
+                                       controller, policy or None, fps=options.fps, progress=progress, energy=energy,
+                                       rechoose=rechoose, retries=retries, fixed=fixed)
     return report.to_dict()
 
 

@@ -14,10 +14,12 @@ from client_plugin.core.connection import (
     status,
 )
 from client_plugin.core.local_server import LocalServer
+from client_plugin.core.performance import FALL_RETRIES
 from client_plugin.core.session import Session
 from client_plugin.core.song import section_names
 from client_plugin.core.tasks import CANCELLED, Tasks
 from service.body import character, importer
+from service.dance.steadying import RETRIES
 
 
 def test_sections_are_named_by_letter_and_place_in_their_run():
@@ -124,3 +126,8 @@ def test_a_performance_reports_progress_and_cancelling_it_writes_nothing(server,
     assert done.work.stage == "performance" and done.work.done == pytest.approx(done.work.total, abs=1.0)
     assert (take.clip.parent / song.name).is_file()  # the clip's sound resolves
     s.close()
+
+
+def test_the_add_on_asks_for_as_many_fall_retries_as_coactive_dance():
+    """The add-on travels without the service, so its default is its own constant: it must not drift."""
+    assert FALL_RETRIES == RETRIES

@@ -66,6 +66,20 @@ def test_undo_and_redo_walk_the_history_and_are_edits_themselves(ctx):
     assert s4.redo == ()
 
 
+def test_a_steadied_dance_is_an_edit_that_keeps_the_locks_and_undoes(ctx):
+    s = editing.lock(editing.start(ctx), ctx, 1, 2)
+    danced = list(s.state.moves)
+    danced[4] = (danced[4] + 1) % 12
+    t = editing.steadied(s, 2, danced)
+    assert t.version == 3 and list(t.state.moves) == danced and t.state.locked == (2,)
+    assert editing.undo(t, 3).state == s.state
+    with pytest.raises(StaleVersion):
+        editing.steadied(t, 2, danced)
+    danced[2] = (danced[2] + 1) % 12
+    with pytest.raises(RuntimeError, match="locked moves"):
+        editing.steadied(t, 3, danced)
+
+
 def test_alternatives_are_ranked_with_terms_that_sum_to_the_score(ctx):
     s = editing.start(ctx)
     alts = editing.ranked_alternatives(s, ctx, 2, top=4)

@@ -103,6 +103,10 @@ def test_a_dance_that_falls_is_danced_again_with_the_fallen_count_chosen_anew(sa
     said = summary(replace(report, outputs={}, timings={}))
     assert "eight-count 1 chosen anew: it fell in move 1 at 2.30 s (the body flipped over)" in said
     assert "stayed on its feet for the whole song" in said
+    searched.clear()
+    locked, _ = perform_dance(salamander, vocab, "key", song, [0, 1, 0, 0], audio, tmp_path / "c.usda",
+                              controller="clock", rechoose=rechoose, retries=3, fixed={1})
+    assert locked.fell and locked.rechosen == [] and searched == []  # the animator's lock is never chosen anew
 
 
 def test_with_every_move_forbidden_at_a_count_the_longest_standing_dance_is_kept(salamander, tmp_path):
@@ -127,5 +131,5 @@ def test_with_every_move_forbidden_at_a_count_the_longest_standing_dance_is_kept
 
 def test_dance_refuses_a_negative_retry_count_by_name(capsys):
     with pytest.raises(SystemExit) as e:
-        main(["dance", "song.wav", "--retries", "-1"])
-    assert e.value.code == 2 and "retries, 0 or more, got '-1'" in capsys.readouterr().err
+        main(["dance", "song.wav", "--fall-retries", "-1"])
+    assert e.value.code == 2 and "fall retries, 0 or more, got '-1'" in capsys.readouterr().err

@@ -5,9 +5,14 @@ import os
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from client_plugin.batch import Client, dance_song, ensure_vocabulary
+from service.api import coactive_pb2 as pb
+from service.body.character import load
+from service.dance.tempos import TEMPO_CHECKS, save_validity
+from service.motion.moves import MOVE_SPACES, space_limits
 from service.pipeline import DanceReport
 
 # what differs by design: how long each stage took, the files each wrote, and the service's ids for the
@@ -44,3 +49,58 @@ def test_the_cli_and_the_service_report_the_same_dance(tmp_path, local_server, s
         served.pop(key), made.pop(key)
     assert served == made
     assert made["song"] == "song.wav" and len(made["eight_counts"]) >= 4 and made["artifacts_cached"] is True
+
+
+@pytest.mark.slow
+def test_the_cli_and_the_service_choose_a_fallen_count_anew_the_same_way(tmp_path, local_server, small_server_args,
+                                                                           write_song):
+    """A vocabulary whose second move topples the salamander: the CLI (`--fall-retries`) and the service
+    (PerformRequest.fall_retries, through the batch client) choose the counts it falls in anew alike, and
+    the service keeps the dance it danced as the choreography's next version. Five retries: the search
+    offers the toppling move again at later counts of this two-move vocabulary."""
+    home, clips, local = tmp_path / "home", tmp_path / "clips", tmp_path / "cli"
+    for folder in (home, clips, local):
+        folder.mkdir()
+    song = write_song(tmp_path / "song.wav")
+    server = local_server(home, *small_server_args)
+    try:
+        client = Client(server.channel(), retries=0)
+        ensure_vocabulary(client, "salamander")
+        client.channel.close()
+    finally:
+        server.stop()
+    (stored,) = home.rglob("moves.npy")
+    moves = np.load(stored)
+    ch = load("salamander")
+    moves[1, :, 0], moves[1, :, 1] = space_limits(ch, MOVE_SPACES["bold"]), 0.5  # every joint to its limit, half time
+    np.save(stored, moves)
+    # its checks passed it at every tempo, as they pass a move that topples the body only after another one
+    save_validity(stored.parent, moves, {t: np.ones(len(moves), dtype=bool) for t in TEMPO_CHECKS})
+
+    def cli(out, *extra):
+        run = subprocess.run([sys.executable, "-m", "service.cli", "dance", str(song), "--character", "salamander",
+                              "--babble-episodes", "6", "--moves", "2", "--workers", "1", "-q", "-o", str(out), *extra],
+                             capture_output=True, text=True, timeout=600, env=dict(os.environ, COACTIVE_HOME=str(home)))
+        assert run.returncode == 0, run.stderr
+        return json.loads(out.with_suffix(".json").read_text()), run.stdout
+
+    first, _ = cli(local / "first.usda", "--fall-retries", "0")
+    assert first["fell"] and first["rechosen"] == [] and first["tempo_left_out"] == []  # the dance as searched falls
+    made, said = cli(local / "song.usda", "--fall-retries", "5")
+    assert made["rechosen"] and {r["move"] for r in made["rechosen"]} == {1} and not made["fell"]
+    assert f"eight-count {made['rechosen'][0]['count']} chosen anew: it fell in move 1" in said
+    server = local_server(home, *small_server_args)
+    try:
+        client = Client(server.channel(), retries=0)
+        dance_song(client, song, "salamander", clips, fall_retries=5)
+        served = json.loads((clips / "song.json").read_text())
+        chor = client.choreographies.GetChoreography(pb.GetChoreographyRequest(choreography_id=served["choreography_id"]),
+                                                     timeout=30)
+        client.channel.close()
+    finally:
+        server.stop()
+    assert served["version"] == chor.version == 2 and chor.can_undo  # the dance danced, kept as an edit
+    assert list(chor.moves) == [c["move"] for c in served["eight_counts"]]
+    for key in PER_RUN:
+        served.pop(key), made.pop(key)
+    assert served == made

@@ -362,6 +362,10 @@ def test_perform_streams_the_usd_clip_and_the_report(client, chor, code_of):
     assert report["evaluation"]["beat_alignment"] == report["beat_alignment_score"]
     code, _ = code_of(client.performances.Perform, pb.PerformRequest(choreography_id=chor.id, version=99), timeout=30)
     assert code == grpc.StatusCode.ABORTED
+    for bad in (-1, 11):
+        code, message = code_of(client.performances.Perform,
+                                pb.PerformRequest(choreography_id=chor.id, fall_retries=bad), timeout=30)
+        assert code == grpc.StatusCode.INVALID_ARGUMENT and "fall_retries must be 0 to 10" in message
 
 
 def test_adjust_beats_rebuilds_the_choreography_on_the_new_grid_keeping_locks(client, song, vocabulary, code_of):
