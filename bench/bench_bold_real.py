@@ -11,7 +11,7 @@ Reported per character and energy: survival, the Beat Alignment Score against th
 dance was choreographed to (σ = 50 ms, the report's own), and the share of counts danced by
 lively and by bold moves. Uses $COACTIVE_HOME's cached default vocabularies.
 
-    nice -n 10 python -m bench.bench_bold_real [--songs N] [--skip K] [--bold N] [--retries N] [CHARACTER ...]
+    nice -n 10 python -m bench.bench_bold_real [--songs N] [--skip K] [--bold N] [--fall-retries N] [CHARACTER ...]
 """
 
 from __future__ import annotations
@@ -50,8 +50,8 @@ def main() -> int:
     ap.add_argument("--skip", type=int, default=0,
                     help="held-out songs to pass over first, e.g. those a diagnosis has looked at (default: 0)")
     ap.add_argument("--bold", type=int, default=6, help="bold-space moves of the bold vocabulary (default: 6)")
-    ap.add_argument("--retries", type=int, default=DanceOptions().retries,
-                    help="counts a falling dance may choose anew, as `coactive dance --retries` (default: %(default)s)")
+    ap.add_argument("--fall-retries", type=int, default=DanceOptions().fall_retries,
+                    help="counts a falling dance may choose anew, as `coactive dance --fall-retries` (default: %(default)s)")
     ap.add_argument("--print-only", action="store_true", help="print the section instead of writing BENCHMARKS.md")
     args = ap.parse_args()
     songs = held_out(args.songs, args.skip)
@@ -68,7 +68,7 @@ def main() -> int:
                     t0 = time.perf_counter()
                     r = dance(song.path, name, Path(tmp) / f"{name}-{energy}-{i}.usda", vocabulary=vocabulary,
                               energy=energy, options=DanceOptions(babble=BabbleConfig(workers=1),
-                                                                  retries=args.retries))
+                                                                  fall_retries=args.fall_retries))
                     reports.append(r)
                     print(f"{name} {energy} {song.name[:30]:30s} fell {r.fell} BAS {r.beat_alignment_score:.3f} "
                           f"tiers {r.tiers} chosen anew {[(c['count'], c['move']) for c in r.rechosen]} "
@@ -87,7 +87,7 @@ def main() -> int:
         "at most, first note at 0) through `pipeline.dance`, the function `coactive dance` runs, controller auto: "
         "energy calm with the default vocabulary, and energy bold with bench_bold's small bold vocabulary "
         f"(24 calm and {args.bold} bold-space moves, `--vocabulary FOLDER --energy bold`), with up to "
-        f"{args.retries} counts of a falling dance chosen anew (`--retries`, docs/bold.md *Steadying*; the "
+        f"{args.fall_retries} counts of a falling dance chosen anew (`--fall-retries`, docs/bold.md *Steadying*; the "
         "last column counts them over the songs). BAS: the report's own, σ = 50 ms against the beats the dance "
         "was choreographed to. Goals (issue 28): no fall, BAS >= 0.80.\n\n"
         "| character | energy | controller | survival (n) | BAS mean | BAS worst | counts lively | counts bold "

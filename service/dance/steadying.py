@@ -11,7 +11,8 @@ it fades in (`performance.SWITCH_BEATS`): a body that falls there falls into the
 move. Where the same count is blamed twice running, the move before it, which led the body
 in, is chosen anew instead. After `retries` such re-choices the dance that stayed up longest
 is kept; a search that cannot choose anything else at the count (every move forbidden there,
-or none reachable through the move graph) ends the retries.
+or none reachable through the move graph), or a fall in a count the animator locked, ends
+the retries.
 """
 
 from __future__ import annotations
