@@ -25,7 +25,7 @@ from pathlib import Path
 import grpc
 from pxr import Usd, UsdMedia
 
-from client_plugin.core.performance import write_atomic
+from client_plugin.core.performance import FALL_RETRIES, write_atomic
 from exporters.validate import validate
 from service.api import coactive_pb2 as pb
 from service.api import coactive_pb2_grpc as rpc
@@ -164,7 +164,8 @@ def place_song(song: Path, clip: Path) -> None:
         raise BatchError(f"{clip.name} does not validate: {'; '.join(issues)}")
 
 
-def dance_song(client: Client, song: Path, character: str, out: Path, fall_retries: int = 3) -> dict:
+def dance_song(client: Client, song: Path, character: str, out: Path,
+               fall_retries: int = FALL_RETRIES) -> dict:
     """Upload, analyse, recommend and perform one song; write OUT/SONG.usda, the song beside it (where the clip
     references it) and OUT/SONG.json. Where the character falls, the server chooses the count anew up to
     `fall_retries` times (PerformRequest.fall_retries; `coactive dance --fall-retries`, whose default this is)."""

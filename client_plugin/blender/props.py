@@ -16,6 +16,7 @@ from bpy.props import (
 )
 
 from ..core.armature import DEFAULT_MASS, DEFAULT_THICKNESS
+from ..core.performance import FALL_RETRIES
 from . import runner
 
 ADDON = __package__.rpartition(".")[0]  # the extension's module, e.g. bl_ext.user_default.coactive
@@ -129,7 +130,7 @@ class CoactiveScene(bpy.types.PropertyGroup):
     controller: EnumProperty(name="Controller", items=[("", "Auto", "the trained policy when there is one, else the beat clock"),
                                                         ("policy", "Policy", "the trained dance policy"),
                                                         ("clock", "Clock", "the open-loop beat clock")])
-    fall_retries: IntProperty(name="Fall retries", default=3, min=0, max=10,
+    fall_retries: IntProperty(name="Fall retries", default=FALL_RETRIES, min=0, max=10,
                               description="where the character falls, choose the unlocked eight-count it fell in "
                                           "anew and dance again, up to this many times (kept as a new version, "
                                           "which Undo takes back); 0 performs the dance as it is")

@@ -15,7 +15,7 @@ from .api import coactive_pb2 as pb
 from .connection import HEAVY_DEADLINE, Cancelled, CoactiveError, Connection, error_of
 from .tasks import Work
 
-FALL_RETRIES = 3  # counts a performance may choose anew where the body falls: `coactive dance`'s default
+FALL_RETRIES = 6  # counts a performance may choose anew where the body falls: `coactive dance`'s default
 
 
 @dataclass(frozen=True)

@@ -24,7 +24,7 @@ import numpy as np
 
 from service.dance.performance import SWITCH_BEATS, Performance, Score
 
-RETRIES = 3  # re-choices of a falling dance's count before the dance that stayed up longest is kept
+RETRIES = 6  # re-choices of a falling dance's count before the dance that stayed up longest is kept
 
 
 @dataclass
