@@ -20,11 +20,26 @@ from service.pipeline import DanceReport
 PER_RUN = ("timings", "outputs", "choreography_id", "version")
 
 
+def _folders(tmp_path):
+    """(home, clips, local): the server's and the CLI's $COACTIVE_HOME, the batch client's clips, the CLI's."""
+    folders = tuple(tmp_path / name for name in ("home", "clips", "cli"))
+    for folder in folders:
+        folder.mkdir()
+    return folders
+
+
+def _cli_dance(home, song, out, *extra) -> tuple[dict, str]:
+    """`coactive dance` with the server's small budgets on the server's artifact cache: (its report, what it said)."""
+    run = subprocess.run([sys.executable, "-m", "service.cli", "dance", str(song), "--character", "salamander",
+                          "--babble-episodes", "6", "--moves", "2", "--workers", "1", "-q", "-o", str(out), *extra],
+                         capture_output=True, text=True, timeout=600, env=dict(os.environ, COACTIVE_HOME=str(home)))
+    assert run.returncode == 0, run.stderr
+    return json.loads(out.with_suffix(".json").read_text()), run.stdout
+
+
 @pytest.mark.slow
 def test_the_cli_and_the_service_report_the_same_dance(tmp_path, local_server, small_server_args, write_song):
-    home, clips, local = tmp_path / "home", tmp_path / "clips", tmp_path / "cli"
-    for folder in (home, clips, local):
-        folder.mkdir()
+    home, clips, local = _folders(tmp_path)
     song = write_song(tmp_path / "song.wav")
     server = local_server(home, *small_server_args)
     try:
@@ -34,14 +49,8 @@ def test_the_cli_and_the_service_report_the_same_dance(tmp_path, local_server, s
         client.channel.close()
     finally:
         server.stop()
-    # the CLI with the server's small budgets, on the same artifact cache
-    run = subprocess.run([sys.executable, "-m", "service.cli", "dance", str(song), "--character", "salamander",
-                          "--babble-episodes", "6", "--moves", "2", "--workers", "1", "-q",
-                          "-o", str(local / "song.usda")],
-                         capture_output=True, text=True, timeout=600, env=dict(os.environ, COACTIVE_HOME=str(home)))
-    assert run.returncode == 0, run.stderr
+    made, _ = _cli_dance(home, song, local / "song.usda")
     served = json.loads((clips / "song.json").read_text())
-    made = json.loads((local / "song.json").read_text())
     assert set(served) == set(made) == set(DanceReport.__dataclass_fields__)
     assert served["choreography_id"] and served["version"] == 1 and made["choreography_id"] is None
     assert served["timings"] and made["timings"]
@@ -58,9 +67,7 @@ def test_the_cli_and_the_service_choose_a_fallen_count_anew_the_same_way(tmp_pat
     (PerformRequest.fall_retries, through the batch client) choose the counts it falls in anew alike, and
     the service keeps the dance it danced as the choreography's next version. Five retries: the search
     offers the toppling move again at later counts of this two-move vocabulary."""
-    home, clips, local = tmp_path / "home", tmp_path / "clips", tmp_path / "cli"
-    for folder in (home, clips, local):
-        folder.mkdir()
+    home, clips, local = _folders(tmp_path)
     song = write_song(tmp_path / "song.wav")
     server = local_server(home, *small_server_args)
     try:
@@ -77,16 +84,9 @@ def test_the_cli_and_the_service_choose_a_fallen_count_anew_the_same_way(tmp_pat
     # its checks passed it at every tempo, as they pass a move that topples the body only after another one
     save_validity(stored.parent, moves, {t: np.ones(len(moves), dtype=bool) for t in TEMPO_CHECKS})
 
-    def cli(out, *extra):
-        run = subprocess.run([sys.executable, "-m", "service.cli", "dance", str(song), "--character", "salamander",
-                              "--babble-episodes", "6", "--moves", "2", "--workers", "1", "-q", "-o", str(out), *extra],
-                             capture_output=True, text=True, timeout=600, env=dict(os.environ, COACTIVE_HOME=str(home)))
-        assert run.returncode == 0, run.stderr
-        return json.loads(out.with_suffix(".json").read_text()), run.stdout
-
-    first, _ = cli(local / "first.usda", "--fall-retries", "0")
+    first, _ = _cli_dance(home, song, local / "first.usda", "--fall-retries", "0")
     assert first["fell"] and first["rechosen"] == [] and first["tempo_left_out"] == []  # the dance as searched falls
-    made, said = cli(local / "song.usda", "--fall-retries", "5")
+    made, said = _cli_dance(home, song, local / "song.usda", "--fall-retries", "5")
     assert made["rechosen"] and {r["move"] for r in made["rechosen"]} == {1} and not made["fell"]
     assert f"eight-count {made['rechosen'][0]['count']} chosen anew: it fell in move 1" in said
     server = local_server(home, *small_server_args)
