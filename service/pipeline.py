@@ -51,8 +51,8 @@ class DanceReport:
     came before it. `choreography_id` and `version` name the stored choreography a service
     performance came from (None from the CLI). `energy` is the energy the vocabulary was
     limited to, `tiers` the eight-counts danced per energy tier. `rechosen` holds each count
-    chosen anew because the dance fell there (`steadying.Rechoice`: count, the move it fell in,
-    when and why), in order; `eight_counts` and `choreography` are the dance as delivered.
+    chosen anew because the dance fell there (`steadying.Rechoice`: count, the move danced there,
+    when the body fell and why), in order; `eight_counts` and `choreography` are the dance as delivered.
     """
 
     song: str  # the song file's name

@@ -109,8 +109,8 @@ def summary(report: DanceReport) -> str:
         "  moves per eight-count: " + " ".join(str(c["move"]) for c in report.eight_counts),
     ]
     for again in report.rechosen:
-        lines.append(f"  eight-count {again['count']} chosen anew: it fell in move {again['move']} at "
-                     f"{again['fall_time']:.2f} s ({again['fall_reason']})")
+        lines.append(f"  eight-count {again['count']} chosen anew (it danced move {again['move']}; the body fell at "
+                     f"{again['fall_time']:.2f} s: {again['fall_reason']})")
     if report.fell:
         lines.append(f"  FELL at {report.fall_time:.2f} s: {report.fall_reason}")
     else:

@@ -29,7 +29,8 @@ RETRIES = 6  # re-choices of a falling dance's count before the dance that staye
 
 @dataclass
 class Rechoice:
-    """One count chosen anew: the body fell at `fall_time` (s) in `move`, danced at `count`."""
+    """One count chosen anew: `move` was danced at `count`, the count blamed for the fall at `fall_time` (s):
+    the one the body fell in, or the one before it that led the body in."""
 
     count: int
     move: int

@@ -101,7 +101,7 @@ def test_a_dance_that_falls_is_danced_again_with_the_fallen_count_chosen_anew(sa
     assert perf.frame_times[-1] == pytest.approx(fallen.duration, abs=0.05)  # the whole song, for the clip
     assert json.loads(json.dumps(report.to_dict()))["rechosen"] == report.rechosen
     said = summary(replace(report, outputs={}, timings={}))
-    assert "eight-count 1 chosen anew: it fell in move 1 at 2.30 s (the body flipped over)" in said
+    assert "eight-count 1 chosen anew (it danced move 1; the body fell at 2.30 s: the body flipped over)" in said
     assert "stayed on its feet for the whole song" in said
     searched.clear()
     locked, _ = perform_dance(salamander, vocab, "key", song, [0, 1, 0, 0], audio, tmp_path / "c.usda",

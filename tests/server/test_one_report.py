@@ -88,7 +88,7 @@ def test_the_cli_and_the_service_choose_a_fallen_count_anew_the_same_way(tmp_pat
     assert first["fell"] and first["rechosen"] == [] and first["tempo_left_out"] == []  # the dance as searched falls
     made, said = _cli_dance(home, song, local / "song.usda", "--fall-retries", "5")
     assert made["rechosen"] and {r["move"] for r in made["rechosen"]} == {1} and not made["fell"]
-    assert f"eight-count {made['rechosen'][0]['count']} chosen anew: it fell in move 1" in said
+    assert f"eight-count {made['rechosen'][0]['count']} chosen anew (it danced move 1; the body fell at" in said
     server = local_server(home, *small_server_args)
     try:
         client = Client(server.channel(), retries=0)
