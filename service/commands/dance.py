@@ -33,7 +33,7 @@ def _size(text: str) -> tuple[int, int]:
     return w, h
 
 
-def _retries(text: str) -> int:
+def retry_count(text: str) -> int:
     """A count of re-choices: a whole number, 0 or more."""
     try:
         n = int(text)
@@ -90,7 +90,7 @@ def register(sub) -> None:
     p.add_argument("--vocabulary", type=Path, default=None, metavar="FOLDER",
                    help="dance with a vocabulary saved by `coactive moves` instead of the cached one (no babble)")
     add_beat_options(p)
-    p.add_argument("--fall-retries", type=_retries, default=DanceOptions().fall_retries, metavar="N",
+    p.add_argument("--fall-retries", type=retry_count, default=DanceOptions().fall_retries, metavar="N",
                    help="when the character falls, choose the eight-count it fell in anew (the counts before it "
                         "kept) and dance again, up to N times; the dance that stayed up longest is written "
                         "(default: %(default)s; 0 dances the first choreography as it is)")

@@ -7,6 +7,7 @@ from pathlib import Path
 
 from client_plugin import batch
 from service.commands import help_line
+from service.commands.dance import retry_count
 from service.executor import ExecutorError
 from service.dance.steadying import RETRIES
 from service.server.app import Config, ConfigError, serve
@@ -129,7 +130,7 @@ def register(sub) -> None:
     p.add_argument("--token", help="token of the server (default: $COACTIVE_TOKEN)")
     p.add_argument("--ca", help="PEM root certificate: connect with TLS")
     p.add_argument("--retries", type=int, default=5, help="retries of a call that finds the server UNAVAILABLE (default: 5)")
-    p.add_argument("--fall-retries", type=int, default=RETRIES, metavar="N",
+    p.add_argument("--fall-retries", type=retry_count, default=RETRIES, metavar="N",
                    help="where the character falls, the server chooses the eight-count it fell in anew and dances "
                         "again, up to N times, as `coactive dance --fall-retries` does (0 to 10; default: %(default)s)")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
