@@ -12,6 +12,11 @@ dance was choreographed to (σ = 50 ms, the report's own), and the share of coun
 lively and by bold moves. Uses $COACTIVE_HOME's cached default vocabularies.
 
     nice -n 10 python -m bench.bench_bold_real [--songs N] [--skip K] [--bold N] [--fall-retries N] [CHARACTER ...]
+
+`--vocabulary default` dances energy bold with the bold vocabulary `coactive dance --energy bold`
+builds and caches itself (24 bold-space moves, seed 0) instead of the bench's small one, and
+`--split train` takes `--songs` songs spread over the train split instead (for choosing, where
+the held-out split only reports); both print without writing BENCHMARKS.md.
 """
 
 from __future__ import annotations
@@ -43,6 +48,12 @@ def held_out(count: int, skip: int = 0) -> list:
     return mixed[skip:skip + count]
 
 
+def train_songs(count: int) -> list:
+    """`count` train-split songs spread evenly over bench/realmusic.py's train corpus (its order: by package)."""
+    songs = corpus("train")
+    return [songs[i] for i in np.linspace(0, len(songs) - 1, count).round().astype(int)]
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("characters", nargs="*", default=list(CHARACTERS))
@@ -52,16 +63,24 @@ def main() -> int:
     ap.add_argument("--bold", type=int, default=6, help="bold-space moves of the bold vocabulary (default: 6)")
     ap.add_argument("--fall-retries", type=int, default=DanceOptions().fall_retries,
                     help="counts a falling dance may choose anew, as `coactive dance --fall-retries` (default: %(default)s)")
+    ap.add_argument("--vocabulary", choices=("bench", "default"), default="bench",
+                    help="energy bold's vocabulary: the bench's small one, or the one `coactive dance --energy bold` "
+                         "builds (default: bench)")
+    ap.add_argument("--split", choices=("heldout", "train"), default="heldout",
+                    help="songs from the held-out split, or spread over the train split (default: heldout)")
     ap.add_argument("--print-only", action="store_true", help="print the section instead of writing BENCHMARKS.md")
     args = ap.parse_args()
-    songs = held_out(args.songs, args.skip)
+    songs = held_out(args.songs, args.skip) if args.split == "heldout" else train_songs(args.songs)
+    args.print_only = args.print_only or args.vocabulary == "default" or args.split == "train"
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for name in args.characters:
             ch = load(name)
             artifacts = prepare(ch, DanceOptions(babble=BabbleConfig(workers=1)))
-            cached_bold(ch, artifacts, args.bold)
-            folder = bold_folder(ch, artifacts, args.bold)
+            folder = None
+            if args.vocabulary == "bench":
+                cached_bold(ch, artifacts, args.bold)
+                folder = bold_folder(ch, artifacts, args.bold)
             for energy, vocabulary in (("calm", None), ("bold", folder)):
                 reports = []
                 for i, song in enumerate(songs):

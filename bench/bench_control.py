@@ -101,11 +101,16 @@ def perform_item(item) -> dict:
     return run_both(character, score, policy, lead, danced)
 
 
+def vocabulary_rows(moves: np.ndarray, practised: np.ndarray) -> np.ndarray:
+    """Indices in `moves` (the calm vocabulary) of the practised moves found there: a policy that practised
+    bold-space moves or the bold vocabulary (`train-dance --energy bold`) numbers its moves its own way."""
+    return np.array([i for i, m in enumerate(moves) if any(np.array_equal(m, p) for p in practised)], dtype=int)
+
+
 def held_out(name, policy, moves, lead, episodes: int, move_leads=None) -> list[tuple]:
     """The held-out practice episodes as work items for `perform_item`."""
-    held = np.array(policy.meta["held_out_moves"], dtype=int)
-    held = held[held < len(moves)]  # a policy that also practised bold-space moves: its held-out calm ones
-    pool = held if len(held) else np.arange(len(moves))
+    pool = vocabulary_rows(moves, policy.moves[np.array(policy.meta["held_out_moves"], dtype=int)])
+    pool = pool if len(pool) else np.arange(len(moves))
     leads = None if move_leads is None else np.asarray(move_leads)[pool]
     items = []
     for e in range(episodes):
@@ -296,8 +301,7 @@ def main() -> int:
                      for k in ("survived", "reward", "extreme", "bas") for w in ("policy", "clock")]
             table.append(f"| {name} | {label} ({len(rows)}) | " + " | ".join(cells) + " |")
         verdicts.append(verdict(name, policy, h + s))
-        train_idx = np.array(policy.meta["train_moves"], dtype=int)
-        train_idx = train_idx[train_idx < len(vocab)]  # the calm ones, where it also practised bold-space moves
+        train_idx = vocabulary_rows(vocab.moves, policy.moves[np.array(policy.meta["train_moves"], dtype=int)])
         train_moves, train_leads = vocab.moves[train_idx], vocab.move_leads[train_idx]
         one = steps_per_second(ch, train_moves, vocab.lag, 1, train_leads)
         two = steps_per_second(ch, train_moves, vocab.lag, 2, train_leads)

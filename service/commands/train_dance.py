@@ -5,7 +5,7 @@ from __future__ import annotations
 import shlex
 import sys
 import time
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 
 from tqdm import tqdm
@@ -13,7 +13,7 @@ from tqdm import tqdm
 from service.body import character as characters
 from service.commands import help_line
 from service.dance.controller import POLICIES, ControlConfig, balance_problems
-from service.dance.energy import bold_practice
+from service.dance.energy import ENERGIES, bold_practice, energy_practice, retier, space_of
 from service.dance.preparation import DanceOptions, artifact_folder, prepare
 from service.learning.dance_policy import (
     TRAINED_BEAT_FEEDBACK,
@@ -68,9 +68,14 @@ def register(sub) -> None:
     p.add_argument("--bold-practice", type=int, default=0, metavar="N",
                    help="also practise N random moves of the bold move space, those the open-loop clock lets fall "
                         "among them, so that the policy learns to hold what the clock cannot (default: 0)")
+    p.add_argument("--energy", choices=ENERGIES, default="calm",
+                   help="practise the moves `coactive dance --energy E` dances: calm, the calm vocabulary; lively "
+                        "and bold, the character's bold vocabulary cut to those tiers (built first if missing) "
+                        "(default: %(default)s)")
     p.add_argument("--amplitude-curriculum", action="store_true",
                    help="with --bold-practice, practise the calm moves first, then the bold-space moves the clock "
-                        "holds, then those it drops, each as the curriculum's survival allows")
+                        "holds, then those it drops; with --energy lively or bold, the calm moves first, then the "
+                        "lively, then the bold ones; each as the curriculum's survival allows")
     p.add_argument("--validation-episodes", type=int, default=d.validation_episodes, metavar="N",
                    help="fixed practice scores each checkpoint is judged on (default: %(default)s)")
     p.add_argument("--validation-moves", type=int, default=d.validation_moves, metavar="N",
@@ -99,8 +104,12 @@ def run(args) -> int:
         raise TrainingError(f"--{name.replace('_', '-')} must be {rule}, got {value}")
     if args.bold_practice < 0:
         raise TrainingError(f"--bold-practice must be 0 or more, got {args.bold_practice}")
-    if args.amplitude_curriculum and args.bold_practice == 0:
-        raise TrainingError("--amplitude-curriculum needs bold moves to practise: add --bold-practice N")
+    if args.bold_practice and args.energy != "calm":
+        raise TrainingError(f"--bold-practice adds random bold-space moves to the calm vocabulary; --energy "
+                            f"{args.energy} practises the bold vocabulary instead: give one of them")
+    if args.amplitude_curriculum and args.bold_practice == 0 and args.energy == "calm":
+        raise TrainingError("--amplitude-curriculum needs bold moves to practise: add --bold-practice N "
+                            "or --energy lively|bold")
     if args.validation_moves < 0:
         raise TrainingError(f"--validation-moves must be 0 or more, got {args.validation_moves}")
     if not args.learning_rate > 0:
@@ -114,8 +123,10 @@ def run(args) -> int:
     for warning in ch.warnings:
         print(f"coactive: warning: {warning}", file=sys.stderr)
     options = DanceOptions()
-    vocab_key = artifact_folder(ch, options).name
-    folder = args.checkpoints or home() / "train-dance" / vocab_key
+    vocab_key = artifact_folder(ch, options).name  # calm dances find the policy by it, whatever it practised
+    practised = replace(options, exploration=replace(options.exploration, space=space_of(args.energy)))
+    folder = args.checkpoints or home() / "train-dance" / (
+        vocab_key if args.energy == "calm" else f"{artifact_folder(ch, practised).name}-{args.energy}")
     if args.resume and latest_checkpoint(folder) is None:
         raise TrainingError(f"nothing to resume in {folder}: no checkpoint there yet (train without --resume)")
     vocab = prepare(ch, options, progress_bar(args.quiet)).vocabulary
@@ -124,6 +135,11 @@ def run(args) -> int:
         moves, ranks, leads = bold_practice(ch, vocab, args.bold_practice, args.seed)
         print(f"{ch.name}: practising {args.bold_practice} bold-space moves beside {len(vocab)} calm ones; "
               f"the open-loop clock lets {int((ranks == 2).sum())} of them fall", file=sys.stderr)
+    elif args.energy != "calm":
+        bold = prepare(ch, practised, progress_bar(args.quiet)).vocabulary
+        moves, ranks, leads = energy_practice(retier(ch, bold), args.energy)
+        print(f"{ch.name}: practising the {args.energy} vocabulary's {len(moves)} moves: "
+              + ", ".join(f"{int((ranks == r).sum())} {t}" for r, t in enumerate(ENERGIES)), file=sys.stderr)
     config = TrainConfig(steps=args.steps, workers=args.workers, seed=args.seed, checkpoint_every=args.checkpoint_every,
                          learning_rate=args.learning_rate, n_steps=args.rollout,
                          validation_episodes=args.validation_episodes, validation_moves=args.validation_moves,
@@ -141,6 +157,7 @@ def run(args) -> int:
         "character": ch.name, "source_hash": ch.source_hash, "vocabulary": vocab_key, "moves": moves,
         **({} if ranks is None else {"bold_practice": args.bold_practice, "practice_tiers": ranks,
                                      "amplitude_curriculum": args.amplitude_curriculum}),
+        "energy": args.energy,
         "train_moves": state["train_moves"], "held_out_moves": state["held_out_moves"],
         "judged_moves": state["judged_moves"], "lead": vocab.lag,
         "control": _control_dict(config), "steps": state["steps"], "level": state["level"], "seed": args.seed,

@@ -165,6 +165,20 @@ def bold_practice(character: Character, calm: Vocabulary, count: int, seed: int 
     return moves, np.r_[np.zeros(len(calm), int), ranks].astype(int), np.r_[calm.move_leads, np.zeros(count)]
 
 
+def energy_practice(vocab: Vocabulary, energy: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """What a controller practises to dance an energy: the moves `energy_vocabulary` allows a policy.
+
+    The dance of that energy is danced from these very moves, so practising them is
+    practising the dance; the clock-only cut is not taken, since a policy may dance the moves
+    only a policy holds. Returns the moves (n, d, 2), each one's tier rank for the amplitude
+    curriculum (`dance_env.practice_pool`: 0 calm, 1 lively, 2 bold, so that calm moves come
+    first) and each one's lead beyond the vocabulary's lag (`Vocabulary.move_leads`).
+    """
+    allowed, _ = energy_vocabulary(vocab, energy, clock=False)
+    ranks = np.array([ENERGIES.index(t) for t in (allowed.tiers or ["calm"] * len(allowed))], dtype=int)
+    return allowed.moves, ranks, allowed.move_leads
+
+
 def judging_policy(character: Character):
     """(the committed policy, its hash) that judges the character's bold moves, or (None, None) without one."""
     path = committed_policy(character)

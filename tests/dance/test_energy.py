@@ -12,6 +12,7 @@ from service.dance.energy import (
     EnergyError,
     bold_practice,
     check_energy,
+    energy_practice,
     energy_tiers,
     energy_vocabulary,
     judge_move,
@@ -199,6 +200,21 @@ def test_a_cached_vocabulary_is_cut_by_todays_tier_rule(salamander):
     cut, index = limit_energy(salamander, vocab, "key", "lively", controller="clock")
     assert list(index) == [0, 1, 2] and [f.tier for f in cut.features] == ["calm"] * 3
     assert retier(salamander, Vocabulary(vocab.moves, vocab.features, vocab.graph, 0.05, 4)).tiers is None
+
+
+def test_an_energys_practice_is_what_a_policy_may_dance_of_it_ranked_calm_first(salamander):
+    vocab = _vocabulary(salamander, ["calm", "bold", "lively", "bold", "calm"],
+                        ["clock", "policy", "clock", "clock", "clock"])
+    vocab.moves[:, 0, 0] = np.arange(5) / 10  # tell the moves apart
+    vocab.lags = np.array([0.05, 0.05, 0.07, 0.02, 0.05])
+    moves, ranks, leads = energy_practice(vocab, "bold")
+    np.testing.assert_array_equal(moves, vocab.moves)  # a policy-only move is practised: a policy dances it
+    assert list(ranks) == [0, 2, 1, 2, 0]
+    np.testing.assert_allclose(leads, [0.0, 0.0, 0.02, -0.03, 0.0])
+    moves, ranks, leads = energy_practice(vocab, "lively")
+    np.testing.assert_array_equal(moves, vocab.moves[[0, 2, 4]])
+    assert list(ranks) == [0, 1, 0]
+    np.testing.assert_allclose(leads, [0.0, 0.02, 0.0])
 
 
 def test_bold_practice_adds_bold_space_moves_ranked_by_what_the_clock_makes_of_them(salamander):

@@ -302,6 +302,7 @@ def test_dance_says_which_controller_it_used(tmp_path):
     (["--residual", "1.5"], "--residual must be from 0 (off) to 1 radians"),
     (["--bold-practice", "-2"], "--bold-practice must be 0 or more"),
     (["--amplitude-curriculum"], "--amplitude-curriculum needs bold moves to practise"),
+    (["--energy", "bold", "--bold-practice", "4"], "--energy bold practises the bold vocabulary instead"),
     (["--rollout", "0"], "--rollout must be at least 1"),
     (["--resume", "--checkpoints", "{missing}"], "nothing to resume"),
     (["--beat-weight", "-1"], "--beat-weight must be 0 or more"),
