@@ -4,9 +4,9 @@ The bold vocabulary of a character is its calm vocabulary (today's moves) and th
 that random exploration finds in the bold move space (`moves.MOVE_SPACES["bold"]`). Every
 move of it is judged as it will be danced: a practice score of the move at each tempo of
 `HOLD_TEMPOS`, played from rest by the open-loop beat clock and, where the clock lets the
-body fall, by the character's trained policy. A move enters when one of them keeps the body
-up for the whole judged count at every tempo; `holders` says which (a move only the policy
-holds is never given to the clock). `energy_vocabulary` is the one way the CLI and the
+body fall or moves it off the beat, by the character's trained policy. A move enters when one
+of them keeps the body up and on the beat for the whole judged count at every tempo; `holders`
+says which (a move only the policy holds is never given to the clock). `energy_vocabulary` is the one way the CLI and the
 service cut a vocabulary down to an energy (docs/move-discovery.md has the rules).
 """
 
@@ -27,7 +27,7 @@ from service.dance.controller import (
     perform_with_policy,
     policy_hash,
 )
-from service.dance.performance import Score, measure_lags
+from service.dance.performance import Score, beat_alignment_score, kinematic_beats, measure_lags
 from service.dance.vocabulary import Vocabulary, VocabularyError, vocabulary_of
 from service.motion.move_graph import TIERS, build_move_graph
 from service.motion.moves import (
@@ -48,7 +48,13 @@ HOLD_TEMPOS = (120.0, 80.0, 160.0)
 # where a dance calls a fall only under ControlConfig.min_up: a whole dance enters each move from states a
 # practice from rest never shows, so a move held only near the point of rolling over falls there (docs/bold.md)
 HOLD_MIN_UP = 0.7
-JUDGE_RULE = {"tempos": list(HOLD_TEMPOS), "min_up": HOLD_MIN_UP}  # keys the caches of judged vocabularies
+# and its judged count must mark the beat: a Beat Alignment Score of at least this at every tempo, its body-speed
+# minima shifted by the best constant lead within HOLD_BEAT_SHIFT (each move is danced with its own measured lag),
+# since a move that stays up but moves off the beat takes a dance off it wherever the energy term sends it
+HOLD_MIN_BEAT = 0.6
+HOLD_BEAT_SHIFT = 0.1
+JUDGE_RULE = {"tempos": list(HOLD_TEMPOS), "min_up": HOLD_MIN_UP,  # keys the caches of judged vocabularies
+              "min_beat": HOLD_MIN_BEAT, "beat_shift": HOLD_BEAT_SHIFT}
 BOLD_FACTOR = 2.0  # a bold move moves the bodies at least this many times as far as the character's typical calm move
 
 
@@ -87,9 +93,10 @@ def play(character: Character, move: np.ndarray, tempo: float, policy=None, lead
          min_up: float = HOLD_MIN_UP) -> Trajectory:
     """One practice score of the move under the open-loop clock (`policy` None) or a policy, as a Trajectory.
 
-    The trajectory is sampled at the controller's rate over the whole score; `excursion` is
-    measured over the judged (second) count, and `valid` is whether the body stayed up with
-    its root's up axis above `min_up` of world z and no forbidden link on the ground.
+    The trajectory is sampled at the controller's rate over the whole score; `excursion` and
+    `beat_alignment` (`best_lead_alignment`) are measured over the judged (second) count, and
+    `valid` is whether the body stayed up with its root's up axis above `min_up` of world z and
+    no forbidden link on the ground.
     """
     score = practice_score(move, tempo)
     vels, links = [], []
@@ -101,6 +108,7 @@ def play(character: Character, move: np.ndarray, tempo: float, policy=None, lead
         links.append(stage.sensed["pos"].copy())
 
     perf = perform_with_policy(character, score, policy, lead=lead, on_step=record, min_up=min_up)
+    judged_beats = score.beats[BEATS_PER_COUNT:2 * BEATS_PER_COUNT + 1]
     links_a, times_a = np.array(links), np.array(times)
     judged = (times_a >= score.beats[BEATS_PER_COUNT]) & (times_a <= score.beats[2 * BEATS_PER_COUNT])
     moved = excursions(links_a[judged], body_length_cache(character)) if judged.sum() > 1 else np.zeros(1)
@@ -109,7 +117,17 @@ def play(character: Character, move: np.ndarray, tempo: float, policy=None, lead
                       joint_velocities=np.array(vels), link_positions=links_a, root_positions=links_a[:, 0],
                       forward=forward, valid=not perf.fell,
                       reason="" if not perf.fell else f"{tipped(perf.fall_reason, min_up)} at {tempo:g} BPM",
-                      holder="policy" if policy is not None else "clock", excursion=float(np.median(moved)))
+                      holder="policy" if policy is not None else "clock", excursion=float(np.median(moved)),
+                      beat_alignment=best_lead_alignment(judged_beats,
+                                                         kinematic_beats(perf.speed_times, perf.body_speed)))
+
+
+def best_lead_alignment(beats: np.ndarray, motion_beats: np.ndarray, shift: float = HOLD_BEAT_SHIFT) -> float:
+    """The Beat Alignment Score of `motion_beats` against `beats` under the best constant lead within ±`shift` s
+    (5 ms steps): how well a move marks the beat once it is led by its own lag, which a judge does not know yet."""
+    motion_beats = np.asarray(motion_beats, dtype=float)
+    shifts = np.linspace(-shift, shift, 2 * round(shift / 0.005) + 1)
+    return max(beat_alignment_score(beats, motion_beats - d) for d in shifts)
 
 
 def tipped(reason: str, min_up: float) -> str:
@@ -121,22 +139,26 @@ def tipped(reason: str, min_up: float) -> str:
 
 
 def judge_move(character: Character, move: np.ndarray, policy=None, lead: float = 0.0,
-               tempos: tuple[float, ...] = HOLD_TEMPOS) -> Trajectory:
-    """Does the controller that will dance the move keep the body up for a whole count at every tempo?
+               tempos: tuple[float, ...] = HOLD_TEMPOS, min_beat: float = HOLD_MIN_BEAT) -> Trajectory:
+    """Does the controller that will dance the move keep the body up, on the beat, for a whole count at every tempo?
 
     Up means with a margin: the root's up axis above `HOLD_MIN_UP` throughout, and no
-    forbidden link on the ground.
+    forbidden link on the ground. On the beat means a judged count's `beat_alignment` of at
+    least `min_beat`.
 
-    The open-loop clock is tried first; where it lets the body fall at any tempo and a policy
-    is given, the policy is tried at every tempo. The Trajectory returned is the holder's run
-    at the first tempo (`holder` "clock" or "policy"), or the clock's failed run (`valid`
-    False) when neither holds.
+    The open-loop clock is tried first; where it lets the body fall or moves it off the beat at
+    any tempo and a policy is given, the policy is tried at every tempo. The Trajectory returned
+    is the holder's run at the first tempo (`holder` "clock" or "policy"), or the clock's failed
+    run (`valid` False) when neither holds.
     """
     failed = None
     for who in (None, policy) if policy is not None else (None,):
         runs = []
         for tempo in tempos:
             run = play(character, move, tempo, who, lead)
+            if run.valid and run.beat_alignment < min_beat:
+                run = replace(run, valid=False, reason=f"the move is off the beat (Beat Alignment Score "
+                                                       f"{run.beat_alignment:.2f}, under {min_beat:g}) at {tempo:g} BPM")
             if not run.valid:
                 failed = failed or run
                 break
@@ -154,8 +176,8 @@ def bold_practice(character: Character, calm: Vocabulary, count: int, seed: int 
     would never show PPO a move the clock lets fall; these are drawn from the bold space
     whatever the clock makes of them. Returns the moves (n, d, 2), each one's tier rank for the
     amplitude curriculum (`dance_env.practice_pool`: 0 calm, 1 a bold-space move the clock
-    holds at every tempo of `HOLD_TEMPOS`, 2 one it lets fall) and each one's lead beyond the
-    calm vocabulary's lag (a bold-space move's is 0: its own lag is unmeasured).
+    holds, on the beat, at every tempo of `HOLD_TEMPOS` (`judge_move`), 2 one it does not) and
+    each one's lead beyond the calm vocabulary's lag (a bold-space move's is 0: its own lag is unmeasured).
     """
     rng = np.random.default_rng(seed)
     config = replace(ExplorationConfig(), space="bold", seed=seed)

@@ -96,6 +96,7 @@ class Trajectory:
     reason: str = ""
     holder: str = "clock"  # who kept the body up: "clock" (the open-loop beat clock) or "policy" (only the trained one)
     excursion: float = 0.0  # the bodies' median RMS excursion about their mean position, in body lengths (0: unmeasured)
+    beat_alignment: float = 0.0  # BAS of the judged count's motion against its beats, best lead (0: unmeasured)
 
 
 def settle_at_rest(world: World, seconds: float) -> None:

@@ -8,7 +8,10 @@ from service.body.character import load
 from service.cli import main
 from service.dance import preparation
 from service.dance.energy import (
+    HOLD_BEAT_SHIFT,
+    HOLD_MIN_BEAT,
     HOLD_MIN_UP,
+    best_lead_alignment,
     EnergyError,
     bold_practice,
     check_energy,
@@ -80,6 +83,25 @@ def test_a_bold_move_moves_the_body_further_than_its_calm_version():
     a, b = play(cheetah, calm, 120.0), play(cheetah, bold, 120.0)
     assert a.valid and b.valid and b.holder == "clock"
     assert b.excursion > 2 * a.excursion > 0
+
+
+def test_beat_alignment_forgives_a_constant_lead_within_the_shift_and_no_more():
+    beats = 0.5 * np.arange(1, 9)
+    assert best_lead_alignment(beats, beats + 0.8 * HOLD_BEAT_SHIFT) == pytest.approx(1.0)
+    assert best_lead_alignment(beats, beats - 0.8 * HOLD_BEAT_SHIFT) == pytest.approx(1.0)
+    assert best_lead_alignment(beats, beats + 0.25) < 0.1  # a quarter-period off: on the off-beat's edge
+    assert best_lead_alignment(beats, beats[::2]) == pytest.approx(0.5)  # half time marks every other beat
+
+
+def test_the_judge_refuses_a_move_off_the_beat_and_says_at_which_tempo(salamander, salamander_moves):
+    """A calm move the clock holds: its judged count's own alignment decides."""
+    move = salamander_moves.moves[0]
+    held = judge_move(salamander, move, tempos=(120.0,), min_beat=0.0)
+    assert held.valid and held.holder == "clock" and 0.0 < held.beat_alignment <= 1.0
+    assert judge_move(salamander, move, tempos=(120.0,), min_beat=held.beat_alignment).valid
+    refused = judge_move(salamander, move, tempos=(120.0,), min_beat=held.beat_alignment + 0.01)
+    assert not refused.valid and "off the beat" in refused.reason and "120 BPM" in refused.reason
+    assert 0.0 < HOLD_MIN_BEAT < 1.0
 
 
 def test_a_move_that_topples_the_body_is_held_by_no_controller(salamander):
