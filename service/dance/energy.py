@@ -6,8 +6,9 @@ move of it is judged as it will be danced: a practice score of the move at each 
 `HOLD_TEMPOS`, played from rest by the open-loop beat clock and, where the clock lets the
 body fall or moves it off the beat, by the character's trained policy. A move enters when one
 of them keeps the body up and on the beat for the whole judged count at every tempo; `holders`
-says which (a move only the policy holds is never given to the clock). `energy_vocabulary` is the one way the CLI and the
-service cut a vocabulary down to an energy (docs/move-discovery.md has the rules).
+says which (a move only the policy holds is never given to the clock). `energy_vocabulary` is
+the one way the CLI and the service cut a vocabulary down to an energy (docs/move-discovery.md
+has the rules).
 """
 
 from __future__ import annotations
@@ -123,8 +124,9 @@ def play(character: Character, move: np.ndarray, tempo: float, policy=None, lead
 
 
 def best_lead_alignment(beats: np.ndarray, motion_beats: np.ndarray, shift: float = HOLD_BEAT_SHIFT) -> float:
-    """The Beat Alignment Score of `motion_beats` against `beats` under the best constant lead within ±`shift` s
-    (5 ms steps): how well a move marks the beat once it is led by its own lag, which a judge does not know yet."""
+    """The Beat Alignment Score of `motion_beats` against `beats` under the best constant lead from -`shift`
+    to +`shift` s (5 ms steps): how well a move marks the beat once it is led by its own lag, which a judge
+    does not know yet."""
     motion_beats = np.asarray(motion_beats, dtype=float)
     shifts = np.linspace(-shift, shift, 2 * round(shift / 0.005) + 1)
     return max(beat_alignment_score(beats, motion_beats - d) for d in shifts)

@@ -250,11 +250,11 @@ class Engine:
         try:
             while True:
                 finished, result = self._poll(task, context, what)
+                if task.progress[0] and task.progress != reported:  # a task's last progress too, though it ended
+                    reported = task.progress                          # between two polls
+                    yield reported
                 if finished:
                     return result
-                if task.progress[0] and task.progress != reported:
-                    reported = task.progress
-                    yield reported
         except (Deadline, Cancelled):
             task.cancel()
             raise

@@ -11,8 +11,8 @@ from service.dance.energy import (
     HOLD_BEAT_SHIFT,
     HOLD_MIN_BEAT,
     HOLD_MIN_UP,
-    best_lead_alignment,
     EnergyError,
+    best_lead_alignment,
     bold_practice,
     check_energy,
     energy_practice,
@@ -89,7 +89,7 @@ def test_beat_alignment_forgives_a_constant_lead_within_the_shift_and_no_more():
     beats = 0.5 * np.arange(1, 9)
     assert best_lead_alignment(beats, beats + 0.8 * HOLD_BEAT_SHIFT) == pytest.approx(1.0)
     assert best_lead_alignment(beats, beats - 0.8 * HOLD_BEAT_SHIFT) == pytest.approx(1.0)
-    assert best_lead_alignment(beats, beats + 0.25) < 0.1  # a quarter-period off: on the off-beat's edge
+    assert best_lead_alignment(beats, beats + 0.25) < 0.1  # half a beat off: on the off-beat
     assert best_lead_alignment(beats, beats[::2]) == pytest.approx(0.5)  # half time marks every other beat
 
 
