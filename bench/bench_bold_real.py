@@ -102,10 +102,15 @@ def main() -> int:
                     f"{sum(r.tiers['bold'] for r in reports) / counts:.0%} | "
                     f"{sum(len(r.rechosen) for r in reports)} |")
     body = (
-        f"Each built-in character danced {len(songs)} held-out real songs ({', '.join(s.name for s in songs)}; 60 s "
+        f"{'Each built-in character' if args.characters == list(CHARACTERS) else 'The ' + ', '.join(args.characters)} "
+        f"danced {len(songs)} {'held-out' if args.split == 'heldout' else 'train-split'} real songs "
+        f"({', '.join(s.name for s in songs)}; 60 s "
         "at most, first note at 0) through `pipeline.dance`, the function `coactive dance` runs, controller auto: "
-        "energy calm with the default vocabulary, and energy bold with bench_bold's small bold vocabulary "
-        f"(24 calm and {args.bold} bold-space moves, `--vocabulary FOLDER --energy bold`), with up to "
+        "energy calm with the default vocabulary, and energy bold with "
+        + (f"bench_bold's small bold vocabulary (24 calm and {args.bold} bold-space moves, `--vocabulary FOLDER "
+           f"--energy bold`)" if args.vocabulary == "bench" else
+           "the bold vocabulary `coactive dance --energy bold` builds (24 bold-space moves)")
+        + f", with up to "
         f"{args.fall_retries} counts of a falling dance chosen anew (`--fall-retries`, docs/bold.md *Steadying*; the "
         "last column counts them over the songs). BAS: the report's own, σ = 50 ms against the beats the dance "
         "was choreographed to. Goals (issue 28): no fall, BAS >= 0.80.\n\n"

@@ -250,8 +250,9 @@ class Engine:
         try:
             while True:
                 finished, result = self._poll(task, context, what)
-                if task.progress[0] and task.progress != reported:  # a task's last progress too, though it ended
-                    reported = task.progress                          # between two polls
+                # before returning: a task that ended between two polls may have progressed since the last
+                if task.progress[0] and task.progress != reported:
+                    reported = task.progress
                     yield reported
                 if finished:
                     return result
