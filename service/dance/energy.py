@@ -295,12 +295,11 @@ def combine(character: Character, calm: Vocabulary, moves: list[np.ndarray], tra
         raise VocabularyError(f"no move of {character.name!r} is held by its controller at "
                               f"{', '.join(f'{t:g}' for t in HOLD_TEMPOS)} BPM; check its joint limits")
     vocab = vocabulary_of(character, kept_moves, kept_trajs, calm.attempts + attempts, workers, lags=False)
-    vocab.lag, vocab.lags = calm.lag, np.array(kept_lags)
-    vocab.tiers = energy_tiers(character, kept_moves, [t.excursion for t in kept_trajs])
-    vocab.holders = [t.holder for t in kept_trajs]
-    vocab.excursions = [t.excursion for t in kept_trajs]
-    vocab.judged_with, vocab.space = digest, "bold"
-    return vocab
+    # built anew, not assigned: the Vocabulary gives each move's features its tier, which the choreography reads
+    return replace(vocab, lag=calm.lag, lags=np.array(kept_lags),
+                   tiers=energy_tiers(character, kept_moves, [t.excursion for t in kept_trajs]),
+                   holders=[t.holder for t in kept_trajs], excursions=[t.excursion for t in kept_trajs],
+                   judged_with=digest, space="bold")
 
 
 def energy_vocabulary(vocab: Vocabulary, energy: str, clock: bool) -> tuple[Vocabulary, np.ndarray]:

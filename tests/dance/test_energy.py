@@ -7,6 +7,7 @@ import pytest
 from service.body.character import load
 from service.cli import main
 from service.dance import preparation
+from service.dance.choreography import choreograph
 from service.dance.energy import (
     HOLD_BEAT_SHIFT,
     HOLD_MIN_BEAT,
@@ -15,6 +16,7 @@ from service.dance.energy import (
     best_lead_alignment,
     bold_practice,
     check_energy,
+    combine,
     energy_practice,
     energy_tiers,
     energy_vocabulary,
@@ -23,7 +25,7 @@ from service.dance.energy import (
     practice_score,
     retier,
 )
-from service.dance.vocabulary import Vocabulary, VocabularyError
+from service.dance.vocabulary import Vocabulary, VocabularyError, vocabulary_of
 from service.motion.move_graph import MoveFeatures, build_move_graph
 from service.motion.moves import (
     MOVE_SPACES,
@@ -211,6 +213,30 @@ def test_discovery_in_the_bold_space_judges_its_moves_by_the_controller_and_labe
     assert vocab.space == "bold" and len(vocab.tiers) == len(vocab.holders) == len(vocab) >= 1
     assert vocab.tiers[0] == "calm" and set(vocab.holders) <= {"clock", "policy"} and spent >= 2
     assert all(x > 0 for x in vocab.excursions)
+
+
+@pytest.mark.slow
+def test_a_freshly_built_bold_vocabulary_choreographs_as_it_will_from_the_cache(salamander, salamander_moves,
+                                                                               tmp_path):
+    """Each move's features carry its tier as built, not only after a save and a load: the first dance of a new
+    bold vocabulary once saw every move as calm in the energy term, and chose other moves than every dance after."""
+    calm = vocabulary_of(salamander, salamander_moves.moves[:2], salamander_moves.trajectories[:2],
+                         salamander_moves.attempts)
+    wide = np.array(salamander_moves.moves[0], dtype=float)
+    reach = space_limits(salamander, MOVE_SPACES["bold"])
+    wide[:, 0] = np.sign(wide[:, 0]) * np.minimum(2.0 * np.abs(wide[:, 0]), reach)  # twice as far, in the bold space
+    judged = judge_move(salamander, wide, None, calm.lag)
+    assert judged.valid and not in_calm_space(salamander, wide)
+    fresh = combine(salamander, calm, [wide], [judged], 1, (None, "none"))
+    assert fresh.tiers[-1] != "calm"  # the case: a move the energy term favours on loud counts
+    assert [f.tier for f in fresh.features] == fresh.tiers
+    fresh.save(tmp_path)
+    loaded = Vocabulary.load(tmp_path)
+    melody = np.linspace(0.1, 1.0, 8)[:, None] * np.ones((8, 8))  # the song grows louder count by count
+    segment = np.zeros(8, dtype=int)
+    built = choreograph(melody, segment, fresh.features, fresh.graph).moves
+    assert built == choreograph(melody, segment, loaded.features, loaded.graph).moves
+    assert len(fresh) - 1 in built
 
 
 def test_a_cached_vocabulary_is_cut_by_todays_tier_rule(salamander):
