@@ -9,6 +9,9 @@ STAMP := $(VENV)/.installed
 $(STAMP): pyproject.toml
 	python3 -m venv $(VENV)
 	$(PY) -m pip install -q -e '.[test,bench]'
+	# BeatNet, a candidate tracker the beat benchmark measures (bench/beatnet.py): its wheel pins numba 0.54, which
+	# librosa's numba cannot share, so it comes without its dependencies; only its network and weights are used
+	$(PY) -m pip install -q --no-deps BeatNet==1.1.3
 	touch $(STAMP)
 
 demo: $(STAMP)

@@ -22,13 +22,13 @@ import librosa
 import mir_eval
 import numpy as np
 
-from bench import pseudolabels
+from bench import beatnet, pseudolabels
 from bench.bench_beats import WINDOW, evaluate
 from bench.realmusic import corpus
 from bench.report import write_section
 from bench.train_beat_model import aside_for_validation
 from service.music import analysis as music
-from service.music import beat_model
+from service.music import beat_model, beatnet_model
 from service.music import beats as tracker
 
 
@@ -46,15 +46,18 @@ def learned_as_decoded(y, sr):
     return t.beats, t.downbeats
 
 
-def learned_bar_line_halving(y, sr):
-    """The dancer's level as it was chosen before 2026-12-24: a fast tempo halved to the half holding
-    the fast decode's bar lines (`dancer_level` without activations), on `track`'s beats alone."""
-    t = tracker.track(y, sr, method="learned", dancer_level=False)
-    return tracker.dancer_level(t.beats, t.downbeats)
+def tcn_alone(dancer: bool):
+    """The committed TCN without BeatNet's activations (the learned tracker until 2026-12-25)."""
+
+    def track(y, sr):
+        t = tracker.track_learned(y, sr, tracker.learned_model(), dancer=dancer)
+        return t.beats, t.downbeats
+
+    return track
 
 
 def other_model(path: str, label: str):
-    """A tracker row for the beat model in `path`, at the level it decodes (for before/after rows)."""
+    """A tracker row for the beat model in `path`, alone, at the level it decodes (for before/after rows)."""
     model = beat_model.load(path)
 
     def track(y, sr):
@@ -73,13 +76,16 @@ def service_analyze(y, sr):
     return np.asarray(a.beats), bar_lines(a.beats, a.downbeat_index)
 
 
+LEARNED = "learned: TCN and BeatNet averaged + DBN, level as decoded"
 TRACKERS = {
     "librosa beat_track (stock)": stock_librosa,
-    "rule-based tracker (`track_rules`, the default until now)": rules,
-    "learned TCN + DBN, level as decoded": learned_as_decoded,
-    "learned, dancer's level by the fast decode's bar lines (the rule before 2026-12-24; `track` alone)":
-        learned_bar_line_halving,
-    "`music.analyze`: learned, dancer's level (the default)": service_analyze,
+    "rule-based tracker (`track_rules`)": rules,
+    **({"BeatNet 1.1.3 (CC BY 4.0), model 1, its offline DBN": beatnet.track}
+       if beatnet_model.load() is not None else {}),  # its weights converted from its wheel (bench/convert_beatnet.py)
+    "learned TCN alone + DBN, level as decoded": tcn_alone(dancer=False),
+    "learned TCN alone, dancer's level (the default until 2026-12-25)": tcn_alone(dancer=True),
+    LEARNED: learned_as_decoded,
+    "`music.analyze`: learned, TCN and BeatNet, dancer's level (the default)": service_analyze,
 }
 
 
@@ -136,7 +142,7 @@ def main() -> None:
     args = parser.parse_args()
     trackers = {}
     for name, fn in TRACKERS.items():  # the other model's row goes just above the learned one's
-        if args.compare and name == "learned TCN + DBN, level as decoded":
+        if args.compare and name == LEARNED:
             trackers.update(other_model(args.compare, args.compare_label))
         trackers[name] = fn
     if args.quick:
@@ -153,6 +159,9 @@ def main() -> None:
     kinds = sorted({s.kind for s in heldout})
     n_pseudo = len(json.loads(pseudolabels.LABELS.read_text())["songs"])
     compare_note = f" The '{args.compare_label}' row is measured in the same run." if args.compare else ""
+    beatnet_note = ("BeatNet's model 1 as its offline mode runs it: its weights from its wheel, its network in numpy, "
+                    "madmom's DBN: bench/beatnet.py" if beatnet_model.load() is not None else
+                    f"BeatNet's row needs its weights, `python -m bench.convert_beatnet` after `{beatnet.INSTALL}`")
     sources = sorted({s.source for s in heldout})
     body = f"""
 Songs nobody here generated (bench/realmusic.py): published MIDI from Debian packages rendered with
@@ -178,15 +187,18 @@ that gives none. Goal (issue 24): beat F >= 0.85 on real music, |bias| <= 10 ms,
 a 3-minute song analysed in under 10 s.
 
 Why a tracker of our own: the installable trackers that could be measured side by side on these
-songs without breaking the licence rule were librosa's (above). The others were ruled out before
-measuring: madmom's RNN+DBN (its weights are licensed for non-commercial use only), Beat This!
-(MIT, but its wheel fetches its weights at run time, which cannot work offline), BeatNet (CC BY 4.0,
-pins an old numba), essentia (AGPL), BTrack and aubio (GPL); issue 24 reports their F on other
-renders (0.77, none, 0.65-0.70, 0.69, 0.65, 0.57), not rerun here. The learned tracker uses
-madmom-infer (BSD) for the DBN decoder only. It is trained (`make beat-model`) on the train split
-above with a recorded-sounding copy of each render, and on {n_pseudo} excerpts of Debian game
-soundtracks pseudo-labelled where two trackers agree (bench/pseudolabels.py), which are not
-benchmarked: their beats are a tracker's, not the truth.{compare_note}
+songs without breaking the licence rule are librosa's and BeatNet's (above; {beatnet_note}).
+The others were ruled out before measuring: madmom's RNN+DBN (its weights are licensed for
+non-commercial use only), Beat This! (MIT, but its wheel fetches its weights at run time, which
+cannot work offline), essentia (AGPL), BTrack and aubio (GPL); issue 24 reports their F on other
+renders (0.77, none, 0.69, 0.65, 0.57), not rerun here. The learned tracker averages the
+activations of two networks and decodes them with madmom-infer's (BSD) DBN: the project's TCN,
+trained (`make beat-model`) on the train split above with a recorded-sounding copy of each
+render, and on {n_pseudo} excerpts of Debian game soundtracks pseudo-labelled where two trackers
+agree (bench/pseudolabels.py), which are not benchmarked (their beats are a tracker's, not the
+truth); and BeatNet's model 1 (weights CC BY 4.0, trained by its authors on annotated
+recordings), which joined it on a train package left out of the TCN's fitting
+(docs/design/music.md).{compare_note}
 """
     write_section("realbeats", "Beat tracking on real music", body)
     print(body)
