@@ -13,7 +13,8 @@ on whole generated songs choreographed by the pipeline's beam search:
   bodies and the 90th percentile, each the median over the performances,
 - the share of each active DOF's range used (max - min of its angle over the range), the
   median over the DOFs the vocabulary moves,
-- of the bold-space moves the clock let fall, the share the policy held.
+- of the bold-space moves the clock drops (lets fall, or dances off the beat: `energy.judge_move`),
+  the share the policy held.
 
 "calm" dances the calm vocabulary; "bold" draws its practice moves from the lively and bold
 tiers only (the moves the calm vocabulary lacks) and choreographs songs with energy bold. The
@@ -192,7 +193,8 @@ def main() -> int:
     table = ["| character | vocabulary | controller | on | survival (n) | BAS | excursion median (body lengths) | "
              "excursion p90 | share of range used |", "|---|---|---|---|---|---|---|---|---|"]
     found = ["| character | calm moves | calm moves no controller held | bold-space moves found: calm by motion / "
-             "lively / bold (half time) | judged | clock let fall | of those, policy held | build (s) |",
+             "lively / bold (half time) | judged | the clock dropped (fell or off the beat) | of those, policy held | "
+             "build (s) |",
              "|---|---|---|---|---|---|---|---|"]
     for s in judged:
         for (vocab_name, who), res in s["rows"].items():
