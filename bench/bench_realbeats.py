@@ -28,7 +28,7 @@ from bench.realmusic import corpus
 from bench.report import write_section
 from bench.train_beat_model import aside_for_validation
 from service.music import analysis as music
-from service.music import beat_model, beatnet_model
+from service.music import beat_model
 from service.music import beats as tracker
 
 
@@ -46,18 +46,14 @@ def learned_as_decoded(y, sr):
     return t.beats, t.downbeats
 
 
-def tcn_alone(dancer: bool):
-    """The committed TCN without BeatNet's activations (the learned tracker until 2026-12-25)."""
-
-    def track(y, sr):
-        t = tracker.track_learned(y, sr, tracker.learned_model(), dancer=dancer)
-        return t.beats, t.downbeats
-
-    return track
+def with_beatnet(y, sr):
+    """The committed TCN's activations averaged with BeatNet's before decoding (tried as the default, not adopted)."""
+    t = tracker.track_learned(y, sr, tracker.learned_model(), dancer=False, partner=beatnet.Partner())
+    return t.beats, t.downbeats
 
 
 def other_model(path: str, label: str):
-    """A tracker row for the beat model in `path`, alone, at the level it decodes (for before/after rows)."""
+    """A tracker row for the beat model in `path`, at the level it decodes (for before/after rows)."""
     model = beat_model.load(path)
 
     def track(y, sr):
@@ -76,16 +72,15 @@ def service_analyze(y, sr):
     return np.asarray(a.beats), bar_lines(a.beats, a.downbeat_index)
 
 
-LEARNED = "learned: TCN and BeatNet averaged + DBN, level as decoded"
+LEARNED = "learned TCN + DBN, level as decoded"
 TRACKERS = {
     "librosa beat_track (stock)": stock_librosa,
     "rule-based tracker (`track_rules`)": rules,
-    **({"BeatNet 1.1.3 (CC BY 4.0), model 1, its offline DBN": beatnet.track}
-       if beatnet_model.load() is not None else {}),  # its weights converted from its wheel (bench/convert_beatnet.py)
-    "learned TCN alone + DBN, level as decoded": tcn_alone(dancer=False),
-    "learned TCN alone, dancer's level (the default until 2026-12-25)": tcn_alone(dancer=True),
+    **({"BeatNet 1.1.3 (CC BY 4.0), model 1, its offline DBN": beatnet.track,
+        "learned TCN and BeatNet averaged + DBN, level as decoded (tried, not adopted)": with_beatnet}
+       if beatnet.available() else {}),  # its wheel, installed without its dependencies (bench/beatnet.py)
     LEARNED: learned_as_decoded,
-    "`music.analyze`: learned, TCN and BeatNet, dancer's level (the default)": service_analyze,
+    "`music.analyze`: learned, dancer's level (the default)": service_analyze,
 }
 
 
@@ -159,9 +154,9 @@ def main() -> None:
     kinds = sorted({s.kind for s in heldout})
     n_pseudo = len(json.loads(pseudolabels.LABELS.read_text())["songs"])
     compare_note = f" The '{args.compare_label}' row is measured in the same run." if args.compare else ""
-    beatnet_note = ("BeatNet's model 1 as its offline mode runs it: its weights from its wheel, its network in numpy, "
-                    "madmom's DBN: bench/beatnet.py" if beatnet_model.load() is not None else
-                    f"BeatNet's row needs its weights, `python -m bench.convert_beatnet` after `{beatnet.INSTALL}`")
+    beatnet_note = ("BeatNet's network and weights from its wheel, its offline mode rebuilt on madmom-infer: "
+                    "bench/beatnet.py" if beatnet.available() else f"BeatNet's rows need `{beatnet.INSTALL}`, "
+                    "which this run lacked")
     sources = sorted({s.source for s in heldout})
     body = f"""
 Songs nobody here generated (bench/realmusic.py): published MIDI from Debian packages rendered with
@@ -191,14 +186,13 @@ songs without breaking the licence rule are librosa's and BeatNet's (above; {bea
 The others were ruled out before measuring: madmom's RNN+DBN (its weights are licensed for
 non-commercial use only), Beat This! (MIT, but its wheel fetches its weights at run time, which
 cannot work offline), essentia (AGPL), BTrack and aubio (GPL); issue 24 reports their F on other
-renders (0.77, none, 0.69, 0.65, 0.57), not rerun here. The learned tracker averages the
-activations of two networks and decodes them with madmom-infer's (BSD) DBN: the project's TCN,
-trained (`make beat-model`) on the train split above with a recorded-sounding copy of each
-render, and on {n_pseudo} excerpts of Debian game soundtracks pseudo-labelled where two trackers
-agree (bench/pseudolabels.py), which are not benchmarked (their beats are a tracker's, not the
-truth); and BeatNet's model 1 (weights CC BY 4.0, trained by its authors on annotated
-recordings), which joined it on a train package left out of the TCN's fitting
-(docs/design/music.md).{compare_note}
+renders (0.77, none, 0.69, 0.65, 0.57), not rerun here. The learned tracker uses madmom-infer
+(BSD) for the DBN decoder only. It is trained (`make beat-model`) on the train split above with a
+recorded-sounding copy of each render, and on {n_pseudo} excerpts of Debian game soundtracks
+pseudo-labelled where two trackers agree (bench/pseudolabels.py), which are not benchmarked:
+their beats are a tracker's, not the truth. Its activations averaged with BeatNet's passed the
+rule set for them on a train package left out of the TCN's fitting, but not the held-out split,
+so it is not the default (docs/design/music.md).{compare_note}
 """
     write_section("realbeats", "Beat tracking on real music", body)
     print(body)

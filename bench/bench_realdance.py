@@ -14,10 +14,14 @@ from __future__ import annotations
 
 import os
 import tempfile
+from contextlib import nullcontext
+from functools import partial
 from pathlib import Path
+from unittest import mock
 
 import numpy as np
 
+from bench import beatnet
 from bench.realmusic import corpus
 from bench.report import write_section
 from service.body.character import load
@@ -27,7 +31,10 @@ from service.dance.preparation import DanceOptions, prepare
 from service.music import analysis as music
 from service.music import beats as tracker
 
-METHODS = {"learned (the default)": "auto", "rule-based": "rules"}
+# "beatnet": the learned tracker with BeatNet's activations averaged in (bench/beatnet.py), tried and not adopted
+METHODS = {"learned (the default)": "auto",
+           **({"learned, the TCN and BeatNet averaged (tried, not adopted)": "beatnet"} if beatnet.available() else {}),
+           "rule-based": "rules"}
 
 
 def covered(spans: np.ndarray, span: tuple[float, float]) -> float:
@@ -37,8 +44,12 @@ def covered(spans: np.ndarray, span: tuple[float, float]) -> float:
 
 
 def dance(character, vocab, y, sr, method: str, truth: np.ndarray) -> dict:
-    beats = tracker.track(y, sr, method=method)
-    m = music.analyze(y, sr=sr, beats=beats.beats) if method == "rules" else music.analyze(y, sr=sr)
+    if method == "rules":
+        m = music.analyze(y, sr=sr, beats=tracker.track(y, sr, method="rules").beats)
+    else:
+        averaged = partial(tracker.track_learned, partner=beatnet.Partner())
+        with mock.patch.object(tracker, "track_learned", averaged) if method == "beatnet" else nullcontext():
+            m = music.analyze(y, sr=sr)
     chor = choreograph_song(m, vocab.features, vocab.graph)
     score = vocab.score(m.beats, m.count_beats, chor.moves, m.duration)
     perf = perform(character, score, lead=vocab.lag)
@@ -64,7 +75,7 @@ def main() -> None:
             for name, method in METHODS.items():
                 r = dance(character, vocab, y, sr, method, song.beats)
                 rows[name].append(r)
-                line += f" | {name[:7]}: BAS true {r['bas_true']:.2f} tracked {r['bas_tracked']:.2f} " \
+                line += f" | {method}: BAS true {r['bas_true']:.2f} tracked {r['bas_tracked']:.2f} " \
                         f"counts {r['covered']:.0%} danced {r['danced']:.0%}{' FELL' if r['fell'] else ''}"
             print(line, flush=True)
     table = ["| beats from | songs | BAS vs true beats | BAS vs its own beats | music danced (mean, worst) "

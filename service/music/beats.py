@@ -1,8 +1,7 @@
 """Beat tracking: a learned beat and bar tracker, and the rule-based one it falls back to.
 
 `track(y, sr)` returns a `BeatTrack`. With a committed model (`service.music.beat_model`)
-it decodes the network's beat and downbeat activations (`track_learned`), averaged with
-BeatNet's where its weights are committed (`service.music.beatnet_model`), and moves the
+it decodes the network's beat and downbeat activations (`track_learned`) and moves the
 tempo into the range a dancer steps to (`dancer_level`). Without one, `track_rules`:
 band onset fluxes (`onset_bands`), a smooth local tempo (`tempo_salience`, `tempo_curve`),
 its metrical level (`metrical_level`), then librosa's DP places the beats (`dp_beats`).
@@ -18,7 +17,7 @@ import librosa
 import numpy as np
 import scipy.ndimage
 
-from service.music import beat_model, beatnet_model
+from service.music import beat_model
 
 HOP = 512
 N_FFT = 1024
@@ -277,9 +276,9 @@ def track(y: np.ndarray, sr: int, tempo: float | None = None, method: str = "aut
     tempo : float, optional
         A tempo hint (BPM): the beats keep to it.
     method : {"auto", "learned", "rules"}
-        "learned": the TCN of `service.music.beat_model`, with BeatNet's activations where
-        its weights are committed, decoded over tempo and bar position; "rules":
-        `track_rules`; "auto": the learned one when a model is committed, else the rules.
+        "learned": the TCN of `service.music.beat_model` decoded over tempo and bar
+        position; "rules": `track_rules`; "auto": the learned one when a model is
+        committed, else the rules.
     dancer_level : bool
         Without a hint, move a tempo outside `DANCER_RANGE` to its double or half (see
         `dancer_level`).
@@ -297,16 +296,16 @@ def track(y: np.ndarray, sr: int, tempo: float | None = None, method: str = "aut
                          "or use method='rules'")
     if model is None:
         return track_rules(y, sr, tempo=tempo)
-    return track_learned(y, sr, model, tempo=tempo, dancer=dancer_level and tempo is None,
-                         partner=beatnet_model.load())
+    return track_learned(y, sr, model, tempo=tempo, dancer=dancer_level and tempo is None)
 
 
 def track_learned(y: np.ndarray, sr: int, model: beat_model.BeatModel, tempo: float | None = None,
-                  dancer: bool = True, partner: beatnet_model.BeatNetModel | None = None) -> BeatTrack:
+                  dancer: bool = True, partner=None) -> BeatTrack:
     """Beats and bars from the learned activations, decoded by Viterbi over tempo and bar position.
 
-    With a `partner` network its activations and the TCN's are averaged frame by frame before
-    decoding: the TCN learned from renders, BeatNet from recordings (docs/design/music.md).
+    A `partner` (an object whose activations(y, sr, frames, fps) gives (frames, 3) probabilities
+    in the TCN's order) has its activations averaged with the TCN's frame by frame before
+    decoding: the benchmarks' way of trying a second network (bench/beatnet.py, docs/design/music.md).
     """
     y = np.asarray(y, dtype=np.float32)
     if len(y) < beat_model.N_FFT or not np.any(np.abs(y) > SILENT):  # the decoder would find a pulse in silence

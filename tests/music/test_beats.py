@@ -10,8 +10,8 @@ from service.music import beats as beat_tracker
 from service.music.songgen import SongSpec, synthesize
 
 
-def f_measure(truth, est):
-    return mir_eval.beat.f_measure(truth, est, 0.07)
+def f_measure(song, est):
+    return mir_eval.beat.f_measure(song.beats, est, 0.07)
 
 
 def bias(song, est):
@@ -42,33 +42,17 @@ def tracked(request):
     return out
 
 
-HEARD_AT_HALF = "rock-172-not-halved"  # the learned tracker's level differs from the notated one here
-
-
-def expected(tracked, name):
-    """The beats and tempo a tracker should find: the song's, except where the learned tracker hears the generated
-    172 BPM rock beat at its half (86 BPM, either half of the beats). BeatNet's activations, which it averages with
-    the TCN's, mark every other beat faintly there, as a listener tapping the backbeat's pulse would; the TCN alone
-    keeps 172. Asserted, so that a tracker which changes level here shows."""
-    song, result = tracked[name]
-    if name != HEARD_AT_HALF or result.method != "learned":
-        return song.beats, song.tempo
-    half = max((song.beats[0::2], song.beats[1::2]), key=lambda b: f_measure(b, result.beats))
-    return half, song.tempo / 2
-
-
 @pytest.mark.parametrize("name", list(CASES))
 def test_beats_match_the_truth(tracked, name):
-    _, result = tracked[name]
-    beats, _ = expected(tracked, name)
-    assert f_measure(beats, result.beats) >= 0.85
+    song, result = tracked[name]
+    assert f_measure(song, result.beats) >= 0.85
     assert np.all(np.diff(result.beats) > 0)
 
 
 @pytest.mark.parametrize("name", ["rock-120", "ballad-72-not-doubled", "rock-172-not-halved", "funk-swing-syncopated"])
 def test_tempo_is_at_the_beat_level(tracked, name):
-    _, result = tracked[name]
-    assert result.tempo == pytest.approx(expected(tracked, name)[1], rel=0.04)
+    song, result = tracked[name]
+    assert result.tempo == pytest.approx(song.tempo, rel=0.04)
 
 
 def test_beats_are_not_late_like_stock_librosa(tracked):
