@@ -36,16 +36,23 @@ def test_its_beat_activation_peaks_on_the_songs_beats_on_the_tcns_frames(song):
 
 
 class _Echo:
-    """A partner that hears exactly what the TCN hears: averaging with it must change nothing."""
+    """A partner that hears exactly what the TCN hears (averaging with it must change nothing), and says what it
+    was asked for."""
+
+    def __init__(self):
+        self.asked = []
 
     def activations(self, y, sr, frames, fps):
+        self.asked.append((frames, fps))
         return tracker.learned_model().activations(beat_model.features(y, sr))
 
 
 def test_a_partners_activations_are_averaged_into_the_tcns_before_decoding(song):
     tcn = tracker.learned_model()
     alone = tracker.track_learned(song.y, song.sr, tcn)
-    assert tracker.track_learned(song.y, song.sr, tcn, partner=_Echo()).beats.tolist() == alone.beats.tolist()
+    echo = _Echo()
+    assert tracker.track_learned(song.y, song.sr, tcn, partner=echo).beats.tolist() == alone.beats.tolist()
+    assert echo.asked == [(tcn.activations(beat_model.features(song.y, song.sr)).shape[0], beat_model.FPS)]
     both = tracker.track_learned(song.y, song.sr, tcn, partner=beatnet.Partner())
     assert tracker.track(song.y, song.sr).beats.tolist() == alone.beats.tolist()  # the default hears the TCN alone
     beats = np.asarray(song.beats)
