@@ -127,6 +127,17 @@ def table(results: dict[str, list[dict]]) -> str:
     return "\n".join(rows)
 
 
+def by_kind(results: dict[str, list[dict]], songs: list) -> str:
+    """The same table for each kind of song (a soundfont's renders, the recordings), so that where a tracker fails
+    shows: the held-out split mixes renders and recordings, and a change can help one and hurt the other."""
+    parts = []
+    for kind in sorted({s.kind for s in songs}):
+        keep = [i for i, s in enumerate(songs) if s.kind == kind]
+        parts.append(f"Held-out split, {kind} only ({len(keep)} songs):\n\n"
+                     + table({name: [rs[i] for i in keep] for name, rs in results.items()}))
+    return "\n\n".join(parts)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true",
@@ -169,6 +180,8 @@ The acceptance packages (planetblupi-music-midi, openttd-openmsx, nexuiz-music) 
 **Held-out split** ({len(heldout)} songs):
 
 {table(held)}
+
+{by_kind(held, heldout)}
 
 **Train split** ({len(train)} songs, where tuning may look):
 
