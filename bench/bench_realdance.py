@@ -47,8 +47,8 @@ def dance(character, vocab, y, sr, method: str, truth: np.ndarray) -> dict:
     if method == "rules":
         m = music.analyze(y, sr=sr, beats=tracker.track(y, sr, method="rules").beats)
     else:
-        averaged = partial(tracker.track_learned, partner=beatnet.Partner())
-        with mock.patch.object(tracker, "track_learned", averaged) if method == "beatnet" else nullcontext():
+        with_partner = partial(tracker.track_learned, partner=beatnet.Partner()) if method == "beatnet" else None
+        with mock.patch.object(tracker, "track_learned", with_partner) if with_partner else nullcontext():
             m = music.analyze(y, sr=sr)
     chor = choreograph_song(m, vocab.features, vocab.graph)
     score = vocab.score(m.beats, m.count_beats, chor.moves, m.duration)
