@@ -75,6 +75,9 @@ CHARACTER_TRAINING = {
     "kangaroo": {"gamma": 0.99, "learning_rate": 3e-4, "judge_seconds": 20.0, "checkpoint_every": 50_000},
     "cheetah": {"gamma": 0.99, "learning_rate": 3e-4, "judge_seconds": 20.0, "checkpoint_every": 50_000},
 }
+# decimals of C(k) and its gains in a gait's key: coarse enough that another LAPACK build's last bits
+# (a babble's SVD differs in them) leave the key as it was, fine enough that another babble changes it
+KEY_DECIMALS = 6
 # GaitConfig fields added after the first gaits were committed, with the defaults a key leaves out
 UNKEYED_DEFAULTS = {"alternate": (), "alternation_weight": 0.0, "pattern": (), "pattern_phase": (),
                     "max_joint_velocity": MAX_JOINT_VELOCITY}
@@ -129,7 +132,10 @@ def gait_key(character: Character, basis: np.ndarray, gains: np.ndarray, gait: G
     Settings added after gaits were committed (`UNKEYED_DEFAULTS`) count only away from their defaults,
     so that those gaits keep their keys."""
     settings = {k: v for k, v in asdict(gait).items() if not (k in UNKEYED_DEFAULTS and v == UNKEYED_DEFAULTS[k])}
-    parts = [character.source_hash, np.round(basis, 9).tolist(), np.round(gains, 9).tolist(), settings]
+    def rounded(a):  # + 0.0: an entry that is zero up to the last bits must not key as -0.0 on one build
+        return (np.round(np.asarray(a, dtype=float), KEY_DECIMALS) + 0.0).tolist()
+
+    parts = [character.source_hash, rounded(basis), rounded(gains), settings]
     if selection is not None and selection.kind == "auto":
         parts.append({"auto_sparsity": selection.sparsity})
     return store.key(*parts)

@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+SIGN_TIE = 1e-6  # entries of a row within this share of its largest magnitude count as tied for its sign
+
 
 @dataclass
 class Coactivations:
@@ -39,8 +41,38 @@ class Coactivations:
 
     @classmethod
     def load(cls, path) -> "Coactivations":
+        """Coactivations saved by `save`, each row under today's `sign_convention` (a file saved under an
+        older one gets the same rows as a fresh SVD of its corpus)."""
         z = np.load(path)
-        return cls(z["basis"], z["singular_values"])
+        basis = z["basis"]
+        return cls(basis * sign_convention(basis)[:, None], z["singular_values"])
+
+
+def sign_convention(rows: np.ndarray) -> np.ndarray:
+    """The sign (1 or -1) that each row takes so that its first largest entry is positive.
+
+    An SVD gives each singular vector up to its sign, so a row is flipped until the entry of
+    largest magnitude is positive. A mirrored babble gives rows whose left and right entries
+    are equally large to the last bits, and which of the two the rounding makes larger
+    differs between LAPACK builds and runs: so the first of the entries within `SIGN_TIE`
+    of the largest decides, which no rounding changes.
+
+    Parameters
+    ----------
+    rows : array_like
+        (k, n) vectors, e.g. coactivations.
+
+    Returns
+    -------
+    np.ndarray
+        (k,) of 1 and -1; an all-zero row gets 1.
+    """
+    rows = np.atleast_2d(np.asarray(rows, dtype=float))
+    mag = np.abs(rows)
+    first = np.argmax(mag >= mag.max(axis=1, keepdims=True) * (1 - SIGN_TIE), axis=1)
+    signs = np.sign(rows[np.arange(len(rows)), first])
+    signs[signs == 0] = 1
+    return signs
 
 
 def coactivations(poses: np.ndarray) -> Coactivations:
@@ -71,9 +103,7 @@ def coactivations(poses: np.ndarray) -> Coactivations:
         s = np.concatenate([s, np.zeros(n - len(s))])
         _, _, vt = np.linalg.svd(np.vstack([poses, np.zeros((n - len(poses), n))]))
     # a sign convention makes the basis reproducible across LAPACK builds
-    flip = np.sign(vt[np.arange(n), np.abs(vt).argmax(axis=1)])
-    flip[flip == 0] = 1
-    return Coactivations(basis=s[:, None] * vt * flip[:, None], singular_values=s)
+    return Coactivations(basis=s[:, None] * vt * sign_convention(vt)[:, None], singular_values=s)
 
 
 def span_share(motion: np.ndarray, basis: np.ndarray) -> float:

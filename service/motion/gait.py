@@ -470,6 +470,31 @@ class GaitPolicy:
     def config(self) -> GaitConfig:
         return GaitConfig(**self.meta["config"])
 
+    def resigned(self, signs: np.ndarray) -> "GaitPolicy":
+        """The same gait on a control space whose rows are multiplied by `signs` (each 1 or -1).
+
+        Flipping row i of C(k) and the policy's excitation i together leaves every target
+        u = a·C(k) as it was: the actor's output row i and its input of the last action i
+        change sign, and so do the normaliser's mean of that input and the rhythm's amplitude
+        on row i. The played gait is the same to the last bit.
+        """
+        signs = np.asarray(signs, dtype=float).reshape(-1)
+        k = self.basis.shape[0]
+        if signs.shape != (k,) or not np.all(np.abs(signs) == 1):
+            raise GaitError(f"one sign (1 or -1) per coactivation of the control space ({k}), got {signs.tolist()}")
+        n_obs = len(self.obs_mean)
+        last = np.r_[np.ones(n_obs - k), signs]  # the observation ends with the last action
+        layers = [(w.copy(), b.copy()) for w, b in self.layers]
+        layers[0] = (layers[0][0] * last[None, :], layers[0][1])
+        layers[-1] = (layers[-1][0] * signs[:, None], layers[-1][1] * signs)
+        meta = dict(self.meta)
+        config = dict(meta.get("config", {}))
+        if config.get("pattern"):
+            config["pattern"] = [float(a * sg) + 0.0 for a, sg in zip(config["pattern"], signs)]  # + 0.0: no -0.0 in a key
+            meta["config"] = config
+        return GaitPolicy(layers, self.obs_mean * last, self.obs_var.copy(), self.clip_obs,
+                          self.basis * signs[:, None], self.gains.copy(), meta)
+
     def act(self, obs: np.ndarray) -> np.ndarray:
         """The mean action (the deterministic policy) for one raw observation, clipped to [-1, 1]."""
         x = np.clip((np.asarray(obs, dtype=np.float64) - self.obs_mean) / np.sqrt(self.obs_var + 1e-8),

@@ -16,8 +16,17 @@ from service.learning.gait_training import (
     resumable_steps,
     train_gait,
 )
-from service.learning.walking import GAITS, character_training, gait_key, gait_settings, train_budget, walk
+from service.learning.walking import (
+    GAITS,
+    character_training,
+    find_policy,
+    gait_key,
+    gait_settings,
+    train_budget,
+    walk,
+)
 from service.motion.babble import BabbleConfig
+from service.motion.coactivation import sign_convention
 from service.motion.gait import GaitConfig, GaitError, Selection, control_space, load_gait_policy, play_gait
 
 TINY = GaitTrainConfig(steps=256, n_steps=128, batch_size=64, epochs=2, checkpoint_every=128, judge_seconds=1.0,
@@ -132,6 +141,45 @@ def test_every_committed_gait_matches_todays_settings_so_walk_reuses_it(path):
     today = gait_settings(ch, policy.config.speed, **own)
     assert policy.config == today, f"{path.name} was trained with other settings than today's: retrain it"
     assert gait_key(ch, policy.basis, policy.gains, today) == policy.meta["key"]
+
+
+@pytest.mark.parametrize("path", sorted(GAITS.glob("*.pt")), ids=lambda p: p.stem)
+def test_every_committed_gaits_control_space_has_the_signs_a_fresh_babble_gives(path):
+    """A fresh SVD puts every coactivation under `sign_convention`; a committed row of the other sign would give
+    another key, and `walk` would train anew instead of playing the file."""
+    policy = load_gait_policy(path)
+    assert np.all(sign_convention(policy.basis) == 1), f"{path.name}: resign it (GaitPolicy.resigned)"
+
+
+@pytest.mark.slow
+def test_the_cheetahs_babble_today_finds_its_committed_2_mps_gait():
+    """The cheetah's mirrored babble gives rows whose sign a rounding tie decided: once, the 17th came out flipped,
+    and `coactive walk cheetah --speed 2 --coactivations ...` trained for minutes instead of playing the file."""
+    path = GAITS / "cheetah-2mps-c1-2-3-4-5-6-7-8-11-16-17.pt"
+    policy = load_gait_policy(path)
+    ch = characters.load("cheetah")
+    coacts, _ = prepared_coactivations(ch, BabbleConfig(**policy.meta["babble"]))
+    selection = Selection(**policy.meta["selection"])
+    basis, gains = control_space(ch, coacts, selection)
+    np.testing.assert_allclose(basis, policy.basis, atol=1e-9)
+    settings = gait_settings(ch, 2.0, velocity_tolerance=0.5)
+    assert find_policy(ch, gait_key(ch, basis, gains, settings, selection)) == (path, "committed")
+
+
+def test_a_gait_on_flipped_coactivations_plays_the_same_to_the_last_bit():
+    """`GaitPolicy.resigned`: flipping rows of C(k) with the actor's excitations, its last-action inputs and the
+    rhythm's amplitudes leaves the targets, and so the played gait, unchanged."""
+    run = load_gait_policy(GAITS / "kangaroo-0.5mps-run-c1-3-9-11-12-13-15.pt")  # the one with a rhythm
+    ch = characters.load("kangaroo")
+    signs = np.array([1, -1, -1, 1, -1, 1, -1.0])
+    flipped = run.resigned(signs)
+    np.testing.assert_array_equal(flipped.basis, run.basis * signs[:, None])
+    assert flipped.config.pattern == tuple(a * s + 0.0 for a, s in zip(run.config.pattern, signs))
+    a, b = play_gait(ch, run, 1.0), play_gait(ch, flipped, 1.0)
+    np.testing.assert_array_equal(a.link_positions, b.link_positions)
+    np.testing.assert_array_equal(a.actions * signs, b.actions)
+    with pytest.raises(GaitError, match="one sign"):
+        run.resigned([1, -1])
 
 
 def test_a_runs_footfalls_pattern_and_blow_up_speed_are_part_of_its_gaits_key_and_a_gait_without_them_keeps_its_key():

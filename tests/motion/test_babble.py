@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from service.motion.babble import BabbleConfig, babble, mirror_poses, sample_target
-from service.motion.coactivation import coactivations
+from service.motion.coactivation import Coactivations, coactivations, sign_convention
 
 
 @pytest.fixture(scope="module")
@@ -59,6 +59,29 @@ def test_coactivations_rank_the_corpus(corpus):
     assert co.explained()[-1] == pytest.approx(1.0)
     u = co.targets(np.array([1.0, -0.5]))
     np.testing.assert_allclose(u, co.basis[0] - 0.5 * co.basis[1])
+
+
+def test_a_mirrored_corpus_gives_the_same_coactivations_whichever_side_its_last_bits_favour():
+    """A mirrored babble's rows weigh a left and a right DOF equally up to rounding; the side that rounding makes
+    larger must not choose the row's sign (it did: a committed gait stopped matching its character's babble)."""
+    rng = np.random.default_rng(3)
+    left_right_centre = rng.normal(size=(40, 3)) * [1.0, 1.0, 0.3]
+    corpus = np.vstack([left_right_centre, left_right_centre[:, [1, 0, 2]]])  # each pose and its mirror
+    runs = []
+    for bias in (1 + 1e-10, 1 - 1e-10):  # the left side a hair larger, then a hair smaller
+        co = coactivations(corpus * [bias, 1.0, 1.0])
+        antisymmetric = np.abs(co.basis[:, 0] + co.basis[:, 1]) < 1e-6 * np.abs(co.basis[:, 0])
+        assert antisymmetric.any()  # a row that moves left against right: the one whose sign a tie decides
+        runs.append(co.basis)
+    np.testing.assert_allclose(runs[0], runs[1], atol=1e-6)
+    assert np.all(sign_convention(runs[0]) == 1)
+
+
+def test_coactivations_saved_under_another_sign_load_under_todays(corpus, tmp_path):
+    co = coactivations(corpus.poses)
+    flipped = Coactivations(co.basis * np.where(np.arange(len(co.basis)) % 2, -1.0, 1.0)[:, None], co.singular_values)
+    flipped.save(tmp_path / "c.npz")
+    np.testing.assert_array_equal(Coactivations.load(tmp_path / "c.npz").basis, co.basis)
 
 
 def test_episodes_depend_only_on_the_seed_and_their_index(salamander):
