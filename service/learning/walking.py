@@ -132,13 +132,15 @@ def gait_key(character: Character, basis: np.ndarray, gains: np.ndarray, gait: G
     Settings added after gaits were committed (`UNKEYED_DEFAULTS`) count only away from their defaults,
     so that those gaits keep their keys."""
     settings = {k: v for k, v in asdict(gait).items() if not (k in UNKEYED_DEFAULTS and v == UNKEYED_DEFAULTS[k])}
-    def rounded(a):  # + 0.0: an entry that is zero up to the last bits must not key as -0.0 on one build
-        return (np.round(np.asarray(a, dtype=float), KEY_DECIMALS) + 0.0).tolist()
-
-    parts = [character.source_hash, rounded(basis), rounded(gains), settings]
+    parts = [character.source_hash, _key_rounded(basis), _key_rounded(gains), settings]
     if selection is not None and selection.kind == "auto":
         parts.append({"auto_sparsity": selection.sparsity})
     return store.key(*parts)
+
+
+def _key_rounded(a: np.ndarray) -> list:
+    """`a` rounded to `KEY_DECIMALS`, as a list; + 0.0 so that an entry zero up to the last bits never keys as -0.0."""
+    return (np.round(np.asarray(a, dtype=float), KEY_DECIMALS) + 0.0).tolist()
 
 
 def find_policy(character: Character, key: str) -> tuple[Path, str] | None:

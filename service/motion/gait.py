@@ -476,7 +476,8 @@ class GaitPolicy:
         Flipping row i of C(k) and the policy's excitation i together leaves every target
         u = a·C(k) as it was: the actor's output row i and its input of the last action i
         change sign, and so do the normaliser's mean of that input and the rhythm's amplitude
-        on row i. The played gait is the same to the last bit.
+        on row i. The played gait is the same to the last bit. The meta's key is left as it
+        was: it depends on the character's settings, which the caller renews it with.
         """
         signs = np.asarray(signs, dtype=float).reshape(-1)
         k = self.basis.shape[0]
