@@ -152,18 +152,26 @@ def test_every_committed_gaits_control_space_has_the_signs_a_fresh_babble_gives(
 
 
 @pytest.mark.slow
-def test_the_cheetahs_babble_today_finds_its_committed_2_mps_gait():
-    """The cheetah's mirrored babble gives rows whose sign a rounding tie decided: once, the 17th came out flipped,
-    and `coactive walk cheetah --speed 2 --coactivations ...` trained for minutes instead of playing the file."""
-    path = GAITS / "cheetah-2mps-c1-2-3-4-5-6-7-8-11-16-17.pt"
-    policy = load_gait_policy(path)
-    ch = characters.load("cheetah")
-    coacts, _ = prepared_coactivations(ch, BabbleConfig(**policy.meta["babble"]))
-    selection = Selection(**policy.meta["selection"])
-    basis, gains = control_space(ch, coacts, selection)
-    np.testing.assert_allclose(basis, policy.basis, atol=1e-9)
-    settings = gait_settings(ch, 2.0, velocity_tolerance=0.5)
-    assert find_policy(ch, gait_key(ch, basis, gains, settings, selection)) == (path, "committed")
+def test_todays_babble_finds_every_committed_gait_by_its_own_settings():
+    """What `walk` does with a committed gait's own command: babble (here, afresh), select its coactivations, key
+    C(k) with its settings, and find the file. Before the coactivations' sign and the key's rounding stopped hanging
+    on the SVD's last bits, none of the seven was found on this machine and each command trained anew."""
+    coacts = {}
+    for path in sorted(GAITS.glob("*.pt")):
+        policy = load_gait_policy(path)
+        ch = characters.load(policy.meta["character"])
+        if ch.name not in coacts:
+            coacts[ch.name], _ = prepared_coactivations(ch, BabbleConfig(**policy.meta["babble"]))
+        selection = Selection(**policy.meta["selection"])
+        basis, gains = control_space(ch, coacts[ch.name], selection)
+        np.testing.assert_allclose(basis, policy.basis, atol=1e-9, err_msg=path.name)
+        c = policy.config  # its own settings, as the existing settings test reads them from its command
+        own = {"alternate": c.alternate, "alternation_weight": c.alternation_weight, "pattern": c.pattern,
+               "pattern_phase": c.pattern_phase, "max_joint_velocity": c.max_joint_velocity,
+               **({"velocity_tolerance": c.velocity_tolerance} if "--velocity-tolerance" in policy.meta["command"] else {}),
+               **({"clock_hz": c.clock_hz} if c.alternate or c.pattern else {})}
+        key = gait_key(ch, basis, gains, gait_settings(ch, c.speed, **own), selection)
+        assert find_policy(ch, key) == (path, "committed"), path.name
 
 
 def test_a_gait_on_flipped_coactivations_plays_the_same_to_the_last_bit():
