@@ -124,21 +124,24 @@ def test_a_file_that_is_no_gait_policy_is_refused(tmp_path):
         load_gait_policy(tmp_path / "missing.pt")
 
 
+def own_settings(policy) -> dict:
+    """The settings a committed gait's command gave beyond its character's: the feet that take turns, the rhythm
+    and the blow-up speed (as `walk --alternate`, `--pattern` and `--max-joint-velocity` ask), the clock that feet
+    and rhythm follow, and the speed reward's width where its command gave `--velocity-tolerance`."""
+    c = policy.config
+    return {"alternate": c.alternate, "alternation_weight": c.alternation_weight, "pattern": c.pattern,
+            "pattern_phase": c.pattern_phase, "max_joint_velocity": c.max_joint_velocity,
+            **({"velocity_tolerance": c.velocity_tolerance} if "--velocity-tolerance" in policy.meta["command"] else {}),
+            **({"clock_hz": c.clock_hz} if c.alternate or c.pattern else {})}
+
+
 @pytest.mark.parametrize("path", sorted(GAITS.glob("*.pt")), ids=lambda p: p.stem)
 def test_every_committed_gait_matches_todays_settings_so_walk_reuses_it(path):
     """A change to a character's gait settings (`CHARACTER_GAITS`) must come with the gait retrained."""
     policy = load_gait_policy(path)
     ch = characters.load(policy.meta["character"])
     assert policy.meta["source_hash"] == ch.source_hash, f"{path.name} is of another {ch.name} file: retrain it"
-    # the feet that take turns, the rhythm and the blow-up speed are the gait's own (as `walk --alternate`,
-    # `--pattern` and `--max-joint-velocity` ask), not the character's, and so is the clock that feet and rhythm
-    # follow; the speed reward's width is where its command gave `--velocity-tolerance`
-    c = policy.config
-    own = {"alternate": c.alternate, "alternation_weight": c.alternation_weight, "pattern": c.pattern,
-           "pattern_phase": c.pattern_phase, "max_joint_velocity": c.max_joint_velocity,
-           **({"velocity_tolerance": c.velocity_tolerance} if "--velocity-tolerance" in policy.meta["command"] else {}),
-           **({"clock_hz": c.clock_hz} if c.alternate or c.pattern else {})}
-    today = gait_settings(ch, policy.config.speed, **own)
+    today = gait_settings(ch, policy.config.speed, **own_settings(policy))
     assert policy.config == today, f"{path.name} was trained with other settings than today's: retrain it"
     assert gait_key(ch, policy.basis, policy.gains, today) == policy.meta["key"]
 
@@ -165,12 +168,7 @@ def test_todays_babble_finds_every_committed_gait_by_its_own_settings():
         selection = Selection(**policy.meta["selection"])
         basis, gains = control_space(ch, coacts[ch.name], selection)
         np.testing.assert_allclose(basis, policy.basis, atol=1e-9, err_msg=path.name)
-        c = policy.config  # its own settings, as the existing settings test reads them from its command
-        own = {"alternate": c.alternate, "alternation_weight": c.alternation_weight, "pattern": c.pattern,
-               "pattern_phase": c.pattern_phase, "max_joint_velocity": c.max_joint_velocity,
-               **({"velocity_tolerance": c.velocity_tolerance} if "--velocity-tolerance" in policy.meta["command"] else {}),
-               **({"clock_hz": c.clock_hz} if c.alternate or c.pattern else {})}
-        key = gait_key(ch, basis, gains, gait_settings(ch, c.speed, **own), selection)
+        key = gait_key(ch, basis, gains, gait_settings(ch, policy.config.speed, **own_settings(policy)), selection)
         assert find_policy(ch, key) == (path, "committed"), path.name
 
 
