@@ -27,6 +27,9 @@ from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Callable, Protocol
 
 PRELOAD = ["service.server.worker", "service.music.analysis", "service.pipeline"]
+# seconds a local Ray session's GCS server may take to start: Ray waits 30 by default, and on a small
+# machine whose cores are busy (a training, a parallel test run) its start can take longer than that
+LOCAL_RAY_START_SECONDS = 120
 
 
 class Busy(RuntimeError):
@@ -242,13 +245,20 @@ def _reachable(address: str, seconds: float = 5.0) -> None:
                             f"(the head node's GCS port, 6379 by default) or start one with `ray start --head`") from None
 
 
+def start_local_ray(ray, workers: int) -> None:
+    """A Ray session on this machine with `workers` CPUs, given `LOCAL_RAY_START_SECONDS` to start
+    (an operator's own RAY_gcs_server_port_wait_time_s is kept)."""
+    os.environ.setdefault("RAY_gcs_server_port_wait_time_s", str(LOCAL_RAY_START_SECONDS))
+    ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+
+
 def connect_ray(address: str = "local", workers: int = 2):
     """The ray module, initialised: reuse a running session, else start or join the one named."""
     ray = _import_ray()
     if ray.is_initialized():
         return ray
     if address == "local":
-        ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+        start_local_ray(ray, workers)
         return ray
     if address != "auto":
         _reachable(address)

@@ -20,7 +20,16 @@ from stable_baselines3.common.vec_env import DummyVecEnv  # noqa: E402
 
 from service.body import character  # noqa: E402
 from service.body.physics import World  # noqa: E402
-from service.executor import Busy, Cancelled, ExecutorError, LocalExecutor, RayExecutor, WorkerDied, make_executor  # noqa: E402
+from service.executor import (  # noqa: E402
+    Busy,
+    Cancelled,
+    ExecutorError,
+    LocalExecutor,
+    RayExecutor,
+    WorkerDied,
+    make_executor,
+    start_local_ray,
+)
 from service.learning.ray_vec_env import RayVecEnv  # noqa: E402
 from service.motion.moves import ExplorationConfig, ValidityConfig, random_move, simulate_move  # noqa: E402
 
@@ -66,7 +75,7 @@ def validate(move) -> tuple[bool, str, int, int]:
 
 @pytest.fixture(scope="module")
 def session():
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    start_local_ray(ray, 2)  # the product's own start, patient when the test run keeps both cores busy
     yield
     ray.shutdown()
 
@@ -197,3 +206,21 @@ def test_serve_with_ray_local_answers_health_and_a_bad_address_is_refused(tmp_pa
                           capture_output=True, text=True, env=env, timeout=60)
     assert done.returncode != 0 and "cannot reach the Ray cluster at 127.0.0.1:1" in done.stderr
     assert done.stderr.strip().count("\n") == 0, done.stderr
+
+
+def test_a_local_ray_start_waits_longer_for_its_gcs_and_keeps_an_operators_wait(monkeypatch):
+    """Ray waits 30 s for its GCS server by default, which a busy two-core machine can pass; the
+    local start asks for LOCAL_RAY_START_SECONDS unless the operator set the wait."""
+    from service.executor import LOCAL_RAY_START_SECONDS
+
+    seen = []
+
+    class Recorder:  # stands in for the ray module: records the wait in force when init is called
+        def init(self, **kwargs):
+            seen.append((os.environ.get("RAY_gcs_server_port_wait_time_s"), kwargs["num_cpus"]))
+
+    monkeypatch.delenv("RAY_gcs_server_port_wait_time_s", raising=False)
+    start_local_ray(Recorder(), 3)
+    monkeypatch.setenv("RAY_gcs_server_port_wait_time_s", "7")
+    start_local_ray(Recorder(), 2)
+    assert seen == [(str(LOCAL_RAY_START_SECONDS), 3), ("7", 2)]
