@@ -10,6 +10,8 @@ conventions, the link contacts in its layer data for `coactive gait-plot`.
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import hashlib
 import os
 from collections.abc import Callable, Mapping
@@ -358,9 +360,18 @@ def _train(ch: Character, basis, gains, gait: GaitConfig, train: GaitTrainConfig
     folder = store.entry("gaits", ch.name, key)
     bar: Callable[[int, int], None] = lambda done, total: progress("train", done, total)
     gates = selection.sparsity if selection.kind == "auto" else None
-    resumed = None if fresh else resumable_steps(folder / "training", ch, gait, train, gates)
-    state = train_gait(ch, basis, gains, folder / "training", gait, train, resume=resumed is not None, progress=bar,
-                       gate_sparsity=gates, start=start)
+    with training_lock(folder):
+        resumed = None if fresh else resumable_steps(folder / "training", ch, gait, train, gates)
+        state = train_gait(ch, basis, gains, folder / "training", gait, train, resume=resumed is not None,
+                           progress=bar, gate_sparsity=gates, start=start)
+        return _export(ch, basis, gains, gait, train, selection, rows, key, babble, command, folder, state, resumed,
+                       gates)
+
+
+def _export(ch: Character, basis: np.ndarray, gains: np.ndarray, gait: GaitConfig, train: GaitTrainConfig,
+            selection: Selection, rows: list, key: str, babble: BabbleConfig, command: str, folder: Path, state: dict,
+            resumed: int | None, gates: float | None) -> tuple[GaitPolicy, Path]:
+    """The finished training's best policy, written to the folder's policy.pt with its meta, loaded back."""
     if gates is not None:  # the pool's coactivations that the exported policy kept
         rows = [rows[i] for i in state["best"]["kept"]]
     meta = {"character": ch.name, "source_hash": ch.source_hash, "key": key, "config": asdict(gait),
@@ -370,6 +381,37 @@ def _train(ch: Character, basis, gains, gait: GaitConfig, train: GaitTrainConfig
             "command": command, **({"resumed_from": resumed} if resumed is not None else {})}
     path = export_gait_policy(folder / "policy.pt", state["best_model"], state["best_normalizer"], basis, gains, meta)
     return load_gait_policy(path), path
+
+
+@contextlib.contextmanager
+def training_lock(folder: Path):
+    """Hold the gait folder's training lock for the block, or raise GaitTrainingError at once.
+
+    One training per gait key: a second one (another seed, another process or server job) would
+    start by clearing the folder and the two would then write each other's checkpoints. The lock
+    is an flock on FOLDER/training.lock, so the system frees it when its holder dies.
+    """
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / "training.lock"
+    with open(path, "a+") as f:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            f.seek(0)
+            holder = f.read().strip() or "another process"
+            raise GaitTrainingError(
+                f"this gait is being trained already (by {holder}, in {folder}): wait for that training to "
+                f"finish, then ask again to play its policy; for a second training of the same gait at once "
+                f"(another --seed) give it another COACTIVE_HOME") from None
+        try:
+            f.seek(0)
+            f.truncate()
+            f.write(f"process {os.getpid()}")
+            f.flush()
+            yield
+        finally:
+            f.truncate(0)
+            fcntl.flock(f, fcntl.LOCK_UN)
 
 
 def train_budget(steps: int, seed: int = 0) -> GaitTrainConfig:

@@ -1,6 +1,8 @@
 """`coactive walk` and `coactive gait-plot` through the command's own entry point, on real physics."""
 
 import json
+import subprocess
+import sys
 
 import pytest
 
@@ -38,6 +40,39 @@ def test_walk_trains_then_reuses_a_gait_and_writes_a_valid_clip(tmp_path, capsys
     assert main(["gait-plot", str(out), "-o", str(png)]) == 0
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
+
+
+HOLDER = """
+import fcntl, sys
+f = open(sys.argv[1], "a+")
+fcntl.flock(f, fcntl.LOCK_EX)
+f.seek(0); f.truncate(); f.write("process 4242"); f.flush()
+print("held", flush=True)
+sys.stdin.read()
+"""
+
+
+@pytest.mark.slow
+def test_a_second_training_of_the_same_gait_is_refused_while_one_runs(tmp_path, capsys, coactive_home):
+    """Two trainings of one gait key (here --retrain while another process trains it) would share
+    a training folder that each starts by clearing; the second is refused and leaves it alone."""
+    args = ["walk", "snake", "--speed", "1", "--coactivations", "1,2", *SHORT, "-o", str(tmp_path / "a.usda")]
+    assert main(args) == 0
+    capsys.readouterr()
+    (folder,) = (coactive_home / "gaits").glob("snake-*")
+    before = sorted(p.name for p in (folder / "training").iterdir())
+    holder = subprocess.Popen([sys.executable, "-c", HOLDER, str(folder / "training.lock")],
+                              stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        assert main([*args, "--retrain"]) == 3
+        err = capsys.readouterr().err
+        assert "this gait is being trained already (by process 4242" in err and str(folder) in err
+        assert sorted(p.name for p in (folder / "training").iterdir()) == before
+    finally:
+        holder.communicate("")  # closing its stdin ends it, and the system frees its lock
+    assert main([*args, "--retrain"]) == 0
+    assert "trained gait" in capsys.readouterr().out
 
 @pytest.mark.slow
 def test_walk_with_an_automatic_selection_reports_the_coactivations_training_kept(tmp_path, capsys):
