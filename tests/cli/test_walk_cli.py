@@ -218,6 +218,25 @@ def test_the_committed_kangaroo_run_runs_for_20_s_with_its_feet_taking_turns(tmp
 
 
 @pytest.mark.slow
+def test_the_committed_cheetah_trot_keeps_its_diagonal_pairs_taking_turns_for_20_s(tmp_path):
+    """The committed trot (policies/README.md), played from rest as `coactive walk --policy` plays it: upright for
+    20 s within 25% of its 1 m/s, each diagonal pair down far more in its stance half of the clock than in its
+    swing half, one pair down more often than both (a trot, not a shuffle on four paws), and every paw lifting."""
+    out = tmp_path / "trot.usda"
+    assert main(["walk", "cheetah", "--speed", "1", "--policy", str(GAITS / "cheetah-1mps-trot-top24.pt"),
+                 "--seconds", "20", "--quiet", "-o", str(out)]) == 0
+    m = json.loads(out.with_suffix(".json").read_text())["measures"]
+    assert m["survived"] and m["seconds"] == pytest.approx(20.0)
+    assert abs(m["mean_speed"] - 1.0) <= 0.25, m["mean_speed"]
+    assert all(t["stance"] > t["swing"] + 0.3 for t in m["turns"]), m["turns"]
+    assert m["sides"]["one_down"] > 1.5 * m["sides"]["both_down"], m["sides"]
+    duty = m["duty_factor"]
+    assert all(0.3 < duty[p] < 0.85 for p in ("fl_paw", "fr_paw", "hl_paw", "hr_paw")), duty
+    assert duty["head"] == 0.0, duty
+    assert validate(out) == []
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("name, speed", [("cheetah-1mps-top8.pt", 1.0),
                                          ("cheetah-2mps-c1-2-3-4-5-6-7-8-11-16-17.pt", 2.0)])
 def test_the_committed_cheetah_gaits_carry_it_on_its_four_paws_for_20_s(tmp_path, name, speed):
