@@ -41,7 +41,6 @@ def test_walk_trains_then_reuses_a_gait_and_writes_a_valid_clip(tmp_path, capsys
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-
 HOLDER = """
 import fcntl, sys
 f = open(sys.argv[1], "a+")
@@ -73,6 +72,7 @@ def test_a_second_training_of_the_same_gait_is_refused_while_one_runs(tmp_path, 
         holder.communicate("")  # closing its stdin ends it, and the system frees its lock
     assert main([*args, "--retrain"]) == 0
     assert "trained gait" in capsys.readouterr().out
+
 
 @pytest.mark.slow
 def test_walk_with_an_automatic_selection_reports_the_coactivations_training_kept(tmp_path, capsys):

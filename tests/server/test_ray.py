@@ -21,6 +21,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv  # noqa: E402
 from service.body import character  # noqa: E402
 from service.body.physics import World  # noqa: E402
 from service.executor import (  # noqa: E402
+    LOCAL_RAY_START_SECONDS,
     Busy,
     Cancelled,
     ExecutorError,
@@ -211,8 +212,6 @@ def test_serve_with_ray_local_answers_health_and_a_bad_address_is_refused(tmp_pa
 def test_a_local_ray_start_waits_longer_for_its_gcs_and_keeps_an_operators_wait(monkeypatch):
     """Ray waits 30 s for its GCS server by default, which a busy two-core machine can pass; the
     local start asks for LOCAL_RAY_START_SECONDS unless the operator set the wait."""
-    from service.executor import LOCAL_RAY_START_SECONDS
-
     seen = []
 
     class Recorder:  # stands in for the ray module: records the wait in force when init is called
