@@ -28,8 +28,10 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
+from xml.etree import ElementTree
 
 import librosa
 import numpy as np
@@ -54,7 +56,12 @@ SOURCES = {  # package: split. Game and demo music from several composers; one p
     "pinball-table-hurd-data": "heldout",
     "fretsonfire-songs-sectoid": "heldout",
     "fretsonfire-songs-muldjord": "heldout",
+    "lmms-common": "train",
+    "hydrogen-data": "train",
 }
+PRODUCTIONS = {"lmms-common": "lmms", "hydrogen-data": "h2cli"}  # songs made in a sequencer, rendered by its own program
+INSTALL = ("apt-get install fluidsynth fluid-soundfont-gm timgm6mb-soundfont musescore-general-soundfont-small "
+           "lmms hydrogen")
 VERSION = 2  # bump when a rendered song would change
 MIN_GRID_FIT = 0.7  # a render is kept only if this share of its notes fits its tempo map (see grid_fit)
 ONSET_LATENCY = 0.03  # s: librosa's onset envelope peaks this late after an exact note onset (renders' median)
@@ -103,9 +110,9 @@ def _lacks_a_soundfont(rows: list[dict], split: str) -> bool:
 
 
 def _build(package: str, folder: Path, split: str) -> None:
-    for tool in ("apt-get", "dpkg-deb", "fluidsynth"):
+    for tool in ("apt-get", "dpkg-deb", "fluidsynth") + ((PRODUCTIONS[package],) if package in PRODUCTIONS else ()):
         if shutil.which(tool) is None:
-            sys.exit(f"realmusic needs {tool}: apt-get install fluidsynth fluid-soundfont-gm timgm6mb-soundfont")
+            sys.exit(f"realmusic needs {tool}: {INSTALL}")
     missing = [sf2 for sf2 in (TRAIN_SOUNDFONTS if split == "train" else SOUNDFONTS) if not Path(sf2).exists()]
     if missing:
         sys.exit(f"realmusic needs the soundfonts {missing}: apt-get install fluid-soundfont-gm timgm6mb-soundfont "
@@ -116,7 +123,11 @@ def _build(package: str, folder: Path, split: str) -> None:
         extract_package(package, tree)
         rows = []
         charts = sorted(tree.rglob("notes.mid"))
-        if charts:
+        if package in PRODUCTIONS:
+            projects = sorted(p for p in tree.rglob("*") if p.suffix in (".mmp", ".mmpz", ".h2song") and p.is_file())
+            for project in projects:
+                rows += _production(project, tree, folder)
+        elif charts:
             for chart in charts:
                 rows += _recording(chart, folder)
         else:
@@ -285,6 +296,99 @@ def _recording(chart: Path, folder: Path) -> list[dict]:
     shift = lambda t: [round(x - first, 6) for x in t]  # noqa: E731
     return [{"name": song_dir.name, "file": file, "beats": shift(beats), "downbeats": shift(downbeats),
              "kind": "recording", "chart_offset": round(delay, 3)}]
+
+
+def project_tempo(project: Path) -> tuple[float, int] | None:
+    """A sequencer project's (BPM, beats per bar), or None where its beats cannot be read from it exactly.
+
+    LMMS (.mmp, .mmpz: XML, zlib-compressed behind a 4-byte length) keeps one tempo and
+    metre in its head; Hydrogen (.h2song) one tempo for patterns of whole 4/4 bars. A project
+    whose tempo is automated (LMMS) or follows a timeline (Hydrogen), or whose metre is not
+    3/4 or 4/4, is refused: its beats would not be a constant grid from the song's start.
+    """
+    data = project.read_bytes()
+    if project.suffix == ".mmpz":
+        data = zlib.decompress(data[4:])
+    root = ElementTree.fromstring(data)
+    if project.suffix == ".h2song":
+        bpm = float(root.findtext("bpm"))
+        sizes = {int(e.text) for e in root.iter("size")}
+        timeline = (root.findtext("isTimelineActivated") or "false").strip().lower() == "true"
+        if timeline or sizes != {192}:  # Hydrogen's 192 ticks are one 4/4 bar
+            return None
+        return bpm, 4
+    head = root.find("head")
+    if head is None or head.find("bpm") is not None:  # a <bpm> child is an automated tempo
+        return None
+    numerator, denominator = int(head.get("timesig_numerator", 4)), int(head.get("timesig_denominator", 4))
+    if denominator != 4 or numerator not in (3, 4):
+        return None
+    return float(head.get("bpm")), numerator
+
+
+def _production(project: Path, tree: Path, folder: Path) -> list[dict]:
+    """A sequencer project rendered by its own program, cut into excerpts of SECONDS from its first sound.
+
+    Its beats are the project's grid: one every 60/BPM s from the song's first tick, a bar
+    line every `beats per bar`. A whole song is used, excerpt by excerpt (the last one at
+    least a third of SECONDS), since these songs are few and long.
+    """
+    name = f"{project.relative_to(tree)}"
+    tempo = project_tempo(project)
+    if tempo is None:
+        print(f"realmusic: skipped {name}: its tempo or metre is not one constant grid", file=sys.stderr)
+        return []
+    bpm, per_bar = tempo
+    kind = f"production ({'LMMS' if project.suffix != '.h2song' else 'Hydrogen'})"
+    stem = hashlib.sha1(name.encode()).hexdigest()[:12]
+    cached = sorted(folder.glob(f"{stem}-*.wav"))
+    if cached:
+        parts = [(p, json.loads(p.with_suffix(".json").read_text())) for p in cached]
+    else:
+        y = _render_project(project)
+        loud = np.flatnonzero(np.abs(y) > 0.02 * np.abs(y).max())
+        if len(loud) == 0:
+            return []
+        first, end = loud[0] / SR, loud[-1] / SR
+        parts = []
+        for i, start in enumerate(np.arange(first, end - SECONDS / 3, SECONDS)):
+            stop = min(start + SECONDS, end)
+            file = folder / f"{stem}-{i:02d}.wav"
+            piece = y[int(start * SR):int(stop * SR)]
+            sf.write(file, (0.9 * piece / max(np.abs(piece).max(), 1e-9)).astype(np.float32), SR)
+            span = {"start": float(start), "stop": float(stop)}
+            file.with_suffix(".json").write_text(json.dumps(span))
+            parts.append((file, span))
+    rows = []
+    for file, span in parts:
+        beats, downbeats = grid_beats(bpm, per_bar, span["start"], span["stop"])
+        if len(beats) >= 16:
+            rows.append({"name": f"{name} ({kind}, {span['start']:.0f}-{span['stop']:.0f} s)", "file": file.name,
+                         "beats": beats, "downbeats": downbeats, "kind": kind, "bpm": bpm})
+    return rows
+
+
+def grid_beats(bpm: float, per_bar: int, start: float, stop: float) -> tuple[list[float], list[float]]:
+    """The beats and bar lines of a constant grid from time 0 that fall in [start, stop], as times from `start`."""
+    period = 60.0 / bpm
+    k = np.arange(np.ceil((start - 0.02) / period), np.floor(stop / period) + 1).astype(int)
+    beats = k * period - start
+    return [round(float(b), 6) for b in beats], [round(float(b), 6) for b, i in zip(beats, k) if i % per_bar == 0]
+
+
+def _render_project(project: Path) -> np.ndarray:
+    """The project rendered to mono at SR by LMMS (headless) or Hydrogen's h2cli."""
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "out.wav"
+        if project.suffix == ".h2song":
+            command = ["h2cli", "-s", str(project), "-o", str(out), "-r", "44100"]
+        else:
+            command = ["lmms", *(["--allowroot"] if os.geteuid() == 0 else []), "--render", str(project),
+                       "-o", str(out), "-f", "wav"]
+        env = {**os.environ, "QT_QPA_PLATFORM": "offscreen"}
+        subprocess.run(command, check=True, capture_output=True, timeout=900, env=env, stdin=subprocess.DEVNULL)
+        y, sr = sf.read(out, always_2d=True)
+    return librosa.resample(y.mean(axis=1), orig_sr=sr, target_sr=SR)
 
 
 if __name__ == "__main__":
