@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from bench.bench_bold import CHARACTERS, bold_folder, cached_bold
-from bench.realmusic import corpus
+from bench.realmusic import WITHOUT_PRODUCTIONS, corpus
 from bench.report import write_section
 from service.body.character import load
 from service.dance.preparation import DanceOptions, prepare
@@ -49,8 +49,9 @@ def held_out(count: int, skip: int = 0) -> list:
 
 
 def train_songs(count: int) -> list:
-    """`count` train-split songs spread evenly over bench/realmusic.py's train corpus (its order: by package)."""
-    songs = corpus("train")
+    """`count` train-split songs spread evenly over bench/realmusic.py's train corpus (its order: by package), as
+    it was before the sequencer productions joined it, so that the songs chosen stay those the figures were of."""
+    songs = corpus("train", WITHOUT_PRODUCTIONS)
     return [songs[i] for i in np.linspace(0, len(songs) - 1, count).round().astype(int)]
 
 

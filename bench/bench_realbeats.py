@@ -127,13 +127,13 @@ def table(results: dict[str, list[dict]]) -> str:
     return "\n".join(rows)
 
 
-def by_kind(results: dict[str, list[dict]], songs: list) -> str:
+def by_kind(results: dict[str, list[dict]], songs: list, split: str = "Held-out split", kinds=None) -> str:
     """The same table for each kind of song (a soundfont's renders, the recordings), so that where a tracker fails
     shows: the held-out split mixes renders and recordings, and a change can help one and hurt the other."""
     parts = []
-    for kind in sorted({s.kind for s in songs}):
+    for kind in kinds or sorted({s.kind for s in songs}):
         keep = [i for i, s in enumerate(songs) if s.kind == kind]
-        parts.append(f"Held-out split, {kind} only ({len(keep)} songs):\n\n"
+        parts.append(f"{split}, {kind} only ({len(keep)} songs):\n\n"
                      + table({name: [rs[i] for i in keep] for name, rs in results.items()}))
     return "\n\n".join(parts)
 
@@ -172,7 +172,9 @@ def main() -> None:
     body = f"""
 Songs nobody here generated (bench/realmusic.py): published MIDI from Debian packages rendered with
 FluidSynth through General MIDI soundfonts (the held-out ones through two, the train ones through
-three), and Frets on Fire studio recordings with their charts' tempo maps. Each song is its first {int(60)} s of music (time 0 is the first note); its beats
+three), Frets on Fire studio recordings with their charts' tempo maps, and in the train split songs made
+in a sequencer (LMMS's and Hydrogen's demo projects, rendered by their own programs, cut into
+excerpts of 60 s). Each song is its first {int(60)} s of music (time 0 is the first note); its beats
 and downbeats come from the file's own tempo map. One package, one split. The held-out split
 ({', '.join(sources)}) is never used for tuning; kinds: {', '.join(kinds)}.
 The acceptance packages (planetblupi-music-midi, openttd-openmsx, nexuiz-music) are not used.
@@ -186,6 +188,8 @@ The acceptance packages (planetblupi-music-midi, openttd-openmsx, nexuiz-music) 
 **Train split** ({len(train)} songs, where tuning may look):
 
 {table(tr)}
+
+{by_kind(tr, train, "Train split", sorted({s.kind for s in train if s.kind.startswith("production")}))}
 
 Beat F: mir_eval's F-measure, 70 ms window, first seconds not trimmed. CMLt/AMLt: mir_eval's
 continuity (AMLt accepts double, half and off-beat tempo). Metrical-level error: tempo off by 2, 3,

@@ -3,7 +3,8 @@
 The held-out split is never read here. A tenth of the train split's pieces is kept
 aside to print a validation F-measure per run, so a bad run shows before the benchmark.
 The pseudo-labelled recordings of bench/pseudolabels.py are trained on too (`--pseudo 0`
-leaves them out); their labels are a tracker's, so they are never used to validate.
+leaves them out); their labels are a tracker's, so they are never used to validate. The
+train split's sequencer productions are left out unless `--productions 1`.
 The aside pieces share their packages with the fitted ones, so they show a bad run but
 not how the model meets a composer it has not heard: `--leave-out PACKAGE` trains without
 one train package and reports on its songs instead (for choosing between configurations;
@@ -26,7 +27,7 @@ import mir_eval
 import numpy as np
 
 from bench.pseudolabels import pseudo_corpus
-from bench.realmusic import corpus
+from bench.realmusic import SOURCES, WITHOUT_PRODUCTIONS, corpus
 from service.learning.beat_training import BeatTrainConfig, recorded, save, train
 from service.music import analysis as music
 from service.music import beat_model
@@ -48,6 +49,9 @@ def main() -> None:
                              "(beat_training.recorded); 0 trains on the clean renders alone (default: 1)")
     parser.add_argument("--pseudo", type=int, default=1,
                         help="1 trains on bench/pseudolabels.py's recordings too, 0 leaves them out (default: 1)")
+    parser.add_argument("--productions", type=int, default=0,
+                        help="1 fits the train split's sequencer productions too (LMMS and Hydrogen demos; tried, "
+                             "not adopted: docs/design/music.md), 0 leaves them out as the committed model did (default: 0)")
     parser.add_argument("--channels", type=int, default=BeatTrainConfig.channels,
                         help="the network's width (default: %(default)s)")
     parser.add_argument("--leave-out", default=None, metavar="PACKAGE",
@@ -56,7 +60,7 @@ def main() -> None:
     if args.leave_out is not None and Path(args.out).resolve() == beat_model.MODEL.resolve():
         raise SystemExit("--leave-out trains a model without one package, which is never the committed one: "
                          "give --out a path of its own (e.g. /tmp/m.npz)")
-    songs = corpus("train")
+    songs = corpus("train", SOURCES if args.productions else WITHOUT_PRODUCTIONS)  # they come last: seeds are kept
     if args.leave_out is not None and args.leave_out not in {s.source for s in songs}:
         raise SystemExit(f"--leave-out {args.leave_out}: not a train package of bench/realmusic.py "
                          f"(one of {', '.join(sorted({s.source for s in songs}))})")
