@@ -32,7 +32,8 @@ bench: $(STAMP)
 	$(PY) -m bench
 
 # Retrain the committed beat model (service/music/beat_model.npz) on bench/realmusic.py's train split.
-# Needs Debian's fluidsynth, three soundfonts, LMMS and Hydrogen: apt-get install fluidsynth fluid-soundfont-gm timgm6mb-soundfont musescore-general-soundfont-small lmms hydrogen
+# Needs Debian's fluidsynth and three soundfonts: apt-get install fluidsynth fluid-soundfont-gm timgm6mb-soundfont musescore-general-soundfont-small
+# (and lmms hydrogen for `python -m bench.train_beat_model --productions 1`, and for bench_realbeats)
 beat-model: $(STAMP)
 	$(PY) -m bench.train_beat_model
 

@@ -344,10 +344,9 @@ def _production(project: Path, tree: Path, folder: Path) -> list[dict]:
         return []
     bpm, per_bar = tempo
     kind = f"production ({'LMMS' if project.suffix != '.h2song' else 'Hydrogen'})"
-    stem = hashlib.sha1(name.encode()).hexdigest()[:12]
-    cached = sorted(folder.glob(f"{stem}-*.wav"))
-    if cached:
-        parts = [(p, json.loads(p.with_suffix(".json").read_text())) for p in cached]
+    manifest = folder / f"{hashlib.sha1(name.encode()).hexdigest()[:12]}.json"  # written last: a render made before
+    if manifest.exists():
+        parts = json.loads(manifest.read_text())
     else:
         y = _render_project(project)
         loud = np.flatnonzero(np.abs(y) > 0.02 * np.abs(y).max())
@@ -357,17 +356,16 @@ def _production(project: Path, tree: Path, folder: Path) -> list[dict]:
         parts = []
         for i, start in enumerate(np.arange(first, end - SECONDS / 3, SECONDS)):
             stop = min(start + SECONDS, end)
-            file = folder / f"{stem}-{i:02d}.wav"
+            file = f"{manifest.stem}-{i:02d}.wav"
             piece = y[int(start * SR):int(stop * SR)]
-            sf.write(file, (0.9 * piece / max(np.abs(piece).max(), 1e-9)).astype(np.float32), SR)
-            span = {"start": float(start), "stop": float(stop)}
-            file.with_suffix(".json").write_text(json.dumps(span))
-            parts.append((file, span))
+            sf.write(folder / file, (0.9 * piece / max(np.abs(piece).max(), 1e-9)).astype(np.float32), SR)
+            parts.append({"file": file, "start": float(start), "stop": float(stop)})
+        manifest.write_text(json.dumps(parts))
     rows = []
-    for file, span in parts:
-        beats, downbeats = grid_beats(bpm, per_bar, span["start"], span["stop"])
+    for part in parts:
+        beats, downbeats = grid_beats(bpm, per_bar, part["start"], part["stop"])
         if len(beats) >= 16:
-            rows.append({"name": f"{name} ({kind}, {span['start']:.0f}-{span['stop']:.0f} s)", "file": file.name,
+            rows.append({"name": f"{name} ({kind}, {part['start']:.0f}-{part['stop']:.0f} s)", "file": part["file"],
                          "beats": beats, "downbeats": downbeats, "kind": kind, "bpm": bpm})
     return rows
 
