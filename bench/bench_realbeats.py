@@ -131,7 +131,7 @@ def by_kind(results: dict[str, list[dict]], songs: list, split: str = "Held-out 
     """The same table for each kind of song (a soundfont's renders, the recordings), so that where a tracker fails
     shows: the held-out split mixes renders and recordings, and a change can help one and hurt the other."""
     parts = []
-    for kind in kinds or sorted({s.kind for s in songs}):
+    for kind in sorted({s.kind for s in songs}) if kinds is None else kinds:
         keep = [i for i, s in enumerate(songs) if s.kind == kind]
         parts.append(f"{split}, {kind} only ({len(keep)} songs):\n\n"
                      + table({name: [rs[i] for i in keep] for name, rs in results.items()}))
