@@ -30,7 +30,7 @@ import mir_eval
 import numpy as np
 import soundfile as sf
 
-from bench.realmusic import ACCEPTANCE, DATA, SECONDS, SOURCES, SR, Song, extract_package
+from bench.realmusic import ACCEPTANCE, DATA, SECONDS, SOURCES, SR, Song, extract_package, loud_span
 from service.music import beat_model
 from service.music import beats as tracker
 
@@ -72,8 +72,8 @@ def _excerpt(path: Path) -> np.ndarray | None:
     y = y.mean(axis=1)
     if len(y) < MIN_TRACK * sr or not np.any(y):
         return None
-    loud = np.flatnonzero(np.abs(y) > 0.02 * np.abs(y).max())
-    y = y[loud[0]:loud[0] + int(SECONDS * sr)]
+    start, _ = loud_span(y)
+    y = y[start:start + int(SECONDS * sr)]
     y = librosa.resample(y.astype(np.float32), orig_sr=sr, target_sr=SR)
     return (0.9 * y / np.abs(y).max()).astype(np.float32)
 

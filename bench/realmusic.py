@@ -271,6 +271,12 @@ def _render(midi_path: Path, tree: Path, folder: Path, soundfont: str) -> list[d
              "grid_fit": round(fit, 3)}]
 
 
+def loud_span(y: np.ndarray) -> tuple[int, int] | None:
+    """The first and last samples louder than 2% of the peak: where a recording's music starts and ends."""
+    loud = np.flatnonzero(np.abs(y) > 0.02 * np.abs(y).max()) if len(y) else []
+    return (int(loud[0]), int(loud[-1])) if len(loud) else None
+
+
 def _recording(chart: Path, folder: Path) -> list[dict]:
     """A Frets on Fire song: its stems mixed, beats from the chart's tempo map, placed by `chart_offset`."""
     song_dir = chart.parent
@@ -284,9 +290,9 @@ def _recording(chart: Path, folder: Path) -> list[dict]:
     sr = stems[0][1]
     n = min(len(y) for y, _ in stems)
     y = sum(y[:n].mean(axis=1) for y, _ in stems)
-    loud = np.flatnonzero(np.abs(y) > 0.02 * np.abs(y).max())
-    first = loud[0] / sr if len(loud) else 0.0
-    last = min(loud[-1] / sr, first + SECONDS)
+    start, stop = loud_span(y) or (0, len(y) - 1)
+    first = start / sr
+    last = min(stop / sr, first + SECONDS)
     midi = load_midi(chart)
     if "guitar.ogg" in names:
         guitar = stems[names.index("guitar.ogg")][0].mean(axis=1)[:n]
@@ -349,10 +355,10 @@ def _production(project: Path, tree: Path, folder: Path) -> list[dict]:
         parts = json.loads(manifest.read_text())
     else:
         y = _render_project(project)
-        loud = np.flatnonzero(np.abs(y) > 0.02 * np.abs(y).max())
-        if len(loud) == 0:
+        span = loud_span(y)
+        if span is None:
             return []
-        first, end = loud[0] / SR, loud[-1] / SR
+        first, end = span[0] / SR, span[1] / SR
         parts = []
         for i, start in enumerate(np.arange(first, end - SECONDS / 3, SECONDS)):
             stop = min(start + SECONDS, end)

@@ -3,6 +3,7 @@
 import struct
 import zlib
 
+import numpy as np
 import pytest
 
 from bench import realmusic
@@ -57,3 +58,10 @@ def test_an_excerpts_beats_are_the_songs_grid_from_its_first_tick():
     beats, downbeats = realmusic.grid_beats(120.0, 4, start=10.25, stop=14.0)
     assert beats == [0.25, 0.75, 1.25, 1.75, 2.25, 2.75, 3.25, 3.75]  # 10.5 s is the song's 21st beat
     assert downbeats == [1.75, 3.75]  # the bar lines fall every 2 s of the song: at 12 and 14 s
+
+
+def test_the_music_spans_from_its_first_to_its_last_loud_sample():
+    y = np.zeros(1000)
+    y[100], y[500], y[900] = 0.01, 1.0, -0.5  # the first is under 2% of the peak: hiss before the music
+    assert realmusic.loud_span(y) == (500, 900)
+    assert realmusic.loud_span(np.zeros(10)) is None
