@@ -24,6 +24,7 @@ from service.dance.evaluation import evaluate
 from service.dance.performance import Performance, perform
 from service.dance.preparation import DanceOptions, check_basis, prepare
 from service.dance.steadying import RETRIES, sounding_starts, steady
+from service.dance.beat_marks import beat_marks, on_the_beat
 from service.dance.tempos import bracket, playable, tempo_validity
 from service.dance.vocabulary import Vocabulary, VocabularyError, load_saved
 from service.music.analysis import analyze
@@ -84,6 +85,7 @@ class DanceReport:
     energy: str = "calm"  # the energy the choreography was limited to (its tier and the calmer ones)
     tiers: dict[str, int] = field(default_factory=dict)  # moves danced per energy tier
     tempo_left_out: list[int] = field(default_factory=list)  # moves the song's tempo topples, left out (`tempos`)
+    beat_left_out: list[int] = field(default_factory=list)  # moves that mark the beat poorly at the song's tempo (`beat_marks`)
     rechosen: list[dict] = field(default_factory=list)  # counts chosen anew where the dance fell (`steadying`)
     timings: dict[str, float] = field(default_factory=dict)
     outputs: dict[str, str] = field(default_factory=dict)
@@ -312,7 +314,14 @@ def dance(song: str | os.PathLike, character: str | os.PathLike = "salamander", 
     danced, index = limit_energy(ch, vocab, vocab_key, energy, controller)
     with timings.stage("tempo checks"):
         checks = tempo_validity(ch, vocab.moves, bracket(music.tempo), folder, workers=options.babble.workers)
-        allowed = playable(checks, music.tempo, vocab.holders)[index]
+        playable_here = playable(checks, music.tempo, vocab.holders)
+        marks = beat_marks(ch, vocab.moves, vocab.own_lags, bracket(music.tempo), folder,
+                           workers=options.babble.workers) if options.beat_marks else {}
+        # the best-marking share is of the moves this energy may dance
+        marking = on_the_beat({t: m[index] for t, m in marks.items()}, music.tempo,
+                              None if vocab.holders is None else [vocab.holders[i] for i in index],
+                              among=playable_here[index])
+        allowed = playable_here[index] & marking
 
     def search(locked: dict[int, int] | None = None, per_count: np.ndarray | None = None) -> list[int]:
         return choreograph(music.count_melody(), music.count_segment(), danced.features, danced.graph,
@@ -324,7 +333,8 @@ def dance(song: str | os.PathLike, character: str | os.PathLike = "salamander", 
     report, perf = perform_dance(ch, danced, vocab_key, analysis, moves, song, out, controller, fps=options.fps,
                                  progress=progress, timings=timings, cached=cached, energy=energy,
                                  rechoose=search, retries=options.fall_retries)
-    report.tempo_left_out = [int(i) for i in np.flatnonzero(~allowed)]
+    report.tempo_left_out = [int(i) for i in np.flatnonzero(~playable_here[index])]
+    report.beat_left_out = [int(i) for i in np.flatnonzero(playable_here[index] & ~marking)]
     json_path, png_path = out.with_suffix(".json"), out.with_suffix(".png")
     with timings.stage("export"):
         try:

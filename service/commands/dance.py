@@ -128,6 +128,9 @@ def summary(report: DanceReport) -> str:
     if report.tempo_left_out:
         lines.append(f"  left out at {report.tempo:.0f} BPM, where they topple the body: moves "
                      + ", ".join(map(str, report.tempo_left_out)))
+    if report.beat_left_out:
+        lines.append(f"  left out at {report.tempo:.0f} BPM, where they mark the beat least: moves "
+                     + ", ".join(map(str, report.beat_left_out)))
     start, end = report.danced["start"], report.danced["end"]
     lines.append(f"  danced {start:.1f}-{end:.1f} s of {report.duration:.1f} s")
     for part in report.uncovered:

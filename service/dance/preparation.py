@@ -31,8 +31,9 @@ CHECKPOINT_EPISODES = 16  # babble episodes between two checkpoints of a resumab
 
 @dataclass(frozen=True)
 class DanceOptions:
-    """The knobs of a dance: babble and exploration (which key the cache), beam width, frame rate, seed, and
-    how many counts a dance that falls may choose anew (`steadying`)."""
+    """The knobs of a dance: babble and exploration (which key the cache), beam width, frame rate, seed,
+    how many counts a dance that falls may choose anew (`steadying`), and whether the moves that mark the beat
+    poorly at the song's tempo are left out (`beat_marks`; off, every move the tempo checks leave is danced)."""
 
     babble: BabbleConfig = BabbleConfig()
     exploration: ExplorationConfig = ExplorationConfig()
@@ -40,6 +41,7 @@ class DanceOptions:
     fps: float = 30.0
     seed: int = 0
     fall_retries: int = RETRIES
+    beat_marks: bool = True
 
 
 @dataclass

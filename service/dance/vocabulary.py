@@ -53,6 +53,11 @@ class Vocabulary:
         return len(self.moves)
 
     @property
+    def own_lags(self) -> np.ndarray:
+        """(n,) seconds each move is led by when danced: its own lag, or the vocabulary's one `lag` for each."""
+        return np.full(len(self.moves), self.lag) if self.lags is None else np.asarray(self.lags, dtype=float)
+
+    @property
     def move_leads(self) -> np.ndarray:
         """Seconds each move runs ahead of the clock's lead `lag`: its own lag's excess."""
         return np.zeros(len(self.moves)) if self.lags is None else np.asarray(self.lags) - self.lag

@@ -21,6 +21,7 @@ from service.dance.choreography import DEFAULT_BEAM_WIDTH, choreograph, compile_
 from service.dance.controller import ControlConfig
 from service.dance.energy import space_of
 from service.dance.preparation import DanceOptions, artifact_folder, prepare
+from service.dance.beat_marks import MARK_TEMPOS, MARKS_FILE, beat_marks, on_the_beat, stored_marks
 from service.dance.tempos import TEMPO_CHECKS, TEMPOS_FILE, playable, stored_validity, tempo_validity
 from service.dance.vocabulary import Vocabulary
 from service.learning.search import InProcess, search, validate, vocabulary_from
@@ -96,7 +97,9 @@ def build_vocabulary(character: str, options: ServiceOptions, checkpoints: str =
     if dance.exploration.space != "calm":
         folders.insert(0, artifact_folder(ch, replace(dance, exploration=replace(dance.exploration, space="calm"))))
     for folder in folders:
-        tempo_validity(ch, Vocabulary.load(folder).moves, TEMPO_CHECKS, folder, workers=dance.babble.workers)
+        vocab = Vocabulary.load(folder)
+        tempo_validity(ch, vocab.moves, TEMPO_CHECKS, folder, workers=dance.babble.workers)
+        beat_marks(ch, vocab.moves, vocab.own_lags, MARK_TEMPOS, folder, workers=dance.babble.workers)
     return {"vocabulary_size": len(artifacts.vocabulary), "cached": artifacts.cached, "resumed": artifacts.resumed}
 
 
@@ -115,13 +118,17 @@ def playable_moves(folder: Path, vocab: Vocabulary, tempo: float | None) -> np.n
         whole = Vocabulary.load(folder.parent)
         index = np.asarray(made["index"], dtype=int)
         checks = {t: v[index] for t, v in stored_validity(folder.parent, whole.moves).items()}
+        marks = {t: v[index] for t, v in stored_marks(folder.parent, whole.moves, whole.own_lags).items()}
     else:
         checks = stored_validity(folder, vocab.moves)
-    return playable(checks, float(tempo), vocab.holders)
+        marks = stored_marks(folder, vocab.moves, vocab.own_lags)
+    allowed = playable(checks, float(tempo), vocab.holders)
+    return allowed & on_the_beat(marks, float(tempo), vocab.holders, among=allowed)
 
 
-def checks_stamp(folder: Path) -> tuple[int, int]:
-    """When the tempo checks that `playable_moves` reads for this vocabulary folder last changed (0: none yet).
+def checks_stamp(folder: Path) -> tuple[int, int, int, int]:
+    """When the tempo checks and beat marks that `playable_moves` reads for this vocabulary folder last changed
+    (0: none yet).
 
     Caches of what a song may dance key on it, so that a search or an edit that loaded a song
     before the vocabulary job finished its checks reads them once they are there. A cut's
@@ -133,7 +140,8 @@ def checks_stamp(folder: Path) -> tuple[int, int]:
         except OSError:
             return 0
 
-    return stamp(folder / TEMPOS_FILE), stamp(folder.parent / TEMPOS_FILE)
+    return (stamp(folder / TEMPOS_FILE), stamp(folder.parent / TEMPOS_FILE),
+            stamp(folder / MARKS_FILE), stamp(folder.parent / MARKS_FILE))
 
 
 def checkpoint_summary(checkpoints: str) -> str:

@@ -11,7 +11,9 @@ import pytest
 from client_plugin.batch import Client, dance_song, ensure_vocabulary
 from service.api import coactive_pb2 as pb
 from service.body.character import load
+from service.dance.beat_marks import MARK_TEMPOS, save_marks
 from service.dance.tempos import TEMPO_CHECKS, save_validity
+from service.dance.vocabulary import Vocabulary
 from service.motion.moves import MOVE_SPACES, space_limits
 from service.pipeline import DanceReport
 
@@ -81,11 +83,13 @@ def test_the_cli_and_the_service_choose_a_fallen_count_anew_the_same_way(tmp_pat
     ch = load("salamander")
     moves[1, :, 0], moves[1, :, 1] = space_limits(ch, MOVE_SPACES["bold"]), 0.5  # every joint to its limit, half time
     np.save(stored, moves)
-    # its checks passed it at every tempo, as they pass a move that topples the body only after another one
+    # its checks passed it at every tempo, and its marks put it on the beat, as they pass a move that topples the
+    # body only after another one
     save_validity(stored.parent, moves, {t: np.ones(len(moves), dtype=bool) for t in TEMPO_CHECKS})
+    save_marks(stored.parent, moves, Vocabulary.load(stored.parent).own_lags, {t: np.ones(len(moves)) for t in MARK_TEMPOS})
 
     first, _ = _cli_dance(home, song, local / "first.usda", "--fall-retries", "0")
-    assert first["fell"] and first["rechosen"] == [] and first["tempo_left_out"] == []  # the dance as searched falls
+    assert first["fell"] and first["rechosen"] == [] and first["tempo_left_out"] == [] == first["beat_left_out"]  # the dance as searched falls
     made, said = _cli_dance(home, song, local / "song.usda", "--fall-retries", "5")
     assert made["rechosen"] and {r["move"] for r in made["rechosen"]} == {1} and not made["fell"]
     assert f"eight-count {made['rechosen'][0]['count']} chosen anew (it danced move 1; the body fell at" in said

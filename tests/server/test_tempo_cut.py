@@ -1,9 +1,9 @@
-"""An energy's cut of the bold vocabulary reads the tempo checks of the vocabulary it was cut from."""
+"""An energy's cut of the bold vocabulary reads the tempo checks and beat marks of the vocabulary it was cut from."""
 
 import numpy as np
 
 from service import store
-from service.dance import tempos
+from service.dance import beat_marks, tempos
 from service.dance.vocabulary import Vocabulary
 from service.motion.move_graph import build_move_graph
 from service.server import worker
@@ -38,6 +38,30 @@ def test_a_cut_sees_checks_its_whole_vocabulary_gets_after_the_cut(random_vocabu
     tempos.save_validity(folder, cut.moves, {80.0: np.array([False, True, True, True])})
     (folder / "complete").unlink()
     assert worker.playable_moves(folder, cut, 80.0).tolist() == [False, True, True, True]
+
+
+def test_a_cut_reads_the_beat_marks_of_its_whole_vocabulary(random_vocabulary, tmp_path):
+    feats = random_vocabulary(6)
+    moves = np.random.default_rng(0).uniform(-0.5, 0.5, (6, 12, 2))
+    whole, folder = tmp_path / "bold", tmp_path / "bold" / "energy-lively"
+    bold = _vocabulary(feats, moves)
+    bold.save(whole)
+    index = np.array([0, 2, 3, 5])
+    cut = _vocabulary([feats[i] for i in index], moves[index])
+    cut.save(folder)
+    store.write_json(folder / "complete", {"energy": "lively", "of": "bold", "index": index.tolist()})
+    before = worker.checks_stamp(folder)
+    # the job measures the marks after the cut: whole moves 2 and 5 (the cut's 1 and 3) miss the beat at 80-100 BPM
+    marks = np.array([0.9, 0.9, 0.1, 0.9, 0.9, 0.2])
+    beat_marks.save_marks(whole, moves, bold.own_lags, {80.0: marks, 100.0: marks})
+    assert worker.checks_stamp(folder) != before  # the searches that cached the song read them
+    # two of the cut's four reach the mark: the best half, as it is
+    assert worker.playable_moves(folder, cut, 90.0).tolist() == [True, False, True, False]
+    # and with the tempo toppling the cut's move 2, the best half of the three it leaves
+    checks = tempos.stored_validity(whole, moves)
+    checks[80.0] = np.array([True, True, True, False, True, True])
+    tempos.save_validity(whole, moves, checks)
+    assert worker.playable_moves(folder, cut, 90.0).tolist() == [True, False, False, True]
 
 
 def test_a_search_that_loaded_the_song_before_the_checks_reads_them_once_kept(random_vocabulary, tmp_path):
@@ -97,3 +121,4 @@ def test_a_bold_vocabulary_job_checks_the_calm_vocabulary_it_prepared_on_the_way
     worker.build_vocabulary("snake", worker.ServiceOptions(), energy="bold")
     for f in folders.values():
         assert set(tempos.stored_validity(f, moves)) == set(tempos.TEMPO_CHECKS)
+        assert set(beat_marks.stored_marks(f, moves, np.zeros(1))) == set(beat_marks.MARK_TEMPOS)
