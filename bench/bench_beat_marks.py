@@ -3,7 +3,7 @@ poorly at the song's tempo left out (`beat_marks`), against the same dances with
 
 For each character, songs of bench/realmusic.py (`--split heldout`: the first `--songs` of the held-out split,
 renders and recordings alternating, as `bench_bold_real` takes them; `--split train`: songs spread over the train
-split) are danced by `pipeline.dance`, the function `coactive dance` runs, energy calm, controller auto (the
+split) are danced by `pipeline.dance`, the function `coactive dance` runs, energy calm (or `--energy`), controller auto (the
 committed policy), twice: with `DanceOptions.beat_marks` (the default) and without. Reported per character and arm:
 survival, the Beat Alignment Score against the beats the dance was choreographed to (σ = 50 ms, the report's own),
 the paired difference over the songs with its standard error, the distinct moves a dance uses and the moves the rule
@@ -12,7 +12,8 @@ vocabulary's folder; one tempo of them timed on its own); the dances then run on
 
     nice -n 10 python -m bench.bench_beat_marks [--split heldout|train] [--songs N] [--workers N] [CHARACTER ...]
 
-`--split train` prints without writing BENCHMARKS.md (it is for choosing; the held-out split reports).
+`--energy bold` dances energy bold with the bold vocabulary `coactive dance --energy bold` builds. `--split train`
+prints without writing BENCHMARKS.md (it is for choosing; the held-out split reports).
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ from bench.bench_bold_real import held_out, train_songs
 from bench.report import write_section
 from service.body.character import load
 from service.dance.beat_marks import MARK_KEEP, MARK_MIN, MARK_TEMPOS, beat_marks
+from service.dance.energy import ENERGIES, space_of
 from service.dance.preparation import DanceOptions, prepare
 from service.motion.babble import BabbleConfig
 from service.pipeline import dance
@@ -38,23 +40,24 @@ CHARACTERS = ("salamander", "snake", "caterpillar", "kangaroo", "cheetah")
 OPTIONS = DanceOptions(babble=BabbleConfig(workers=1))
 
 
-def measure_marks(name: str) -> float:
-    """Seconds to measure the character's default calm vocabulary's marks at one tempo (120 BPM, nothing kept), on
-    one process; its marks at every checked tempo are then measured into its folder where they are not there yet."""
+def measure_marks(name: str, energy: str, workers: int = 1) -> float:
+    """Seconds to measure the marks of the character's default vocabulary for `energy` (its calm one, or its bold
+    one for lively and bold) at one tempo (120 BPM, nothing kept), on one process; its marks at every checked tempo
+    are then measured into its folder where they are not there yet, on `workers` processes."""
     ch = load(name)
-    artifacts = prepare(ch, OPTIONS)
+    artifacts = prepare(ch, replace(OPTIONS, exploration=replace(OPTIONS.exploration, space=space_of(energy))))
     vocab = artifacts.vocabulary
     t0 = time.perf_counter()
     beat_marks(ch, vocab.moves, vocab.own_lags, (120.0,), None)
     seconds = time.perf_counter() - t0
-    beat_marks(ch, vocab.moves, vocab.own_lags, MARK_TEMPOS, artifacts.folder)
+    beat_marks(ch, vocab.moves, vocab.own_lags, MARK_TEMPOS, artifacts.folder, workers=workers)
     return seconds
 
 
 def dance_one(job) -> dict:
     """One dance of one song: its survival, BAS, distinct moves and the moves the rule left out."""
-    name, path, marks, out = job
-    r = dance(path, name, out, options=replace(OPTIONS, beat_marks=marks))
+    name, path, marks, out, energy = job
+    r = dance(path, name, out, options=replace(OPTIONS, beat_marks=marks), energy=energy)
     return {"fell": bool(r.fell), "bas": float(r.beat_alignment_score),
             "distinct": int(r.evaluation["distinct_moves"]), "left_out": len(r.beat_left_out),
             "vocabulary": int(r.vocabulary_size)}
@@ -65,6 +68,7 @@ def main() -> int:
     ap.add_argument("characters", nargs="*", default=list(CHARACTERS))
     ap.add_argument("--split", choices=("heldout", "train"), default="heldout")
     ap.add_argument("--songs", type=int, default=15, help="songs per character (default: 15)")
+    ap.add_argument("--energy", choices=ENERGIES, default="calm", help="the dances' energy (default: calm)")
     ap.add_argument("--workers", type=int, default=2, help="processes the dances run on (default: 2)")
     ap.add_argument("--print-only", action="store_true", help="print the section instead of writing BENCHMARKS.md")
     args = ap.parse_args()
@@ -72,10 +76,10 @@ def main() -> int:
     print_only = args.print_only or args.split == "train"
     measured = {}
     for name in args.characters:
-        measured[name] = measure_marks(name)
+        measured[name] = measure_marks(name, args.energy, args.workers)
         print(f"{name}: marks at one tempo in {measured[name]:.0f} s", flush=True)
     with tempfile.TemporaryDirectory() as tmp:
-        jobs = [(name, str(song.path), marks, str(Path(tmp) / f"{name}-{i}-{int(marks)}.usda"))
+        jobs = [(name, str(song.path), marks, str(Path(tmp) / f"{name}-{i}-{int(marks)}.usda"), args.energy)
                 for name in args.characters for i, song in enumerate(songs) for marks in (True, False)]
         t0 = time.perf_counter()
         with ProcessPoolExecutor(max_workers=max(1, args.workers)) as pool:
@@ -99,7 +103,8 @@ def main() -> int:
     split = "held-out" if args.split == "heldout" else "train-split"
     body = (
         f"Each character danced {len(songs)} {split} real songs ({', '.join(s.name for s in songs)}; 60 s at most) "
-        "through `pipeline.dance`, the function `coactive dance` runs: energy calm, the default vocabulary, controller "
+        f"through `pipeline.dance`, the function `coactive dance` runs: energy {args.energy}, the default "
+        f"{'calm' if args.energy == 'calm' else 'bold'} vocabulary, controller "
         "auto (the committed policy), default fall retries; once with every move the tempo checks leave, once with the "
         f"moves whose practice marks the beat at the song's tempo (Beat Alignment Score >= {MARK_MIN:g} with their own "
         f"lead, under the open-loop clock) or, where fewer reach it, the best-marking {MARK_KEEP:.0%} of them "
@@ -114,7 +119,7 @@ def main() -> int:
         "| marks (s) |\n|---|---|---|---|---|---|---|---|---|\n" + "\n".join(rows)
     )
     if not print_only:
-        write_section("beat-marks", "Moves that mark the beat", body)
+        write_section(f"beat-marks-{args.energy}", f"Moves that mark the beat: energy {args.energy}", body)
     print(body)
     return 0
 

@@ -117,10 +117,10 @@ def beat_marks(character: Character, moves: np.ndarray, lags: np.ndarray, tempos
 def save_marks(folder: str | Path, moves: np.ndarray, lags: np.ndarray, marks: dict[float, np.ndarray]) -> None:
     """Keep marks of these moves and lags in the folder's `beat_marks.json` (not at all where it is read-only:
     they are measured again when next needed)."""
+    record = {"moves": _digest(np.asarray(moves, dtype=float), np.asarray(lags, dtype=float)),
+              "tempos": {f"{t:g}": [round(float(x), 6) for x in v] for t, v in sorted(marks.items())}}
     try:
-        write_json(Path(folder) / MARKS_FILE, {"moves": _digest(np.asarray(moves, dtype=float), np.asarray(lags, dtype=float)),
-                                               "tempos": {f"{t:g}": [round(float(x), 6) for x in v]
-                                                          for t, v in sorted(marks.items())}})
+        write_json(Path(folder) / MARKS_FILE, record)
     except OSError:
         pass
 
@@ -144,12 +144,12 @@ def on_the_beat(marks: dict[float, np.ndarray], tempo: float, holders: list[str]
 
     `among` (n,) bool are the candidates (the moves the tempo checks leave, `tempos.playable`);
     the others are returned True, for the caller's own cut to decide. A move whose holder is
-    the policy is kept, as judged. With no mark measured near the tempo every move is kept.
+    the policy is kept, as judged. With no mark measured near the tempo every move is kept
+    (an empty array when `among` is not given either: the count of moves is unknown).
     """
     at = mark_at(marks, tempo)
     if at is None:
-        return np.ones(len(next(iter(marks.values()))) if marks else 0, dtype=bool) if among is None else \
-            np.ones(len(among), dtype=bool)
+        return np.ones(0 if among is None else len(among), dtype=bool)
     n = len(at)
     clock = np.array([h == "clock" for h in holders], dtype=bool) if holders is not None else np.ones(n, dtype=bool)
     cand = clock & (np.ones(n, dtype=bool) if among is None else np.asarray(among, dtype=bool))

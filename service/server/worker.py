@@ -91,8 +91,9 @@ def build_vocabulary(character: str, options: ServiceOptions, checkpoints: str =
     ch = characters.load(character)
     dance = options.dance(energy)
     artifacts = prepare(ch, dance, progress, checkpoints=checkpoints or None)
-    # every checked tempo now, so that no search waits for physics (they read these, `tempos.stored_validity`);
-    # a bold job prepared the calm vocabulary on the way, and its searches read its checks too
+    # every checked tempo's checks and beat marks now, so that no search waits for physics (they read these,
+    # `tempos.stored_validity`, `beat_marks.stored_marks`); a bold job prepared the calm vocabulary on the way,
+    # and its searches read its checks too
     folders = [artifacts.folder]
     if dance.exploration.space != "calm":
         folders.insert(0, artifact_folder(ch, replace(dance, exploration=replace(dance.exploration, space="calm"))))
@@ -104,11 +105,12 @@ def build_vocabulary(character: str, options: ServiceOptions, checkpoints: str =
 
 
 def playable_moves(folder: Path, vocab: Vocabulary, tempo: float | None) -> np.ndarray | None:
-    """The moves a song at `tempo` may dance, from the tempo checks the vocabulary job kept (`tempos.playable`);
-    None (every move) for an analysis without a tempo.
+    """The moves a song at `tempo` may dance, from the tempo checks and beat marks the vocabulary job kept
+    (`tempos.playable`, then `beat_marks.on_the_beat` among those), as `pipeline.dance` cuts them; None (every
+    move) for an analysis without a tempo.
 
-    An energy's cut reads the checks of the bold vocabulary it was cut from, through the
-    indices its `complete` record keeps, so that checks the job finishes after the cut count too.
+    An energy's cut reads the checks and marks of the bold vocabulary it was cut from, through the
+    indices its `complete` record keeps, so that what the job finishes after the cut counts too.
     """
     if tempo is None:
         return None
