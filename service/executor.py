@@ -213,6 +213,21 @@ def fork_map(fn: Callable, items, workers: int = 1):
         yield from pool.imap(fn, items)
 
 
+def fork_shares(fn: Callable, count: int, share: Callable[[slice], object], workers: int = 1) -> list:
+    """fn over `count` items in up to `workers` shares, each fork taking every n-th item, the results in order.
+
+    For many small items of like cost (a vocabulary's moves), which one fork should take a
+    share of: share(s) makes the job of the items in slice s, and fn(job) returns one result
+    per item of it. The results are the same on any number of workers (`fork_map`).
+    """
+    n = max(1, workers)
+    slices = [slice(i, None, n) for i in range(min(n, count))]
+    out: list = [None] * count
+    for s, results in zip(slices, fork_map(fn, [share(s) for s in slices], workers)):
+        out[s] = list(results)
+    return out
+
+
 class ExecutorError(RuntimeError):
     """The executor cannot start (ray missing, a cluster out of reach); the message says what to do."""
 

@@ -29,7 +29,7 @@ from service.body.character import Character
 from service.dance.energy import practice_score
 from service.dance.performance import beat_alignment_score, kinematic_beats, perform
 from service.dance.tempos import TEMPO_CHECKS, bracket
-from service.executor import fork_map
+from service.executor import fork_shares
 from service.music.analysis import BEATS_PER_COUNT
 from service.store import write_json
 
@@ -50,7 +50,7 @@ def move_mark(character: Character, move: np.ndarray, lead: float, tempo: float)
 
 
 def _marks(job) -> list[float]:
-    """fork_map's fn: the marks of a chunk of moves at one tempo."""
+    """fork_shares' fn: the marks of a share of moves at one tempo."""
     character, moves, leads, tempo = job
     return [move_mark(character, m, float(lead), tempo) for m, lead in zip(moves, leads)]
 
@@ -102,13 +102,9 @@ def beat_marks(character: Character, moves: np.ndarray, lags: np.ndarray, tempos
     moves, lags = np.asarray(moves, dtype=float), np.asarray(lags, dtype=float)
     known = stored_marks(folder, moves, lags)
     missing = [float(t) for t in tempos if float(t) not in known]
-    n = max(1, workers)
     for tempo in missing:
-        chunks = [(character, moves[i::n], lags[i::n], tempo) for i in range(n) if len(moves[i::n])]
-        out = np.zeros(len(moves))
-        for i, marks in enumerate(fork_map(_marks, chunks, workers)):
-            out[i::n] = marks
-        known[tempo] = out
+        known[tempo] = np.array(fork_shares(_marks, len(moves), lambda s: (character, moves[s], lags[s], tempo), workers),
+                                dtype=float)
     if missing and folder is not None:
         save_marks(folder, moves, lags, known)
     return known

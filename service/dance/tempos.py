@@ -23,7 +23,7 @@ import numpy as np
 
 from service.body.character import Character
 from service.body.physics import World
-from service.executor import fork_map
+from service.executor import fork_shares
 from service.motion.moves import ValidityConfig, simulate_move
 from service.store import write_json
 
@@ -50,7 +50,7 @@ def _oracle(validity: ValidityConfig, tempo: float) -> ValidityConfig:
 
 
 def _check_moves(job) -> list[bool]:
-    """fork_map's fn: whether the oracle keeps the body up for each move of a chunk, in one world."""
+    """fork_shares' fn: whether the oracle keeps the body up for each move of a chunk, in one world."""
     character, moves, config = job
     with World(character) as world:
         return [bool(simulate_move(world, m, config).valid) for m in moves]
@@ -111,14 +111,10 @@ def tempo_validity(character: Character, moves: np.ndarray, tempos: tuple[float,
     moves = np.asarray(moves, dtype=float)
     known = stored_validity(folder, moves, validity)
     missing = [float(t) for t in tempos if float(t) not in known]
-    n = max(1, workers)
     for tempo in missing:
         config = _oracle(validity, tempo)
-        chunks = [(character, moves[i::n], config) for i in range(n) if len(moves[i::n])]
-        out = np.zeros(len(moves), dtype=bool)
-        for i, flags in enumerate(fork_map(_check_moves, chunks, workers)):
-            out[i::n] = flags
-        known[tempo] = out
+        known[tempo] = np.array(fork_shares(_check_moves, len(moves), lambda s: (character, moves[s], config), workers),
+                                dtype=bool)
     if missing and folder is not None:
         save_validity(folder, moves, known, validity)
     return known

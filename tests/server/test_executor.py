@@ -1,4 +1,4 @@
-"""The local executor: results, errors, progress, cancellation, its bound and map; make_executor's choice."""
+"""The local executor: results, errors, progress, cancellation, its bound and map; make_executor's choice; fork_shares."""
 
 import os
 import sys
@@ -6,7 +6,7 @@ import time
 
 import pytest
 
-from service.executor import Busy, Cancelled, ExecutorError, LocalExecutor, make_executor
+from service.executor import Busy, Cancelled, ExecutorError, LocalExecutor, fork_shares, make_executor
 
 
 def square(x, progress):
@@ -101,3 +101,20 @@ def test_make_executor_is_local_by_default_and_names_what_to_do_with_a_bad_ray_a
     monkeypatch.setitem(sys.modules, "ray", None)
     with pytest.raises(ExecutorError, match="ray is not installed: pip install"):
         make_executor(ray="local")
+
+
+def tagged_squares(job):
+    """fork_shares' fn: each item squared, with the process that squared it."""
+    return [(x * x, os.getpid()) for x in job]
+
+
+def test_fork_shares_gives_each_fork_every_nth_item_and_the_results_in_order():
+    items = list(range(7))
+    alone = fork_shares(tagged_squares, len(items), lambda s: items[s], workers=1)
+    shared = fork_shares(tagged_squares, len(items), lambda s: items[s], workers=3)
+    assert [r for r, _ in alone] == [r for r, _ in shared] == [x * x for x in items]
+    assert {pid for _, pid in alone} == {os.getpid()}
+    by_share = [{pid for _, pid in shared[i::3]} for i in range(3)]
+    assert all(len(p) == 1 for p in by_share) and os.getpid() not in set.union(*by_share)  # each share one fork
+    assert fork_shares(tagged_squares, 0, lambda s: items[s], workers=2) == []
+    assert [r for r, _ in fork_shares(tagged_squares, 2, lambda s: items[:2][s], workers=4)] == [0, 1]  # fewer items
