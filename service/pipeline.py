@@ -17,6 +17,7 @@ import numpy as np
 from exporters.usd import Clip, write_clip
 from service.body import character as character_files
 from service.body.character import Character
+from service.dance.beat_marks import beat_marks, on_the_beat
 from service.dance.choreography import choreograph, score_choreography
 from service.dance.controller import ControllerError, choose_controller, perform_with_policy
 from service.dance.energy import EnergyError, check_energy, energy_vocabulary, retier, space_of
@@ -24,7 +25,6 @@ from service.dance.evaluation import evaluate
 from service.dance.performance import Performance, perform
 from service.dance.preparation import DanceOptions, check_basis, prepare
 from service.dance.steadying import RETRIES, sounding_starts, steady
-from service.dance.beat_marks import beat_marks, on_the_beat
 from service.dance.tempos import bracket, playable, tempo_validity
 from service.dance.vocabulary import Vocabulary, VocabularyError, load_saved
 from service.music.analysis import analyze

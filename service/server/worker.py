@@ -17,11 +17,11 @@ import numpy as np
 
 from service import pipeline, store
 from service.body import character as characters
+from service.dance.beat_marks import MARK_TEMPOS, MARKS_FILE, beat_marks, on_the_beat, stored_marks
 from service.dance.choreography import DEFAULT_BEAM_WIDTH, choreograph, compile_search, score_tables
 from service.dance.controller import ControlConfig
 from service.dance.energy import space_of
 from service.dance.preparation import DanceOptions, artifact_folder, prepare
-from service.dance.beat_marks import MARK_TEMPOS, MARKS_FILE, beat_marks, on_the_beat, stored_marks
 from service.dance.tempos import TEMPO_CHECKS, TEMPOS_FILE, playable, stored_validity, tempo_validity
 from service.dance.vocabulary import Vocabulary
 from service.learning.search import InProcess, search, validate, vocabulary_from
