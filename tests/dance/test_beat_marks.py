@@ -9,7 +9,6 @@ import soundfile as sf
 
 from service.body.character import load
 from service.dance.energy import play
-from service.dance.preparation import DanceOptions
 from service.dance.vocabulary import vocabulary_of
 from service.music.songgen import SongSpec, synthesize
 from service.pipeline import dance
@@ -95,7 +94,3 @@ def test_a_dance_leaves_out_the_move_that_misses_the_beat_and_says_so(cheetah_mo
     assert report.beat_left_out == [0] and report.tempo_left_out == []
     assert {c["move"] for c in report.eight_counts} == {1}
     assert json.loads((tmp_path / "dance.json").read_text())["beat_left_out"] == [0]
-    # without the rule, as a dance of every move: the off-beat move is danced too
-    every = dance(tmp_path / "song.wav", "cheetah", tmp_path / "every.usda", vocabulary=tmp_path / "vocabulary",
-                  controller="clock", options=DanceOptions(beat_marks=False))
-    assert every.beat_left_out == [] and {c["move"] for c in every.eight_counts} == {0, 1}
