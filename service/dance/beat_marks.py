@@ -124,9 +124,9 @@ def save_marks(folder: str | Path, moves: np.ndarray, lags: np.ndarray, marks: d
 def mark_at(marks: dict[float, np.ndarray], tempo: float) -> np.ndarray | None:
     """(n,) the marks at `tempo`, linear between the measured tempos either side (`tempos.bracket`); None when
     neither is measured."""
-    near = [t for t in bracket(float(tempo), tuple(sorted(marks)) or MARK_TEMPOS) if t in marks]
-    if not near:
+    if not marks:
         return None
+    near = bracket(float(tempo), tuple(sorted(marks)))
     if len(near) == 1:
         return np.asarray(marks[near[0]], dtype=float)
     lo, hi = near
