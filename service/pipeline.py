@@ -17,7 +17,7 @@ import numpy as np
 from exporters.usd import Clip, write_clip
 from service.body import character as character_files
 from service.body.character import Character
-from service.dance.beat_marks import beat_marks, on_the_beat
+from service.dance.beat_marks import after_a_fall, beat_marks, on_the_beat
 from service.dance.choreography import choreograph, score_choreography
 from service.dance.controller import ControllerError, choose_controller, perform_with_policy
 from service.dance.energy import EnergyError, check_energy, energy_vocabulary, retier, space_of
@@ -85,7 +85,9 @@ class DanceReport:
     energy: str = "calm"  # the energy the choreography was limited to (its tier and the calmer ones)
     tiers: dict[str, int] = field(default_factory=dict)  # moves danced per energy tier
     tempo_left_out: list[int] = field(default_factory=list)  # moves the song's tempo topples, left out (`tempos`)
-    beat_left_out: list[int] = field(default_factory=list)  # moves that mark the beat poorly at the song's tempo (`beat_marks`)
+    # moves that mark the beat poorly at the song's tempo, left out of the search but for a count chosen anew
+    # after a fall (`beat_marks`)
+    beat_left_out: list[int] = field(default_factory=list)
     rechosen: list[dict] = field(default_factory=list)  # counts chosen anew where the dance fell (`steadying`)
     timings: dict[str, float] = field(default_factory=dict)
     outputs: dict[str, str] = field(default_factory=dict)
@@ -324,9 +326,11 @@ def dance(song: str | os.PathLike, character: str | os.PathLike = "salamander", 
         allowed = playable_here[index] & marking
 
     def search(locked: dict[int, int] | None = None, per_count: np.ndarray | None = None) -> list[int]:
+        # a count chosen anew after a fall (the first one `locked` leaves) may take any move that stands
+        cut = allowed if per_count is None else per_count & after_a_fall(playable_here[index], allowed,
+                                                                          len(per_count), len(locked or {}))
         return choreograph(music.count_melody(), music.count_segment(), danced.features, danced.graph,
-                           beam_width=options.beam_width, seed=options.seed, locked=locked,
-                           allowed=allowed if per_count is None else per_count & allowed).moves
+                           beam_width=options.beam_width, seed=options.seed, locked=locked, allowed=cut).moves
 
     with timings.stage("choreography"):
         moves = search()

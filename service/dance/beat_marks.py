@@ -15,6 +15,10 @@ between the checked tempos either side) is at least `MARK_MIN`, or, where fewer 
 `MARK_KEEP` of the candidates reach it, that share of them with the best marks, so that the
 choreography keeps a vocabulary to choose from. Moves only the trained policy holds were
 judged on the beat by it (`energy.HOLD_MIN_BEAT`) and are kept as judged.
+
+A count chosen anew because the body fell in it (`steadying`) may take any move the tempo
+checks leave (`after_a_fall`): a fall loses the rest of the song, a move off the beat one
+count, so there staying up comes first and the marks give way.
 """
 
 from __future__ import annotations
@@ -155,3 +159,28 @@ def on_the_beat(marks: dict[float, np.ndarray], tempo: float, holders: list[str]
         ranked = np.flatnonzero(cand)[np.argsort(-at[cand], kind="stable")]
         keep[ranked[:least]] = True
     return keep
+
+
+def after_a_fall(standing: np.ndarray, marking: np.ndarray, counts: int, count: int) -> np.ndarray:
+    """(counts, n) bool: the moves each count may take when `count` is chosen anew because the body fell in it.
+
+    Parameters
+    ----------
+    standing : (n,) bool
+        The moves the tempo checks leave at the song's tempo (`tempos.playable`).
+    marking : (n,) bool
+        Those of them a song may dance for marking the beat (`standing & on_the_beat(...)`).
+    counts : int
+        The song's eight-counts.
+    count : int
+        The count chosen anew: it may take any standing move, the others only the marking ones
+        (see the module docstring).
+
+    Returns
+    -------
+    (counts, n) bool array
+    """
+    cut = np.repeat(np.asarray(marking, dtype=bool)[None], counts, axis=0)
+    if 0 <= count < counts:
+        cut[count] = np.asarray(standing, dtype=bool)
+    return cut

@@ -17,7 +17,7 @@ import numpy as np
 
 from service import pipeline, store
 from service.body import character as characters
-from service.dance.beat_marks import MARK_TEMPOS, MARKS_FILE, beat_marks, on_the_beat, stored_marks
+from service.dance.beat_marks import MARK_TEMPOS, MARKS_FILE, after_a_fall, beat_marks, on_the_beat, stored_marks
 from service.dance.choreography import DEFAULT_BEAM_WIDTH, choreograph, compile_search, score_tables
 from service.dance.controller import ControlConfig
 from service.dance.energy import space_of
@@ -104,10 +104,10 @@ def build_vocabulary(character: str, options: ServiceOptions, checkpoints: str =
     return {"vocabulary_size": len(artifacts.vocabulary), "cached": artifacts.cached, "resumed": artifacts.resumed}
 
 
-def playable_moves(folder: Path, vocab: Vocabulary, tempo: float | None) -> np.ndarray | None:
+def playable_moves(folder: Path, vocab: Vocabulary, tempo: float | None, marks: bool = True) -> np.ndarray | None:
     """The moves a song at `tempo` may dance, from the tempo checks and beat marks the vocabulary job kept
-    (`tempos.playable`, then `beat_marks.on_the_beat` among those), as `pipeline.dance` cuts them; None (every
-    move) for an analysis without a tempo.
+    (`tempos.playable`, then `beat_marks.on_the_beat` among those; without `marks`, the tempo checks
+    only), as `pipeline.dance` cuts them; None (every move) for an analysis without a tempo.
 
     An energy's cut reads the checks and marks of the bold vocabulary it was cut from, through the
     indices its `complete` record keeps, so that what the job finishes after the cut counts too.
@@ -120,12 +120,14 @@ def playable_moves(folder: Path, vocab: Vocabulary, tempo: float | None) -> np.n
         whole = Vocabulary.load(folder.parent)
         index = np.asarray(made["index"], dtype=int)
         checks = {t: v[index] for t, v in stored_validity(folder.parent, whole.moves).items()}
-        marks = {t: v[index] for t, v in stored_marks(folder.parent, whole.moves, whole.own_lags).items()}
+        beat = {t: v[index] for t, v in stored_marks(folder.parent, whole.moves, whole.own_lags).items()}
     else:
         checks = stored_validity(folder, vocab.moves)
-        marks = stored_marks(folder, vocab.moves, vocab.own_lags)
-    allowed = playable(checks, float(tempo), vocab.holders)
-    return allowed & on_the_beat(marks, float(tempo), vocab.holders, among=allowed)
+        beat = stored_marks(folder, vocab.moves, vocab.own_lags)
+    standing = playable(checks, float(tempo), vocab.holders)
+    if not marks:
+        return standing
+    return standing & on_the_beat(beat, float(tempo), vocab.holders, among=standing)
 
 
 def checks_stamp(folder: Path) -> tuple[int, int, int, int]:
@@ -297,8 +299,9 @@ def recommend_moves(search: tuple) -> list[int]:
     return search_moves(search)
 
 
-def search_moves(search: tuple, per_count: np.ndarray | None = None) -> list[int]:
-    """`recommend_moves`, with each count's allowed moves (P, Q) where `per_count` is given (`steadying`)."""
+def search_moves(search: tuple, per_count: np.ndarray | None = None, rechosen: int | None = None) -> list[int]:
+    """`recommend_moves`, with each count's allowed moves (P, Q) where `per_count` is given (`steadying`): the
+    count `rechosen` anew after a fall may then take any move the tempo checks leave (`beat_marks.after_a_fall`)."""
     analysis_path, vocabulary, beam_width, seed, locked, weights, liked, order = search
     key = (analysis_path, vocabulary, checks_stamp(Path(vocabulary)))
     if key not in _SEARCHES:
@@ -307,15 +310,19 @@ def search_moves(search: tuple, per_count: np.ndarray | None = None) -> list[int
             _SEARCHES.clear()
         analysis, vocab = store.read_json(analysis_path), Vocabulary.load(Path(vocabulary))
         melody, segments = np.asarray(analysis["count_melody"]), np.asarray(analysis["count_segments"])
+        tempo = analysis.get("tempo")
         _SEARCHES[key] = (melody, segments, vocab.features, vocab.graph, score_tables(melody, segments, vocab.features),
-                          playable_moves(Path(vocabulary), vocab, analysis.get("tempo")))
-    melody, segments, features, graph, tables, allowed = _SEARCHES[key]
+                          playable_moves(Path(vocabulary), vocab, tempo),
+                          playable_moves(Path(vocabulary), vocab, tempo, marks=False))
+    melody, segments, features, graph, tables, allowed, standing = _SEARCHES[key]
     liking = None
     if liked:
         liking = np.zeros((len(features), len(features)))
         for a, b, v in liked:
             liking[a, b] = v
     if per_count is not None:
+        if allowed is not None and rechosen is not None:
+            allowed = after_a_fall(standing, allowed, len(per_count), rechosen)
         allowed = per_count if allowed is None else per_count & allowed
     chor = choreograph(melody, segments, features, graph, beam_width=beam_width, locked=locked, seed=seed,
                        weights=weights, liking=liking, order=order, tables=tables, allowed=allowed)
@@ -342,11 +349,17 @@ def perform_dance(character: str, options: ServiceOptions, song_path: str, analy
         fixed = set(search[4])
 
         def rechoose(locked: dict[int, int], allowed: np.ndarray) -> list[int]:
-            return search_moves((*search[:4], {**locked, **search[4]}, *search[5:]), allowed)
+            return search_moves((*search[:4], {**locked, **search[4]}, *search[5:]), allowed, rechosen=len(locked))
 
-    report, _ = pipeline.perform_dance(ch, Vocabulary.load(folder), folder.name, analysis, moves, song_path, out,
+    vocab = Vocabulary.load(folder)
+    report, _ = pipeline.perform_dance(ch, vocab, folder.name, analysis, moves, song_path, out,
                                        controller, policy or None, fps=options.fps, progress=progress, energy=energy,
                                        rechoose=rechoose, retries=retries, fixed=fixed)
+    standing = playable_moves(folder, vocab, analysis.get("tempo"), marks=False)
+    if standing is not None:  # what the search left out, as `pipeline.dance` reports it
+        marking = playable_moves(folder, vocab, analysis.get("tempo"))
+        report.tempo_left_out = [int(i) for i in np.flatnonzero(~standing)]
+        report.beat_left_out = [int(i) for i in np.flatnonzero(standing & ~marking)]
     return report.to_dict()
 
 

@@ -13,7 +13,7 @@ from service.dance.vocabulary import vocabulary_of
 from service.music.songgen import SongSpec, synthesize
 from service.pipeline import dance
 from service.dance import beat_marks as bm
-from service.dance.beat_marks import MARK_MIN, MARKS_FILE, beat_marks, mark_at, on_the_beat, stored_marks
+from service.dance.beat_marks import MARK_MIN, MARKS_FILE, after_a_fall, beat_marks, mark_at, on_the_beat, stored_marks
 
 # two moves of the cheetah's default calm vocabulary (its 7th and 21st), DOF -> amplitude, each at the base
 # frequency, with the lag each is danced with: the first leaves the body's slowest moments between the beats at
@@ -78,6 +78,15 @@ def test_the_best_marking_half_is_kept_where_too_few_reach_the_mark():
     assert on_the_beat({120.0: np.full(4, 0.9)}, 120.0).all()
     # nothing measured: nothing known against any move
     assert on_the_beat({}, 120.0, among=np.ones(3, dtype=bool)).all()
+
+
+def test_a_count_chosen_anew_after_a_fall_may_take_any_move_that_stands():
+    standing, marking = np.array([True, True, False, True]), np.array([False, True, False, False])
+    cut = after_a_fall(standing, marking, 4, 2)
+    assert cut.shape == (4, 4)
+    assert cut[2].tolist() == standing.tolist()  # the count fallen in: every move the tempo checks leave
+    assert all(cut[i].tolist() == marking.tolist() for i in (0, 1, 3))  # the others keep to the marks
+    assert (after_a_fall(standing, marking, 4, 4) == marking).all()  # no such count: the marks everywhere
 
 
 def test_a_dance_leaves_out_the_move_that_misses_the_beat_and_says_so(cheetah_moves, tmp_path):

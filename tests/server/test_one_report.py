@@ -65,10 +65,11 @@ def test_the_cli_and_the_service_report_the_same_dance(tmp_path, local_server, s
 @pytest.mark.slow
 def test_the_cli_and_the_service_choose_a_fallen_count_anew_the_same_way(tmp_path, local_server, small_server_args,
                                                                            write_song):
-    """A vocabulary whose second move topples the salamander: the CLI (`--fall-retries`) and the service
-    (PerformRequest.fall_retries, through the batch client) choose the counts it falls in anew alike, and
-    the service keeps the dance it danced as the choreography's next version. Five retries: the search
-    offers the toppling move again at later counts of this two-move vocabulary."""
+    """A vocabulary whose second move topples the salamander and is the only one on the beat: the CLI
+    (`--fall-retries`) and the service (PerformRequest.fall_retries, through the batch client) choose the counts
+    it falls in anew alike, from every move that stands (the one left out for marking the beat poorly
+    included), and the service keeps the dance it danced as the choreography's next version. Five retries:
+    the search offers the toppling move again at the later counts."""
     home, clips, local = _folders(tmp_path)
     song = write_song(tmp_path / "song.wav")
     server = local_server(home, *small_server_args)
@@ -83,15 +84,17 @@ def test_the_cli_and_the_service_choose_a_fallen_count_anew_the_same_way(tmp_pat
     ch = load("salamander")
     moves[1, :, 0], moves[1, :, 1] = space_limits(ch, MOVE_SPACES["bold"]), 0.5  # every joint to its limit, half time
     np.save(stored, moves)
-    # its checks passed it at every tempo, and its marks put it on the beat, as they pass a move that topples the
-    # body only after another one
+    # its checks passed both moves at every tempo, as they pass a move that topples the body only after another
+    # one, and its marks put only the toppling one on the beat, so the dance as searched dances nothing else
     save_validity(stored.parent, moves, {t: np.ones(len(moves), dtype=bool) for t in TEMPO_CHECKS})
-    save_marks(stored.parent, moves, Vocabulary.load(stored.parent).own_lags, {t: np.ones(len(moves)) for t in MARK_TEMPOS})
+    save_marks(stored.parent, moves, Vocabulary.load(stored.parent).own_lags,
+               {t: np.array([0.0, 1.0]) for t in MARK_TEMPOS})
 
-    first, _ = _cli_dance(home, song, local / "first.usda", "--fall-retries", "0")
-    assert first["fell"] and first["rechosen"] == [] and first["tempo_left_out"] == [] == first["beat_left_out"]  # the dance as searched falls
     made, said = _cli_dance(home, song, local / "song.usda", "--fall-retries", "5")
+    assert made["tempo_left_out"] == [] and made["beat_left_out"] == [0]
     assert made["rechosen"] and {r["move"] for r in made["rechosen"]} == {1} and not made["fell"]
+    danced = [c["move"] for c in made["eight_counts"]]
+    assert all(danced[r["count"]] == 0 for r in made["rechosen"])  # the move off the beat, where the body fell
     assert f"eight-count {made['rechosen'][0]['count']} chosen anew (it danced move 1; the body fell at" in said
     server = local_server(home, *small_server_args)
     try:
