@@ -2,6 +2,7 @@
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 
@@ -22,12 +23,29 @@ from service.pipeline import DanceReport
 PER_RUN = ("timings", "outputs", "choreography_id", "version")
 
 
-def _folders(tmp_path):
-    """(home, clips, local): the server's and the CLI's $COACTIVE_HOME, the batch client's clips, the CLI's."""
-    folders = tuple(tmp_path / name for name in ("home", "clips", "cli"))
-    for folder in folders:
-        folder.mkdir()
-    return folders
+@pytest.fixture(scope="module")
+def built_home(tmp_path_factory, local_server, small_server_args):
+    """A $COACTIVE_HOME whose server built the salamander's vocabulary, once for the module's tests to copy."""
+    home = tmp_path_factory.mktemp("built") / "home"
+    home.mkdir()
+    server = local_server(home, *small_server_args)
+    try:
+        client = Client(server.channel(), retries=0)
+        ensure_vocabulary(client, "salamander")
+        client.channel.close()
+    finally:
+        server.stop()
+    return home
+
+
+def _folders(tmp_path, built_home):
+    """(home, clips, local): the server's and the CLI's $COACTIVE_HOME (a copy of `built_home`), the batch
+    client's clips, the CLI's."""
+    home, clips, local = (tmp_path / name for name in ("home", "clips", "cli"))
+    shutil.copytree(built_home, home)
+    clips.mkdir()
+    local.mkdir()
+    return home, clips, local
 
 
 def _cli_dance(home, song, out, *extra) -> tuple[dict, str]:
@@ -40,13 +58,13 @@ def _cli_dance(home, song, out, *extra) -> tuple[dict, str]:
 
 
 @pytest.mark.slow
-def test_the_cli_and_the_service_report_the_same_dance(tmp_path, local_server, small_server_args, write_song):
-    home, clips, local = _folders(tmp_path)
+def test_the_cli_and_the_service_report_the_same_dance(tmp_path, built_home, local_server, small_server_args,
+                                                       write_song):
+    home, clips, local = _folders(tmp_path, built_home)
     song = write_song(tmp_path / "song.wav")
     server = local_server(home, *small_server_args)
     try:
         client = Client(server.channel(), retries=0)
-        ensure_vocabulary(client, "salamander")
         dance_song(client, song, "salamander", clips)
         client.channel.close()
     finally:
@@ -63,22 +81,15 @@ def test_the_cli_and_the_service_report_the_same_dance(tmp_path, local_server, s
 
 
 @pytest.mark.slow
-def test_the_cli_and_the_service_choose_a_fallen_count_anew_the_same_way(tmp_path, local_server, small_server_args,
-                                                                           write_song):
+def test_the_cli_and_the_service_choose_a_fallen_count_anew_the_same_way(tmp_path, built_home, local_server,
+                                                                           small_server_args, write_song):
     """A vocabulary whose second move topples the salamander and is the only one on the beat: the CLI
     (`--fall-retries`) and the service (PerformRequest.fall_retries, through the batch client) choose the counts
     it falls in anew alike, from every move that stands (the one left out for marking the beat poorly
     included), and the service keeps the dance it danced as the choreography's next version. Five retries:
     the search offers the toppling move again at the later counts."""
-    home, clips, local = _folders(tmp_path)
+    home, clips, local = _folders(tmp_path, built_home)
     song = write_song(tmp_path / "song.wav")
-    server = local_server(home, *small_server_args)
-    try:
-        client = Client(server.channel(), retries=0)
-        ensure_vocabulary(client, "salamander")
-        client.channel.close()
-    finally:
-        server.stop()
     (stored,) = home.rglob("moves.npy")
     moves = np.load(stored)
     ch = load("salamander")
