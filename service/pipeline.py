@@ -53,7 +53,9 @@ class DanceReport:
     performance came from (None from the CLI). `energy` is the energy the vocabulary was
     limited to, `tiers` the eight-counts danced per energy tier. `rechosen` holds each count
     chosen anew because the dance fell there (`steadying.Rechoice`: count, the move danced there,
-    when the body fell and why), in order; `eight_counts` and `choreography` are the dance as delivered.
+    when the body fell and why), in order; `eight_counts` and `choreography` are the dance as delivered;
+    `searched_without_marks` whether it was searched again without the beat marks' cut because it fell
+    with it (`perform_dance`).
     """
 
     song: str  # the song file's name
@@ -89,6 +91,8 @@ class DanceReport:
     # after a fall (`beat_marks`)
     beat_left_out: list[int] = field(default_factory=list)
     rechosen: list[dict] = field(default_factory=list)  # counts chosen anew where the dance fell (`steadying`)
+    # the dance fell despite its retries with the beat marks' cut, and the one delivered was searched without it
+    searched_without_marks: bool = False
     timings: dict[str, float] = field(default_factory=dict)
     outputs: dict[str, str] = field(default_factory=dict)
 
@@ -121,7 +125,7 @@ def perform_dance(character: Character, vocabulary: Vocabulary, vocabulary_key: 
                   song: str | os.PathLike, out: str | os.PathLike, controller: str = "auto",
                   policy: str | os.PathLike | None = None, fps: float = 30.0, progress: Progress = silent,
                   timings: Timings | None = None, cached: bool = True, energy: str = "calm",
-                  rechoose=None, retries: int = RETRIES, fixed=()) -> tuple[DanceReport, Performance]:
+                  rechoose=None, retries: int = RETRIES, fixed=(), unmarked=None) -> tuple[DanceReport, Performance]:
     """Play one move per eight-count in physics, write the USD clip to `out`, and report.
 
     Parameters
@@ -159,6 +163,13 @@ def perform_dance(character: Character, vocabulary: Vocabulary, vocabulary_key: 
         The most counts chosen anew.
     fixed : collection of int
         Counts never chosen anew (the animator's locks), which `rechoose` keeps.
+    unmarked : callable, optional
+        As `rechoose`, a search without the beat marks' cut (`beat_marks`: the tempo checks'
+        only). Where the body still falls after the retries, the choreography is searched so
+        from the start (the animator's locks kept) and steadied the same way, and the dance
+        that stayed up longer is delivered (`searched_without_marks` says which): the marks
+        choose moves for the beat, and must not cost a fall that the moves they leave out
+        would have spared.
 
     Returns
     -------
@@ -194,10 +205,21 @@ def perform_dance(character: Character, vocabulary: Vocabulary, vocabulary_key: 
         return perform_with_policy(character, score, chosen, lead=vocabulary.lag, fps=fps, progress=played,
                                    until_fall=until_fall)
 
+    def choose_unmarked(locked: dict[int, int], allowed: np.ndarray) -> list[int]:
+        return unmarked(locked, allowed & clock_holds)
+
     with timings.stage("performance"):
         starts = sounding_starts(vocabulary.score(beats, analysis["count_beats"], moves, duration), vocabulary.lag)
         moves, perf, rechosen = steady(moves, play, starts, None if rechoose is None else choose_again,
                                        len(vocabulary), retries, fixed)
+        without_marks = False
+        if perf.fell and unmarked is not None and rechoose is not None and retries:
+            searched = [int(m) for m in choose_unmarked({}, np.ones((len(moves), len(vocabulary)), dtype=bool))]
+            if searched != moves:
+                again, perf_again, rechosen_again = steady(searched, play, starts, choose_unmarked, len(vocabulary),
+                                                           retries, fixed)
+                if not perf_again.fell or perf_again.fall_time > perf.fall_time:
+                    moves, perf, rechosen, without_marks = again, perf_again, rechosen_again, True
     score = vocabulary.score(beats, analysis["count_beats"], moves, duration)
     measured = evaluate(moves, analysis["count_segments"], analysis["count_melody"], eight_counts, beats,
                         perf.speed_times, perf.body_speed, sigma=BAS_SIGMA)
@@ -222,7 +244,7 @@ def perform_dance(character: Character, vocabulary: Vocabulary, vocabulary_key: 
         danced=dict(zip(("start", "end"), (round(t, 3) for t in score.dance_span()))),
         timings={k: round(v, 3) for k, v in timings.stages.items()},
         energy=energy, tiers={t: sum(tiers[m] == t for m in moves) for t in ("calm", "lively", "bold")},
-        rechosen=[r.to_dict() for r in rechosen],
+        rechosen=[r.to_dict() for r in rechosen], searched_without_marks=without_marks,
     )
     return report, perf
 
@@ -332,11 +354,17 @@ def dance(song: str | os.PathLike, character: str | os.PathLike = "salamander", 
         return choreograph(music.count_melody(), music.count_segment(), danced.features, danced.graph,
                            beam_width=options.beam_width, seed=options.seed, locked=locked, allowed=cut).moves
 
+    def search_standing(locked: dict[int, int] | None = None, per_count: np.ndarray | None = None) -> list[int]:
+        cut = playable_here[index] if per_count is None else per_count & playable_here[index]
+        return choreograph(music.count_melody(), music.count_segment(), danced.features, danced.graph,
+                           beam_width=options.beam_width, seed=options.seed, locked=locked, allowed=cut).moves
+
     with timings.stage("choreography"):
         moves = search()
     report, perf = perform_dance(ch, danced, vocab_key, analysis, moves, song, out, controller, fps=options.fps,
                                  progress=progress, timings=timings, cached=cached, energy=energy,
-                                 rechoose=search, retries=options.fall_retries)
+                                 rechoose=search, retries=options.fall_retries,
+                                 unmarked=search_standing if (playable_here[index] & ~marking).any() else None)
     report.tempo_left_out = [int(i) for i in np.flatnonzero(~playable_here[index])]
     report.beat_left_out = [int(i) for i in np.flatnonzero(playable_here[index] & ~marking)]
     json_path, png_path = out.with_suffix(".json"), out.with_suffix(".png")

@@ -347,10 +347,12 @@ class COACTIVE_OT_perform(Operator):
             collection = scene.import_take(context.scene, take, keep)
             report = take.report
             rechosen = report.get("rechosen") or []
-            if rechosen:  # the server kept the dance it danced as a new version
+            searched = report.get("searched_without_marks")
+            if rechosen or searched:  # the server kept the dance it danced as a new version
                 scene.fill_rows(props, runner.SESSION)
             return (f"take v{take.version}: {take.frames} frames at {take.fps:g} fps, {len(scene.links_of(collection))} "
                     f"links, BAS {report['beat_alignment_score']:.2f}, {report['controller']}"
+                    + (", searched again without the beat marks' cut where it fell" if searched else "")
                     + (f", {len(rechosen)} counts chosen anew where it fell" if rechosen else "")
                     + (", fell" if report.get("fell") else ""))
 

@@ -108,6 +108,9 @@ def summary(report: DanceReport) -> str:
         f"energy {report.energy} (" + ", ".join(f"{n} {t}" for t, n in report.tiers.items() if n) + " counts)",
         "  moves per eight-count: " + " ".join(str(c["move"]) for c in report.eight_counts),
     ]
+    if report.searched_without_marks:
+        lines.append("  the body fell with the moves that mark the beat best, whatever counts were chosen anew: "
+                     "searched again with every move that stands, and kept as it stayed up longer")
     for again in report.rechosen:
         lines.append(f"  eight-count {again['count']} chosen anew (it danced move {again['move']}; the body fell at "
                      f"{again['fall_time']:.2f} s: {again['fall_reason']})")

@@ -73,8 +73,9 @@ class Performances(rpc.PerformancesServicer):
         return chor, session
 
     def _steadied(self, chor: dict, session: editing.Session, report: dict) -> int:
-        """Commit the dance a performance danced after choosing counts anew as the version after the one performed;
-        its number. StaleVersion where another edit of that version was accepted first."""
+        """Commit the dance a performance danced after choosing counts anew (or searching it again without the
+        beat marks' cut) as the version after the one performed; its number. StaleVersion where another edit of
+        that version was accepted first."""
         new = editing.steadied(session, session.version, [c["move"] for c in report["eight_counts"]])
         args = {"version": session.version, "rechosen": report["rechosen"]}
         if not self.engine.db.commit_edit(chor["id"], "steady", args, session.version, new.to_dict()):
@@ -114,7 +115,8 @@ class Performances(rpc.PerformancesServicer):
                                           list(session.state.moves), str(work / usd.name), policy,
                                           request.controller or "auto", energy, search, retries)
                 report = yield from progress_parts(following)
-                version = self._steadied(chor, session, report) if report["rechosen"] else session.version
+                danced = [c["move"] for c in report["eight_counts"]] != list(session.state.moves)
+                version = self._steadied(chor, session, report) if danced else session.version
                 report.update(song=song["filename"], choreography_id=chor["id"], version=version)
                 (work / "report.json").write_text(json.dumps(report, indent=1))
                 engine.db.publish(work, folder)  # False: another call finished the same performance first

@@ -299,9 +299,11 @@ def recommend_moves(search: tuple) -> list[int]:
     return search_moves(search)
 
 
-def search_moves(search: tuple, per_count: np.ndarray | None = None, rechosen: int | None = None) -> list[int]:
+def search_moves(search: tuple, per_count: np.ndarray | None = None, rechosen: int | None = None,
+                 marks: bool = True) -> list[int]:
     """`recommend_moves`, with each count's allowed moves (P, Q) where `per_count` is given (`steadying`): the
-    count `rechosen` anew after a fall may then take any move the tempo checks leave (`beat_marks.after_a_fall`)."""
+    count `rechosen` anew after a fall may then take any move the tempo checks leave (`beat_marks.after_a_fall`).
+    Without `marks`, every count may (`pipeline.perform_dance`'s `unmarked`)."""
     analysis_path, vocabulary, beam_width, seed, locked, weights, liked, order = search
     key = (analysis_path, vocabulary, checks_stamp(Path(vocabulary)))
     if key not in _SEARCHES:
@@ -315,6 +317,8 @@ def search_moves(search: tuple, per_count: np.ndarray | None = None, rechosen: i
                           playable_moves(Path(vocabulary), vocab, tempo),
                           playable_moves(Path(vocabulary), vocab, tempo, marks=False))
     melody, segments, features, graph, tables, allowed, standing = _SEARCHES[key]
+    if not marks:
+        allowed, rechosen = standing, None
     liking = None
     if liked:
         liking = np.zeros((len(features), len(features)))
@@ -338,26 +342,33 @@ def perform_dance(character: str, options: ServiceOptions, song_path: str, analy
     then looks for the committed one); `controller` is "auto", "policy" or "clock", as
     `coactive dance --controller` takes it. `energy` is the choreography's, which names its vocabulary.
     With `search` (`recommend_moves`'s, its locked counts the animator's) and `retries`, a count
-    the body falls in is chosen anew by that search, the animator's locks kept (`steadying`).
+    the body falls in is chosen anew by that search, the animator's locks kept (`steadying`), and
+    a dance that still falls is searched again without the beat marks' cut where they left a move
+    out (`pipeline.perform_dance`'s `unmarked`).
     """
     ch = characters.load(character)
     folder = vocabulary_folder(ch, options, energy)
     if not (folder / "complete").exists():
         raise RuntimeError(f"the {energy} vocabulary of {character} is not built; start a vocabulary job first")
-    rechoose, fixed = None, ()
+    vocab = Vocabulary.load(folder)
+    standing = playable_moves(folder, vocab, analysis.get("tempo"), marks=False)
+    marking = playable_moves(folder, vocab, analysis.get("tempo"))
+    marked = standing is not None and bool((standing & ~marking).any())  # the marks left a move out
+    rechoose, unmarked, fixed = None, None, ()
     if search is not None and retries:
         fixed = set(search[4])
 
         def rechoose(locked: dict[int, int], allowed: np.ndarray) -> list[int]:
             return search_moves((*search[:4], {**locked, **search[4]}, *search[5:]), allowed, rechosen=len(locked))
 
-    vocab = Vocabulary.load(folder)
+        def unmarked(locked: dict[int, int], allowed: np.ndarray) -> list[int]:
+            return search_moves((*search[:4], {**locked, **search[4]}, *search[5:]), allowed, marks=False)
+
     report, _ = pipeline.perform_dance(ch, vocab, folder.name, analysis, moves, song_path, out,
                                        controller, policy or None, fps=options.fps, progress=progress, energy=energy,
-                                       rechoose=rechoose, retries=retries, fixed=fixed)
-    standing = playable_moves(folder, vocab, analysis.get("tempo"), marks=False)
+                                       rechoose=rechoose, retries=retries, fixed=fixed,
+                                       unmarked=unmarked if marked else None)
     if standing is not None:  # what the search left out, as `pipeline.dance` reports it
-        marking = playable_moves(folder, vocab, analysis.get("tempo"))
         report.tempo_left_out = [int(i) for i in np.flatnonzero(~standing)]
         report.beat_left_out = [int(i) for i in np.flatnonzero(standing & ~marking)]
     return report.to_dict()

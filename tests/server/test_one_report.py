@@ -16,7 +16,8 @@ from service.dance.beat_marks import MARK_TEMPOS, save_marks
 from service.dance.tempos import TEMPO_CHECKS, save_validity
 from service.dance.vocabulary import Vocabulary
 from service.motion.moves import MOVE_SPACES, space_limits
-from service.pipeline import DanceReport
+from service.music.analysis import analyze
+from service.pipeline import DanceReport, perform_dance
 
 # what differs by design: how long each stage took, the files each wrote, and the service's ids for the
 # choreography it stored (the CLI stores none)
@@ -122,3 +123,42 @@ def test_the_cli_and_the_service_choose_a_fallen_count_anew_the_same_way(tmp_pat
     for key in PER_RUN:
         served.pop(key), made.pop(key)
     assert served == made
+
+
+def test_a_dance_that_falls_whatever_is_chosen_anew_is_searched_again_without_the_marks(tmp_path, built_home,
+                                                                                       write_song):
+    """`pipeline.perform_dance`'s fallback, in real physics: where every count chosen anew under the marks' cut
+    still falls, the dance searched without the cut is danced and steadied, and the one that stayed up longer is
+    delivered; a search without the cut that falls sooner leaves the first dance as it was."""
+    home = tmp_path / "home"
+    shutil.copytree(built_home, home)
+    (stored,) = home.rglob("moves.npy")
+    moves = np.load(stored)
+    moves[1, :, 0], moves[1, :, 1] = space_limits(load("salamander"), MOVE_SPACES["bold"]), 0.5  # topples the body
+    np.save(stored, moves)
+    vocab = Vocabulary.load(stored.parent)
+    song = write_song(tmp_path / "song.wav")
+    analysis = analyze(song).to_dict()
+    counts = len(analysis["eight_counts"])
+
+    def always(move):  # a search that fills every count it may choose with `move`
+        return lambda locked, allowed: [locked.get(i, move) for i in range(counts)]
+
+    middle = counts // 2
+    toppled_midway = [1 if i == middle else 0 for i in range(counts)]
+
+    def dance(unmarked):  # searched with the cut, every count chosen anew puts the toppling move in the middle
+        def rechoose(locked, allowed):
+            return [locked.get(i, m) for i, m in enumerate(toppled_midway)]
+
+        report, _ = perform_dance(load("salamander"), vocab, stored.parent.name, analysis, [1] * counts, song,
+                                  tmp_path / "dance.usda", "clock", retries=2, unmarked=unmarked, rechoose=rechoose)
+        return report
+
+    stood = dance(always(0))
+    assert stood.searched_without_marks and not stood.fell
+    assert [c["move"] for c in stood.eight_counts] == [0] * counts and stood.rechosen == []
+    kept = dance(always(1))  # without the cut the body falls sooner, in the first count
+    assert not kept.searched_without_marks and kept.fell
+    assert [c["move"] for c in kept.eight_counts] == toppled_midway and kept.rechosen[0]["count"] == 0
+    assert kept.fall_time > analysis["eight_counts"][middle][0] - 1.0  # it fell where the toppling move came
