@@ -122,3 +122,29 @@ def test_a_bold_vocabulary_job_checks_the_calm_vocabulary_it_prepared_on_the_way
     for f in folders.values():
         assert set(tempos.stored_validity(f, moves)) == set(tempos.TEMPO_CHECKS)
         assert set(beat_marks.stored_marks(f, moves, np.zeros(1))) == set(beat_marks.MARK_TEMPOS)
+
+
+def test_the_search_after_a_fall_takes_moves_the_marks_left_out_where_it_may(random_vocabulary, tmp_path):
+    """`search_moves`, as a performance's steadying calls it: the count chosen anew may take a move the marks
+    left out, the others may not; searched without the marks (the fallback), any count may."""
+    feats = random_vocabulary(6, seed=1)
+    moves = np.random.default_rng(1).uniform(-0.5, 0.5, (6, 12, 2))
+    folder = tmp_path / "calm"
+    vocab = _vocabulary(feats, moves)
+    vocab.save(folder)
+    rng = np.random.default_rng(2)
+    analysis = tmp_path / "analysis.json"
+    store.write_json(analysis, {"count_melody": rng.random((8, 16)).tolist(), "count_segments": [0] * 4 + [1] * 4,
+                                "tempo": 90.0})
+    search = (str(analysis), str(folder), 8, 0, {}, None, [], "left_to_right")
+    free = worker.recommend_moves(search)
+    liked = max(set(free), key=free.count)  # the move the song's search likes best, now marked off the beat
+    marks = np.where(np.arange(6) == liked, 0.1, 0.9)
+    beat_marks.save_marks(folder, moves, vocab.own_lags, {80.0: marks, 100.0: marks})
+    per_count = np.ones((len(free), 6), dtype=bool)
+    assert liked not in worker.recommend_moves(search)
+    assert liked not in worker.search_moves(search, per_count, rechosen=None)
+    first = free.index(liked)
+    rechosen = worker.search_moves(search, per_count, rechosen=first)
+    assert rechosen[first] == liked and all(m != liked for i, m in enumerate(rechosen) if i != first)
+    assert worker.search_moves(search, per_count, marks=False) == free
