@@ -1,5 +1,7 @@
 """An energy's cut of the bold vocabulary reads the tempo checks and beat marks of the vocabulary it was cut from."""
 
+from pathlib import Path
+
 import numpy as np
 
 from service import store
@@ -64,17 +66,23 @@ def test_a_cut_reads_the_beat_marks_of_its_whole_vocabulary(random_vocabulary, t
     assert worker.playable_moves(folder, cut, 90.0).tolist() == [True, False, False, True]
 
 
-def test_a_search_that_loaded_the_song_before_the_checks_reads_them_once_kept(random_vocabulary, tmp_path):
-    """The executor's processes cache a song's search; checks the vocabulary job keeps later reach it."""
-    feats = random_vocabulary(6, seed=1)
-    moves = np.random.default_rng(1).uniform(-0.5, 0.5, (6, 12, 2))
+def _song_search(random_vocabulary, tmp_path) -> tuple[tuple, Path, Vocabulary]:
+    """A six-move calm vocabulary in tmp_path/calm and a song's search over it at 90 BPM (`worker.recommend_moves`'s
+    tuple): (search, folder, vocabulary)."""
+    vocab = _vocabulary(random_vocabulary(6, seed=1), np.random.default_rng(1).uniform(-0.5, 0.5, (6, 12, 2)))
     folder = tmp_path / "calm"
-    _vocabulary(feats, moves).save(folder)
+    vocab.save(folder)
     rng = np.random.default_rng(2)
     analysis = tmp_path / "analysis.json"
     store.write_json(analysis, {"count_melody": rng.random((8, 16)).tolist(), "count_segments": [0] * 4 + [1] * 4,
                                 "tempo": 90.0})
-    search = (str(analysis), str(folder), 8, 0, {}, None, [], "left_to_right")
+    return (str(analysis), str(folder), 8, 0, {}, None, [], "left_to_right"), folder, vocab
+
+
+def test_a_search_that_loaded_the_song_before_the_checks_reads_them_once_kept(random_vocabulary, tmp_path):
+    """The executor's processes cache a song's search; checks the vocabulary job keeps later reach it."""
+    search, folder, vocab = _song_search(random_vocabulary, tmp_path)
+    moves = vocab.moves
     before = worker.recommend_moves(search)
     assert worker.recommend_moves(search) == before  # cached, and the same
     toppled = max(set(before), key=before.count)  # the job now finds that the song's tempo topples this move
@@ -127,16 +135,8 @@ def test_a_bold_vocabulary_job_checks_the_calm_vocabulary_it_prepared_on_the_way
 def test_the_search_after_a_fall_takes_moves_the_marks_left_out_where_it_may(random_vocabulary, tmp_path):
     """`search_moves`, as a performance's steadying calls it: the count chosen anew may take a move the marks
     left out, the others may not; searched without the marks (the fallback), any count may."""
-    feats = random_vocabulary(6, seed=1)
-    moves = np.random.default_rng(1).uniform(-0.5, 0.5, (6, 12, 2))
-    folder = tmp_path / "calm"
-    vocab = _vocabulary(feats, moves)
-    vocab.save(folder)
-    rng = np.random.default_rng(2)
-    analysis = tmp_path / "analysis.json"
-    store.write_json(analysis, {"count_melody": rng.random((8, 16)).tolist(), "count_segments": [0] * 4 + [1] * 4,
-                                "tempo": 90.0})
-    search = (str(analysis), str(folder), 8, 0, {}, None, [], "left_to_right")
+    search, folder, vocab = _song_search(random_vocabulary, tmp_path)
+    moves = vocab.moves
     free = worker.recommend_moves(search)
     liked = max(set(free), key=free.count)  # the move the song's search likes best, now marked off the beat
     marks = np.where(np.arange(6) == liked, 0.1, 0.9)
