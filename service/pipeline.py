@@ -347,17 +347,17 @@ def dance(song: str | os.PathLike, character: str | os.PathLike = "salamander", 
                               among=playable_here[index])
         allowed = playable_here[index] & marking
 
-    def search(locked: dict[int, int] | None = None, per_count: np.ndarray | None = None) -> list[int]:
-        # a count chosen anew after a fall (the first one `locked` leaves) may take any move that stands
-        cut = allowed if per_count is None else per_count & after_a_fall(playable_here[index], allowed,
-                                                                          len(per_count), len(locked or {}))
+    def searched(locked: dict[int, int] | None, cut: np.ndarray) -> list[int]:
         return choreograph(music.count_melody(), music.count_segment(), danced.features, danced.graph,
                            beam_width=options.beam_width, seed=options.seed, locked=locked, allowed=cut).moves
 
+    def search(locked: dict[int, int] | None = None, per_count: np.ndarray | None = None) -> list[int]:
+        # a count chosen anew after a fall (the first one `locked` leaves) may take any move that stands
+        return searched(locked, allowed if per_count is None else per_count & after_a_fall(
+            playable_here[index], allowed, len(per_count), len(locked or {})))
+
     def search_standing(locked: dict[int, int] | None = None, per_count: np.ndarray | None = None) -> list[int]:
-        cut = playable_here[index] if per_count is None else per_count & playable_here[index]
-        return choreograph(music.count_melody(), music.count_segment(), danced.features, danced.graph,
-                           beam_width=options.beam_width, seed=options.seed, locked=locked, allowed=cut).moves
+        return searched(locked, playable_here[index] if per_count is None else per_count & playable_here[index])
 
     with timings.stage("choreography"):
         moves = search()

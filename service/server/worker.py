@@ -104,10 +104,10 @@ def build_vocabulary(character: str, options: ServiceOptions, checkpoints: str =
     return {"vocabulary_size": len(artifacts.vocabulary), "cached": artifacts.cached, "resumed": artifacts.resumed}
 
 
-def playable_moves(folder: Path, vocab: Vocabulary, tempo: float | None, marks: bool = True) -> np.ndarray | None:
-    """The moves a song at `tempo` may dance, from the tempo checks and beat marks the vocabulary job kept
-    (`tempos.playable`, then `beat_marks.on_the_beat` among those; without `marks`, the tempo checks
-    only), as `pipeline.dance` cuts them; None (every move) for an analysis without a tempo.
+def move_cuts(folder: Path, vocab: Vocabulary, tempo: float | None) -> tuple[np.ndarray, np.ndarray] | None:
+    """(standing, marking): the moves a song at `tempo` may dance by the tempo checks the vocabulary job kept
+    (`tempos.playable`), and those of them its beat marks keep too (`beat_marks.on_the_beat` among them), as
+    `pipeline.dance` cuts them; None (every move) for an analysis without a tempo.
 
     An energy's cut reads the checks and marks of the bold vocabulary it was cut from, through the
     indices its `complete` record keeps, so that what the job finishes after the cut counts too.
@@ -125,13 +125,18 @@ def playable_moves(folder: Path, vocab: Vocabulary, tempo: float | None, marks: 
         checks = stored_validity(folder, vocab.moves)
         beat = stored_marks(folder, vocab.moves, vocab.own_lags)
     standing = playable(checks, float(tempo), vocab.holders)
-    if not marks:
-        return standing
-    return standing & on_the_beat(beat, float(tempo), vocab.holders, among=standing)
+    return standing, standing & on_the_beat(beat, float(tempo), vocab.holders, among=standing)
+
+
+def playable_moves(folder: Path, vocab: Vocabulary, tempo: float | None) -> np.ndarray | None:
+    """The moves a song at `tempo` may dance: those the tempo checks and the beat marks keep (`move_cuts`); None
+    (every move) for an analysis without a tempo."""
+    cuts = move_cuts(folder, vocab, tempo)
+    return None if cuts is None else cuts[1]
 
 
 def checks_stamp(folder: Path) -> tuple[int, int, int, int]:
-    """When the tempo checks and beat marks that `playable_moves` reads for this vocabulary folder last changed
+    """When the tempo checks and beat marks that `move_cuts` reads for this vocabulary folder last changed
     (0: none yet).
 
     Caches of what a song may dance key on it, so that a search or an edit that loaded a song
@@ -312,11 +317,9 @@ def search_moves(search: tuple, per_count: np.ndarray | None = None, rechosen: i
             _SEARCHES.clear()
         analysis, vocab = store.read_json(analysis_path), Vocabulary.load(Path(vocabulary))
         melody, segments = np.asarray(analysis["count_melody"]), np.asarray(analysis["count_segments"])
-        tempo = analysis.get("tempo")
         _SEARCHES[key] = (melody, segments, vocab.features, vocab.graph, score_tables(melody, segments, vocab.features),
-                          playable_moves(Path(vocabulary), vocab, tempo),
-                          playable_moves(Path(vocabulary), vocab, tempo, marks=False))
-    melody, segments, features, graph, tables, allowed, standing = _SEARCHES[key]
+                          move_cuts(Path(vocabulary), vocab, analysis.get("tempo")) or (None, None))
+    melody, segments, features, graph, tables, (standing, allowed) = _SEARCHES[key]
     if not marks:
         allowed, rechosen = standing, None
     liking = None
@@ -351,9 +354,8 @@ def perform_dance(character: str, options: ServiceOptions, song_path: str, analy
     if not (folder / "complete").exists():
         raise RuntimeError(f"the {energy} vocabulary of {character} is not built; start a vocabulary job first")
     vocab = Vocabulary.load(folder)
-    standing = playable_moves(folder, vocab, analysis.get("tempo"), marks=False)
-    marking = playable_moves(folder, vocab, analysis.get("tempo"))
-    marked = standing is not None and bool((standing & ~marking).any())  # the marks left a move out
+    cuts = move_cuts(folder, vocab, analysis.get("tempo"))
+    marked = cuts is not None and bool((cuts[0] & ~cuts[1]).any())  # the marks left a move out
     rechoose, unmarked, fixed = None, None, ()
     if search is not None and retries:
         fixed = set(search[4])
@@ -368,7 +370,8 @@ def perform_dance(character: str, options: ServiceOptions, song_path: str, analy
                                        controller, policy or None, fps=options.fps, progress=progress, energy=energy,
                                        rechoose=rechoose, retries=retries, fixed=fixed,
                                        unmarked=unmarked if marked else None)
-    if standing is not None:  # what the search left out, as `pipeline.dance` reports it
+    if cuts is not None:  # what the search left out, as `pipeline.dance` reports it
+        standing, marking = cuts
         report.tempo_left_out = [int(i) for i in np.flatnonzero(~standing)]
         report.beat_left_out = [int(i) for i in np.flatnonzero(standing & ~marking)]
     return report.to_dict()
