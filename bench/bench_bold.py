@@ -30,7 +30,7 @@ from __future__ import annotations
 import argparse
 import tempfile
 import time
-from dataclasses import replace
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
@@ -46,7 +46,7 @@ from service.dance.performance import Score, beat_alignment_score, kinematic_bea
 from service.dance.preparation import DanceOptions, prepare
 from service.dance.vocabulary import Vocabulary
 from service.motion.babble import BabbleConfig
-from service.motion.moves import ExplorationConfig, active_dofs, body_length_cache
+from service.motion.moves import MOVE_SPACES, ExplorationConfig, active_dofs, body_length_cache
 from service.music.analysis import analyze
 from service.music.songgen import SongSpec, synthesize
 from service.store import read_json, write_json
@@ -60,7 +60,8 @@ BOLD_SEED = 1  # the bold exploration's seed
 
 def bold_folder(ch, calm_artifacts, count: int) -> Path:
     """Where `cached_bold` keeps the bold vocabulary of `count` bold-space moves on the calm one."""
-    key = store.key(ch.source_hash, calm_artifacts.folder.name, count, BOLD_SEED, judging_policy(ch)[1], JUDGE_RULE)
+    key = store.key(ch.source_hash, calm_artifacts.folder.name, count, BOLD_SEED, judging_policy(ch)[1], JUDGE_RULE,
+                    asdict(MOVE_SPACES["bold"]))
     return CACHE / f"{ch.name}-{key}"
 
 
@@ -74,7 +75,8 @@ def cached_bold(ch, calm_artifacts, count: int) -> tuple[Vocabulary, float, bool
         return retier(ch, Vocabulary.load(folder)), built, True
     t0 = time.perf_counter()
     config = replace(ExplorationConfig(), count=count, seed=BOLD_SEED)
-    vocab = bold_vocabulary(ch, calm_artifacts.vocabulary, config, judge=judging_policy(ch))
+    vocab = bold_vocabulary(ch, calm_artifacts.vocabulary, config, judge=judging_policy(ch),
+                            coactivations=calm_artifacts.coactivations.matrix(config.coactivations))
     built = time.perf_counter() - t0
     vocab.save(folder)
     write_json(folder / "build.json", {"seconds": built})

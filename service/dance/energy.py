@@ -240,9 +240,13 @@ def retier(character: Character, vocab: Vocabulary) -> Vocabulary:
 
 def bold_vocabulary(character: Character, calm: Vocabulary, config: ExplorationConfig = ExplorationConfig(),
                     progress: Callable[[int], None] | None = None, workers: int = 1,
-                    judge: tuple | None = None) -> Vocabulary:
+                    judge: tuple | None = None, coactivations: np.ndarray | None = None) -> Vocabulary:
     """The calm vocabulary's moves and `config.count` more from the bold space by Algorithm 1, each judged by
     `judge_move` (see `combine`).
+
+    Given the babble's coactivations, the bold moves use them as the calm ones do: all drawn in
+    that basis where `config.basis` is "coactivation"; per DOF otherwise, but for the bold
+    space's `coordinated` share (`moves.coordinated_move`; none in today's bold space).
 
     Parameters
     ----------
@@ -258,6 +262,9 @@ def bold_vocabulary(character: Character, calm: Vocabulary, config: ExplorationC
     judge : (policy, hash), optional
         The policy that may hold what the clock cannot, and its file's hash; by default the
         character's committed policy (`judging_policy`), none for a character without one.
+    coactivations : np.ndarray, optional
+        C(k), (k, d): the babble's top `config.coactivations` coactivations; without them every
+        bold move is drawn per DOF.
 
     Returns
     -------
@@ -265,9 +272,11 @@ def bold_vocabulary(character: Character, calm: Vocabulary, config: ExplorationC
         With `tiers`, `holders`, `excursions` and `judged_with` set; `lag` is the calm vocabulary's.
     """
     policy, digest = judge if judge is not None else judging_policy(character)
+    in_basis = coactivations is not None and config.basis == "coactivation"
     found = random_exploration(character, replace(config, space="bold"), progress=progress,
                                oracle=lambda move: judge_move(character, move, policy, calm.lag),
-                               known=list(calm.moves))
+                               known=list(calm.moves), basis=coactivations if in_basis else None,
+                               coordination=None if in_basis else coactivations)
     return combine(character, calm, found.moves, found.trajectories, found.attempts, (policy, digest), workers)
 
 

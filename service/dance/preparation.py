@@ -23,7 +23,7 @@ from service.dance.steadying import RETRIES
 from service.dance.vocabulary import Vocabulary, build_vocabulary
 from service.motion.babble import BabbleConfig, BabbleCorpus, babble, corpus_from_episodes, run_episodes
 from service.motion.coactivation import Coactivations, coactivations
-from service.motion.moves import BASES, ExplorationConfig
+from service.motion.moves import BASES, MOVE_SPACES, ExplorationConfig
 from service.progress import Progress, Timings, counter, silent
 
 CHECKPOINT_EPISODES = 16  # babble episodes between two checkpoints of a resumable preparation
@@ -61,8 +61,8 @@ def artifact_folder(character: Character, options: DanceOptions = DanceOptions()
 
     The worker count is left out: babble and the lags come out the same on any number of workers. The
     calm space is left out too, so today's vocabularies keep their folders (and the policies trained on
-    them their keys); a bold vocabulary's key holds the hash of the policy that judged its moves and the
-    judge's rule (`energy.JUDGE_RULE`).
+    them their keys); a bold vocabulary's key holds the hash of the policy that judged its moves, the
+    judge's rule (`energy.JUDGE_RULE`) and the move space's definition, so a changed space explores anew.
     """
     babble_key = {k: v for k, v in asdict(options.babble).items() if k != "workers"}
     exploration = asdict(options.exploration)
@@ -73,7 +73,7 @@ def artifact_folder(character: Character, options: DanceOptions = DanceOptions()
         return store.entry("characters", character.name, store.key(character.source_hash, babble_key, exploration))
     return store.entry("characters", character.name,
                        store.key(character.source_hash, babble_key, exploration, judging_policy(character)[1],
-                                 JUDGE_RULE))
+                                 JUDGE_RULE, asdict(MOVE_SPACES[options.exploration.space])))
 
 
 def is_prepared(character: Character, options: DanceOptions = DanceOptions()) -> bool:
@@ -116,7 +116,9 @@ def prepare(character: Character, options: DanceOptions = DanceOptions(), progre
         with timings.stage("bold vocabulary"):
             vocab = bold_vocabulary(character, calm.vocabulary, options.exploration,
                                     progress=counter(progress, "bold moves", options.exploration.count),
-                                    workers=options.babble.workers)
+                                    workers=options.babble.workers,
+                                    coactivations=calm.coactivations.matrix(
+                                        min(options.exploration.coactivations, len(calm.coactivations.singular_values))))
         save_artifacts(folder, character, options, calm.corpus, calm.coactivations, vocab)
         return Artifacts(calm.corpus, calm.coactivations, vocab, False, folder, calm.resumed)
     folder.mkdir(parents=True, exist_ok=True)

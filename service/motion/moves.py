@@ -205,7 +205,9 @@ class MoveSpace:
     `reach` "smaller" keeps each amplitude within `scale` times the smaller side of its
     joint's range, so the sinusoid never meets a limit; "larger" lets it reach the larger
     side, the PD target clipped to the range, so a knee that bends one way only bends fully
-    on one beat and straightens on the other. `half_time` is the chance that every active
+    on one beat and straightens on the other. `coordinated` is the chance that a fresh move is
+    drawn in the babble's top coactivations, where the exploration is given them
+    (`coordinated_move`). `half_time` is the chance that every active
     DOF of a random move plays at ½ (extremes every other beat), `mixed_time` that a random
     share of them do; `coupled` the chance that its DOFs move with their mirror partners, in
     phase (the move equals its mirror image: hops, rears, both hind limbs together) or in
@@ -220,6 +222,9 @@ class MoveSpace:
     mixed_time: float = 0.0
     coupled: float = 0.0
     least: float = 0.0  # a random amplitude's smallest share of its limit, so bold moves are not mostly small
+    # the chance that a fresh move is drawn along the babble's coordinations (`coordinated_move`); 0 in the bold
+    # space: tried at 0.5 and not adopted (docs/bold.md, *Bold moves along the babble's coordinations*)
+    coordinated: float = 0.0
 
 
 MOVE_SPACES = {
@@ -311,6 +316,16 @@ def basis_move(character: Character, basis: np.ndarray, rng: np.random.Generator
     """
     space = exploration_space(config)
     limit = space_limits(character, space)
+    direction = _basis_direction(basis, rng, limit)
+    if direction is None:
+        return random_move(character, rng, config)
+    # the busiest DOF at a random share of its limit, at least BASIS_LEAST, so a move is seen
+    return _basis_moved(direction * rng.uniform(max(space.least, BASIS_LEAST), 1.0), limit)
+
+
+def _basis_direction(basis: np.ndarray, rng: np.random.Generator, limit: np.ndarray) -> np.ndarray | None:
+    """Joint amplitudes of random signed excitations of about half the rows of `basis` (one at least), scaled as
+    one so that the busiest DOF is at its `limit`; None where they move no DOF that has a range."""
     k = len(basis)
     active = rng.random(k) < 0.5
     if not active.any():
@@ -319,10 +334,7 @@ def basis_move(character: Character, basis: np.ndarray, rng: np.random.Generator
     raw = excitation @ (basis / np.maximum(np.abs(basis).max(axis=1, keepdims=True), 1e-12))
     raw[limit <= 1e-3] = 0.0  # a DOF without range cannot take its share
     share = np.max(np.abs(raw) / np.maximum(limit, 1e-9))
-    if share <= 0:
-        return random_move(character, rng, config)
-    # the busiest DOF at a random share of its limit, at least BASIS_LEAST, so a move is seen
-    return _basis_moved(raw / share * rng.uniform(max(space.least, BASIS_LEAST), 1.0), limit)
+    return None if share <= 0 else raw / share
 
 
 def _basis_moved(amplitude: np.ndarray, limit: np.ndarray) -> np.ndarray:
@@ -363,6 +375,12 @@ def random_move(character: Character, rng: np.random.Generator, config: Explorat
     move[active, 1] = 1.0
     if space.coupled > 0 and rng.random() < space.coupled:
         move = couple(character, move, in_phase=bool(rng.random() < 0.5))
+    return timed(move, rng, space)
+
+
+def timed(move: np.ndarray, rng: np.random.Generator, space: MoveSpace) -> np.ndarray:
+    """The move with its DOFs at half time by the space's chances: all of them (`half_time`), a random share
+    (`mixed_time`), or none; a space without half time draws nothing."""
     if space.half_time > 0 or space.mixed_time > 0:
         u, act = rng.random(), np.flatnonzero(active_dofs(move))
         if u < space.half_time:
@@ -370,6 +388,27 @@ def random_move(character: Character, rng: np.random.Generator, config: Explorat
         elif u < space.half_time + space.mixed_time and len(act) > 1:
             move[rng.choice(act, size=rng.integers(1, len(act)), replace=False), 1] = 0.5
     return move
+
+
+def coordinated_move(character: Character, coordination: np.ndarray, rng: np.random.Generator,
+                     config: ExplorationConfig) -> np.ndarray:
+    """A random move along the babble's top coactivations (`basis_move` on `coordination`, C(k)), timed as
+    the space times its moves (`timed`).
+
+    Independent random DOFs with random signs mostly cancel one another (a snake bent left at
+    one joint and right at the next barely moves); the babble's coactivations are the ways
+    the body's joints moved together, so a move along them moves the whole body, as a
+    chain's bend or a pair of limbs in step does. Its size is drawn between the calm space's
+    edge and the space's limits: inside the calm space it would be tiered calm whatever it
+    moves (`service.dance.energy.energy_tiers`), and the calm vocabulary explores there.
+    """
+    space = exploration_space(config)
+    limit = space_limits(character, space)
+    direction = _basis_direction(coordination, rng, limit)
+    if direction is None:
+        return random_move(character, rng, config)
+    calm_share = np.max(np.abs(direction) / np.maximum(space_limits(character, MOVE_SPACES["calm"]), 1e-9))
+    return timed(_basis_moved(direction * rng.uniform(min(1.0 / calm_share, 1.0), 1.0), limit), rng, space)
 
 
 def vary_move(character: Character, base: np.ndarray, rng: np.random.Generator, config: ExplorationConfig) -> np.ndarray:
@@ -403,10 +442,13 @@ class ExplorationResult:
 
 
 def propose_move(character: Character, found: list[np.ndarray], rng: np.random.Generator,
-                 config: ExplorationConfig = ExplorationConfig(), basis: np.ndarray | None = None) -> np.ndarray:
+                 config: ExplorationConfig = ExplorationConfig(), basis: np.ndarray | None = None,
+                 coordination: np.ndarray | None = None) -> np.ndarray:
     """Algorithm 1's proposal: a random move, or with probability 0.5 a variant of one already found.
 
     With a `basis` (C(k), (k, d)) the moves are drawn in the coactivation basis (`basis_move`).
+    Without one, a `coordination` (C(k)) lets a space with `MoveSpace.coordinated` draw that
+    share of its fresh moves along it (`coordinated_move`); their variants are per DOF.
     """
     fresh = not found or rng.random() < 0.5
     if basis is not None:
@@ -414,6 +456,9 @@ def propose_move(character: Character, found: list[np.ndarray], rng: np.random.G
             return basis_move(character, basis, rng, config)
         return vary_basis_move(character, found[rng.integers(len(found))], basis, rng, config)
     if fresh:
+        space = exploration_space(config)
+        if coordination is not None and space.coordinated > 0 and rng.random() < space.coordinated:
+            return coordinated_move(character, coordination, rng, config)
         return random_move(character, rng, config)
     return vary_move(character, found[rng.integers(len(found))], rng, config)
 
@@ -426,6 +471,7 @@ def random_exploration(
     oracle: Callable[[np.ndarray], Trajectory] | None = None,
     known: list[np.ndarray] | None = None,
     basis: np.ndarray | None = None,
+    coordination: np.ndarray | None = None,
 ) -> ExplorationResult:
     """Algorithm 1: random moves and variants of found ones, kept when valid and unique.
 
@@ -447,6 +493,9 @@ def random_exploration(
         Moves found before (the calm ones, for the bold space): new moves must be unique against them too.
     basis : np.ndarray, optional
         C(k), (k, d): moves are drawn in this coactivation basis (`basis_move`) instead of per DOF.
+    coordination : np.ndarray, optional
+        C(k), (k, d), without a `basis`: the share `MoveSpace.coordinated` of fresh moves is drawn
+        along it (`coordinated_move`), the rest per DOF.
 
     Returns
     -------
@@ -461,7 +510,7 @@ def random_exploration(
         settle_at_rest(world, validity.settle)
         rest = world.save()
         while len(moves) < config.count and tries < config.max_tries:
-            move = propose_move(character, moves, rng, config, basis)
+            move = propose_move(character, moves, rng, config, basis, coordination)
             if not is_unique(move, moves) or not is_unique(move, known):
                 tries += 1
                 failures["not unique"] = failures.get("not unique", 0) + 1
