@@ -12,7 +12,7 @@ distinct moves a dance uses and the moves the rule left out. The marks are measu
 own); the dances then run on `--workers` processes.
 
     nice -n 10 python -m bench.bench_beat_marks [--split heldout|train] [--songs N] [--energy E ...] [--workers N]
-                                                [CHARACTER ...]
+                                                [--coordinated SHARE] [CHARACTER ...]
 
 Energy calm dances the default calm vocabulary, energy bold the bold vocabulary `coactive dance --energy bold` builds;
 each energy writes its own section. `--split train` prints without writing BENCHMARKS.md (it is for choosing; the
@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bench.bench_bold import try_coordinated
 from bench.bench_bold_real import held_out, train_songs
 from bench.report import write_section
 from service.body.character import load
@@ -122,12 +123,16 @@ def main() -> int:
                     help="the dances' energies, a section each (default: calm bold)")
     ap.add_argument("--workers", type=int, default=2, help="processes the dances run on (default: 2)")
     ap.add_argument("--print-only", action="store_true", help="print the section instead of writing BENCHMARKS.md")
+    ap.add_argument("--coordinated", type=float, metavar="SHARE",
+                    help="explore the bold vocabularies with this share of their fresh moves along the babble's "
+                         "coordinations (an experiment: implies --print-only)")
     args = ap.parse_args()
+    try_coordinated(args.coordinated)
     songs = held_out(args.songs) if args.split == "heldout" else train_songs(args.songs)
     split = "held-out" if args.split == "heldout" else "train-split"
     for energy in args.energy:
         body = run(energy, args.characters, songs, split, args.workers)
-        if not (args.print_only or args.split == "train"):
+        if not (args.print_only or args.split == "train" or args.coordinated is not None):
             write_section(f"beat-marks-{energy}", f"Moves that mark the beat: energy {energy}", body)
         print(body, flush=True)
     return 0

@@ -22,7 +22,7 @@ clock dances only the moves it holds (as `energy_vocabulary` gives them to it); 
 all. The bold vocabularies are cached under ~/.cache/coactive-bench/bold (`cached_bold`), shared
 with `bench.bold_frames`; the build column gives the build's own time either way. One
 process, deterministic: `nice -n 10 python -m bench.bench_bold [--bold N] [--episodes N]
-[--songs N] [CHARACTER ...]`.
+[--songs N] [--coordinated SHARE] [CHARACTER ...]`.
 """
 
 from __future__ import annotations
@@ -56,6 +56,17 @@ SONGS = [(108.0, 30.0, 31), (132.0, 30.0, 32)]
 EPISODE_SEED = 9000  # practice episodes' seeds start here: none of training's or the vocabulary's
 CACHE = Path.home() / ".cache" / "coactive-bench" / "bold"
 BOLD_SEED = 1  # the bold exploration's seed
+
+
+def try_coordinated(share: float | None) -> None:
+    """Explore this process's bold space (and the dance workers it forks) with `share` of its fresh moves along the
+    babble's coordinations (`MoveSpace.coordinated`; docs/bold.md *Bold moves along the babble's coordinations*);
+    None leaves the space as the product has it. The space keys the cached vocabularies, so neither run reads the
+    other's."""
+    if share is not None:
+        if not 0.0 <= share <= 1.0:
+            raise SystemExit(f"--coordinated takes a share from 0 to 1, got {share:g}")
+        MOVE_SPACES["bold"] = replace(MOVE_SPACES["bold"], coordinated=share)
 
 
 def bold_folder(ch, calm_artifacts, count: int) -> Path:
@@ -185,7 +196,11 @@ def main() -> int:
     ap.add_argument("--episodes", type=int, default=6, help="practice episodes per vocabulary and controller")
     ap.add_argument("--songs", type=int, default=len(SONGS), help=f"whole songs (default: {len(SONGS)})")
     ap.add_argument("--print-only", action="store_true", help="print the section instead of writing BENCHMARKS.md")
+    ap.add_argument("--coordinated", type=float, metavar="SHARE",
+                    help="draw this share of the fresh bold moves along the babble's coordinations (an experiment: "
+                         "implies --print-only)")
     args = ap.parse_args()
+    try_coordinated(args.coordinated)
     with tempfile.TemporaryDirectory() as tmp:
         music = songs(args.songs, Path(tmp))
         judged = []
@@ -225,7 +240,7 @@ def main() -> int:
         "(max - min) of each DOF the vocabulary moves over its joint range, the median over those DOFs.\n\n"
         + "\n".join(found) + "\n\n" + "\n".join(table)
     )
-    if not args.print_only:
+    if not args.print_only and args.coordinated is None:
         write_section("bold", "Bold dances: calm against bold vocabulary, clock against policy", body)
     print(body)
     return 0
