@@ -1,7 +1,9 @@
 """Moves in the coactivation basis (issue 29): sinusoids on the excitations of a body's top
 coactivations, explored by Algorithm 1 in a real pybullet world. They lie in the span of the body's own
 babble and barely in the span of a body babbled along another axis; the basis is an option of the
-vocabulary that leaves the per-DOF vocabularies' cache folders (and the policies keyed on them) alone."""
+vocabulary that leaves the per-DOF vocabularies' cache folders (and the policies keyed on them) alone.
+A bold vocabulary in the basis draws its bold moves in it; moves along the babble's coordinations in the
+per-DOF bold space (`MoveSpace.coordinated`) are drawn only where the space asks for them."""
 
 from dataclasses import replace
 
@@ -11,11 +13,11 @@ import pytest
 from service.body.character import load
 from service.cli import main
 from service.dance.coactivation_cache import prepared_coactivations
+from service.dance.energy import bold_vocabulary, play
 from service.dance.preparation import DanceOptions, artifact_folder, check_basis
+from service.dance.vocabulary import vocabulary_of
 from service.motion.babble import BabbleConfig
 from service.motion.coactivation import span_share
-from service.dance.energy import bold_vocabulary, play
-from service.dance.vocabulary import vocabulary_of
 from service.motion.moves import (
     MOVE_SPACES,
     ExplorationConfig,
