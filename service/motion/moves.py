@@ -222,8 +222,7 @@ class MoveSpace:
     mixed_time: float = 0.0
     coupled: float = 0.0
     least: float = 0.0  # a random amplitude's smallest share of its limit, so bold moves are not mostly small
-    # the chance that a fresh move is drawn along the babble's coordinations (`coordinated_move`); 0 in the bold
-    # space: tried at 0.5 and not adopted (docs/bold.md, *Bold moves along the babble's coordinations*)
+    # 0 in the bold space too: tried at 0.5 and not adopted (docs/bold.md, *Bold moves along the babble's coordinations*)
     coordinated: float = 0.0
 
 
@@ -392,8 +391,8 @@ def timed(move: np.ndarray, rng: np.random.Generator, space: MoveSpace) -> np.nd
 
 def coordinated_move(character: Character, coordination: np.ndarray, rng: np.random.Generator,
                      config: ExplorationConfig) -> np.ndarray:
-    """A random move along the babble's top coactivations (`basis_move` on `coordination`, C(k)), timed as
-    the space times its moves (`timed`).
+    """A random move along the babble's top coactivations `coordination` (C(k)): random signed excitations
+    turned into joint amplitudes, as `basis_move` draws them, then timed as the space times its moves (`timed`).
 
     Independent random DOFs with random signs mostly cancel one another (a snake bent left at
     one joint and right at the next barely moves); the babble's coactivations are the ways
